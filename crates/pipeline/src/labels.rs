@@ -1,0 +1,199 @@
+//! The label vocabulary shared by prompt masks, outputs and metrics, and the mapping of
+//! labels to LAS classification codes.
+//!
+//! Ids are fixed: 0 other, 1 deck, 2 parapet, 3 pier, 4 pier_cap, 5 tower, 6 cable,
+//! 7 suspender, 8 light. In a prompt mask 255 means "not annotated".
+
+use std::fmt;
+
+/// Label id of everything that is not a bridge component (ground, vegetation, abutments).
+pub const OTHER: u8 = 0;
+/// Prompt-mask value for "not annotated".
+pub const UNANNOTATED: u8 = 255;
+/// Number of label ids in the vocabulary (0..NUM_CLASSES).
+pub const NUM_CLASSES: usize = 9;
+
+/// Lowercase class names, indexed by label id.
+pub const CLASS_NAMES: [&str; NUM_CLASSES] = [
+    "other",
+    "deck",
+    "parapet",
+    "pier",
+    "pier_cap",
+    "tower",
+    "cable",
+    "suspender",
+    "light",
+];
+
+/// A bridge component class (or `Other`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum Class {
+    /// Ground, vegetation, abutments, vehicles, everything that is not a component.
+    Other = 0,
+    /// Deck slab and the girders beneath it.
+    Deck = 1,
+    /// Solid or railing parapet.
+    Parapet = 2,
+    /// Pier column or wall.
+    Pier = 3,
+    /// Pier cap (cross-head) on top of the piers.
+    PierCap = 4,
+    /// Suspension-bridge tower.
+    Tower = 5,
+    /// Main cable or backstay.
+    Cable = 6,
+    /// Vertical hanger between cable and deck.
+    Suspender = 7,
+    /// Street light (pole, arm, lantern).
+    Light = 8,
+}
+
+impl Class {
+    /// Every class, in id order.
+    pub const ALL: [Class; NUM_CLASSES] = [
+        Class::Other,
+        Class::Deck,
+        Class::Parapet,
+        Class::Pier,
+        Class::PierCap,
+        Class::Tower,
+        Class::Cable,
+        Class::Suspender,
+        Class::Light,
+    ];
+
+    /// The label id.
+    pub fn id(self) -> u8 {
+        self as u8
+    }
+
+    /// The class of a label id, if the id is in the vocabulary.
+    pub fn from_id(id: u8) -> Option<Class> {
+        Class::ALL.get(id as usize).copied()
+    }
+
+    /// The lowercase name.
+    pub fn name(self) -> &'static str {
+        CLASS_NAMES[self as usize]
+    }
+
+    /// Parse a lowercase name (also accepts "pier-cap" and "piercap").
+    pub fn from_name(name: &str) -> Option<Class> {
+        let n = name.trim().to_ascii_lowercase().replace('-', "_");
+        if n == "piercap" {
+            return Some(Class::PierCap);
+        }
+        CLASS_NAMES
+            .iter()
+            .position(|c| *c == n)
+            .and_then(|i| Class::from_id(i as u8))
+    }
+}
+
+impl fmt::Display for Class {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Label id -> LAS classification code.
+///
+/// Default table (ASPRS LAS 1.4 R15, Table 17): other -> 1 (unclassified), deck -> 17
+/// (bridge deck); the components that ASPRS has no code for go to the user-definable range
+/// 64..=255: parapet 64, pier 65, pier_cap 66, tower 67, cable 68, suspender 69, light 70.
+/// Codes >= 32 need LAS point formats 6..=10, which is why the writer emits format 6/7.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LasClassMap {
+    codes: [u8; NUM_CLASSES],
+}
+
+impl Default for LasClassMap {
+    fn default() -> Self {
+        LasClassMap {
+            codes: [1, 17, 64, 65, 66, 67, 68, 69, 70],
+        }
+    }
+}
+
+impl LasClassMap {
+    /// The LAS code for a label (labels outside the vocabulary map to 1, unclassified).
+    pub fn code(&self, label: u8) -> u8 {
+        self.codes.get(label as usize).copied().unwrap_or(1)
+    }
+
+    /// The label for a LAS code, when the table has it.
+    pub fn label(&self, code: u8) -> Option<u8> {
+        self.codes.iter().position(|&c| c == code).map(|i| i as u8)
+    }
+
+    /// Override codes from `"parapet=80,pier=81"`. Codes must be unique.
+    pub fn with_overrides(mut self, spec: &str) -> Result<Self, String> {
+        for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (name, code) = part
+                .split_once('=')
+                .ok_or_else(|| format!("expected class=code, got {part:?}"))?;
+            let class = Class::from_name(name).ok_or_else(|| {
+                format!("unknown class {name:?}; known: {}", CLASS_NAMES.join(", "))
+            })?;
+            let code: u8 = code
+                .trim()
+                .parse()
+                .map_err(|_| format!("LAS code for {name} must be 0..=255, got {code:?}"))?;
+            self.codes[class as usize] = code;
+        }
+        let mut seen = [false; 256];
+        for &c in &self.codes {
+            if std::mem::replace(&mut seen[c as usize], true) {
+                return Err(format!("LAS code {c} is used by two classes"));
+            }
+        }
+        Ok(self)
+    }
+
+    /// (class, code) pairs in id order.
+    pub fn entries(&self) -> impl Iterator<Item = (Class, u8)> + '_ {
+        Class::ALL.iter().map(|&c| (c, self.codes[c as usize]))
+    }
+}
+
+/// Points per label id (index = id; ids >= NUM_CLASSES counted in the last slot of a 256 table).
+pub fn histogram(labels: &[u8]) -> [u64; 256] {
+    let mut h = [0u64; 256];
+    for &l in labels {
+        h[l as usize] += 1;
+    }
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_and_ids_round_trip() {
+        for c in Class::ALL {
+            assert_eq!(Class::from_id(c.id()), Some(c));
+            assert_eq!(Class::from_name(c.name()), Some(c));
+        }
+        assert_eq!(Class::from_name("Pier-Cap"), Some(Class::PierCap));
+        assert_eq!(Class::from_id(9), None);
+        assert_eq!(Class::from_name("girder"), None);
+    }
+
+    #[test]
+    fn las_table_defaults_and_overrides() {
+        let m = LasClassMap::default();
+        assert_eq!(m.code(0), 1);
+        assert_eq!(m.code(1), 17);
+        assert!(Class::ALL[2..].iter().all(|c| m.code(c.id()) >= 64));
+        assert_eq!(m.label(17), Some(1));
+        let m = m.with_overrides("parapet=90, light=91").unwrap();
+        assert_eq!(m.code(2), 90);
+        assert_eq!(m.label(91), Some(8));
+        assert!(LasClassMap::default().with_overrides("pier=17").is_err());
+        assert!(LasClassMap::default().with_overrides("girder=80").is_err());
+        assert!(LasClassMap::default().with_overrides("pier=300").is_err());
+    }
+}

@@ -1,0 +1,26 @@
+//! bridgeseg's pipeline: zero-training semantic segmentation of bridge point clouds.
+//!
+//! This crate is pure: geometry and the segmentation method, no async, no database, no
+//! network. It reads and writes through `impl Read` / `impl Write`.
+//!
+//! # Data flow (paper: Zeng et al., view consensus + cross-view self-prompt fusion)
+//! 1. [`io`] reads PLY / LAS / LAZ / XYZ / PTS into a [`cloud::PointCloud`]: local f32
+//!    coordinates around an f64 origin, every input property kept.
+//! 2. Multi-view projection (§3.2): voxelise, find visible voxels per candidate viewpoint by
+//!    3D DDA, score views by component visibility, keep the views with consensus, render
+//!    them with pixel <-> point index maps. (Later stages land with their issues.)
+//! 3. 2D in-context inference (§3.3) with cross-view self-prompt fusion.
+//! 4. 3D segmentation (§3.4): back-projection, hard voting, refinement.
+//!
+//! [`synth`] builds procedural bridges and scans them by simulated terrestrial laser
+//! scanning; it is the project's own test and benchmark data.
+//!
+//! Conventions: metres; +z is up; label ids are those of [`labels`].
+#![deny(missing_docs)]
+
+pub mod cloud;
+pub mod io;
+pub mod labels;
+pub mod math;
+pub mod progress;
+pub mod synth;
