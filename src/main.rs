@@ -1,1 +1,16 @@
-fn main() {}
+//! The `bridgeseg` binary: command-line front end (and, later, the HTTP service).
+
+use std::process::ExitCode;
+
+mod cli;
+mod files;
+
+fn main() -> ExitCode {
+    match cli::run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -33,13 +33,12 @@ fn las_err(e: las::Error) -> IoError {
     }
 }
 
-/// One field described by the Extra Bytes VLR.
+/// One scalar column described by the Extra Bytes VLR (arrays are split into `name_k`).
 #[derive(Clone, Debug)]
 struct ExtraField {
     name: String,
-    ty: Option<ScalarType>,
+    ty: ScalarType,
     offset: usize,
-    size: usize,
 }
 
 /// LAS 1.4 R15 Table 24: data_type codes 1..=10.
@@ -75,6 +74,9 @@ fn eb_code(t: ScalarType) -> u8 {
 }
 
 /// Parse the Extra Bytes VLR (user "LASF_Spec", record 4; 192 bytes per field).
+///
+/// Types 1..=10 are scalars; the deprecated 11..=30 are 2- and 3-element arrays of them;
+/// type 0 is `options` undocumented bytes. Each element becomes its own column.
 fn extra_fields(vlrs: &[&Vlr], total: usize, warnings: &mut Vec<String>) -> Vec<ExtraField> {
     let Some(vlr) = vlrs
         .iter()
@@ -94,41 +96,42 @@ fn extra_fields(vlrs: &[&Vlr], total: usize, warnings: &mut Vec<String>) -> Vec<
         let options = d[3];
         let raw_name = &d[4..36];
         let end = raw_name.iter().position(|&b| b == 0).unwrap_or(32);
-        let name: String = String::from_utf8_lossy(&raw_name[..end])
+        let mut name: String = String::from_utf8_lossy(&raw_name[..end])
             .trim()
             .replace(' ', "_");
-        let ty = eb_type(code);
-        let size = match ty {
-            Some(t) => t.size(),
-            // type 0: "options" holds the byte count; 11..=30 are deprecated arrays.
-            None if code == 0 => options as usize,
-            None => {
-                let base = eb_type((code - 1) % 10 + 1).map_or(1, |t| t.size());
-                base * ((code as usize - 1) / 10 + 1)
+        if name.is_empty() {
+            name = format!("extra_{offset}");
+        }
+        let (ty, count) = match code {
+            0 => (ScalarType::U8, options as usize),
+            1..=30 => (
+                eb_type((code - 1) % 10 + 1).expect("1..=10"),
+                (code as usize - 1) / 10 + 1,
+            ),
+            _ => {
+                warnings.push(format!("extra-bytes field {name:?} has unknown type {code}; the remaining extra bytes were dropped"));
+                break;
             }
         };
-        if offset + size > total {
+        if offset + ty.size() * count > total {
             warnings.push(format!(
                 "extra-bytes field {name:?} runs past the record and was dropped"
             ));
             break;
         }
-        if ty.is_none() {
-            warnings.push(format!(
-                "extra-bytes field {name:?} (type {code}) is not a scalar and was dropped"
-            ));
-        }
-        out.push(ExtraField {
-            name: if name.is_empty() {
-                format!("extra_{offset}")
+        for k in 0..count {
+            let n = if count == 1 {
+                name.clone()
             } else {
-                name
-            },
-            ty,
-            offset,
-            size,
-        });
-        offset += size;
+                format!("{name}_{k}")
+            };
+            out.push(ExtraField {
+                name: n,
+                ty,
+                offset: offset + k * ty.size(),
+            });
+        }
+        offset += ty.size() * count;
     }
     out
 }
@@ -193,10 +196,16 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
     let mut extra_cols: Vec<(usize, AttrData)> = extras
         .iter()
         .enumerate()
-        .filter_map(|(i, f)| f.ty.map(|t| (i, AttrData::with_capacity(t, 0))))
+        .map(|(i, f)| (i, AttrData::with_capacity(f.ty, 0)))
         .collect();
 
-    let mut origin: Option<DVec3> = None;
+    // Origin at the centre of the header bounds (halves the largest local offset compared
+    // with the first point); the first point when the header bounds are not usable.
+    let hb = header.bounds();
+    let centre =
+        (DVec3::new(hb.min.x, hb.min.y, hb.min.z) + DVec3::new(hb.max.x, hb.max.y, hb.max.z)) * 0.5;
+    let mut origin: Option<DVec3> =
+        (centre.is_finite() && hb.min.x <= hb.max.x).then(|| origin_for(centre));
     let mut points: Vec<Vec3> = Vec::new();
     let mut bad = 0u64;
     let mut first_bad = 0u64;
@@ -268,9 +277,9 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
                 let f = &extras[*fi];
                 let b = p
                     .extra_bytes
-                    .get(f.offset..f.offset + f.size)
-                    .unwrap_or(&[0u8; 8][..f.size.min(8)]);
-                col.push_f64(le_value(b, f.ty.expect("typed field")));
+                    .get(f.offset..f.offset + f.ty.size())
+                    .unwrap_or(&[0u8; 8][..f.ty.size()]);
+                col.push_f64(le_value(b, f.ty));
             }
         }
         total += n;
@@ -384,7 +393,7 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(
     labels: Option<&[u8]>,
     opts: &WriteOptions,
     compress: bool,
-) -> Result<()> {
+) -> Result<W> {
     let n = cloud.len();
     let fmtname = if compress { "laz" } else { "las" };
     if let Some(l) = labels {
@@ -606,6 +615,5 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(
             writer.write_points(&pd).map_err(las_err)?;
         }
     }
-    writer.close().map_err(las_err)?;
-    Ok(())
+    writer.into_inner().map_err(las_err)
 }

@@ -265,18 +265,19 @@ fn fill_head<R: Read>(br: &mut BufReader<R>) -> Result<Vec<u8>> {
     Ok(br.buffer()[..br.buffer().len().min(512)].to_vec())
 }
 
-/// Write `cloud` (with optional new `labels`) in `format`.
+/// Write `cloud` (with optional new `labels`) in `format`; returns the writer.
 ///
 /// `labels`, when given, are written as the uchar property `label` (PLY) or as the LAS
 /// classification through [`WriteOptions::las_classes`]; an input attribute of the same
-/// name is replaced.
+/// name is replaced. (`las` needs an owned, seekable, `'static` writer: it patches its
+/// header at the end, which is why the writer is handed back instead of borrowed.)
 pub fn write<W: Write + Seek + Send + Sync + 'static>(
     w: W,
     format: Format,
     cloud: &PointCloud,
     labels: Option<&[u8]>,
     opts: &WriteOptions,
-) -> Result<()> {
+) -> Result<W> {
     match format {
         Format::Ply => ply::write(w, cloud, labels, opts),
         Format::Las => las::write(w, cloud, labels, opts, false),

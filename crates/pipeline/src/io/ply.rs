@@ -875,7 +875,7 @@ pub fn write<W: Write>(
     cloud: &PointCloud,
     labels: Option<&[u8]>,
     opts: &WriteOptions,
-) -> Result<()> {
+) -> Result<W> {
     let mut w = std::io::BufWriter::with_capacity(1 << 20, w);
     if let Some(l) = labels {
         if l.len() != cloud.len() {
@@ -970,8 +970,7 @@ pub fn write<W: Write>(
         w.write_all(recs)?;
         start += m;
     }
-    w.flush()?;
-    Ok(())
+    w.into_inner().map_err(|e| IoError::Io(e.into_error()))
 }
 
 /// Values that can be stored little-endian into a record.

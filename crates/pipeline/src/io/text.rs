@@ -429,7 +429,7 @@ pub fn read_pts<R: BufRead>(r: R, opts: &ReadOptions) -> Result<PointCloud> {
 }
 
 /// Write space-separated text with a header line: x y z, every attribute, then `label`.
-pub fn write_xyz<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[u8]>) -> Result<()> {
+pub fn write_xyz<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[u8]>) -> Result<W> {
     let mut w = std::io::BufWriter::new(w);
     let attrs: Vec<&Attribute> = cloud
         .attributes
@@ -460,8 +460,7 @@ pub fn write_xyz<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[u8]>) -> R
         line.push('\n');
         w.write_all(line.as_bytes())?;
     }
-    w.flush()?;
-    Ok(())
+    w.into_inner().map_err(|e| IoError::Io(e.into_error()))
 }
 
 #[cfg(test)]

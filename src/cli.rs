@@ -1,0 +1,337 @@
+//! Command-line interface. Data goes to stdout; progress and diagnostics to stderr.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use pipeline::cloud::{AttrData, PointCloud};
+use pipeline::io::{ReadOptions, WriteOptions};
+use pipeline::labels::{histogram, LasClassMap, CLASS_NAMES};
+use pipeline::progress::Progress;
+use pipeline::synth::{BridgeKind, SynthParams};
+use serde_json::json;
+
+use crate::files;
+
+/// Zero-training semantic segmentation of bridge point clouds.
+#[derive(Parser, Debug)]
+#[command(name = "bridgeseg", version, about, long_about = None)]
+pub struct Cli {
+    /// Hide progress bars (they are also hidden when stderr is not a terminal).
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Synthesise a laser-scanned bridge with true labels.
+    Synth(SynthArgs),
+    /// Describe a point-cloud file: format, points, bounds, properties, class counts.
+    Info(InfoArgs),
+    /// Convert between formats (PLY, LAS, LAZ, XYZ; PTS is read-only).
+    Convert(ConvertArgs),
+}
+
+#[derive(Args, Debug)]
+struct SynthArgs {
+    /// Bridge family: beam or suspension.
+    #[arg(long, default_value = "beam")]
+    kind: BridgeKind,
+    /// Random seed (same seed, same scan).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Approximate number of points.
+    #[arg(long, default_value_t = 1_000_000)]
+    points: u64,
+    /// Add trees and vehicles (labelled other).
+    #[arg(long)]
+    clutter: bool,
+    /// Place the bridge at UTM-like world coordinates (x ~ 5e5, y ~ 5e6).
+    #[arg(long)]
+    georef: bool,
+    /// Omit red/green/blue.
+    #[arg(long)]
+    no_color: bool,
+    /// Range noise (standard deviation in metres at 50 m range).
+    #[arg(long, default_value_t = 0.003)]
+    noise: f64,
+    /// Output file; the extension picks the format (.ply, .las, .laz, .xyz).
+    #[arg(long, short, default_value = "scan.ply")]
+    out: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args, Debug)]
+struct InfoArgs {
+    /// The file to describe.
+    file: PathBuf,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Attribute holding label ids for the class counts.
+    #[arg(long, default_value = "label")]
+    field: String,
+    #[command(flatten)]
+    limits: Limits,
+}
+
+#[derive(Args, Debug)]
+struct ConvertArgs {
+    /// Input file (any supported format).
+    input: PathBuf,
+    /// Output file; the extension picks the format (.ply, .las, .laz, .xyz).
+    output: PathBuf,
+    /// Override label -> LAS classification codes, e.g. "parapet=80,light=81".
+    #[arg(long, default_value = "")]
+    las_classes: String,
+    #[command(flatten)]
+    limits: Limits,
+}
+
+#[derive(Args, Debug, Clone)]
+struct Limits {
+    /// Refuse files with more points than this.
+    #[arg(long, default_value_t = ReadOptions::default().max_points)]
+    max_points: u64,
+}
+
+impl Limits {
+    fn read_options(&self) -> ReadOptions {
+        ReadOptions {
+            max_points: self.max_points,
+        }
+    }
+}
+
+/// Parse the command line and run it.
+pub fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let quiet = cli.quiet || !std::io::stderr().is_terminal();
+    match cli.command {
+        Command::Synth(a) => synth(a, quiet),
+        Command::Info(a) => info(a, quiet),
+        Command::Convert(a) => convert(a, quiet),
+    }
+}
+
+/// Progress drawn as an indicatif bar on stderr.
+struct Bar {
+    bar: ProgressBar,
+}
+
+impl Bar {
+    fn new(quiet: bool) -> Bar {
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(0)
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{msg:>12} [{bar:30}] {pos}/{len} {elapsed}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        Bar { bar }
+    }
+}
+
+impl Progress for Bar {
+    fn start(&self, stage: &str, total: u64) {
+        self.bar.set_message(stage.to_string());
+        self.bar.set_length(total);
+        self.bar.set_position(0);
+    }
+    fn advance(&self, n: u64) {
+        self.bar.inc(n);
+    }
+}
+
+fn class_counts(labels: &[u8]) -> serde_json::Map<String, serde_json::Value> {
+    let h = histogram(labels);
+    let mut m = serde_json::Map::new();
+    for (id, &n) in h.iter().enumerate() {
+        if n > 0 {
+            let name = CLASS_NAMES
+                .get(id)
+                .map_or_else(|| format!("id_{id}"), |s| s.to_string());
+            m.insert(name, json!(n));
+        }
+    }
+    m
+}
+
+fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
+    let params = SynthParams {
+        kind: a.kind,
+        seed: a.seed,
+        points: a.points,
+        clutter: a.clutter,
+        georef: a.georef,
+        color: !a.no_color,
+        noise: a.noise,
+    };
+    anyhow::ensure!(
+        a.noise >= 0.0 && a.noise.is_finite(),
+        "--noise must be a non-negative number of metres"
+    );
+    anyhow::ensure!(a.points >= 100, "--points must be at least 100");
+    files::format_of(&a.out)?;
+    let t0 = Instant::now();
+    let bar = Bar::new(quiet);
+    let cloud = pipeline::synth::generate(&params, &bar);
+    bar.bar.finish_and_clear();
+    let t_gen = t0.elapsed().as_secs_f64();
+    files::write_cloud(&a.out, &cloud, None, &WriteOptions::default())?;
+    let labels = cloud
+        .labels_from("label")
+        .expect("synthetic clouds are labelled");
+    let summary = json!({
+        "file": a.out,
+        "points": cloud.len(),
+        "params": params,
+        "classes": class_counts(&labels),
+        "seconds": {"generate": t_gen, "total": t0.elapsed().as_secs_f64()},
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "wrote {} points to {} in {:.1} s",
+            cloud.len(),
+            a.out.display(),
+            t0.elapsed().as_secs_f64()
+        );
+        for (k, v) in summary["classes"].as_object().expect("object") {
+            println!("  {k:<10} {v}");
+        }
+    }
+    Ok(())
+}
+
+fn describe(cloud: &PointCloud, path: &Path, field: &str) -> serde_json::Value {
+    let (lo, hi) = cloud.world_bounds();
+    let props: Vec<serde_json::Value> = cloud
+        .attributes
+        .iter()
+        .map(|a| json!({"name": a.name, "type": a.data.scalar_type()}))
+        .collect();
+    let mut v = json!({
+        "file": path,
+        "format": cloud.source.format,
+        "detail": cloud.source.detail,
+        "points": cloud.len(),
+        "origin": cloud.origin.to_array(),
+        "bounds": {"min": lo.to_array(), "max": hi.to_array()},
+        "coordinate_type": cloud.source.coord_type,
+        "properties": props,
+        "has_color": cloud.color.is_some(),
+        "has_intensity": cloud.intensity.is_some(),
+        "comments": cloud.source.comments,
+        "warnings": cloud.source.warnings,
+    });
+    if let Some(labels) = cloud.labels_from(field) {
+        v["classes"] = json!(class_counts(&labels));
+    } else if let Some(a) = cloud.attribute("classification") {
+        if let AttrData::U8(codes) = &a.data {
+            let map = LasClassMap::default();
+            let mut m = serde_json::Map::new();
+            for (code, &n) in histogram(codes).iter().enumerate() {
+                if n > 0 {
+                    let name = map.label(code as u8).filter(|&l| l > 0).map_or_else(
+                        || format!("las_{code}"),
+                        |l| CLASS_NAMES[l as usize].to_string(),
+                    );
+                    m.insert(name, json!(n));
+                }
+            }
+            v["las_classification"] = json!(m);
+        }
+    }
+    v
+}
+
+fn info(a: InfoArgs, quiet: bool) -> Result<()> {
+    let cloud = files::read_cloud(&a.file, &a.limits.read_options(), quiet)?;
+    let v = describe(&cloud, &a.file, &a.field);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!("file        {}", a.file.display());
+    println!(
+        "format      {} ({})",
+        cloud.source.format.name(),
+        cloud.source.detail
+    );
+    println!("points      {}", cloud.len());
+    let (lo, hi) = cloud.world_bounds();
+    println!("bounds min  {:.3} {:.3} {:.3}", lo.x, lo.y, lo.z);
+    println!("bounds max  {:.3} {:.3} {:.3}", hi.x, hi.y, hi.z);
+    println!(
+        "size        {:.3} x {:.3} x {:.3} m",
+        hi.x - lo.x,
+        hi.y - lo.y,
+        hi.z - lo.z
+    );
+    println!(
+        "origin      {:.3} {:.3} {:.3} (local frame; coordinates read as {:?})",
+        cloud.origin.x, cloud.origin.y, cloud.origin.z, cloud.source.coord_type
+    );
+    let props: Vec<String> = cloud
+        .attributes
+        .iter()
+        .map(|a| format!("{}:{}", a.name, a.data.scalar_type().ply_name()))
+        .collect();
+    println!(
+        "properties  {}",
+        if props.is_empty() {
+            "(none)".into()
+        } else {
+            props.join(" ")
+        }
+    );
+    println!(
+        "colour      {}   intensity {}",
+        if cloud.color.is_some() { "yes" } else { "no" },
+        if cloud.intensity.is_some() {
+            "yes"
+        } else {
+            "no"
+        }
+    );
+    for key in ["classes", "las_classification"] {
+        if let Some(m) = v.get(key).and_then(|c| c.as_object()) {
+            println!("{key}");
+            for (k, n) in m {
+                println!("  {k:<10} {n}");
+            }
+        }
+    }
+    for w in &cloud.source.warnings {
+        println!("warning     {w}");
+    }
+    Ok(())
+}
+
+fn convert(a: ConvertArgs, quiet: bool) -> Result<()> {
+    let las_classes = LasClassMap::default()
+        .with_overrides(&a.las_classes)
+        .map_err(anyhow::Error::msg)
+        .context("--las-classes")?;
+    files::format_of(&a.output)?;
+    let cloud = files::read_cloud(&a.input, &a.limits.read_options(), quiet)?;
+    let opts = WriteOptions {
+        las_classes,
+        comments: Vec::new(),
+    };
+    files::write_cloud(&a.output, &cloud, None, &opts)?;
+    println!("wrote {} points to {}", cloud.len(), a.output.display());
+    Ok(())
+}
