@@ -3,7 +3,7 @@
 //! an interrupted run never leaves a half-written file under the final name.
 
 use std::fs::File;
-use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
+use std::io::{BufWriter, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -132,12 +132,4 @@ pub fn write_atomic(path: &Path, f: impl FnOnce(&File) -> Result<()>) -> Result<
     std::fs::rename(&tmp, path)
         .with_context(|| format!("cannot move {} into place", path.display()))?;
     Ok(())
-}
-
-/// Write bytes atomically.
-pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_atomic(path, |mut file| {
-        file.write_all(bytes)?;
-        Ok(())
-    })
 }

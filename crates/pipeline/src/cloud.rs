@@ -438,9 +438,9 @@ impl PointCloud {
 
     /// Recompute [`PointCloud::color`] and [`PointCloud::intensity`] from the attributes.
     ///
-    /// Colour channels in u8 are used as is, u16 are shifted right by 8, floats are taken as
-    /// 0..1 and scaled by 255 (or as 0..255 when any value exceeds 1, which some writers
-    /// produce), other integer types are clamped to 0..255.
+    /// Colour channels in u8 are used as is, u16 are shifted right by 8; floats in 0..1 are
+    /// scaled by 255; other columns are taken as 0..255, or as 16-bit values when any value
+    /// exceeds 255.
     pub fn derive_views(&mut self) {
         self.color = None;
         for names in COLOR_NAMES {
@@ -509,16 +509,18 @@ fn fill_channel(data: &AttrData, c: usize, rgb: &mut [[u8; 3]]) {
                 o[c] = (x >> 8) as u8;
             }
         }
-        AttrData::F32(_) | AttrData::F64(_) => {
+        _ => {
+            // Floats in 0..1 (PLY convention), else 0..255, else 16-bit values.
             let hi = data.min_max().map(|m| m.1).unwrap_or(0.0);
-            let scale = if hi > 1.0 + 1e-6 { 1.0 } else { 255.0 };
+            let scale = if data.scalar_type().is_float() && hi <= 1.0 + 1e-6 {
+                255.0
+            } else if hi <= 255.0 {
+                1.0
+            } else {
+                1.0 / 257.0
+            };
             for (i, o) in rgb.iter_mut().enumerate() {
                 o[c] = (data.get_f64(i) * scale).round().clamp(0.0, 255.0) as u8;
-            }
-        }
-        _ => {
-            for (i, o) in rgb.iter_mut().enumerate() {
-                o[c] = data.get_f64(i).clamp(0.0, 255.0) as u8;
             }
         }
     }

@@ -9,8 +9,9 @@
 //!
 //! PTS: the first line is the point count, then `x y z [intensity] [r g b]`.
 //!
-//! Values other than colours are kept as f64 attributes, so text values survive a write to
-//! PLY (as double) exactly.
+//! Every column other than x/y/z is kept as an f64 attribute, so text values survive a write
+//! to PLY (as double) exactly; colours are derived from red/green/blue whatever their range
+//! (0..1, 0..255 or 16-bit).
 
 use std::io::{BufRead, Read, Write};
 
@@ -99,15 +100,6 @@ struct Table {
     delim: Delim,
 }
 
-fn is_color_name(n: &str) -> Option<usize> {
-    match n {
-        "r" | "red" => Some(0),
-        "g" | "green" => Some(1),
-        "b" | "blue" => Some(2),
-        _ => None,
-    }
-}
-
 fn table_from_header(names: &[&str], delim: Delim) -> Result<Table> {
     let mut roles = Vec::new();
     let mut attrs = Vec::new();
@@ -119,11 +111,7 @@ fn table_from_header(names: &[&str], delim: Delim) -> Result<Table> {
             "z" => Role::Z,
             "" => Role::Skip,
             other => {
-                let ty = if is_color_name(other).is_some() {
-                    ScalarType::U8
-                } else {
-                    ScalarType::F64
-                };
+                let ty = ScalarType::F64;
                 let name = match other {
                     "r" => "red".to_string(),
                     "g" => "green".to_string(),
@@ -256,19 +244,8 @@ fn read_rows<R: BufRead>(
                 Role::Y => p[1] = tok.parse().map_err(|_| malformed())?,
                 Role::Z => p[2] = tok.parse().map_err(|_| malformed())?,
                 Role::Attr(k) => match &mut table.attrs[*k].data {
-                    AttrData::U8(v) => {
-                        let x: u16 = tok.parse().map_err(|_| malformed())?;
-                        if x > 255 {
-                            return Err(IoError::MalformedNumber {
-                                line: line_no,
-                                token: tok.to_string(),
-                                field: format!("{field} (colour, 0..255)"),
-                            });
-                        }
-                        v.push(x as u8);
-                    }
                     AttrData::F64(v) => v.push(tok.parse().map_err(|_| malformed())?),
-                    _ => unreachable!("text attributes are u8 or f64"),
+                    _ => unreachable!("text attributes are f64"),
                 },
             }
         }
@@ -526,8 +503,12 @@ mod tests {
             matches!(e, IoError::MissingCoordinate { axis: "x", .. }),
             "{e}"
         );
-        let e = xyz("1 2 3 4 5 6\n1 2 3 4 5 300\n").unwrap_err();
-        assert!(e.to_string().contains("0..255"), "{e}");
+        let c = xyz("x y z red green blue\n1 2 3 25600 26624 65535\n").unwrap();
+        assert_eq!(
+            c.color.unwrap()[0],
+            [100, 104, 255],
+            "16-bit colours in text are scaled"
+        );
         let e = xyz("1 nan 3\n1 2 3\n").unwrap_err();
         assert!(
             matches!(e, IoError::NonFiniteCoordinates { count: 1, first: 0 }),

@@ -1,0 +1,182 @@
+//! The binary as a user runs it: synth -> info -> convert, and the errors a user sees.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn bridgeseg(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_bridgeseg"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run bridgeseg")
+}
+
+fn ok(out: &Output, what: &str) -> String {
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout.clone()).expect("utf-8 stdout")
+}
+
+fn info_json(file: &str, dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&ok(&bridgeseg(&["info", file, "--json"], dir), "info"))
+        .expect("info --json is JSON")
+}
+
+#[test]
+fn synth_info_convert_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = ok(
+        &bridgeseg(
+            &[
+                "synth",
+                "--kind",
+                "beam",
+                "--seed",
+                "5",
+                "--points",
+                "40000",
+                "--georef",
+                "--clutter",
+                "--out",
+                "scan.ply",
+                "--json",
+            ],
+            d,
+        ),
+        "synth",
+    );
+    let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let n = summary["points"].as_u64().unwrap();
+    assert!((30_000..50_000).contains(&n), "{n} points");
+
+    let info = info_json("scan.ply", d);
+    assert_eq!(info["points"].as_u64(), Some(n));
+    assert_eq!(info["format"], "ply");
+    assert_eq!(
+        info["coordinate_type"], "f64",
+        "georeferenced output uses doubles"
+    );
+    let min = info["bounds"]["min"].as_array().unwrap();
+    assert!(
+        min[0].as_f64().unwrap().abs() > 1e5,
+        "georeferenced x: {min:?}"
+    );
+    let classes = info["classes"].as_object().unwrap();
+    for c in ["other", "deck", "parapet", "pier", "pier_cap"] {
+        assert!(
+            classes.get(c).and_then(|v| v.as_u64()).unwrap_or(0) > 0,
+            "class {c} missing: {classes:?}"
+        );
+    }
+    let total: u64 = classes.values().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(total, n);
+
+    // PLY -> LAZ -> PLY keeps counts, classes (through the LAS code table) and bounds.
+    ok(
+        &bridgeseg(&["convert", "scan.ply", "scan.laz"], d),
+        "convert to laz",
+    );
+    let laz = info_json("scan.laz", d);
+    assert_eq!(laz["format"], "laz");
+    assert_eq!(laz["points"].as_u64(), Some(n));
+    let las_classes = laz["las_classification"]
+        .as_object()
+        .expect("LAS classification counts");
+    assert_eq!(
+        las_classes.get("deck"),
+        classes.get("deck"),
+        "deck -> code 17 -> deck"
+    );
+    assert_eq!(las_classes.get("pier_cap"), classes.get("pier_cap"));
+    ok(
+        &bridgeseg(&["convert", "scan.laz", "back.xyz"], d),
+        "convert to xyz",
+    );
+    let xyz = info_json("back.xyz", d);
+    assert_eq!(xyz["points"].as_u64(), Some(n));
+    for axis in 0..3 {
+        let a = info["bounds"]["max"][axis].as_f64().unwrap();
+        let b = xyz["bounds"]["max"][axis].as_f64().unwrap();
+        assert!((a - b).abs() < 1e-3, "axis {axis}: {a} vs {b}");
+    }
+}
+
+#[test]
+fn text_info_is_readable() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("p.csv"), "x,y,z,label\n1,2,3,1\n4,5,6,3\n").unwrap();
+    let out = ok(&bridgeseg(&["info", "p.csv"], dir.path()), "info");
+    assert!(out.contains("points      2"), "{out}");
+    assert!(out.contains("deck") && out.contains("pier"), "{out}");
+}
+
+#[test]
+fn user_errors_exit_non_zero_with_a_message_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut huge = b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    huge.extend_from_slice(&[0u8; 16]);
+    std::fs::write(d.join("huge.ply"), huge).unwrap();
+    let mut short = b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    short.extend_from_slice(&[0u8; 30]);
+    std::fs::write(d.join("short.ply"), short).unwrap();
+    std::fs::write(d.join("bad.xyz"), "1 2 3\n4 5 six\n").unwrap();
+    std::fs::write(d.join("image.png"), b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR\0\0").unwrap();
+
+    for (args, want) in [
+        (vec!["info", "huge.ply"], "declares 1000000000000 points"),
+        (
+            vec!["info", "short.ply"],
+            "declares 1000 vertices but the body holds 2",
+        ),
+        (vec!["info", "bad.xyz"], "line 2"),
+        (vec!["info", "image.png"], "unsupported point-cloud format"),
+        (vec!["info", "missing.ply"], "cannot open"),
+        (vec!["convert", "short.ply", "out.ply"], "body holds 2"),
+        (
+            vec!["convert", "bad.xyz", "out.obj"],
+            "unknown output extension",
+        ),
+        (
+            vec!["synth", "--points", "10", "--out", "s.ply"],
+            "at least 100",
+        ),
+    ] {
+        let out = bridgeseg(&args, d);
+        assert!(!out.status.success(), "{args:?} should fail");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(want),
+            "{args:?}: stderr {err:?} lacks {want:?}"
+        );
+    }
+    assert!(
+        !d.join("out.ply").exists(),
+        "failed convert left an output file"
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+#[test]
+fn help_lists_subcommands_and_defaults() {
+    let dir = tempfile::tempdir().unwrap();
+    let top = ok(&bridgeseg(&["--help"], dir.path()), "help");
+    for c in ["synth", "info", "convert"] {
+        assert!(top.contains(c), "{top}");
+    }
+    let synth = ok(&bridgeseg(&["synth", "--help"], dir.path()), "synth help");
+    assert!(
+        synth.contains("[default: 1000000]") && synth.contains("[default: beam]"),
+        "{synth}"
+    );
+}
