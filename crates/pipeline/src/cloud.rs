@@ -178,6 +178,7 @@ impl AttrData {
     }
 
     /// Value `i` as f64 (exact for every type but 64-bit integers above 2^53).
+    #[allow(clippy::unnecessary_cast)] // the macro arm for F64 casts f64 to f64
     pub fn get_f64(&self, i: usize) -> f64 {
         with_attr!(self, v => v[i] as f64)
     }

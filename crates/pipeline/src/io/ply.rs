@@ -581,11 +581,10 @@ fn read_fixed_stride(
         }
         sink.push_coords(&xyz[..n]);
         let mut col = 0;
-        for pi in 0..types.len() {
+        for (pi, &off) in offsets.iter().enumerate() {
             if coord_idx.contains(&pi) {
                 continue;
             }
-            let off = offsets[pi];
             with_attr!(&mut sink.attrs[col], v => column(recs, stride, off, n, be, v));
             col += 1;
         }
