@@ -23,8 +23,10 @@ use crate::cloud::{origin_for, AttrData, Attribute, Format, PointCloud, ScalarTy
 use crate::io::{IoError, ReadOptions, Result, WriteOptions};
 use crate::math::{DVec3, Vec3};
 
-/// Points decoded per batch.
+/// Most points decoded per batch.
 const BATCH: u64 = 1 << 16;
+/// Target size of one decode batch in bytes.
+const BATCH_BYTES: u64 = 4 << 20;
 
 fn las_err(e: las::Error) -> IoError {
     match e {
@@ -145,9 +147,12 @@ fn flags(p: &Point) -> u8 {
 
 /// Read LAS or LAZ.
 pub fn read<R: Read + Seek + Send + Sync + 'static>(
-    r: R,
+    mut r: R,
     opts: &ReadOptions,
 ) -> Result<PointCloud> {
+    let start = r.stream_position()?;
+    let stream_len = r.seek(std::io::SeekFrom::End(0))? - start;
+    r.seek(std::io::SeekFrom::Start(start))?;
     let mut reader = las::Reader::new(r).map_err(las_err)?;
     let header = reader.header().clone();
     let declared = header.number_of_points();
@@ -161,6 +166,18 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
         return Err(IoError::Empty);
     }
     let fmt = *header.point_format();
+    let record_len = fmt.len().max(1) as u64;
+    if !fmt.is_compressed && declared.saturating_mul(record_len) > stream_len {
+        // Uncompressed records have a fixed size: a short file is known before reading it.
+        return Err(IoError::Truncated {
+            format: "LAS",
+            what: "points".into(),
+            declared,
+            actual: stream_len / record_len,
+        });
+    }
+    // Decode buffers stay near 4 MiB whatever the record length the header claims.
+    let batch = (BATCH_BYTES / record_len).clamp(1, BATCH);
     let mut warnings = Vec::new();
     let vlrs: Vec<&Vlr> = header.all_vlrs().collect();
     let extras = extra_fields(&vlrs, fmt.extra_bytes as usize, &mut warnings);
@@ -212,7 +229,7 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
     let mut pd = PointDataBuilder::new().for_header(&header).build();
     let mut total = 0u64;
     while total < declared {
-        let want = BATCH.min(declared - total);
+        let want = batch.min(declared - total);
         let n = match reader.fill_points(want, &mut pd) {
             Ok(n) => n,
             Err(las::Error::Io(e)) if e.kind() == std::io::ErrorKind::UnexpectedEof => 0,
