@@ -467,11 +467,27 @@ fn real_text_scan_of_bridge_piers_reads() {
 fn las_header_claiming_more_records_than_the_file_holds_fails_fast() {
     // Found by fuzzing: a header with a huge point count and record length made the
     // decoder allocate count x length bytes.
-    let c = synth::generate(&SynthParams { points: 2_000, seed: 2, ..Default::default() }, &Silent);
+    let c = synth::generate(
+        &SynthParams {
+            points: 2_000,
+            seed: 2,
+            ..Default::default()
+        },
+        &Silent,
+    );
     let mut bytes = write_mem(&c, Format::Las, None);
     // LAS 1.4: legacy count at 107 (u32), 64-bit count at 247 (u64).
     bytes[107..111].copy_from_slice(&0u32.to_le_bytes());
     bytes[247..255].copy_from_slice(&(50_000_000u64).to_le_bytes());
     let e = io::read_file(Cursor::new(bytes), Some("x.las"), &ReadOptions::default()).unwrap_err();
-    assert!(matches!(e, IoError::Truncated { declared: 50_000_000, .. } | IoError::Las(_)), "{e}");
+    assert!(
+        matches!(
+            e,
+            IoError::Truncated {
+                declared: 50_000_000,
+                ..
+            } | IoError::Las(_)
+        ),
+        "{e}"
+    );
 }
