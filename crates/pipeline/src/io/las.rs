@@ -138,6 +138,49 @@ fn extra_fields(vlrs: &[&Vlr], total: usize, warnings: &mut Vec<String>) -> Vec<
     out
 }
 
+/// Refuse extended VLRs that claim more bytes than the file holds, before `las` sizes a
+/// buffer by their 64-bit length (found by fuzzing: a 0x4c00000000000000-byte allocation).
+fn check_evlrs<R: Read + Seek>(r: &mut R, start: u64, len: u64) -> Result<()> {
+    let mut head = [0u8; 247];
+    let mut got = 0;
+    while got < head.len() {
+        match r.read(&mut head[got..])? {
+            0 => break,
+            n => got += n,
+        }
+    }
+    let (major, minor) = (head[24], head[25]);
+    // `las` reads the EVLR fields whenever the version is 1.4 or later, whatever the
+    // declared header size, so check them under the same condition.
+    if got < 247 || (major, minor) < (1, 4) {
+        return Ok(()); // no EVLRs before LAS 1.4; `las` reports short headers itself
+    }
+    let first = u64::from_le_bytes(head[235..243].try_into().expect("8 bytes"));
+    let count = u32::from_le_bytes(head[243..247].try_into().expect("4 bytes")) as u64;
+    if count == 0 {
+        return Ok(());
+    }
+    let bad = |what: String| IoError::Las(format!("corrupt file: {what}"));
+    if count.saturating_mul(60) > len {
+        return Err(bad(format!("{count} extended VLRs cannot fit in {len} bytes")));
+    }
+    let mut pos = first;
+    for k in 0..count {
+        if pos.saturating_add(60) > len {
+            return Err(bad(format!("extended VLR {k} starts past the end of the file")));
+        }
+        r.seek(std::io::SeekFrom::Start(start + pos + 20))?;
+        let mut b = [0u8; 8];
+        r.read_exact(&mut b)?;
+        let size = u64::from_le_bytes(b);
+        pos = pos.saturating_add(60).saturating_add(size);
+        if pos > len {
+            return Err(bad(format!("extended VLR {k} declares {size} bytes, beyond the end of the file")));
+        }
+    }
+    Ok(())
+}
+
 fn flags(p: &Point) -> u8 {
     p.is_synthetic as u8
         | (p.is_key_point as u8) << 1
@@ -152,6 +195,8 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
 ) -> Result<PointCloud> {
     let start = r.stream_position()?;
     let stream_len = r.seek(std::io::SeekFrom::End(0))? - start;
+    r.seek(std::io::SeekFrom::Start(start))?;
+    check_evlrs(&mut r, start, stream_len)?;
     r.seek(std::io::SeekFrom::Start(start))?;
     let mut reader = las::Reader::new(r).map_err(las_err)?;
     let header = reader.header().clone();
