@@ -20,7 +20,11 @@
 
 pub mod cloud;
 pub mod io;
+pub mod kdtree;
 pub mod labels;
 pub mod math;
+pub mod params;
 pub mod progress;
 pub mod synth;
+pub mod visibility;
+pub mod voxel;

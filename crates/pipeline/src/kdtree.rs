@@ -1,0 +1,275 @@
+//! A static 3D KD-tree for nearest-neighbour, k-nearest and radius queries.
+//!
+//! Built once over a point slice (median splits on the widest axis, leaves of up to
+//! [`LEAF`] points, the points copied in tree order for cache locality); queries return
+//! indices into the original slice. Build is parallel (rayon::join on large partitions)
+//! and deterministic.
+
+use crate::math::Vec3;
+
+/// Most points in a leaf.
+pub const LEAF: usize = 12;
+
+#[derive(Clone, Debug)]
+struct Node {
+    /// Inner: split value; leaf: unused.
+    split: f32,
+    /// Inner: 0..3 split axis; leaf: 3.
+    axis: u8,
+    /// Leaf: range into `pts`; inner: children node indices.
+    a: u32,
+    b: u32,
+}
+
+/// The tree.
+#[derive(Clone, Debug)]
+pub struct KdTree {
+    nodes: Vec<Node>,
+    pts: Vec<Vec3>,
+    idx: Vec<u32>,
+}
+
+/// Build the subtree over `pts[start..end]` (with `idx` permuted alike) into `nodes`.
+fn build_rec(pts: &mut [Vec3], idx: &mut [u32], offset: usize) -> Vec<Node> {
+    let n = pts.len();
+    if n <= LEAF {
+        return vec![Node { split: 0.0, axis: 3, a: offset as u32, b: (offset + n) as u32 }];
+    }
+    let mut lo = Vec3::splat(f32::INFINITY);
+    let mut hi = Vec3::splat(f32::NEG_INFINITY);
+    for p in pts.iter() {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    let e = hi - lo;
+    let axis = if e.x >= e.y && e.x >= e.z { 0 } else if e.y >= e.z { 1 } else { 2 };
+    let mid = n / 2;
+    // Permute points and indices together: sort a key array, then apply.
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    order.select_nth_unstable_by(mid, |&i, &j| pts[i as usize][axis].total_cmp(&pts[j as usize][axis]).then(idx[i as usize].cmp(&idx[j as usize])));
+    let np: Vec<Vec3> = order.iter().map(|&o| pts[o as usize]).collect();
+    let ni: Vec<u32> = order.iter().map(|&o| idx[o as usize]).collect();
+    pts.copy_from_slice(&np);
+    idx.copy_from_slice(&ni);
+    let split = pts[mid][axis];
+    let (lp, rp) = pts.split_at_mut(mid);
+    let (li, ri) = idx.split_at_mut(mid);
+    let (left, right) = if n > 50_000 {
+        rayon::join(|| build_rec(lp, li, offset), || build_rec(rp, ri, offset + mid))
+    } else {
+        (build_rec(lp, li, offset), build_rec(rp, ri, offset + mid))
+    };
+    // Layout: [this, left subtree..., right subtree...]; child indices are relative to this.
+    let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
+    nodes.push(Node { split, axis: axis as u8, a: 1, b: 1 + left.len() as u32 });
+    let shift = |mut v: Vec<Node>, by: u32| {
+        for nd in &mut v {
+            if nd.axis < 3 {
+                nd.a += by;
+                nd.b += by;
+            }
+        }
+        v
+    };
+    nodes.extend(shift(left, 1));
+    let lr = 1 + nodes.len() as u32 - 1;
+    nodes.extend(shift(right, lr));
+    nodes
+}
+
+impl KdTree {
+    /// Build over `points` (indices in queries refer to this slice).
+    pub fn build(points: &[Vec3]) -> KdTree {
+        let mut pts = points.to_vec();
+        let mut idx: Vec<u32> = (0..points.len() as u32).collect();
+        let nodes = if points.is_empty() { vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }] } else { build_rec(&mut pts, &mut idx, 0) };
+        KdTree { nodes, pts, idx }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.pts.len()
+    }
+
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.pts.is_empty()
+    }
+
+    /// The `k` nearest points to `q` as (squared distance, index), nearest first.
+    /// `out` is cleared and reused.
+    pub fn knn(&self, q: Vec3, k: usize, out: &mut Vec<(f32, u32)>) {
+        out.clear();
+        if k == 0 || self.pts.is_empty() {
+            return;
+        }
+        let mut worst = f32::INFINITY;
+        let mut stack: [(u32, f32); 64] = [(0, 0.0); 64];
+        let mut sp = 1usize;
+        while sp > 0 {
+            sp -= 1;
+            let (ni, d2min) = stack[sp];
+            if d2min > worst {
+                continue;
+            }
+            let nd = &self.nodes[ni as usize];
+            if nd.axis == 3 {
+                for i in nd.a as usize..nd.b as usize {
+                    let d2 = (self.pts[i] - q).length_squared();
+                    if out.len() < k || d2 < worst {
+                        let pos = out.partition_point(|e| e.0 <= d2);
+                        out.insert(pos, (d2, self.idx[i]));
+                        if out.len() > k {
+                            out.pop();
+                        }
+                        if out.len() == k {
+                            worst = out[k - 1].0;
+                        }
+                    }
+                }
+                continue;
+            }
+            let diff = q[nd.axis as usize] - nd.split;
+            let (near, far) = if diff < 0.0 { (nd.a, nd.b) } else { (nd.b, nd.a) };
+            let fd = diff * diff;
+            if fd <= worst && sp < 63 {
+                stack[sp] = (far, fd.max(d2min));
+                sp += 1;
+            }
+            stack[sp] = (near, d2min);
+            sp += 1;
+        }
+    }
+
+    /// Indices of all points within `r` of `q` (unordered). `out` is cleared and reused.
+    pub fn radius(&self, q: Vec3, r: f32, out: &mut Vec<u32>) {
+        out.clear();
+        if self.pts.is_empty() {
+            return;
+        }
+        let r2 = r * r;
+        let mut stack = [0u32; 64];
+        let mut sp = 1usize;
+        while sp > 0 {
+            sp -= 1;
+            let nd = &self.nodes[stack[sp] as usize];
+            if nd.axis == 3 {
+                for i in nd.a as usize..nd.b as usize {
+                    if (self.pts[i] - q).length_squared() <= r2 {
+                        out.push(self.idx[i]);
+                    }
+                }
+                continue;
+            }
+            let diff = q[nd.axis as usize] - nd.split;
+            if diff - r <= 0.0 && sp < 64 {
+                stack[sp] = nd.a;
+                sp += 1;
+            }
+            if diff + r >= 0.0 && sp < 64 {
+                stack[sp] = nd.b;
+                sp += 1;
+            }
+        }
+    }
+
+    /// The nearest point to `q`: (distance, index), or None when the tree is empty.
+    pub fn nearest(&self, q: Vec3) -> Option<(f32, u32)> {
+        let mut out = Vec::with_capacity(1);
+        self.knn(q, 1, &mut out);
+        out.first().map(|&(d2, i)| (d2.sqrt(), i))
+    }
+}
+
+/// Median point spacing (nearest-neighbour distance) of `points`, estimated on a
+/// deterministic subsample of at most `sample` points.
+///
+/// For surface-sampled clouds (scans) the spacing scales with 1/sqrt(density), so the
+/// spacing of a subsample of m out of n points is multiplied by sqrt(m/n).
+pub fn estimate_spacing(points: &[Vec3], sample: usize) -> f32 {
+    let n = points.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let m = n.min(sample.max(2));
+    let stride = n as f64 / m as f64;
+    let sub: Vec<Vec3> = (0..m).map(|i| points[((i as f64 * stride) as usize).min(n - 1)]).collect();
+    let tree = KdTree::build(&sub);
+    let queries = m.min(4000);
+    let qstride = m as f64 / queries as f64;
+    let mut out = Vec::new();
+    let mut d: Vec<f32> = Vec::with_capacity(queries);
+    for i in 0..queries {
+        let q = sub[((i as f64 * qstride) as usize).min(m - 1)];
+        tree.knn(q, 2, &mut out);
+        if let Some(&(d2, _)) = out.get(1) {
+            if d2 > 0.0 {
+                d.push(d2.sqrt());
+            }
+        }
+    }
+    if d.is_empty() {
+        return 0.0;
+    }
+    d.sort_by(f32::total_cmp);
+    d[d.len() / 2] * ((m as f64 / n as f64).sqrt() as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+
+    fn cloud(n: usize, seed: u64) -> Vec<Vec3> {
+        let mut r = Rng::new(seed);
+        (0..n).map(|_| Vec3::new(r.range(-10.0, 10.0) as f32, r.range(-5.0, 5.0) as f32, r.range(0.0, 2.0) as f32)).collect()
+    }
+
+    #[test]
+    fn knn_and_radius_match_brute_force() {
+        let pts = cloud(5000, 1);
+        let tree = KdTree::build(&pts);
+        let mut r = Rng::new(2);
+        let mut out = Vec::new();
+        let mut rad = Vec::new();
+        for case in 0..300 {
+            let q = Vec3::new(r.range(-11.0, 11.0) as f32, r.range(-6.0, 6.0) as f32, r.range(-1.0, 3.0) as f32);
+            let k = 1 + case % 17;
+            tree.knn(q, k, &mut out);
+            let mut brute: Vec<(f32, u32)> = pts.iter().enumerate().map(|(i, p)| ((*p - q).length_squared(), i as u32)).collect();
+            brute.sort_by(|a, b| a.0.total_cmp(&b.0));
+            assert_eq!(out.len(), k, "case {case}");
+            for (a, b) in out.iter().zip(&brute) {
+                assert!((a.0 - b.0).abs() < 1e-5, "case {case}: knn {a:?} vs brute {b:?}");
+            }
+            let radius = 0.3 + (case % 5) as f32 * 0.2;
+            tree.radius(q, radius, &mut rad);
+            let mut want: Vec<u32> = brute.iter().filter(|e| e.0 <= radius * radius).map(|e| e.1).collect();
+            rad.sort_unstable();
+            want.sort_unstable();
+            assert_eq!(rad, want, "case {case}: radius {radius}");
+        }
+    }
+
+    #[test]
+    fn spacing_of_a_regular_grid() {
+        let mut pts = Vec::new();
+        for i in 0..300 {
+            for j in 0..300 {
+                pts.push(Vec3::new(i as f32 * 0.05, j as f32 * 0.05, 0.0));
+            }
+        }
+        let s = estimate_spacing(&pts, 200_000);
+        assert!((s - 0.05).abs() < 0.005, "full-sample spacing {s}");
+        let s = estimate_spacing(&pts, 10_000);
+        assert!((s - 0.05).abs() < 0.02, "subsampled spacing {s}");
+    }
+
+    #[test]
+    fn empty_and_tiny_trees() {
+        let t = KdTree::build(&[]);
+        assert!(t.nearest(Vec3::ZERO).is_none());
+        let t = KdTree::build(&[Vec3::ONE]);
+        assert_eq!(t.nearest(Vec3::ZERO).unwrap().1, 0);
+    }
+}

@@ -1,0 +1,200 @@
+//! Every tunable number of the pipeline, in one serde struct with `Default` and `validate()`.
+//!
+//! Numbers from the paper appear once, named, with the equation they come from. A params
+//! file (`--params FILE`, JSON) may give any subset: missing fields take their defaults.
+
+use serde::{Deserialize, Serialize};
+
+/// All parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    /// Multi-view projection: voxels, candidates, visibility rate, selection (§3.2).
+    pub views: ViewParams,
+    /// Rendering and index maps (end of §3.2).
+    pub render: RenderParams,
+}
+
+/// Multi-view projection (§3.2, Algorithm 1).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ViewParams {
+    /// Up direction of the scan (default +z).
+    pub up: [f32; 3],
+    /// Voxel edge length l in metres; `None` derives it from the point spacing:
+    /// `max(voxel_spacing_factor * spacing, diagonal / voxel_max_divisions)`.
+    pub voxel_size: Option<f32>,
+    /// Voxel size in units of the median point spacing (so that sampled surfaces are
+    /// watertight at voxel level and rays cannot slip between points).
+    pub voxel_spacing_factor: f32,
+    /// Upper bound on voxels along the bounding-box diagonal (keeps DDA cost bounded).
+    pub voxel_max_divisions: f32,
+    /// Number of candidate viewpoints per elevation ring (paper: 20).
+    pub candidates: usize,
+    /// Elevation angles of the candidate rings, degrees above the horizon.
+    pub elevations_deg: Vec<f32>,
+    /// Multiplier on the smallest camera distance that keeps the whole bridge in view.
+    pub distance_factor: f32,
+    /// Horizontal field of view, degrees.
+    pub fov_deg: f32,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Occupied voxels closer than this many voxel lengths along the path to the viewpoint
+    /// are ignored by the visibility test. The paper's literal rule (any other occupied voxel
+    /// on the path hides the voxel) makes a surface hide itself at grazing angles: a ray from a
+    /// voxel centre runs through its neighbours in the same surface layer for 0.5 l / tan(e)
+    /// before leaving it. Skipping 2 voxel lengths keeps surfaces seen above ~14° visible.
+    pub visibility_skip_voxels: f32,
+    /// Δα of Eq. 2: angular width of the segments, degrees.
+    pub delta_alpha_deg: f32,
+    /// Width of the distance bins of Eq. 4, metres (`None`: 4 voxel lengths).
+    pub bin_width: Option<f32>,
+    /// d_threshold: points within this distance of their segment's line are component
+    /// visibility cues P_kg (Eq. 5), metres (`None`: 2 voxel lengths).
+    pub d_threshold: Option<f32>,
+    /// r_threshold of Eq. 6: a view must have visibility rate above this (paper: 0.2).
+    pub r_threshold: f32,
+    /// Lower end of the consensus band of Eq. 6 (paper: 0.2).
+    pub consensus_min: f32,
+    /// Upper end of the consensus band of Eq. 6 (paper: 5).
+    pub consensus_max: f32,
+    /// When the coefficient of variation of the rates is below this, the rates are "similar"
+    /// (§3.2.2) and every other candidate is selected instead of applying Eq. 6.
+    pub similar_cv: f32,
+    /// Never fewer views than this; if the rule leaves fewer, the highest-rate candidates
+    /// spread around the ring are taken (and the fallback is recorded).
+    pub min_views: usize,
+}
+
+impl Default for ViewParams {
+    fn default() -> Self {
+        ViewParams {
+            up: [0.0, 0.0, 1.0],
+            voxel_size: None,
+            voxel_spacing_factor: 3.0,
+            voxel_max_divisions: 700.0,
+            candidates: 20,
+            elevations_deg: vec![20.0],
+            distance_factor: 1.1,
+            fov_deg: 60.0,
+            width: 1024,
+            height: 768,
+            visibility_skip_voxels: 2.0,
+            delta_alpha_deg: 5.0,
+            bin_width: None,
+            d_threshold: None,
+            r_threshold: 0.2,
+            consensus_min: 0.2,
+            consensus_max: 5.0,
+            similar_cv: 0.1,
+            min_views: 3,
+        }
+    }
+}
+
+/// Rasterisation and index maps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RenderParams {
+    /// Splat radius in units of the point spacing projected at the point's depth.
+    pub splat_scale: f32,
+    /// Largest splat radius in pixels.
+    pub max_splat_px: f32,
+    /// A point is visible in a pixel when its depth is within this many metres of the
+    /// z-buffer there (plus `depth_tolerance_rel` times the depth).
+    pub depth_tolerance: f32,
+    /// Depth-proportional part of the tolerance (range noise grows with distance).
+    pub depth_tolerance_rel: f32,
+    /// Background colour of empty pixels.
+    pub background: [u8; 3],
+}
+
+impl Default for RenderParams {
+    fn default() -> Self {
+        RenderParams { splat_scale: 1.0, max_splat_px: 6.0, depth_tolerance: 0.08, depth_tolerance_rel: 0.003, background: [255, 255, 255] }
+    }
+}
+
+impl Params {
+    /// Parse a JSON params file (any subset of fields) and validate it.
+    pub fn from_json(text: &str) -> Result<Params, String> {
+        let p: Params = serde_json::from_str(text).map_err(|e| format!("invalid params: {e}"))?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Check ranges; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let v = &self.views;
+        let pos = |name: &str, x: f32| if x.is_finite() && x > 0.0 { Ok(()) } else { Err(format!("{name} must be a positive number, got {x}")) };
+        let up = glam::Vec3::from_array(v.up);
+        if !up.is_finite() || up.length() < 1e-6 {
+            return Err("views.up must be a non-zero vector".into());
+        }
+        if let Some(l) = v.voxel_size {
+            pos("views.voxel_size", l)?;
+        }
+        pos("views.voxel_spacing_factor", v.voxel_spacing_factor)?;
+        pos("views.voxel_max_divisions", v.voxel_max_divisions)?;
+        if v.candidates < 3 || v.candidates > 360 {
+            return Err(format!("views.candidates must be in 3..=360, got {}", v.candidates));
+        }
+        if v.elevations_deg.is_empty() || v.elevations_deg.iter().any(|e| !(-80.0..=85.0).contains(e)) {
+            return Err("views.elevations_deg needs at least one angle in -80..=85".into());
+        }
+        pos("views.distance_factor", v.distance_factor)?;
+        if !(10.0..=150.0).contains(&v.fov_deg) {
+            return Err(format!("views.fov_deg must be in 10..=150, got {}", v.fov_deg));
+        }
+        if !(64..=8192).contains(&v.width) || !(64..=8192).contains(&v.height) {
+            return Err(format!("views.width and views.height must be in 64..=8192, got {}x{}", v.width, v.height));
+        }
+        if !(v.visibility_skip_voxels >= 0.0 && v.visibility_skip_voxels.is_finite()) {
+            return Err("views.visibility_skip_voxels must be >= 0".into());
+        }
+        pos("views.delta_alpha_deg", v.delta_alpha_deg)?;
+        if let Some(b) = v.bin_width {
+            pos("views.bin_width", b)?;
+        }
+        if let Some(d) = v.d_threshold {
+            pos("views.d_threshold", d)?;
+        }
+        if !(0.0..1.0).contains(&v.r_threshold) {
+            return Err("views.r_threshold must be in [0, 1)".into());
+        }
+        if !(v.consensus_min > 0.0 && v.consensus_min <= v.consensus_max) {
+            return Err("views.consensus_min must be positive and at most consensus_max".into());
+        }
+        if !(v.similar_cv >= 0.0) {
+            return Err("views.similar_cv must be >= 0".into());
+        }
+        if v.min_views < 1 || v.min_views > v.candidates * v.elevations_deg.len() {
+            return Err("views.min_views must be between 1 and the number of candidates".into());
+        }
+        let r = &self.render;
+        pos("render.splat_scale", r.splat_scale)?;
+        pos("render.max_splat_px", r.max_splat_px)?;
+        if !(r.depth_tolerance >= 0.0 && r.depth_tolerance_rel >= 0.0) {
+            return Err("render.depth_tolerance and depth_tolerance_rel must be >= 0".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_partial_files_fill_in() {
+        Params::default().validate().unwrap();
+        let p = Params::from_json(r#"{"views": {"candidates": 12}}"#).unwrap();
+        assert_eq!(p.views.candidates, 12);
+        assert_eq!(p.views.fov_deg, 60.0);
+        assert!(Params::from_json(r#"{"views": {"candidates": 1}}"#).unwrap_err().contains("candidates"));
+        assert!(Params::from_json(r#"{"views": {"candidatez": 12}}"#).unwrap_err().contains("unknown field"));
+        assert!(Params::from_json(r#"{"render": {"splat_scale": -1}}"#).unwrap_err().contains("splat_scale"));
+    }
+}

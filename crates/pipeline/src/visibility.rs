@@ -1,0 +1,222 @@
+//! Visible voxels by 3D DDA traversal (§3.2.1.2, Amanatides & Woo 1987).
+//!
+//! For a viewpoint u and an occupied voxel v, the path runs from v's centre toward u
+//! (Eq. 1) and is walked voxel by voxel until it leaves the grid or reaches u; v is visible
+//! when no other occupied voxel lies on it. Occupied voxels closer to v than
+//! `skip` voxel lengths are ignored (see `ViewParams::visibility_skip_voxels` for why).
+//!
+//! Entry points: [`traverse`] (the DDA, in voxel units, for tests and reuse),
+//! [`visible_voxels`] (parallel over occupied voxels, first hit stops a path).
+
+use rayon::prelude::*;
+
+use crate::math::Vec3;
+use crate::voxel::VoxelGrid;
+
+/// Walk the cells crossed by the segment `a -> b`, given in voxel units (cell `c` covers
+/// `[c, c+1)` on each axis), clipped to the grid `[0, dims)`. `visit(cell, t)` is called
+/// for every cell after the first, with `t` in [0, 1] the segment parameter where the
+/// segment enters it; returning false stops the walk. Where the segment crosses an edge
+/// or corner exactly, the tied axes advance together (no cell that only touches the
+/// segment at a point is visited).
+pub fn traverse(a: Vec3, b: Vec3, dims: [u32; 3], mut visit: impl FnMut([i64; 3], f32) -> bool) {
+    let d = b - a;
+    let mut cell = [a.x.floor() as i64, a.y.floor() as i64, a.z.floor() as i64];
+    let mut step = [0i64; 3];
+    let mut t_max = [f32::INFINITY; 3];
+    let mut t_delta = [f32::INFINITY; 3];
+    // Leaving the grid box ends the walk; so does reaching b.
+    let mut t_end = 1.0f32;
+    for i in 0..3 {
+        if d[i] > 0.0 {
+            step[i] = 1;
+            t_delta[i] = 1.0 / d[i];
+            t_max[i] = ((cell[i] + 1) as f32 - a[i]) / d[i];
+            t_end = t_end.min((dims[i] as f32 - a[i]) / d[i]);
+        } else if d[i] < 0.0 {
+            step[i] = -1;
+            t_delta[i] = -1.0 / d[i];
+            t_max[i] = (cell[i] as f32 - a[i]) / d[i];
+            t_end = t_end.min(-a[i] / d[i]);
+        }
+    }
+    loop {
+        let t = t_max[0].min(t_max[1]).min(t_max[2]);
+        if t >= t_end {
+            return;
+        }
+        for i in 0..3 {
+            if t_max[i] == t {
+                cell[i] += step[i];
+                t_max[i] += t_delta[i];
+            }
+        }
+        // Accumulated t_max can fall a rounding error short of t_end at the far face.
+        if (0..3).any(|i| cell[i] < 0 || cell[i] >= dims[i] as i64) {
+            return;
+        }
+        if !visit(cell, t) {
+            return;
+        }
+    }
+}
+
+/// Visibility of every occupied voxel from `viewpoint` (local frame, usually outside the
+/// grid): `out[v]` is true when voxel v is visible.
+pub fn visible_voxels(grid: &VoxelGrid, viewpoint: Vec3, skip_voxels: f32) -> Vec<bool> {
+    let u = (viewpoint - grid.origin) / grid.size;
+    let dims = grid.dims;
+    (0..grid.len())
+        .into_par_iter()
+        .with_min_len(512)
+        .map(|v| {
+            let c = grid.coords(grid.keys[v]);
+            let a = Vec3::new(c[0] as f32 + 0.5, c[1] as f32 + 0.5, c[2] as f32 + 0.5);
+            let len = (u - a).length().max(1e-6);
+            let t_skip = skip_voxels / len;
+            let mut visible = true;
+            traverse(a, u, dims, |cell, t| {
+                // traverse never leaves the grid, so the cell is inside.
+                if t >= t_skip && grid.occupied_key(grid.key([cell[0] as u32, cell[1] as u32, cell[2] as u32])) {
+                    visible = false;
+                    return false;
+                }
+                true
+            });
+            visible
+        })
+        .collect()
+}
+
+/// Indices of the points in the visible voxels, ascending.
+pub fn visible_points(grid: &VoxelGrid, visible: &[bool]) -> Vec<u32> {
+    let mut out: Vec<u32> = visible.iter().enumerate().filter(|(_, &vis)| vis).flat_map(|(v, _)| grid.members(v).iter().copied()).collect();
+    out.par_sort_unstable();
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Rng;
+    use std::collections::BTreeSet;
+
+    fn cells(a: Vec3, b: Vec3, dims: [u32; 3]) -> Vec<[i64; 3]> {
+        let mut v = vec![[a.x.floor() as i64, a.y.floor() as i64, a.z.floor() as i64]];
+        traverse(a, b, dims, |c, _| {
+            v.push(c);
+            true
+        });
+        v
+    }
+
+    /// Does the segment a-b (clipped to [0, t_end]) intersect the closed cell box?
+    fn crosses(a: Vec3, b: Vec3, c: [i64; 3], eps: f32) -> bool {
+        let d = b - a;
+        let (mut t0, mut t1) = (0.0f32, 1.0f32);
+        for i in 0..3 {
+            let (lo, hi) = (c[i] as f32 - eps, c[i] as f32 + 1.0 + eps);
+            if d[i].abs() < 1e-12 {
+                if a[i] < lo || a[i] > hi {
+                    return false;
+                }
+                continue;
+            }
+            let (mut ta, mut tb) = ((lo - a[i]) / d[i], (hi - a[i]) / d[i]);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+        t0 <= t1
+    }
+
+    #[test]
+    fn dda_visits_exactly_the_cells_a_segment_crosses() {
+        let dims = [40u32, 30, 20];
+        let mut r = Rng::new(11);
+        for case in 0..1000 {
+            let rnd = |r: &mut Rng| Vec3::new(r.range(0.0, 40.0) as f32, r.range(0.0, 30.0) as f32, r.range(0.0, 20.0) as f32);
+            let a = rnd(&mut r);
+            let mut b = rnd(&mut r);
+            match case % 5 {
+                0 => b = Vec3::new(b.x, a.y, a.z),                      // axis-parallel x
+                1 => b = Vec3::new(a.x, a.y, b.z),                      // axis-parallel z
+                2 => b = a + Vec3::splat(r.range(-15.0, 15.0) as f32), // diagonal (1,1,1)
+                3 => b = a + Vec3::new(1.0, -1.0, 0.0) * r.range(-15.0, 15.0) as f32,
+                _ => {}
+            }
+            let b = b.clamp(Vec3::splat(0.001), Vec3::new(39.999, 29.999, 19.999));
+            let walked = cells(a, b, dims);
+            let set: BTreeSet<[i64; 3]> = walked.iter().copied().collect();
+            assert_eq!(set.len(), walked.len(), "case {case}: a cell visited twice");
+            // Dense sampling finds no cell the walk missed.
+            let n = ((b - a).length() * 400.0) as usize + 2;
+            for k in 0..=n {
+                let p = a + (b - a) * (k as f32 / n as f32);
+                let c = [p.x.floor() as i64, p.y.floor() as i64, p.z.floor() as i64];
+                // Samples exactly on a cell boundary belong to either side.
+                let on_boundary = (0..3).any(|i| (p[i] - p[i].round()).abs() < 1e-4);
+                assert!(set.contains(&c) || on_boundary, "case {case}: {a} -> {b} missed cell {c:?} at sample {k}");
+            }
+            // Every cell walked is crossed, and consecutive cells are neighbours.
+            for w in walked.windows(2) {
+                let dist: i64 = (0..3).map(|i| (w[0][i] - w[1][i]).abs()).max().unwrap();
+                assert_eq!(dist, 1, "case {case}: jump from {:?} to {:?}", w[0], w[1]);
+            }
+            for c in &walked {
+                assert!(crosses(a, b, *c, 1e-4), "case {case}: {a} -> {b} visits {c:?} it does not cross");
+            }
+            assert_eq!(*walked.last().unwrap(), [b.x.floor() as i64, b.y.floor() as i64, b.z.floor() as i64], "case {case}: ends in b's cell");
+        }
+    }
+
+    #[test]
+    fn dda_stops_at_the_grid_boundary() {
+        let mut last = [0i64; 3];
+        traverse(Vec3::new(0.5, 0.5, 0.5), Vec3::new(100.5, 0.5, 0.5), [10, 1, 1], |c, _| {
+            assert!(c[0] < 10, "left the grid: {c:?}");
+            last = c;
+            true
+        });
+        assert_eq!(last, [9, 0, 0]);
+    }
+
+    /// A wall of points at x = 5, a pier behind it at x = 8 and a post in front at x = 2.
+    fn wall_scene() -> (Vec<Vec3>, Vec<u8>) {
+        let mut pts = Vec::new();
+        let mut tag = Vec::new();
+        for i in 0..60 {
+            for j in 0..60 {
+                pts.push(Vec3::new(5.0, -3.0 + i as f32 * 0.1, j as f32 * 0.1));
+                tag.push(0);
+            }
+        }
+        for j in 0..30 {
+            pts.push(Vec3::new(8.0, 0.0, j as f32 * 0.1));
+            tag.push(1); // pier, behind the wall
+            pts.push(Vec3::new(2.0, 0.0, j as f32 * 0.1));
+            tag.push(2); // post, in front
+        }
+        (pts, tag)
+    }
+
+    #[test]
+    fn voxels_behind_a_wall_are_hidden_and_in_front_visible() {
+        let (pts, tag) = wall_scene();
+        let g = VoxelGrid::build(&pts, 0.2);
+        let eye = Vec3::new(-20.0, 0.0, 1.5);
+        let vis = visible_voxels(&g, eye, 2.0);
+        let seen = visible_points(&g, &vis);
+        let count = |t: u8| seen.iter().filter(|&&i| tag[i as usize] == t).count();
+        assert_eq!(count(1), 0, "pier behind the wall must be hidden");
+        assert!(count(2) >= 25, "post in front must be visible, saw {}", count(2));
+        assert!(count(0) > 1000, "the wall face is visible, saw {}", count(0));
+        // From the other side the pier is visible.
+        let vis = visible_voxels(&g, Vec3::new(30.0, 0.0, 1.5), 2.0);
+        let seen = visible_points(&g, &vis);
+        assert!(seen.iter().filter(|&&i| tag[i as usize] == 1).count() >= 25);
+        assert_eq!(seen.iter().filter(|&&i| tag[i as usize] == 2).count(), 0, "post hidden behind the wall");
+    }
+}

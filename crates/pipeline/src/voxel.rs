@@ -1,0 +1,165 @@
+//! Voxelisation (§3.2.1.1): occupancy bitset over a regular grid and the voxel -> points map.
+//!
+//! Entry points: [`VoxelGrid::build`], [`auto_voxel_size`]. Voxel `(ix, iy, iz)` covers
+//! `origin + l * [ix, ix+1) x ...` in the cloud's local frame; its linear index is
+//! `ix + nx * (iy + ny * iz)`. Occupied voxels are numbered 0..len() in increasing linear
+//! index; `members(v)` are the points inside voxel `v`, in increasing point order.
+
+use rayon::prelude::*;
+
+use crate::math::{Aabb, Vec3};
+use crate::params::ViewParams;
+
+/// Most grid cells allowed (the occupancy bitset is cells / 8 bytes: 64 MiB at this size).
+pub const MAX_CELLS: u64 = 1 << 29;
+
+/// The voxel grid of one cloud.
+#[derive(Clone, Debug)]
+pub struct VoxelGrid {
+    /// Minimum corner, local frame.
+    pub origin: Vec3,
+    /// Edge length l, metres.
+    pub size: f32,
+    /// Cells per axis.
+    pub dims: [u32; 3],
+    occ: Vec<u64>,
+    /// Linear index of every occupied voxel, ascending.
+    pub keys: Vec<u64>,
+    start: Vec<u32>,
+    members: Vec<u32>,
+    /// Occupied-voxel number of every point.
+    pub point_voxel: Vec<u32>,
+}
+
+/// Default voxel size: `max(factor * spacing, diagonal / max_divisions)`, then enlarged until
+/// the grid has at most [`MAX_CELLS`] cells.
+pub fn auto_voxel_size(bounds: &Aabb, spacing: f32, p: &ViewParams) -> f32 {
+    let diag = bounds.size().length().max(1e-3);
+    let mut l = p.voxel_size.unwrap_or_else(|| (p.voxel_spacing_factor * spacing).max(diag / p.voxel_max_divisions));
+    loop {
+        let d = (bounds.size() / l).floor() + Vec3::ONE;
+        if (d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64 {
+            return l;
+        }
+        l *= 1.25;
+    }
+}
+
+impl VoxelGrid {
+    /// Voxelise `points` with edge length `size`.
+    pub fn build(points: &[Vec3], size: f32) -> VoxelGrid {
+        let b = Aabb::of_points(points);
+        let origin = if b.is_empty() { Vec3::ZERO } else { b.min };
+        let ext = b.size();
+        let dims = [0, 1, 2].map(|a| ((ext[a] / size).floor() as u32 + 1).max(1));
+        let (nx, ny) = (dims[0] as u64, dims[1] as u64);
+        let cells = nx * ny * dims[2] as u64;
+        let key_of = |p: Vec3| -> u64 {
+            let c = ((p - origin) / size).floor();
+            let ix = (c.x as u64).min(nx - 1);
+            let iy = (c.y as u64).min(ny - 1);
+            let iz = (c.z as u64).min(dims[2] as u64 - 1);
+            ix + nx * (iy + ny * iz)
+        };
+        let mut pairs: Vec<(u64, u32)> = points.par_iter().enumerate().map(|(i, &p)| (key_of(p), i as u32)).collect();
+        pairs.par_sort_unstable();
+        let mut occ = vec![0u64; cells.div_ceil(64) as usize];
+        let mut keys = Vec::new();
+        let mut start = Vec::new();
+        let mut members = Vec::with_capacity(pairs.len());
+        let mut point_voxel = vec![0u32; points.len()];
+        for (k, i) in pairs {
+            if keys.last() != Some(&k) {
+                keys.push(k);
+                start.push(members.len() as u32);
+                occ[(k >> 6) as usize] |= 1 << (k & 63);
+            }
+            point_voxel[i as usize] = (keys.len() - 1) as u32;
+            members.push(i);
+        }
+        start.push(members.len() as u32);
+        VoxelGrid { origin, size, dims, occ, keys, start, members, point_voxel }
+    }
+
+    /// Number of occupied voxels.
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    /// True when no voxel is occupied.
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// Integer coordinates of a linear index.
+    pub fn coords(&self, key: u64) -> [u32; 3] {
+        let (nx, ny) = (self.dims[0] as u64, self.dims[1] as u64);
+        [(key % nx) as u32, ((key / nx) % ny) as u32, (key / (nx * ny)) as u32]
+    }
+
+    /// Linear index of integer coordinates (must be inside the grid).
+    pub fn key(&self, c: [u32; 3]) -> u64 {
+        c[0] as u64 + self.dims[0] as u64 * (c[1] as u64 + self.dims[1] as u64 * c[2] as u64)
+    }
+
+    /// Occupancy of a cell by linear index.
+    #[inline(always)]
+    pub fn occupied_key(&self, key: u64) -> bool {
+        (self.occ[(key >> 6) as usize] >> (key & 63)) & 1 == 1
+    }
+
+    /// Occupancy of a cell; cells outside the grid are empty.
+    pub fn occupied(&self, c: [i64; 3]) -> bool {
+        if (0..3).any(|a| c[a] < 0 || c[a] >= self.dims[a] as i64) {
+            return false;
+        }
+        self.occupied_key(self.key([c[0] as u32, c[1] as u32, c[2] as u32]))
+    }
+
+    /// Centre of occupied voxel `v`.
+    pub fn center(&self, v: usize) -> Vec3 {
+        let c = self.coords(self.keys[v]);
+        self.origin + (Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) + Vec3::splat(0.5)) * self.size
+    }
+
+    /// Points of occupied voxel `v`.
+    pub fn members(&self, v: usize) -> &[u32] {
+        &self.members[self.start[v] as usize..self.start[v + 1] as usize]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn points_map_to_their_voxels_and_back() {
+        let pts = vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(0.05, 0.05, 0.05), Vec3::new(1.0, 0.0, 0.0), Vec3::new(0.95, 0.5, 0.2), Vec3::new(0.0, 0.0, 0.0)];
+        let g = VoxelGrid::build(&pts, 0.1);
+        assert_eq!(g.dims, [11, 6, 3]);
+        assert_eq!(g.len(), 3);
+        assert_eq!(g.members(0), &[0, 1, 4]);
+        for (i, p) in pts.iter().enumerate() {
+            let v = g.point_voxel[i] as usize;
+            assert!(g.members(v).contains(&(i as u32)));
+            assert!((g.center(v) - *p).abs().max_element() <= 0.05 + 1e-6, "point {i} at {p} in voxel centred {}", g.center(v));
+        }
+        assert!(g.occupied([0, 0, 0]));
+        assert!(!g.occupied([5, 5, 2]));
+        assert!(!g.occupied([-1, 0, 0]));
+    }
+
+    #[test]
+    fn auto_size_respects_spacing_and_cell_cap() {
+        let b = Aabb { min: Vec3::ZERO, max: Vec3::new(100.0, 30.0, 10.0) };
+        let p = ViewParams::default();
+        let l = auto_voxel_size(&b, 0.1, &p);
+        assert!((l - 0.3).abs() < 1e-6, "{l}");
+        let l = auto_voxel_size(&b, 0.001, &p);
+        assert!((l - b.size().length() / 700.0).abs() < 1e-4, "{l}");
+        let huge = Aabb { min: Vec3::ZERO, max: Vec3::splat(10_000.0) };
+        let l = auto_voxel_size(&huge, 0.001, &ViewParams { voxel_size: Some(0.01), ..p });
+        let d = (huge.size() / l).floor() + Vec3::ONE;
+        assert!((d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64);
+    }
+}
