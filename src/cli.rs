@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pipeline::cloud::{AttrData, PointCloud};
 use pipeline::io::{ReadOptions, WriteOptions};
 use pipeline::labels::{histogram, LasClassMap, CLASS_NAMES};
+use pipeline::params::Params;
 use pipeline::progress::Progress;
 use pipeline::synth::{BridgeKind, SynthParams};
 use serde_json::json;
@@ -35,6 +36,28 @@ enum Command {
     Info(InfoArgs),
     /// Convert between formats (PLY, LAS, LAZ, XYZ; PTS is read-only).
     Convert(ConvertArgs),
+    /// Select viewpoints by view consensus and render them with index maps (paper §3.2).
+    Views(ViewsArgs),
+}
+
+#[derive(Args, Debug)]
+struct ViewsArgs {
+    /// The point cloud.
+    cloud: PathBuf,
+    /// Output directory (views.json, candidates.json, view_NNN.png, view_NNN_index.npy).
+    #[arg(long, short)]
+    out: PathBuf,
+    /// JSON parameters file (any subset of the defaults; see docs/views.md).
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Up direction "x,y,z" (default: +z of the scan, or the params file's views.up).
+    #[arg(long)]
+    up: Option<String>,
+    /// Print views.json and the stage timings as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    limits: Limits,
 }
 
 #[derive(Args, Debug)]
@@ -118,6 +141,7 @@ pub fn run() -> Result<()> {
         Command::Synth(a) => synth(a, quiet),
         Command::Info(a) => info(a, quiet),
         Command::Convert(a) => convert(a, quiet),
+        Command::Views(a) => views(a, quiet),
     }
 }
 
@@ -333,5 +357,77 @@ fn convert(a: ConvertArgs, quiet: bool) -> Result<()> {
     };
     files::write_cloud(&a.output, &cloud, None, &opts)?;
     println!("wrote {} points to {}", cloud.len(), a.output.display());
+    Ok(())
+}
+
+/// Load `--params FILE` (or the defaults) and apply `--up`.
+fn load_params(path: Option<&Path>, up: Option<&str>) -> Result<Params> {
+    let mut params = match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            Params::from_json(&text)
+                .map_err(anyhow::Error::msg)
+                .with_context(|| format!("in {}", p.display()))?
+        }
+        None => Params::default(),
+    };
+    if let Some(up) = up {
+        let v: Vec<f32> = up
+            .split(',')
+            .map(|s| s.trim().parse::<f32>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| anyhow::anyhow!("--up must be three numbers \"x,y,z\", got {up:?}"))?;
+        anyhow::ensure!(
+            v.len() == 3,
+            "--up must be three numbers \"x,y,z\", got {up:?}"
+        );
+        params.views.up = [v[0], v[1], v[2]];
+    }
+    params.validate().map_err(anyhow::Error::msg)?;
+    Ok(params)
+}
+
+fn views(a: ViewsArgs, quiet: bool) -> Result<()> {
+    let params = load_params(a.params.as_deref(), a.up.as_deref())?;
+    let cloud = files::read_cloud(&a.cloud, &a.limits.read_options(), quiet)?;
+    let bar = Bar::new(quiet);
+    let mv = pipeline::run::multiview(&cloud, &params, &bar)?;
+    bar.bar.finish_and_clear();
+    crate::views::write_views(&a.out, &cloud, &mv, &params)?;
+    if a.json {
+        let mut v = crate::views::views_json(&cloud, &mv, &params);
+        v["timings"] = json!(mv.timings);
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "{} views selected from {} candidates ({:?} rule{}) in {}",
+            mv.views.len(),
+            mv.candidates.len(),
+            mv.selection.rule,
+            if mv.selection.fallback {
+                ", fallback"
+            } else {
+                ""
+            },
+            a.out.display()
+        );
+        println!(
+            "voxel size {:.3} m, point spacing {:.3} m, {} occupied voxels",
+            mv.voxel_size, mv.spacing, mv.occupied_voxels
+        );
+        for (i, &ci) in mv.selection.order.iter().enumerate() {
+            let c = &mv.candidates[ci];
+            println!(
+                "  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {:.3}",
+                c.azimuth_deg, c.elevation_deg, c.rate
+            );
+        }
+        let t = &mv.timings;
+        println!(
+            "seconds: voxelise {:.2}, visibility {:.2}, selection {:.2}, render {:.2}",
+            t.voxelise, t.visibility, t.selection, t.render
+        );
+    }
     Ok(())
 }

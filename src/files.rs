@@ -133,3 +133,11 @@ pub fn write_atomic(path: &Path, f: impl FnOnce(&File) -> Result<()>) -> Result<
         .with_context(|| format!("cannot move {} into place", path.display()))?;
     Ok(())
 }
+
+/// Write bytes atomically.
+pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic(path, |mut file| {
+        std::io::Write::write_all(&mut file, bytes)?;
+        Ok(())
+    })
+}

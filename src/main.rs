@@ -4,6 +4,8 @@ use std::process::ExitCode;
 
 mod cli;
 mod files;
+mod imageio;
+mod views;
 
 fn main() -> ExitCode {
     match cli::run() {

@@ -19,12 +19,16 @@
 #![deny(missing_docs)]
 
 pub mod cloud;
+pub mod error;
 pub mod io;
 pub mod kdtree;
 pub mod labels;
 pub mod math;
 pub mod params;
 pub mod progress;
+pub mod render;
+pub mod run;
 pub mod synth;
+pub mod viewpoints;
 pub mod visibility;
 pub mod voxel;

@@ -63,6 +63,9 @@ pub struct ViewParams {
     /// When the coefficient of variation of the rates is below this, the rates are "similar"
     /// (§3.2.2) and every other candidate is selected instead of applying Eq. 6.
     pub similar_cv: f32,
+    /// Which selected view becomes view 0, the one the user annotates (the rest follow
+    /// around the ring).
+    pub first_view: FirstView,
     /// Never fewer views than this; if the rule leaves fewer, the highest-rate candidates
     /// spread around the ring are taken (and the fallback is recorded).
     pub min_views: usize,
@@ -77,7 +80,7 @@ impl Default for ViewParams {
             voxel_max_divisions: 700.0,
             candidates: 20,
             elevations_deg: vec![20.0],
-            distance_factor: 1.1,
+            distance_factor: 1.05,
             fov_deg: 60.0,
             width: 1024,
             height: 768,
@@ -90,8 +93,27 @@ impl Default for ViewParams {
             consensus_max: 5.0,
             similar_cv: 0.1,
             min_views: 3,
+            first_view: FirstView::Structure,
         }
     }
+}
+
+/// How view 0 (the annotated view) is chosen among the selected views.
+///
+/// `rate`: the highest visibility rate (Eqs. 2-5), as the paper orders its views.
+/// `structure` (default): the view that sees the most occupied voxels standing at least 1 m
+/// above the local ground. Measured on the synthetic suite (docs/views.md), the highest-rate
+/// views are the end-on views, which see the most ground and almost none of the piers
+/// (0-53 pier points of ~180 000 visible); a person annotating such a view cannot mark the
+/// piers, and every later view inherits the gap through the prompts. The structure count
+/// needs no ground truth and picks a side view that shows every component.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FirstView {
+    /// Highest visibility rate.
+    Rate,
+    /// Most visible structure voxels.
+    Structure,
 }
 
 /// Rasterisation and index maps.
@@ -113,7 +135,13 @@ pub struct RenderParams {
 
 impl Default for RenderParams {
     fn default() -> Self {
-        RenderParams { splat_scale: 1.0, max_splat_px: 6.0, depth_tolerance: 0.08, depth_tolerance_rel: 0.003, background: [255, 255, 255] }
+        RenderParams {
+            splat_scale: 1.0,
+            max_splat_px: 6.0,
+            depth_tolerance: 0.08,
+            depth_tolerance_rel: 0.003,
+            background: [255, 255, 255],
+        }
     }
 }
 
@@ -128,7 +156,13 @@ impl Params {
     /// Check ranges; the message names the field.
     pub fn validate(&self) -> Result<(), String> {
         let v = &self.views;
-        let pos = |name: &str, x: f32| if x.is_finite() && x > 0.0 { Ok(()) } else { Err(format!("{name} must be a positive number, got {x}")) };
+        let pos = |name: &str, x: f32| {
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be a positive number, got {x}"))
+            }
+        };
         let up = glam::Vec3::from_array(v.up);
         if !up.is_finite() || up.length() < 1e-6 {
             return Err("views.up must be a non-zero vector".into());
@@ -139,17 +173,28 @@ impl Params {
         pos("views.voxel_spacing_factor", v.voxel_spacing_factor)?;
         pos("views.voxel_max_divisions", v.voxel_max_divisions)?;
         if v.candidates < 3 || v.candidates > 360 {
-            return Err(format!("views.candidates must be in 3..=360, got {}", v.candidates));
+            return Err(format!(
+                "views.candidates must be in 3..=360, got {}",
+                v.candidates
+            ));
         }
-        if v.elevations_deg.is_empty() || v.elevations_deg.iter().any(|e| !(-80.0..=85.0).contains(e)) {
+        if v.elevations_deg.is_empty()
+            || v.elevations_deg.iter().any(|e| !(-80.0..=85.0).contains(e))
+        {
             return Err("views.elevations_deg needs at least one angle in -80..=85".into());
         }
         pos("views.distance_factor", v.distance_factor)?;
         if !(10.0..=150.0).contains(&v.fov_deg) {
-            return Err(format!("views.fov_deg must be in 10..=150, got {}", v.fov_deg));
+            return Err(format!(
+                "views.fov_deg must be in 10..=150, got {}",
+                v.fov_deg
+            ));
         }
         if !(64..=8192).contains(&v.width) || !(64..=8192).contains(&v.height) {
-            return Err(format!("views.width and views.height must be in 64..=8192, got {}x{}", v.width, v.height));
+            return Err(format!(
+                "views.width and views.height must be in 64..=8192, got {}x{}",
+                v.width, v.height
+            ));
         }
         if !(v.visibility_skip_voxels >= 0.0 && v.visibility_skip_voxels.is_finite()) {
             return Err("views.visibility_skip_voxels must be >= 0".into());
@@ -193,8 +238,14 @@ mod tests {
         let p = Params::from_json(r#"{"views": {"candidates": 12}}"#).unwrap();
         assert_eq!(p.views.candidates, 12);
         assert_eq!(p.views.fov_deg, 60.0);
-        assert!(Params::from_json(r#"{"views": {"candidates": 1}}"#).unwrap_err().contains("candidates"));
-        assert!(Params::from_json(r#"{"views": {"candidatez": 12}}"#).unwrap_err().contains("unknown field"));
-        assert!(Params::from_json(r#"{"render": {"splat_scale": -1}}"#).unwrap_err().contains("splat_scale"));
+        assert!(Params::from_json(r#"{"views": {"candidates": 1}}"#)
+            .unwrap_err()
+            .contains("candidates"));
+        assert!(Params::from_json(r#"{"views": {"candidatez": 12}}"#)
+            .unwrap_err()
+            .contains("unknown field"));
+        assert!(Params::from_json(r#"{"render": {"splat_scale": -1}}"#)
+            .unwrap_err()
+            .contains("splat_scale"));
     }
 }

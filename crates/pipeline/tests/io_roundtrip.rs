@@ -495,7 +495,9 @@ fn las_header_claiming_more_records_than_the_file_holds_fails_fast() {
 #[test]
 fn las_extended_vlr_longer_than_the_file_is_refused() {
     // Found by fuzzing: an EVLR length of 0x4c00000000000000 made `las` size a buffer by it.
-    let Some(path) = shared("laspy/1_4_w_evlr.las") else { return };
+    let Some(path) = shared("laspy/1_4_w_evlr.las") else {
+        return;
+    };
     let mut bytes = std::fs::read(path).unwrap();
     let first = u64::from_le_bytes(bytes[235..243].try_into().unwrap()) as usize;
     bytes[first + 20..first + 28].copy_from_slice(&0x4c00_0000_0000_0000u64.to_le_bytes());

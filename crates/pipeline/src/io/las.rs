@@ -162,12 +162,16 @@ fn check_evlrs<R: Read + Seek>(r: &mut R, start: u64, len: u64) -> Result<()> {
     }
     let bad = |what: String| IoError::Las(format!("corrupt file: {what}"));
     if count.saturating_mul(60) > len {
-        return Err(bad(format!("{count} extended VLRs cannot fit in {len} bytes")));
+        return Err(bad(format!(
+            "{count} extended VLRs cannot fit in {len} bytes"
+        )));
     }
     let mut pos = first;
     for k in 0..count {
         if pos.saturating_add(60) > len {
-            return Err(bad(format!("extended VLR {k} starts past the end of the file")));
+            return Err(bad(format!(
+                "extended VLR {k} starts past the end of the file"
+            )));
         }
         r.seek(std::io::SeekFrom::Start(start + pos + 20))?;
         let mut b = [0u8; 8];
@@ -175,7 +179,9 @@ fn check_evlrs<R: Read + Seek>(r: &mut R, start: u64, len: u64) -> Result<()> {
         let size = u64::from_le_bytes(b);
         pos = pos.saturating_add(60).saturating_add(size);
         if pos > len {
-            return Err(bad(format!("extended VLR {k} declares {size} bytes, beyond the end of the file")));
+            return Err(bad(format!(
+                "extended VLR {k} declares {size} bytes, beyond the end of the file"
+            )));
         }
     }
     Ok(())

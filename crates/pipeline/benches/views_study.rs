@@ -1,0 +1,149 @@
+//! The paper's viewpoint study (Fig. 9, Fig. 10, Table 8) on synthetic scans: for all
+//! candidates, random selection (same count as ours), uniform (every other) and ours:
+//! coverage of the union of visible points, the share of component vs other points among
+//! them, and the mean and variance of the overlap (IoU of visible sets) between adjacent
+//! selected views.
+//!
+//! `cargo bench -p bridgeseg-pipeline --bench views_study -- [points] [--candidates]`
+
+use pipeline::math::Rng;
+use pipeline::params::Params;
+use pipeline::progress::Silent;
+use pipeline::run::multiview;
+use pipeline::synth::{generate, BridgeKind, SynthParams};
+
+fn overlap(a: &[u32], b: &[u32]) -> f64 {
+    let (mut i, mut j, mut inter) = (0, 0, 0usize);
+    while i < a.len() && j < b.len() {
+        match a[i].cmp(&b[j]) {
+            std::cmp::Ordering::Less => i += 1,
+            std::cmp::Ordering::Greater => j += 1,
+            std::cmp::Ordering::Equal => {
+                inter += 1;
+                i += 1;
+                j += 1;
+            }
+        }
+    }
+    let uni = a.len() + b.len() - inter;
+    if uni == 0 {
+        0.0
+    } else {
+        inter as f64 / uni as f64
+    }
+}
+
+struct Row {
+    coverage: f64,
+    component_share: f64,
+    overlap_mean: f64,
+    overlap_var: f64,
+    count: usize,
+}
+
+fn study(visible: &[Vec<u32>], sets: &[usize], labels: &[u8]) -> Row {
+    let n = labels.len();
+    let mut seen = vec![false; n];
+    for &s in sets {
+        for &p in &visible[s] {
+            seen[p as usize] = true;
+        }
+    }
+    let covered = seen.iter().filter(|&&s| s).count();
+    let comp = seen
+        .iter()
+        .zip(labels)
+        .filter(|(&s, &l)| s && l > 0)
+        .count();
+    let ov: Vec<f64> = (0..sets.len())
+        .map(|i| overlap(&visible[sets[i]], &visible[sets[(i + 1) % sets.len()]]))
+        .collect();
+    let m = ov.iter().sum::<f64>() / ov.len().max(1) as f64;
+    let v = ov.iter().map(|x| (x - m).powi(2)).sum::<f64>() / ov.len().max(1) as f64;
+    Row {
+        coverage: covered as f64 / n as f64,
+        component_share: comp as f64 / covered.max(1) as f64,
+        overlap_mean: m,
+        overlap_var: v,
+        count: sets.len(),
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| a != "--bench")
+        .collect();
+    let points: u64 = args.iter().find_map(|a| a.parse().ok()).unwrap_or(400_000);
+    let per_candidate = args.iter().any(|a| a == "--candidates");
+    let params = Params::default();
+    println!("| scan | selection | views | coverage (%) | component share (%) | overlap mean (%) | overlap variance (x1e-3) |");
+    println!("|---|---|---|---|---|---|---|");
+    let scans = [
+        (BridgeKind::Beam, 1, false),
+        (BridgeKind::Beam, 2, true),
+        (BridgeKind::Beam, 3, false),
+        (BridgeKind::Suspension, 1, false),
+        (BridgeKind::Suspension, 2, true),
+    ];
+    for (kind, seed, clutter) in scans {
+        let cloud = generate(
+            &SynthParams {
+                kind,
+                seed,
+                points,
+                clutter,
+                ..Default::default()
+            },
+            &Silent,
+        );
+        let labels = cloud.labels_from("label").unwrap();
+        let mv = multiview(&cloud, &params, &Silent).unwrap();
+        let n = mv.candidates.len();
+        let all: Vec<usize> = (0..n).collect();
+        let ours: Vec<usize> = {
+            let mut o = mv.selection.order.clone();
+            o.sort_by_key(|&i| mv.candidates[i].k);
+            o
+        };
+        let uniform: Vec<usize> = (0..n).step_by(2).collect();
+        let mut rng = Rng::new(seed);
+        let mut pool = all.clone();
+        let mut random = Vec::new();
+        while random.len() < ours.len() {
+            let i = rng.int(0, pool.len() as i64 - 1) as usize;
+            random.push(pool.remove(i));
+        }
+        random.sort();
+        let name = format!(
+            "{kind:?} seed {seed}{}",
+            if clutter { " clutter" } else { "" }
+        )
+        .to_lowercase();
+        for (sel, set) in [
+            ("all", &all),
+            ("random", &random),
+            ("uniform", &uniform),
+            ("ours", &ours),
+        ] {
+            let r = study(&mv.visible, set, &labels);
+            println!(
+                "| {name} | {sel} | {} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                r.count,
+                r.coverage * 100.0,
+                r.component_share * 100.0,
+                r.overlap_mean * 100.0,
+                r.overlap_var * 1e3
+            );
+        }
+        if per_candidate {
+            for (c, vis) in mv.candidates.iter().zip(&mv.visible) {
+                let comp = vis.iter().filter(|&&p| labels[p as usize] > 0).count();
+                let classes: Vec<usize> = (1..9)
+                    .map(|k| vis.iter().filter(|&&p| labels[p as usize] == k).count())
+                    .collect();
+                println!("  cand {:2} az {:5.1} rate {:.3} visible {:7} component {:.3} per-class {:?} {}", c.index, c.azimuth_deg, c.rate, vis.len(), comp as f64 / vis.len().max(1) as f64, classes, if c.selected { "selected" } else { "" });
+            }
+        }
+    }
+}

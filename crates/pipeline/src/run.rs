@@ -1,0 +1,158 @@
+//! The pipeline's stages put together.
+//!
+//! [`multiview`]: voxelise, candidate viewpoints, visible voxels (DDA), visibility rates,
+//! view-consensus selection and rendering of the selected views (§3.2). The `views` command,
+//! the `segment` command and the service all call this one function, so they see the same
+//! views for the same cloud and parameters.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::kdtree::estimate_spacing;
+use crate::params::Params;
+use crate::progress::Progress;
+use crate::render::{render, View};
+use crate::viewpoints::{candidates, select, visibility_rate, BridgeFrame, Candidate, Selection};
+use crate::visibility::{visible_points, visible_voxels};
+use crate::voxel::{auto_voxel_size, VoxelGrid};
+
+/// Fewest points the pipeline accepts.
+pub const MIN_POINTS: usize = 100;
+
+/// Timings of the multi-view projection, seconds.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MultiviewTimings {
+    /// Spacing estimate and voxelisation.
+    pub voxelise: f64,
+    /// DDA visibility for all candidates.
+    pub visibility: f64,
+    /// Visibility rates and selection.
+    pub selection: f64,
+    /// Rendering the selected views.
+    pub render: f64,
+}
+
+/// Result of the multi-view projection.
+#[derive(Clone, Debug)]
+pub struct Multiview {
+    /// Median point spacing, metres.
+    pub spacing: f32,
+    /// Voxel size used, metres.
+    pub voxel_size: f32,
+    /// Occupied voxels.
+    pub occupied_voxels: usize,
+    /// The bridge frame.
+    pub frame: BridgeFrame,
+    /// Every candidate with its rate, consensus and selection.
+    pub candidates: Vec<Candidate>,
+    /// The selection (view order).
+    pub selection: Selection,
+    /// Visible point indices per candidate (ascending), for studies and coverage.
+    pub visible: Vec<Vec<u32>>,
+    /// Rendered selected views, in view order.
+    pub views: Vec<View>,
+    /// Stage timings.
+    pub timings: MultiviewTimings,
+}
+
+/// Run the multi-view projection on `cloud`.
+pub fn multiview(
+    cloud: &PointCloud,
+    params: &Params,
+    progress: &dyn Progress,
+) -> Result<Multiview> {
+    params.validate().map_err(Error::InvalidParams)?;
+    if cloud.len() < MIN_POINTS {
+        return Err(Error::TooFewPoints {
+            points: cloud.len(),
+            min: MIN_POINTS,
+        });
+    }
+    let vp = &params.views;
+    let t0 = Instant::now();
+    progress.start("voxelising", 1);
+    let bounds = cloud.bounds();
+    if bounds.size().max_element() <= 0.0 {
+        return Err(Error::Degenerate("all points coincide".into()));
+    }
+    let spacing = estimate_spacing(&cloud.points, 200_000).max(bounds.size().length() * 1e-5);
+    let l = auto_voxel_size(&bounds, spacing, vp);
+    let grid = VoxelGrid::build(&cloud.points, l);
+    let (frame, structure) =
+        BridgeFrame::estimate_with_structure(&grid, &bounds, glam::Vec3::from_array(vp.up));
+    progress.advance(1);
+    let t_vox = t0.elapsed().as_secs_f64();
+
+    let t1 = Instant::now();
+    let mut cands = candidates(&frame, vp);
+    progress.start("visibility", cands.len() as u64);
+    let mut visible = Vec::with_capacity(cands.len());
+    for c in cands.iter_mut() {
+        let vis = visible_voxels(&grid, c.camera.position, vp.visibility_skip_voxels);
+        c.visible_voxels = vis.iter().filter(|&&v| v).count();
+        c.structure_voxels = vis.iter().zip(&structure).filter(|(&v, &s)| v && s).count();
+        let pts = visible_points(&grid, &vis);
+        c.visible_points = pts.len();
+        visible.push(pts);
+        progress.advance(1);
+    }
+    let t_vis = t1.elapsed().as_secs_f64();
+
+    let t2 = Instant::now();
+    let bin = vp.bin_width.unwrap_or(4.0 * l);
+    let dth = vp.d_threshold.unwrap_or(2.0 * l);
+    let rates: Vec<f64> = cands
+        .par_iter()
+        .zip(visible.par_iter())
+        .map(|(c, pts)| {
+            visibility_rate(
+                &cloud.points,
+                pts,
+                c.camera.position,
+                &frame,
+                vp.delta_alpha_deg,
+                bin,
+                dth,
+            )
+        })
+        .collect();
+    for (c, r) in cands.iter_mut().zip(rates) {
+        c.rate = r;
+    }
+    let selection = select(&mut cands, vp);
+    let t_sel = t2.elapsed().as_secs_f64();
+
+    let t3 = Instant::now();
+    progress.start("rendering", selection.order.len() as u64);
+    let mut views = Vec::with_capacity(selection.order.len());
+    for &ci in &selection.order {
+        views.push(render(
+            cloud,
+            &cands[ci].camera,
+            spacing,
+            &frame,
+            &params.render,
+        ));
+        progress.advance(1);
+    }
+    let t_ren = t3.elapsed().as_secs_f64();
+    Ok(Multiview {
+        spacing,
+        voxel_size: l,
+        occupied_voxels: grid.len(),
+        frame,
+        candidates: cands,
+        selection,
+        visible,
+        views,
+        timings: MultiviewTimings {
+            voxelise: t_vox,
+            visibility: t_vis,
+            selection: t_sel,
+            render: t_ren,
+        },
+    })
+}
