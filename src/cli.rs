@@ -127,9 +127,7 @@ struct Limits {
 
 impl Limits {
     fn read_options(&self) -> ReadOptions {
-        ReadOptions {
-            max_points: self.max_points,
-        }
+        ReadOptions { max_points: self.max_points }
     }
 }
 
@@ -152,16 +150,8 @@ struct Bar {
 
 impl Bar {
     fn new(quiet: bool) -> Bar {
-        let bar = if quiet {
-            ProgressBar::hidden()
-        } else {
-            ProgressBar::new(0)
-        };
-        bar.set_style(
-            ProgressStyle::with_template("{msg:>12} [{bar:30}] {pos}/{len} {elapsed}")
-                .expect("valid template")
-                .progress_chars("=> "),
-        );
+        let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(0) };
+        bar.set_style(ProgressStyle::with_template("{msg:>12} [{bar:30}] {pos}/{len} {elapsed}").expect("valid template").progress_chars("=> "));
         Bar { bar }
     }
 }
@@ -182,9 +172,7 @@ fn class_counts(labels: &[u8]) -> serde_json::Map<String, serde_json::Value> {
     let mut m = serde_json::Map::new();
     for (id, &n) in h.iter().enumerate() {
         if n > 0 {
-            let name = CLASS_NAMES
-                .get(id)
-                .map_or_else(|| format!("id_{id}"), |s| s.to_string());
+            let name = CLASS_NAMES.get(id).map_or_else(|| format!("id_{id}"), |s| s.to_string());
             m.insert(name, json!(n));
         }
     }
@@ -192,19 +180,8 @@ fn class_counts(labels: &[u8]) -> serde_json::Map<String, serde_json::Value> {
 }
 
 fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
-    let params = SynthParams {
-        kind: a.kind,
-        seed: a.seed,
-        points: a.points,
-        clutter: a.clutter,
-        georef: a.georef,
-        color: !a.no_color,
-        noise: a.noise,
-    };
-    anyhow::ensure!(
-        a.noise >= 0.0 && a.noise.is_finite(),
-        "--noise must be a non-negative number of metres"
-    );
+    let params = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, color: !a.no_color, noise: a.noise };
+    anyhow::ensure!(a.noise >= 0.0 && a.noise.is_finite(), "--noise must be a non-negative number of metres");
     anyhow::ensure!(a.points >= 100, "--points must be at least 100");
     files::format_of(&a.out)?;
     let t0 = Instant::now();
@@ -213,9 +190,7 @@ fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
     bar.bar.finish_and_clear();
     let t_gen = t0.elapsed().as_secs_f64();
     files::write_cloud(&a.out, &cloud, None, &WriteOptions::default())?;
-    let labels = cloud
-        .labels_from("label")
-        .expect("synthetic clouds are labelled");
+    let labels = cloud.labels_from("label").expect("synthetic clouds are labelled");
     let summary = json!({
         "file": a.out,
         "points": cloud.len(),
@@ -226,12 +201,7 @@ fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        println!(
-            "wrote {} points to {} in {:.1} s",
-            cloud.len(),
-            a.out.display(),
-            t0.elapsed().as_secs_f64()
-        );
+        println!("wrote {} points to {} in {:.1} s", cloud.len(), a.out.display(), t0.elapsed().as_secs_f64());
         for (k, v) in summary["classes"].as_object().expect("object") {
             println!("  {k:<10} {v}");
         }
@@ -241,11 +211,7 @@ fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
 
 fn describe(cloud: &PointCloud, path: &Path, field: &str) -> serde_json::Value {
     let (lo, hi) = cloud.world_bounds();
-    let props: Vec<serde_json::Value> = cloud
-        .attributes
-        .iter()
-        .map(|a| json!({"name": a.name, "type": a.data.scalar_type()}))
-        .collect();
+    let props: Vec<serde_json::Value> = cloud.attributes.iter().map(|a| json!({"name": a.name, "type": a.data.scalar_type()})).collect();
     let mut v = json!({
         "file": path,
         "format": cloud.source.format,
@@ -268,10 +234,7 @@ fn describe(cloud: &PointCloud, path: &Path, field: &str) -> serde_json::Value {
             let mut m = serde_json::Map::new();
             for (code, &n) in histogram(codes).iter().enumerate() {
                 if n > 0 {
-                    let name = map.label(code as u8).filter(|&l| l > 0).map_or_else(
-                        || format!("las_{code}"),
-                        |l| CLASS_NAMES[l as usize].to_string(),
-                    );
+                    let name = map.label(code as u8).filter(|&l| l > 0).map_or_else(|| format!("las_{code}"), |l| CLASS_NAMES[l as usize].to_string());
                     m.insert(name, json!(n));
                 }
             }
@@ -289,47 +252,16 @@ fn info(a: InfoArgs, quiet: bool) -> Result<()> {
         return Ok(());
     }
     println!("file        {}", a.file.display());
-    println!(
-        "format      {} ({})",
-        cloud.source.format.name(),
-        cloud.source.detail
-    );
+    println!("format      {} ({})", cloud.source.format.name(), cloud.source.detail);
     println!("points      {}", cloud.len());
     let (lo, hi) = cloud.world_bounds();
     println!("bounds min  {:.3} {:.3} {:.3}", lo.x, lo.y, lo.z);
     println!("bounds max  {:.3} {:.3} {:.3}", hi.x, hi.y, hi.z);
-    println!(
-        "size        {:.3} x {:.3} x {:.3} m",
-        hi.x - lo.x,
-        hi.y - lo.y,
-        hi.z - lo.z
-    );
-    println!(
-        "origin      {:.3} {:.3} {:.3} (local frame; coordinates read as {:?})",
-        cloud.origin.x, cloud.origin.y, cloud.origin.z, cloud.source.coord_type
-    );
-    let props: Vec<String> = cloud
-        .attributes
-        .iter()
-        .map(|a| format!("{}:{}", a.name, a.data.scalar_type().ply_name()))
-        .collect();
-    println!(
-        "properties  {}",
-        if props.is_empty() {
-            "(none)".into()
-        } else {
-            props.join(" ")
-        }
-    );
-    println!(
-        "colour      {}   intensity {}",
-        if cloud.color.is_some() { "yes" } else { "no" },
-        if cloud.intensity.is_some() {
-            "yes"
-        } else {
-            "no"
-        }
-    );
+    println!("size        {:.3} x {:.3} x {:.3} m", hi.x - lo.x, hi.y - lo.y, hi.z - lo.z);
+    println!("origin      {:.3} {:.3} {:.3} (local frame; coordinates read as {:?})", cloud.origin.x, cloud.origin.y, cloud.origin.z, cloud.source.coord_type);
+    let props: Vec<String> = cloud.attributes.iter().map(|a| format!("{}:{}", a.name, a.data.scalar_type().ply_name())).collect();
+    println!("properties  {}", if props.is_empty() { "(none)".into() } else { props.join(" ") });
+    println!("colour      {}   intensity {}", if cloud.color.is_some() { "yes" } else { "no" }, if cloud.intensity.is_some() { "yes" } else { "no" });
     for key in ["classes", "las_classification"] {
         if let Some(m) = v.get(key).and_then(|c| c.as_object()) {
             println!("{key}");
@@ -345,16 +277,10 @@ fn info(a: InfoArgs, quiet: bool) -> Result<()> {
 }
 
 fn convert(a: ConvertArgs, quiet: bool) -> Result<()> {
-    let las_classes = LasClassMap::default()
-        .with_overrides(&a.las_classes)
-        .map_err(anyhow::Error::msg)
-        .context("--las-classes")?;
+    let las_classes = LasClassMap::default().with_overrides(&a.las_classes).map_err(anyhow::Error::msg).context("--las-classes")?;
     files::format_of(&a.output)?;
     let cloud = files::read_cloud(&a.input, &a.limits.read_options(), quiet)?;
-    let opts = WriteOptions {
-        las_classes,
-        comments: Vec::new(),
-    };
+    let opts = WriteOptions { las_classes, comments: Vec::new() };
     files::write_cloud(&a.output, &cloud, None, &opts)?;
     println!("wrote {} points to {}", cloud.len(), a.output.display());
     Ok(())
@@ -364,11 +290,8 @@ fn convert(a: ConvertArgs, quiet: bool) -> Result<()> {
 fn load_params(path: Option<&Path>, up: Option<&str>) -> Result<Params> {
     let mut params = match path {
         Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
-            Params::from_json(&text)
-                .map_err(anyhow::Error::msg)
-                .with_context(|| format!("in {}", p.display()))?
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            Params::from_json(&text).map_err(anyhow::Error::msg).with_context(|| format!("in {}", p.display()))?
         }
         None => Params::default(),
     };
@@ -378,10 +301,7 @@ fn load_params(path: Option<&Path>, up: Option<&str>) -> Result<Params> {
             .map(|s| s.trim().parse::<f32>())
             .collect::<std::result::Result<_, _>>()
             .map_err(|_| anyhow::anyhow!("--up must be three numbers \"x,y,z\", got {up:?}"))?;
-        anyhow::ensure!(
-            v.len() == 3,
-            "--up must be three numbers \"x,y,z\", got {up:?}"
-        );
+        anyhow::ensure!(v.len() == 3, "--up must be three numbers \"x,y,z\", got {up:?}");
         params.views.up = [v[0], v[1], v[2]];
     }
     params.validate().map_err(anyhow::Error::msg)?;
@@ -405,29 +325,16 @@ fn views(a: ViewsArgs, quiet: bool) -> Result<()> {
             mv.views.len(),
             mv.candidates.len(),
             mv.selection.rule,
-            if mv.selection.fallback {
-                ", fallback"
-            } else {
-                ""
-            },
+            if mv.selection.fallback { ", fallback" } else { "" },
             a.out.display()
         );
-        println!(
-            "voxel size {:.3} m, point spacing {:.3} m, {} occupied voxels",
-            mv.voxel_size, mv.spacing, mv.occupied_voxels
-        );
+        println!("voxel size {:.3} m, point spacing {:.3} m, {} occupied voxels", mv.voxel_size, mv.spacing, mv.occupied_voxels);
         for (i, &ci) in mv.selection.order.iter().enumerate() {
             let c = &mv.candidates[ci];
-            println!(
-                "  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {:.3}",
-                c.azimuth_deg, c.elevation_deg, c.rate
-            );
+            println!("  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {:.3}", c.azimuth_deg, c.elevation_deg, c.rate);
         }
         let t = &mv.timings;
-        println!(
-            "seconds: voxelise {:.2}, visibility {:.2}, selection {:.2}, render {:.2}",
-            t.voxelise, t.visibility, t.selection, t.render
-        );
+        println!("seconds: voxelise {:.2}, visibility {:.2}, selection {:.2}, render {:.2}", t.voxelise, t.visibility, t.selection, t.render);
     }
     Ok(())
 }

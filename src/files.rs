@@ -41,11 +41,7 @@ pub fn bytes_bar(len: u64, msg: &str, quiet: bool) -> ProgressBar {
     }
     let bar = ProgressBar::new(len);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{msg} [{bar:30}] {bytes}/{total_bytes} {bytes_per_sec} eta {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+        ProgressStyle::with_template("{msg} [{bar:30}] {bytes}/{total_bytes} {bytes_per_sec} eta {eta}").expect("valid template").progress_chars("=> "),
     );
     bar.set_message(msg.to_string());
     bar
@@ -57,12 +53,8 @@ pub fn read_cloud(path: &Path, opts: &ReadOptions, quiet: bool) -> Result<PointC
     let len = file.metadata().map(|m| m.len()).unwrap_or(0);
     let bar = bytes_bar(len, "reading", quiet);
     let name = path.file_name().map(|n| n.to_string_lossy().to_string());
-    let counting = Counting {
-        inner: file,
-        bar: bar.clone(),
-    };
-    let cloud = pipeline::io::read_file(counting, name.as_deref(), opts)
-        .with_context(|| format!("cannot read {}", path.display()));
+    let counting = Counting { inner: file, bar: bar.clone() };
+    let cloud = pipeline::io::read_file(counting, name.as_deref(), opts).with_context(|| format!("cannot read {}", path.display()));
     bar.finish_and_clear();
     cloud
 }
@@ -71,34 +63,17 @@ pub fn read_cloud(path: &Path, opts: &ReadOptions, quiet: bool) -> Result<PointC
 pub fn format_of(path: &Path) -> Result<Format> {
     let name = path.to_string_lossy();
     match Format::from_extension(&name) {
-        Some(Format::Pts) => bail!(
-            "{}: PTS output is not supported; use .ply, .las, .laz or .xyz",
-            path.display()
-        ),
+        Some(Format::Pts) => bail!("{}: PTS output is not supported; use .ply, .las, .laz or .xyz", path.display()),
         Some(f) => Ok(f),
-        None => bail!(
-            "{}: unknown output extension; use .ply, .las, .laz or .xyz",
-            path.display()
-        ),
+        None => bail!("{}: unknown output extension; use .ply, .las, .laz or .xyz", path.display()),
     }
 }
 
 /// Write `cloud` (with optional labels) to `path` atomically.
-pub fn write_cloud(
-    path: &Path,
-    cloud: &PointCloud,
-    labels: Option<&[u8]>,
-    opts: &WriteOptions,
-) -> Result<()> {
+pub fn write_cloud(path: &Path, cloud: &PointCloud, labels: Option<&[u8]>, opts: &WriteOptions) -> Result<()> {
     let format = format_of(path)?;
     write_atomic(path, |file| {
-        let w = pipeline::io::write(
-            BufWriter::with_capacity(1 << 20, file.try_clone()?),
-            format,
-            cloud,
-            labels,
-            opts,
-        )?;
+        let w = pipeline::io::write(BufWriter::with_capacity(1 << 20, file.try_clone()?), format, cloud, labels, opts)?;
         w.into_inner().map_err(|e| e.into_error())?;
         Ok(())
     })
@@ -106,21 +81,11 @@ pub fn write_cloud(
 
 /// Run `f` on a temporary file beside `path`, fsync it, then rename it into place.
 pub fn write_atomic(path: &Path, f: impl FnOnce(&File) -> Result<()>) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let tmp: PathBuf = dir.join(format!(
-        ".{}.tmp-{}",
-        path.file_name()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_default(),
-        std::process::id()
-    ));
+    let tmp: PathBuf = dir.join(format!(".{}.tmp-{}", path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default(), std::process::id()));
     let result = (|| -> Result<()> {
-        let file =
-            File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let file = File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         f(&file)?;
         file.sync_all()?;
         Ok(())
@@ -129,8 +94,7 @@ pub fn write_atomic(path: &Path, f: impl FnOnce(&File) -> Result<()>) -> Result<
         let _ = std::fs::remove_file(&tmp);
         return Err(e.context(format!("cannot write {}", path.display())));
     }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot move {} into place", path.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot move {} into place", path.display()))?;
     Ok(())
 }
 

@@ -48,27 +48,16 @@ pub fn decode_png(bytes: &[u8]) -> Result<Image> {
         png::ColorType::Grayscale => (1, buf),
         png::ColorType::GrayscaleAlpha => (1, buf.chunks_exact(2).map(|c| c[0]).collect()),
         png::ColorType::Rgb => (3, buf),
-        png::ColorType::Rgba => (
-            3,
-            buf.chunks_exact(4)
-                .flat_map(|c| [c[0], c[1], c[2]])
-                .collect(),
-        ),
+        png::ColorType::Rgba => (3, buf.chunks_exact(4).flat_map(|c| [c[0], c[1], c[2]]).collect()),
         png::ColorType::Indexed => bail!("indexed PNG was not expanded"),
     };
-    Ok(Image {
-        width: w,
-        height: h,
-        channels,
-        data,
-    })
+    Ok(Image { width: w, height: h, channels, data })
 }
 
 /// Encode a row-major int32 H x W array as NumPy .npy (version 1.0, little endian).
 pub fn encode_npy_i32(height: u32, width: u32, data: &[i32]) -> Vec<u8> {
     assert_eq!(data.len(), (height * width) as usize);
-    let dict =
-        format!("{{'descr': '<i4', 'fortran_order': False, 'shape': ({height}, {width}), }}");
+    let dict = format!("{{'descr': '<i4', 'fortran_order': False, 'shape': ({height}, {width}), }}");
     // Magic (6) + version (2) + header length (2) + dict + padding + '\n' is a multiple of 64.
     let unpadded = 10 + dict.len() + 1;
     let pad = (64 - unpadded % 64) % 64;
@@ -94,12 +83,7 @@ mod tests {
         assert_eq!((img.width, img.height, img.channels), (4, 3, 1));
         assert_eq!(img.data, gray);
         let rgb: Vec<u8> = (0..36).collect();
-        assert_eq!(
-            decode_png(&encode_png(4, 3, 3, &rgb).unwrap())
-                .unwrap()
-                .data,
-            rgb
-        );
+        assert_eq!(decode_png(&encode_png(4, 3, 3, &rgb).unwrap()).unwrap().data, rgb);
         assert!(decode_png(b"not a png").is_err());
     }
 
@@ -111,9 +95,6 @@ mod tests {
         assert_eq!((10 + hl) % 64, 0);
         let header = std::str::from_utf8(&b[10..10 + hl]).unwrap();
         assert!(header.contains("'shape': (2, 3)") && header.ends_with('\n'));
-        assert_eq!(
-            i32::from_le_bytes(b[10 + hl..14 + hl].try_into().unwrap()),
-            -1
-        );
+        assert_eq!(i32::from_le_bytes(b[10 + hl..14 + hl].try_into().unwrap()), -1);
     }
 }

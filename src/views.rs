@@ -100,34 +100,17 @@ pub fn views_json(cloud: &PointCloud, mv: &Multiview, params: &Params) -> Value 
 
 /// The JSON of candidates.json.
 pub fn candidates_json(cloud: &PointCloud, mv: &Multiview) -> Value {
-    Value::Array(
-        mv.candidates
-            .iter()
-            .map(|c| candidate_json(cloud, c))
-            .collect(),
-    )
+    Value::Array(mv.candidates.iter().map(|c| candidate_json(cloud, c)).collect())
 }
 
 /// Write every `views` output into `dir`.
 pub fn write_views(dir: &Path, cloud: &PointCloud, mv: &Multiview, params: &Params) -> Result<()> {
     std::fs::create_dir_all(dir)?;
-    files::write_bytes(
-        &dir.join("views.json"),
-        serde_json::to_string_pretty(&views_json(cloud, mv, params))?.as_bytes(),
-    )?;
-    files::write_bytes(
-        &dir.join("candidates.json"),
-        serde_json::to_string_pretty(&candidates_json(cloud, mv))?.as_bytes(),
-    )?;
+    files::write_bytes(&dir.join("views.json"), serde_json::to_string_pretty(&views_json(cloud, mv, params))?.as_bytes())?;
+    files::write_bytes(&dir.join("candidates.json"), serde_json::to_string_pretty(&candidates_json(cloud, mv))?.as_bytes())?;
     for (i, v) in mv.views.iter().enumerate() {
-        files::write_bytes(
-            &dir.join(format!("view_{i:03}.png")),
-            &encode_png(v.width, v.height, 3, &v.rgb)?,
-        )?;
-        files::write_bytes(
-            &dir.join(format!("view_{i:03}_index.npy")),
-            &encode_npy_i32(v.height, v.width, &v.index),
-        )?;
+        files::write_bytes(&dir.join(format!("view_{i:03}.png")), &encode_png(v.width, v.height, 3, &v.rgb)?)?;
+        files::write_bytes(&dir.join(format!("view_{i:03}_index.npy")), &encode_npy_i32(v.height, v.width, &v.index))?;
     }
     Ok(())
 }

@@ -4,52 +4,24 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn bridgeseg(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bridgeseg"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run bridgeseg")
+    Command::new(env!("CARGO_BIN_EXE_bridgeseg")).args(args).current_dir(dir).output().expect("run bridgeseg")
 }
 
 fn ok(out: &Output, what: &str) -> String {
-    assert!(
-        out.status.success(),
-        "{what} failed: {}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{what} failed: {}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     String::from_utf8(out.stdout.clone()).expect("utf-8 stdout")
 }
 
 fn info_json(file: &str, dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&ok(&bridgeseg(&["info", file, "--json"], dir), "info"))
-        .expect("info --json is JSON")
+    serde_json::from_str(&ok(&bridgeseg(&["info", file, "--json"], dir), "info")).expect("info --json is JSON")
 }
 
 #[test]
 fn synth_info_convert_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let out = ok(
-        &bridgeseg(
-            &[
-                "synth",
-                "--kind",
-                "beam",
-                "--seed",
-                "5",
-                "--points",
-                "40000",
-                "--georef",
-                "--clutter",
-                "--out",
-                "scan.ply",
-                "--json",
-            ],
-            d,
-        ),
-        "synth",
-    );
+    let out =
+        ok(&bridgeseg(&["synth", "--kind", "beam", "--seed", "5", "--points", "40000", "--georef", "--clutter", "--out", "scan.ply", "--json"], d), "synth");
     let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
     let n = summary["points"].as_u64().unwrap();
     assert!((30_000..50_000).contains(&n), "{n} points");
@@ -57,46 +29,25 @@ fn synth_info_convert_end_to_end() {
     let info = info_json("scan.ply", d);
     assert_eq!(info["points"].as_u64(), Some(n));
     assert_eq!(info["format"], "ply");
-    assert_eq!(
-        info["coordinate_type"], "f64",
-        "georeferenced output uses doubles"
-    );
+    assert_eq!(info["coordinate_type"], "f64", "georeferenced output uses doubles");
     let min = info["bounds"]["min"].as_array().unwrap();
-    assert!(
-        min[0].as_f64().unwrap().abs() > 1e5,
-        "georeferenced x: {min:?}"
-    );
+    assert!(min[0].as_f64().unwrap().abs() > 1e5, "georeferenced x: {min:?}");
     let classes = info["classes"].as_object().unwrap();
     for c in ["other", "deck", "parapet", "pier", "pier_cap"] {
-        assert!(
-            classes.get(c).and_then(|v| v.as_u64()).unwrap_or(0) > 0,
-            "class {c} missing: {classes:?}"
-        );
+        assert!(classes.get(c).and_then(|v| v.as_u64()).unwrap_or(0) > 0, "class {c} missing: {classes:?}");
     }
     let total: u64 = classes.values().map(|v| v.as_u64().unwrap()).sum();
     assert_eq!(total, n);
 
     // PLY -> LAZ -> PLY keeps counts, classes (through the LAS code table) and bounds.
-    ok(
-        &bridgeseg(&["convert", "scan.ply", "scan.laz"], d),
-        "convert to laz",
-    );
+    ok(&bridgeseg(&["convert", "scan.ply", "scan.laz"], d), "convert to laz");
     let laz = info_json("scan.laz", d);
     assert_eq!(laz["format"], "laz");
     assert_eq!(laz["points"].as_u64(), Some(n));
-    let las_classes = laz["las_classification"]
-        .as_object()
-        .expect("LAS classification counts");
-    assert_eq!(
-        las_classes.get("deck"),
-        classes.get("deck"),
-        "deck -> code 17 -> deck"
-    );
+    let las_classes = laz["las_classification"].as_object().expect("LAS classification counts");
+    assert_eq!(las_classes.get("deck"), classes.get("deck"), "deck -> code 17 -> deck");
     assert_eq!(las_classes.get("pier_cap"), classes.get("pier_cap"));
-    ok(
-        &bridgeseg(&["convert", "scan.laz", "back.xyz"], d),
-        "convert to xyz",
-    );
+    ok(&bridgeseg(&["convert", "scan.laz", "back.xyz"], d), "convert to xyz");
     let xyz = info_json("back.xyz", d);
     assert_eq!(xyz["points"].as_u64(), Some(n));
     for axis in 0..3 {
@@ -119,7 +70,8 @@ fn text_info_is_readable() {
 fn user_errors_exit_non_zero_with_a_message_and_write_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let mut huge = b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    let mut huge =
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
     huge.extend_from_slice(&[0u8; 16]);
     std::fs::write(d.join("huge.ply"), huge).unwrap();
     let mut short = b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
@@ -130,40 +82,21 @@ fn user_errors_exit_non_zero_with_a_message_and_write_nothing() {
 
     for (args, want) in [
         (vec!["info", "huge.ply"], "declares 1000000000000 points"),
-        (
-            vec!["info", "short.ply"],
-            "declares 1000 vertices but the body holds 2",
-        ),
+        (vec!["info", "short.ply"], "declares 1000 vertices but the body holds 2"),
         (vec!["info", "bad.xyz"], "line 2"),
         (vec!["info", "image.png"], "unsupported point-cloud format"),
         (vec!["info", "missing.ply"], "cannot open"),
         (vec!["convert", "short.ply", "out.ply"], "body holds 2"),
-        (
-            vec!["convert", "bad.xyz", "out.obj"],
-            "unknown output extension",
-        ),
-        (
-            vec!["synth", "--points", "10", "--out", "s.ply"],
-            "at least 100",
-        ),
+        (vec!["convert", "bad.xyz", "out.obj"], "unknown output extension"),
+        (vec!["synth", "--points", "10", "--out", "s.ply"], "at least 100"),
     ] {
         let out = bridgeseg(&args, d);
         assert!(!out.status.success(), "{args:?} should fail");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(
-            err.contains(want),
-            "{args:?}: stderr {err:?} lacks {want:?}"
-        );
+        assert!(err.contains(want), "{args:?}: stderr {err:?} lacks {want:?}");
     }
-    assert!(
-        !d.join("out.ply").exists(),
-        "failed convert left an output file"
-    );
-    let leftovers: Vec<_> = std::fs::read_dir(d)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
-        .collect();
+    assert!(!d.join("out.ply").exists(), "failed convert left an output file");
+    let leftovers: Vec<_> = std::fs::read_dir(d).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 }
 
@@ -175,8 +108,87 @@ fn help_lists_subcommands_and_defaults() {
         assert!(top.contains(c), "{top}");
     }
     let synth = ok(&bridgeseg(&["synth", "--help"], dir.path()), "synth help");
+    assert!(synth.contains("[default: 1000000]") && synth.contains("[default: beam]"), "{synth}");
+}
+
+fn read_npy_i32(bytes: &[u8]) -> (usize, usize, Vec<i32>) {
+    assert_eq!(&bytes[..6], b"\x93NUMPY");
+    let hl = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let header = std::str::from_utf8(&bytes[10..10 + hl]).unwrap();
+    assert!(header.contains("'descr': '<i4'"), "{header}");
+    let shape = header.split("'shape': (").nth(1).unwrap().split(')').next().unwrap();
+    let dims: Vec<usize> = shape.split(',').filter(|s| !s.trim().is_empty()).map(|s| s.trim().parse().unwrap()).collect();
+    let data = bytes[10 + hl..].chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap())).collect();
+    (dims[0], dims[1], data)
+}
+
+#[test]
+fn views_are_deterministic_and_index_maps_match_the_cameras() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&bridgeseg(&["synth", "--seed", "4", "--points", "80000", "--georef", "--out", "scan.ply"], d), "synth");
+    ok(&bridgeseg(&["views", "scan.ply", "--out", "a"], d), "views a");
+    let out = ok(&bridgeseg(&["views", "scan.ply", "--out", "b", "--json"], d), "views b");
+    let printed: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(printed["timings"]["visibility"].as_f64().is_some());
+    let mut names: Vec<String> = std::fs::read_dir(d.join("a")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
+    names.sort();
     assert!(
-        synth.contains("[default: 1000000]") && synth.contains("[default: beam]"),
-        "{synth}"
+        names.contains(&"views.json".to_string())
+            && names.contains(&"candidates.json".to_string())
+            && names.contains(&"view_000.png".to_string())
+            && names.contains(&"view_000_index.npy".to_string()),
+        "{names:?}"
     );
+    for n in &names {
+        assert!(std::fs::read(d.join("a").join(n)).unwrap() == std::fs::read(d.join("b").join(n)).unwrap(), "{n} differs between two runs");
+    }
+
+    let views: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("a/views.json")).unwrap()).unwrap();
+    let vs = views["views"].as_array().unwrap();
+    assert!(vs.len() >= 3, "at least 3 views");
+    let cands: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("a/candidates.json")).unwrap()).unwrap();
+    assert_eq!(cands.as_array().unwrap().len(), 20);
+    assert_eq!(cands.as_array().unwrap().iter().filter(|c| c["selected"] == true).count(), vs.len());
+
+    let cloud = pipeline::io::read_file(std::fs::File::open(d.join("scan.ply")).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
+    let mut rng = pipeline::math::Rng::new(7);
+    for v in vs {
+        let (h, w, idx) = read_npy_i32(&std::fs::read(d.join("a").join(v["index_map"].as_str().unwrap())).unwrap());
+        assert_eq!((w as u64, h as u64), (v["width"].as_u64().unwrap(), v["height"].as_u64().unwrap()));
+        let m: Vec<Vec<f64>> = serde_json::from_value(v["world_to_camera"].clone()).unwrap();
+        let k: Vec<Vec<f64>> = serde_json::from_value(v["K"].clone()).unwrap();
+        let filled: Vec<usize> = (0..idx.len()).filter(|&i| idx[i] >= 0).collect();
+        assert!(filled.len() > 1000, "view {} has {} filled pixels", v["index"], filled.len());
+        for _ in 0..200 {
+            let px = filled[rng.int(0, filled.len() as i64 - 1) as usize];
+            let p = cloud.world(idx[px] as usize);
+            let c: Vec<f64> = (0..3).map(|r| m[r][0] * p.x + m[r][1] * p.y + m[r][2] * p.z + m[r][3]).collect();
+            assert!(c[2] > 0.0, "point behind the camera");
+            let u = k[0][0] * c[0] / c[2] + k[0][2];
+            let vv = k[1][1] * c[1] / c[2] + k[1][2];
+            let (x, y) = ((px % w) as f64 + 0.5, (px / w) as f64 + 0.5);
+            // Splats are at most 6 px in radius (render.max_splat_px).
+            assert!((u - x).abs() <= 7.0 && (vv - y).abs() <= 7.0, "view {}: pixel ({x},{y}) holds a point projecting to ({u:.1},{vv:.1})", v["index"]);
+        }
+    }
+}
+
+#[test]
+fn views_rejects_bad_params_and_tiny_clouds() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("p.json"), r#"{"views": {"candidates": 2}}"#).unwrap();
+    std::fs::write(d.join("tiny.xyz"), "1 2 3\n4 5 6\n7 8 9\n").unwrap();
+    for (args, want) in [
+        (vec!["views", "tiny.xyz", "--out", "o", "--params", "p.json"], "candidates must be in 3..=360"),
+        (vec!["views", "tiny.xyz", "--out", "o", "--up", "0,0"], "--up must be three numbers"),
+        (vec!["views", "tiny.xyz", "--out", "o"], "at least 100 are needed"),
+    ] {
+        let out = bridgeseg(&args, d);
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+    assert!(!d.join("o").exists());
 }

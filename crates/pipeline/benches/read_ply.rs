@@ -19,15 +19,9 @@ fn data_file(n: usize) -> PathBuf {
         let mut rng = pipeline::math::Rng::new(1);
         for _ in 0..n {
             for _ in 0..3 {
-                w.write_all(&(rng.range(-100.0, 100.0) as f32).to_le_bytes())
-                    .unwrap();
+                w.write_all(&(rng.range(-100.0, 100.0) as f32).to_le_bytes()).unwrap();
             }
-            w.write_all(&[
-                rng.int(0, 255) as u8,
-                rng.int(0, 255) as u8,
-                rng.int(0, 255) as u8,
-            ])
-            .unwrap();
+            w.write_all(&[rng.int(0, 255) as u8, rng.int(0, 255) as u8, rng.int(0, 255) as u8]).unwrap();
         }
         w.flush().unwrap();
         drop(w);
@@ -42,19 +36,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with("--"))
-        .collect();
-    let which = args
-        .first()
-        .map(String::as_str)
-        .unwrap_or("ours")
-        .to_string();
-    let n: usize = args
-        .get(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(5_000_000);
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let which = args.first().map(String::as_str).unwrap_or("ours").to_string();
+    let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(5_000_000);
     let runs: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(5);
     let path = data_file(n);
     let mut times = Vec::new();

@@ -12,19 +12,12 @@ use pipeline::progress::Silent;
 use pipeline::run::multiview;
 use pipeline::synth::{generate, BridgeKind, SynthParams};
 
-fn overlap(a: &[u32], b: &[u32]) -> f64 {
-    let (mut i, mut j, mut inter) = (0, 0, 0usize);
-    while i < a.len() && j < b.len() {
-        match a[i].cmp(&b[j]) {
-            std::cmp::Ordering::Less => i += 1,
-            std::cmp::Ordering::Greater => j += 1,
-            std::cmp::Ordering::Equal => {
-                inter += 1;
-                i += 1;
-                j += 1;
-            }
-        }
+fn overlap(a: &[u32], b: &[u32], n: usize) -> f64 {
+    let mut in_a = vec![false; n];
+    for &p in a {
+        in_a[p as usize] = true;
     }
+    let inter = b.iter().filter(|&&p| in_a[p as usize]).count();
     let uni = a.len() + b.len() - inter;
     if uni == 0 {
         0.0
@@ -50,32 +43,33 @@ fn study(visible: &[Vec<u32>], sets: &[usize], labels: &[u8]) -> Row {
         }
     }
     let covered = seen.iter().filter(|&&s| s).count();
-    let comp = seen
-        .iter()
-        .zip(labels)
-        .filter(|(&s, &l)| s && l > 0)
-        .count();
-    let ov: Vec<f64> = (0..sets.len())
-        .map(|i| overlap(&visible[sets[i]], &visible[sets[(i + 1) % sets.len()]]))
-        .collect();
+    let comp = seen.iter().zip(labels).filter(|(&s, &l)| s && l > 0).count();
+    let ov: Vec<f64> = (0..sets.len()).map(|i| overlap(&visible[sets[i]], &visible[sets[(i + 1) % sets.len()]], n)).collect();
     let m = ov.iter().sum::<f64>() / ov.len().max(1) as f64;
     let v = ov.iter().map(|x| (x - m).powi(2)).sum::<f64>() / ov.len().max(1) as f64;
-    Row {
-        coverage: covered as f64 / n as f64,
-        component_share: comp as f64 / covered.max(1) as f64,
-        overlap_mean: m,
-        overlap_var: v,
-        count: sets.len(),
-    }
+    Row { coverage: covered as f64 / n as f64, component_share: comp as f64 / covered.max(1) as f64, overlap_mean: m, overlap_var: v, count: sets.len() }
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args()
-        .skip(1)
-        .filter(|a| a != "--bench")
-        .collect();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let points: u64 = args.iter().find_map(|a| a.parse().ok()).unwrap_or(400_000);
     let per_candidate = args.iter().any(|a| a == "--candidates");
+    if args.iter().any(|a| a == "--rate-sampling") {
+        // How far the subsampled visibility rate is from the rate over all visible points.
+        for (kind, seed) in [(BridgeKind::Beam, 1), (BridgeKind::Beam, 2), (BridgeKind::Suspension, 1)] {
+            let cloud = generate(&SynthParams { kind, seed, points, ..Default::default() }, &Silent);
+            let full = multiview(
+                &cloud,
+                &Params { views: pipeline::params::ViewParams { rate_sample_points: 0, ..Default::default() }, ..Default::default() },
+                &Silent,
+            )
+            .unwrap();
+            let sampled = multiview(&cloud, &Params::default(), &Silent).unwrap();
+            let d = full.candidates.iter().zip(&sampled.candidates).map(|(a, b)| (a.rate - b.rate).abs()).fold(0.0, f64::max);
+            println!("{kind:?} seed {seed}: {points} points, max |rate(all) - rate(sampled)| = {d:.4}; views {} vs {}", full.views.len(), sampled.views.len());
+        }
+        return;
+    }
     let params = Params::default();
     println!("| scan | selection | views | coverage (%) | component share (%) | overlap mean (%) | overlap variance (x1e-3) |");
     println!("|---|---|---|---|---|---|---|");
@@ -87,16 +81,7 @@ fn main() {
         (BridgeKind::Suspension, 2, true),
     ];
     for (kind, seed, clutter) in scans {
-        let cloud = generate(
-            &SynthParams {
-                kind,
-                seed,
-                points,
-                clutter,
-                ..Default::default()
-            },
-            &Silent,
-        );
+        let cloud = generate(&SynthParams { kind, seed, points, clutter, ..Default::default() }, &Silent);
         let labels = cloud.labels_from("label").unwrap();
         let mv = multiview(&cloud, &params, &Silent).unwrap();
         let n = mv.candidates.len();
@@ -115,17 +100,8 @@ fn main() {
             random.push(pool.remove(i));
         }
         random.sort();
-        let name = format!(
-            "{kind:?} seed {seed}{}",
-            if clutter { " clutter" } else { "" }
-        )
-        .to_lowercase();
-        for (sel, set) in [
-            ("all", &all),
-            ("random", &random),
-            ("uniform", &uniform),
-            ("ours", &ours),
-        ] {
+        let name = format!("{kind:?} seed {seed}{}", if clutter { " clutter" } else { "" }).to_lowercase();
+        for (sel, set) in [("all", &all), ("random", &random), ("uniform", &uniform), ("ours", &ours)] {
             let r = study(&mv.visible, set, &labels);
             println!(
                 "| {name} | {sel} | {} | {:.2} | {:.2} | {:.2} | {:.2} |",
@@ -139,10 +115,17 @@ fn main() {
         if per_candidate {
             for (c, vis) in mv.candidates.iter().zip(&mv.visible) {
                 let comp = vis.iter().filter(|&&p| labels[p as usize] > 0).count();
-                let classes: Vec<usize> = (1..9)
-                    .map(|k| vis.iter().filter(|&&p| labels[p as usize] == k).count())
-                    .collect();
-                println!("  cand {:2} az {:5.1} rate {:.3} visible {:7} component {:.3} per-class {:?} {}", c.index, c.azimuth_deg, c.rate, vis.len(), comp as f64 / vis.len().max(1) as f64, classes, if c.selected { "selected" } else { "" });
+                let classes: Vec<usize> = (1..9).map(|k| vis.iter().filter(|&&p| labels[p as usize] == k).count()).collect();
+                println!(
+                    "  cand {:2} az {:5.1} rate {:.3} visible {:7} component {:.3} per-class {:?} {}",
+                    c.index,
+                    c.azimuth_deg,
+                    c.rate,
+                    vis.len(),
+                    comp as f64 / vis.len().max(1) as f64,
+                    classes,
+                    if c.selected { "selected" } else { "" }
+                );
             }
         }
     }

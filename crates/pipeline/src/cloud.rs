@@ -307,14 +307,7 @@ pub struct SourceInfo {
 impl SourceInfo {
     /// Info for a cloud built in memory (synthetic scans, tests).
     pub fn generated(coord_type: ScalarType) -> Self {
-        SourceInfo {
-            format: Format::Ply,
-            detail: "generated".into(),
-            coord_type,
-            las_transform: None,
-            comments: Vec::new(),
-            warnings: Vec::new(),
-        }
+        SourceInfo { format: Format::Ply, detail: "generated".into(), coord_type, las_transform: None, comments: Vec::new(), warnings: Vec::new() }
     }
 }
 
@@ -338,20 +331,10 @@ pub struct PointCloud {
 }
 
 /// Names that hold red, green and blue, in the spellings seen in the wild.
-const COLOR_NAMES: [[&str; 3]; 3] = [
-    ["red", "green", "blue"],
-    ["r", "g", "b"],
-    ["diffuse_red", "diffuse_green", "diffuse_blue"],
-];
+const COLOR_NAMES: [[&str; 3]; 3] = [["red", "green", "blue"], ["r", "g", "b"], ["diffuse_red", "diffuse_green", "diffuse_blue"]];
 
 /// Names that hold intensity.
-const INTENSITY_NAMES: [&str; 5] = [
-    "intensity",
-    "scalar_intensity",
-    "scalar_Intensity",
-    "reflectance",
-    "i",
-];
+const INTENSITY_NAMES: [&str; 5] = ["intensity", "scalar_intensity", "scalar_Intensity", "reflectance", "i"];
 
 impl PointCloud {
     /// Number of points.
@@ -377,19 +360,12 @@ impl PointCloud {
     /// Bounds in world coordinates: (min, max).
     pub fn world_bounds(&self) -> (DVec3, DVec3) {
         let b = self.bounds();
-        (
-            self.origin + b.min.as_dvec3(),
-            self.origin + b.max.as_dvec3(),
-        )
+        (self.origin + b.min.as_dvec3(), self.origin + b.max.as_dvec3())
     }
 
     /// The attribute called `name`, if any (exact match first, then case-insensitive).
     pub fn attribute(&self, name: &str) -> Option<&Attribute> {
-        self.attributes.iter().find(|a| a.name == name).or_else(|| {
-            self.attributes
-                .iter()
-                .find(|a| a.name.eq_ignore_ascii_case(name))
-        })
+        self.attributes.iter().find(|a| a.name == name).or_else(|| self.attributes.iter().find(|a| a.name.eq_ignore_ascii_case(name)))
     }
 
     /// Per-point labels from the attribute `field` (usually "label"), if it exists and holds
@@ -422,18 +398,11 @@ impl PointCloud {
 
     /// Set (replace or append) an attribute.
     pub fn set_attribute(&mut self, name: &str, data: AttrData) {
-        assert_eq!(
-            data.len(),
-            self.len(),
-            "attribute {name} has the wrong length"
-        );
+        assert_eq!(data.len(), self.len(), "attribute {name} has the wrong length");
         if let Some(a) = self.attributes.iter_mut().find(|a| a.name == name) {
             a.data = data;
         } else {
-            self.attributes.push(Attribute {
-                name: name.to_string(),
-                data,
-            });
+            self.attributes.push(Attribute { name: name.to_string(), data });
         }
     }
 
@@ -445,14 +414,7 @@ impl PointCloud {
     pub fn derive_views(&mut self) {
         self.color = None;
         for names in COLOR_NAMES {
-            let chans: Vec<&Attribute> = names
-                .iter()
-                .filter_map(|n| {
-                    self.attributes
-                        .iter()
-                        .find(|a| a.name.eq_ignore_ascii_case(n))
-                })
-                .collect();
+            let chans: Vec<&Attribute> = names.iter().filter_map(|n| self.attributes.iter().find(|a| a.name.eq_ignore_ascii_case(n))).collect();
             if chans.len() == 3 {
                 let n = self.points.len();
                 let mut rgb = vec![[0u8; 3]; n];
@@ -463,13 +425,9 @@ impl PointCloud {
                 break;
             }
         }
-        self.intensity = INTENSITY_NAMES.iter().find_map(|n| {
-            self.attributes.iter().find(|a| a.name == *n).map(|a| {
-                (0..a.data.len())
-                    .map(|i| a.data.get_f64(i) as f32)
-                    .collect()
-            })
-        });
+        self.intensity = INTENSITY_NAMES
+            .iter()
+            .find_map(|n| self.attributes.iter().find(|a| a.name == *n).map(|a| (0..a.data.len()).map(|i| a.data.get_f64(i) as f32).collect()));
     }
 
     /// A new cloud with the points at `idx` (in that order), all attributes subset alike.
@@ -477,22 +435,9 @@ impl PointCloud {
         PointCloud {
             origin: self.origin,
             points: idx.iter().map(|&i| self.points[i]).collect(),
-            color: self
-                .color
-                .as_ref()
-                .map(|c| idx.iter().map(|&i| c[i]).collect()),
-            intensity: self
-                .intensity
-                .as_ref()
-                .map(|c| idx.iter().map(|&i| c[i]).collect()),
-            attributes: self
-                .attributes
-                .iter()
-                .map(|a| Attribute {
-                    name: a.name.clone(),
-                    data: a.data.select(idx),
-                })
-                .collect(),
+            color: self.color.as_ref().map(|c| idx.iter().map(|&i| c[i]).collect()),
+            intensity: self.intensity.as_ref().map(|c| idx.iter().map(|&i| c[i]).collect()),
+            attributes: self.attributes.iter().map(|a| Attribute { name: a.name.clone(), data: a.data.select(idx) }).collect(),
             source: self.source.clone(),
         }
     }
@@ -547,22 +492,10 @@ mod tests {
             color: None,
             intensity: None,
             attributes: vec![
-                Attribute {
-                    name: "red".into(),
-                    data: AttrData::F32(vec![0.0, 1.0]),
-                },
-                Attribute {
-                    name: "green".into(),
-                    data: AttrData::F32(vec![0.5, 0.25]),
-                },
-                Attribute {
-                    name: "blue".into(),
-                    data: AttrData::F32(vec![1.0, 0.0]),
-                },
-                Attribute {
-                    name: "scalar_intensity".into(),
-                    data: AttrData::U16(vec![100, 65535]),
-                },
+                Attribute { name: "red".into(), data: AttrData::F32(vec![0.0, 1.0]) },
+                Attribute { name: "green".into(), data: AttrData::F32(vec![0.5, 0.25]) },
+                Attribute { name: "blue".into(), data: AttrData::F32(vec![1.0, 0.0]) },
+                Attribute { name: "scalar_intensity".into(), data: AttrData::U16(vec![100, 65535]) },
             ],
             source: SourceInfo::generated(ScalarType::F64),
         }

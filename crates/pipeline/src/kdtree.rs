@@ -33,12 +33,7 @@ pub struct KdTree {
 fn build_rec(pts: &mut [Vec3], idx: &mut [u32], offset: usize) -> Vec<Node> {
     let n = pts.len();
     if n <= LEAF {
-        return vec![Node {
-            split: 0.0,
-            axis: 3,
-            a: offset as u32,
-            b: (offset + n) as u32,
-        }];
+        return vec![Node { split: 0.0, axis: 3, a: offset as u32, b: (offset + n) as u32 }];
     }
     let mut lo = Vec3::splat(f32::INFINITY);
     let mut hi = Vec3::splat(f32::NEG_INFINITY);
@@ -57,11 +52,7 @@ fn build_rec(pts: &mut [Vec3], idx: &mut [u32], offset: usize) -> Vec<Node> {
     let mid = n / 2;
     // Permute points and indices together: sort a key array, then apply.
     let mut order: Vec<u32> = (0..n as u32).collect();
-    order.select_nth_unstable_by(mid, |&i, &j| {
-        pts[i as usize][axis]
-            .total_cmp(&pts[j as usize][axis])
-            .then(idx[i as usize].cmp(&idx[j as usize]))
-    });
+    order.select_nth_unstable_by(mid, |&i, &j| pts[i as usize][axis].total_cmp(&pts[j as usize][axis]).then(idx[i as usize].cmp(&idx[j as usize])));
     let np: Vec<Vec3> = order.iter().map(|&o| pts[o as usize]).collect();
     let ni: Vec<u32> = order.iter().map(|&o| idx[o as usize]).collect();
     pts.copy_from_slice(&np);
@@ -70,21 +61,13 @@ fn build_rec(pts: &mut [Vec3], idx: &mut [u32], offset: usize) -> Vec<Node> {
     let (lp, rp) = pts.split_at_mut(mid);
     let (li, ri) = idx.split_at_mut(mid);
     let (left, right) = if n > 50_000 {
-        rayon::join(
-            || build_rec(lp, li, offset),
-            || build_rec(rp, ri, offset + mid),
-        )
+        rayon::join(|| build_rec(lp, li, offset), || build_rec(rp, ri, offset + mid))
     } else {
         (build_rec(lp, li, offset), build_rec(rp, ri, offset + mid))
     };
     // Layout: [this, left subtree..., right subtree...]; child indices are relative to this.
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
-    nodes.push(Node {
-        split,
-        axis: axis as u8,
-        a: 1,
-        b: 1 + left.len() as u32,
-    });
+    nodes.push(Node { split, axis: axis as u8, a: 1, b: 1 + left.len() as u32 });
     let shift = |mut v: Vec<Node>, by: u32| {
         for nd in &mut v {
             if nd.axis < 3 {
@@ -105,16 +88,7 @@ impl KdTree {
     pub fn build(points: &[Vec3]) -> KdTree {
         let mut pts = points.to_vec();
         let mut idx: Vec<u32> = (0..points.len() as u32).collect();
-        let nodes = if points.is_empty() {
-            vec![Node {
-                split: 0.0,
-                axis: 3,
-                a: 0,
-                b: 0,
-            }]
-        } else {
-            build_rec(&mut pts, &mut idx, 0)
-        };
+        let nodes = if points.is_empty() { vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }] } else { build_rec(&mut pts, &mut idx, 0) };
         KdTree { nodes, pts, idx }
     }
 
@@ -162,11 +136,7 @@ impl KdTree {
                 continue;
             }
             let diff = q[nd.axis as usize] - nd.split;
-            let (near, far) = if diff < 0.0 {
-                (nd.a, nd.b)
-            } else {
-                (nd.b, nd.a)
-            };
+            let (near, far) = if diff < 0.0 { (nd.a, nd.b) } else { (nd.b, nd.a) };
             let fd = diff * diff;
             if fd <= worst && sp < 63 {
                 stack[sp] = (far, fd.max(d2min));
@@ -229,9 +199,7 @@ pub fn estimate_spacing(points: &[Vec3], sample: usize) -> f32 {
     }
     let m = n.min(sample.max(2));
     let stride = n as f64 / m as f64;
-    let sub: Vec<Vec3> = (0..m)
-        .map(|i| points[((i as f64 * stride) as usize).min(n - 1)])
-        .collect();
+    let sub: Vec<Vec3> = (0..m).map(|i| points[((i as f64 * stride) as usize).min(n - 1)]).collect();
     let tree = KdTree::build(&sub);
     let queries = m.min(4000);
     let qstride = m as f64 / queries as f64;
@@ -260,15 +228,7 @@ mod tests {
 
     fn cloud(n: usize, seed: u64) -> Vec<Vec3> {
         let mut r = Rng::new(seed);
-        (0..n)
-            .map(|_| {
-                Vec3::new(
-                    r.range(-10.0, 10.0) as f32,
-                    r.range(-5.0, 5.0) as f32,
-                    r.range(0.0, 2.0) as f32,
-                )
-            })
-            .collect()
+        (0..n).map(|_| Vec3::new(r.range(-10.0, 10.0) as f32, r.range(-5.0, 5.0) as f32, r.range(0.0, 2.0) as f32)).collect()
     }
 
     #[test]
@@ -279,33 +239,18 @@ mod tests {
         let mut out = Vec::new();
         let mut rad = Vec::new();
         for case in 0..300 {
-            let q = Vec3::new(
-                r.range(-11.0, 11.0) as f32,
-                r.range(-6.0, 6.0) as f32,
-                r.range(-1.0, 3.0) as f32,
-            );
+            let q = Vec3::new(r.range(-11.0, 11.0) as f32, r.range(-6.0, 6.0) as f32, r.range(-1.0, 3.0) as f32);
             let k = 1 + case % 17;
             tree.knn(q, k, &mut out);
-            let mut brute: Vec<(f32, u32)> = pts
-                .iter()
-                .enumerate()
-                .map(|(i, p)| ((*p - q).length_squared(), i as u32))
-                .collect();
+            let mut brute: Vec<(f32, u32)> = pts.iter().enumerate().map(|(i, p)| ((*p - q).length_squared(), i as u32)).collect();
             brute.sort_by(|a, b| a.0.total_cmp(&b.0));
             assert_eq!(out.len(), k, "case {case}");
             for (a, b) in out.iter().zip(&brute) {
-                assert!(
-                    (a.0 - b.0).abs() < 1e-5,
-                    "case {case}: knn {a:?} vs brute {b:?}"
-                );
+                assert!((a.0 - b.0).abs() < 1e-5, "case {case}: knn {a:?} vs brute {b:?}");
             }
             let radius = 0.3 + (case % 5) as f32 * 0.2;
             tree.radius(q, radius, &mut rad);
-            let mut want: Vec<u32> = brute
-                .iter()
-                .filter(|e| e.0 <= radius * radius)
-                .map(|e| e.1)
-                .collect();
+            let mut want: Vec<u32> = brute.iter().filter(|e| e.0 <= radius * radius).map(|e| e.1).collect();
             rad.sort_unstable();
             want.sort_unstable();
             assert_eq!(rad, want, "case {case}: radius {radius}");

@@ -14,17 +14,7 @@ pub const UNANNOTATED: u8 = 255;
 pub const NUM_CLASSES: usize = 9;
 
 /// Lowercase class names, indexed by label id.
-pub const CLASS_NAMES: [&str; NUM_CLASSES] = [
-    "other",
-    "deck",
-    "parapet",
-    "pier",
-    "pier_cap",
-    "tower",
-    "cable",
-    "suspender",
-    "light",
-];
+pub const CLASS_NAMES: [&str; NUM_CLASSES] = ["other", "deck", "parapet", "pier", "pier_cap", "tower", "cable", "suspender", "light"];
 
 /// A bridge component class (or `Other`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -52,17 +42,8 @@ pub enum Class {
 
 impl Class {
     /// Every class, in id order.
-    pub const ALL: [Class; NUM_CLASSES] = [
-        Class::Other,
-        Class::Deck,
-        Class::Parapet,
-        Class::Pier,
-        Class::PierCap,
-        Class::Tower,
-        Class::Cable,
-        Class::Suspender,
-        Class::Light,
-    ];
+    pub const ALL: [Class; NUM_CLASSES] =
+        [Class::Other, Class::Deck, Class::Parapet, Class::Pier, Class::PierCap, Class::Tower, Class::Cable, Class::Suspender, Class::Light];
 
     /// The label id.
     pub fn id(self) -> u8 {
@@ -85,10 +66,7 @@ impl Class {
         if n == "piercap" {
             return Some(Class::PierCap);
         }
-        CLASS_NAMES
-            .iter()
-            .position(|c| *c == n)
-            .and_then(|i| Class::from_id(i as u8))
+        CLASS_NAMES.iter().position(|c| *c == n).and_then(|i| Class::from_id(i as u8))
     }
 }
 
@@ -111,9 +89,7 @@ pub struct LasClassMap {
 
 impl Default for LasClassMap {
     fn default() -> Self {
-        LasClassMap {
-            codes: [1, 17, 64, 65, 66, 67, 68, 69, 70],
-        }
+        LasClassMap { codes: [1, 17, 64, 65, 66, 67, 68, 69, 70] }
     }
 }
 
@@ -131,16 +107,9 @@ impl LasClassMap {
     /// Override codes from `"parapet=80,pier=81"`. Codes must be unique.
     pub fn with_overrides(mut self, spec: &str) -> Result<Self, String> {
         for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-            let (name, code) = part
-                .split_once('=')
-                .ok_or_else(|| format!("expected class=code, got {part:?}"))?;
-            let class = Class::from_name(name).ok_or_else(|| {
-                format!("unknown class {name:?}; known: {}", CLASS_NAMES.join(", "))
-            })?;
-            let code: u8 = code
-                .trim()
-                .parse()
-                .map_err(|_| format!("LAS code for {name} must be 0..=255, got {code:?}"))?;
+            let (name, code) = part.split_once('=').ok_or_else(|| format!("expected class=code, got {part:?}"))?;
+            let class = Class::from_name(name).ok_or_else(|| format!("unknown class {name:?}; known: {}", CLASS_NAMES.join(", ")))?;
+            let code: u8 = code.trim().parse().map_err(|_| format!("LAS code for {name} must be 0..=255, got {code:?}"))?;
             self.codes[class as usize] = code;
         }
         let mut seen = [false; 256];

@@ -22,9 +22,7 @@ pub struct Rng {
 impl Rng {
     /// A generator seeded with `seed`.
     pub fn new(seed: u64) -> Self {
-        Rng {
-            state: seed ^ 0x9E37_79B9_7F4A_7C15,
-        }
+        Rng { state: seed ^ 0x9E37_79B9_7F4A_7C15 }
     }
 
     /// An independent stream for sub-task `key` (station, ray block, ...).
@@ -85,10 +83,7 @@ pub struct Aabb {
 impl Aabb {
     /// The empty box (min = +inf, max = -inf); grows with [`Aabb::grow`].
     pub fn empty() -> Self {
-        Aabb {
-            min: Vec3::splat(f32::INFINITY),
-            max: Vec3::splat(f32::NEG_INFINITY),
-        }
+        Aabb { min: Vec3::splat(f32::INFINITY), max: Vec3::splat(f32::NEG_INFINITY) }
     }
 
     /// The smallest box holding every point.

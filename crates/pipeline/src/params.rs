@@ -54,6 +54,11 @@ pub struct ViewParams {
     /// d_threshold: points within this distance of their segment's line are component
     /// visibility cues P_kg (Eq. 5), metres (`None`: 2 voxel lengths).
     pub d_threshold: Option<f32>,
+    /// Compute the rate of Eq. 5 on at most this many visible points (a deterministic stride
+    /// subsample; 0, the default: all of them). Faster on huge scans, but measured on 3M-point
+    /// synthetic scans a 300 000-point sample moves rates by up to 0.025 and can change the
+    /// selection by one view (docs/views.md), so it is off by default.
+    pub rate_sample_points: usize,
     /// r_threshold of Eq. 6: a view must have visibility rate above this (paper: 0.2).
     pub r_threshold: f32,
     /// Lower end of the consensus band of Eq. 6 (paper: 0.2).
@@ -88,6 +93,7 @@ impl Default for ViewParams {
             delta_alpha_deg: 5.0,
             bin_width: None,
             d_threshold: None,
+            rate_sample_points: 0,
             r_threshold: 0.2,
             consensus_min: 0.2,
             consensus_max: 5.0,
@@ -135,13 +141,7 @@ pub struct RenderParams {
 
 impl Default for RenderParams {
     fn default() -> Self {
-        RenderParams {
-            splat_scale: 1.0,
-            max_splat_px: 6.0,
-            depth_tolerance: 0.08,
-            depth_tolerance_rel: 0.003,
-            background: [255, 255, 255],
-        }
+        RenderParams { splat_scale: 1.0, max_splat_px: 6.0, depth_tolerance: 0.08, depth_tolerance_rel: 0.003, background: [255, 255, 255] }
     }
 }
 
@@ -173,28 +173,17 @@ impl Params {
         pos("views.voxel_spacing_factor", v.voxel_spacing_factor)?;
         pos("views.voxel_max_divisions", v.voxel_max_divisions)?;
         if v.candidates < 3 || v.candidates > 360 {
-            return Err(format!(
-                "views.candidates must be in 3..=360, got {}",
-                v.candidates
-            ));
+            return Err(format!("views.candidates must be in 3..=360, got {}", v.candidates));
         }
-        if v.elevations_deg.is_empty()
-            || v.elevations_deg.iter().any(|e| !(-80.0..=85.0).contains(e))
-        {
+        if v.elevations_deg.is_empty() || v.elevations_deg.iter().any(|e| !(-80.0..=85.0).contains(e)) {
             return Err("views.elevations_deg needs at least one angle in -80..=85".into());
         }
         pos("views.distance_factor", v.distance_factor)?;
         if !(10.0..=150.0).contains(&v.fov_deg) {
-            return Err(format!(
-                "views.fov_deg must be in 10..=150, got {}",
-                v.fov_deg
-            ));
+            return Err(format!("views.fov_deg must be in 10..=150, got {}", v.fov_deg));
         }
         if !(64..=8192).contains(&v.width) || !(64..=8192).contains(&v.height) {
-            return Err(format!(
-                "views.width and views.height must be in 64..=8192, got {}x{}",
-                v.width, v.height
-            ));
+            return Err(format!("views.width and views.height must be in 64..=8192, got {}x{}", v.width, v.height));
         }
         if !(v.visibility_skip_voxels >= 0.0 && v.visibility_skip_voxels.is_finite()) {
             return Err("views.visibility_skip_voxels must be >= 0".into());
@@ -238,14 +227,8 @@ mod tests {
         let p = Params::from_json(r#"{"views": {"candidates": 12}}"#).unwrap();
         assert_eq!(p.views.candidates, 12);
         assert_eq!(p.views.fov_deg, 60.0);
-        assert!(Params::from_json(r#"{"views": {"candidates": 1}}"#)
-            .unwrap_err()
-            .contains("candidates"));
-        assert!(Params::from_json(r#"{"views": {"candidatez": 12}}"#)
-            .unwrap_err()
-            .contains("unknown field"));
-        assert!(Params::from_json(r#"{"render": {"splat_scale": -1}}"#)
-            .unwrap_err()
-            .contains("splat_scale"));
+        assert!(Params::from_json(r#"{"views": {"candidates": 1}}"#).unwrap_err().contains("candidates"));
+        assert!(Params::from_json(r#"{"views": {"candidatez": 12}}"#).unwrap_err().contains("unknown field"));
+        assert!(Params::from_json(r#"{"render": {"splat_scale": -1}}"#).unwrap_err().contains("splat_scale"));
     }
 }

@@ -55,13 +55,13 @@ const EMPTY: u64 = u64::MAX;
 
 /// Render `cloud` through `camera`. `spacing` is the cloud's point spacing (metres), `frame`
 /// gives the height axis for the pseudo-colour.
-pub fn render(
-    cloud: &PointCloud,
-    camera: &Camera,
-    spacing: f32,
-    frame: &BridgeFrame,
-    p: &RenderParams,
-) -> View {
+pub fn render(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &BridgeFrame, p: &RenderParams) -> View {
+    render_with(cloud, camera, spacing, frame, p, &mut Vec::new())
+}
+
+/// [`render`] with a caller-owned projection buffer, reused across views (it is one entry
+/// per point; allocating it afresh for every view costs page faults).
+pub fn render_with(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &BridgeFrame, p: &RenderParams, proj: &mut Vec<(f32, f32, f32)>) -> View {
     let (w, h) = (camera.width as i64, camera.height as i64);
     let npx = (w * h) as usize;
     let zbuf: Vec<AtomicU64> = (0..npx).map(|_| AtomicU64::new(EMPTY)).collect();
@@ -78,55 +78,49 @@ pub fn render(
         Some((f * v.dot(r) / z + cx, f * v.dot(d) / z + cy, z))
     };
     let world_r = p.splat_scale * spacing.max(1e-4) * f;
-    cloud
-        .points
-        .par_iter()
-        .enumerate()
-        .with_min_len(4096)
-        .for_each(|(i, &q)| {
-            let Some((u, v, z)) = project(q) else { return };
-            let rad = (world_r / z).clamp(0.5, p.max_splat_px);
-            let (x0, x1) = ((u - rad).floor() as i64, (u + rad).floor() as i64);
-            let (y0, y1) = ((v - rad).floor() as i64, (v + rad).floor() as i64);
-            if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
-                return;
-            }
-            let key = ((z.to_bits() as u64) << 32) | i as u64;
-            for y in y0.max(0)..=y1.min(h - 1) {
-                for x in x0.max(0)..=x1.min(w - 1) {
-                    zbuf[(y * w + x) as usize].fetch_min(key, Ordering::Relaxed);
+    // Project once; both the splat pass and the visibility pass read it.
+    proj.resize(cloud.len(), (0.0, 0.0, -1.0));
+    proj.par_iter_mut().zip(cloud.points.par_iter()).with_min_len(4096).for_each(|(o, &q)| *o = project(q).unwrap_or((0.0, 0.0, -1.0)));
+    proj.par_iter().enumerate().with_min_len(4096).for_each(|(i, &(u, v, z))| {
+        if z <= 0.0 {
+            return;
+        }
+        // Pixels whose centres lie within `rad` of (u, v) (Chebyshev), at least the pixel
+        // that holds (u, v) itself.
+        let rad = (world_r / z).clamp(0.5, p.max_splat_px);
+        let (cxp, cyp) = (u.floor() as i64, v.floor() as i64);
+        let x0 = ((u - rad - 0.5).ceil() as i64).min(cxp);
+        let x1 = ((u + rad - 0.5).floor() as i64).max(cxp);
+        let y0 = ((v - rad - 0.5).ceil() as i64).min(cyp);
+        let y1 = ((v + rad - 0.5).floor() as i64).max(cyp);
+        if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
+            return;
+        }
+        let key = ((z.to_bits() as u64) << 32) | i as u64;
+        for y in y0.max(0)..=y1.min(h - 1) {
+            for x in x0.max(0)..=x1.min(w - 1) {
+                let cell = &zbuf[(y * w + x) as usize];
+                // A plain load first: most points of dense pixels lose, and skip the atomic write.
+                if key < cell.load(Ordering::Relaxed) {
+                    cell.fetch_min(key, Ordering::Relaxed);
                 }
             }
-        });
+        }
+    });
     let keys: Vec<u64> = zbuf.into_iter().map(|a| a.into_inner()).collect();
-    let index: Vec<i32> = keys
-        .iter()
-        .map(|&k| {
-            if k == EMPTY {
-                -1
-            } else {
-                (k & 0xFFFF_FFFF) as i32
-            }
-        })
-        .collect();
-    let depth: Vec<f32> = keys
-        .iter()
-        .map(|&k| {
-            if k == EMPTY {
-                f32::INFINITY
-            } else {
-                f32::from_bits((k >> 32) as u32)
-            }
-        })
-        .collect();
+    let index: Vec<i32> = keys.iter().map(|&k| if k == EMPTY { -1 } else { (k & 0xFFFF_FFFF) as i32 }).collect();
+    let depth: Vec<f32> = keys.iter().map(|&k| if k == EMPTY { f32::INFINITY } else { f32::from_bits((k >> 32) as u32) }).collect();
 
     // Normals from neighbouring pixels' points (central differences where available).
+    // Per-pixel positions first: neighbour lookups then stay in a cache-friendly buffer
+    // instead of jumping around the cloud.
+    let position: Vec<Vec3> = index.par_iter().map(|&i| if i >= 0 { cloud.points[i as usize] } else { Vec3::NAN }).collect();
     let at = |x: i64, y: i64| -> Option<Vec3> {
         if x < 0 || y < 0 || x >= w || y >= h {
             return None;
         }
-        let i = index[(y * w + x) as usize];
-        (i >= 0).then(|| cloud.points[i as usize])
+        let q = position[(y * w + x) as usize];
+        (!q.x.is_nan()).then_some(q)
     };
     let normal: Vec<Vec3> = (0..npx)
         .into_par_iter()
@@ -164,10 +158,7 @@ pub fn render(
     // Colour.
     let (zmin, zmax) = {
         let c = frame.center.dot(frame.up);
-        (
-            c + frame.height_range.0,
-            c + frame.height_range.1.max(frame.height_range.0 + 1e-3),
-        )
+        (c + frame.height_range.0, c + frame.height_range.1.max(frame.height_range.0 + 1e-3))
     };
     let light = (-fw + frame.up * 0.6).normalize();
     let mut rgb = vec![0u8; npx * 3];
@@ -181,23 +172,15 @@ pub fn render(
             out.copy_from_slice(&c[i as usize]);
             return;
         }
-        let q = cloud.points[i as usize];
+        let q = position[px];
         let t = ((q.dot(frame.up) - zmin) / (zmax - zmin)).clamp(0.0, 1.0);
         let base = height_colour(t);
         let n = normal[px];
-        let shade = if n == Vec3::ZERO {
-            0.8
-        } else {
-            0.35 + 0.65 * n.dot(light).abs()
-        };
+        let shade = if n == Vec3::ZERO { 0.8 } else { 0.35 + 0.65 * n.dot(light).abs() };
         // Vertical surfaces slightly cooler, so walls read apart from decks.
         let vert = 1.0 - n.dot(frame.up).abs();
         for k in 0..3 {
-            let tint = if k == 2 {
-                1.0 + 0.15 * vert
-            } else {
-                1.0 - 0.05 * vert
-            };
+            let tint = if k == 2 { 1.0 + 0.15 * vert } else { 1.0 - 0.05 * vert };
             out[k] = (base[k] * shade * tint * 255.0).clamp(0.0, 255.0) as u8;
         }
     });
@@ -205,13 +188,14 @@ pub fn render(
     // Point -> pixel for visible points.
     let tol_abs = p.depth_tolerance;
     let tol_rel = p.depth_tolerance_rel;
-    let visible: Vec<(u32, u32)> = cloud
-        .points
+    let visible: Vec<(u32, u32)> = proj
         .par_iter()
         .enumerate()
         .with_min_len(4096)
-        .filter_map(|(i, &q)| {
-            let (u, v, z) = project(q)?;
+        .filter_map(|(i, &(u, v, z))| {
+            if z <= 0.0 {
+                return None;
+            }
             let (x, y) = (u.floor() as i64, v.floor() as i64);
             if x < 0 || y < 0 || x >= w || y >= h {
                 return None;
@@ -221,27 +205,12 @@ pub fn render(
         })
         .collect();
 
-    View {
-        camera: *camera,
-        width: camera.width,
-        height: camera.height,
-        rgb,
-        depth,
-        index,
-        normal,
-        visible,
-    }
+    View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, normal, visible }
 }
 
 /// A perceptually ordered blue -> green -> yellow -> red ramp.
 fn height_colour(t: f32) -> [f32; 3] {
-    const STOPS: [[f32; 3]; 5] = [
-        [0.23, 0.30, 0.75],
-        [0.20, 0.62, 0.80],
-        [0.45, 0.75, 0.35],
-        [0.93, 0.80, 0.30],
-        [0.85, 0.35, 0.25],
-    ];
+    const STOPS: [[f32; 3]; 5] = [[0.23, 0.30, 0.75], [0.20, 0.62, 0.80], [0.45, 0.75, 0.35], [0.93, 0.80, 0.30], [0.85, 0.35, 0.25]];
     let x = t * (STOPS.len() - 1) as f32;
     let i = (x.floor() as usize).min(STOPS.len() - 2);
     let f = x - i as f32;
@@ -265,21 +234,10 @@ mod tests {
         for j in 0..100 {
             for a in 0..12 {
                 let t = a as f32 / 12.0 * std::f32::consts::TAU;
-                pts.push(Vec3::new(
-                    8.0 + 0.3 * t.cos(),
-                    0.3 * t.sin(),
-                    j as f32 * 0.05,
-                ));
+                pts.push(Vec3::new(8.0 + 0.3 * t.cos(), 0.3 * t.sin(), j as f32 * 0.05));
             }
         }
-        PointCloud {
-            origin: Default::default(),
-            points: pts,
-            color: None,
-            intensity: None,
-            attributes: vec![],
-            source: SourceInfo::generated(ScalarType::F32),
-        }
+        PointCloud { origin: Default::default(), points: pts, color: None, intensity: None, attributes: vec![], source: SourceInfo::generated(ScalarType::F32) }
     }
 
     fn frame() -> BridgeFrame {
@@ -297,14 +255,7 @@ mod tests {
     #[test]
     fn index_map_pixels_hold_points_that_project_there() {
         let c = plane_cloud();
-        let cam = Camera {
-            position: Vec3::new(-10.0, 1.0, 4.0),
-            target: Vec3::new(6.0, 0.0, 3.0),
-            up: Vec3::Z,
-            fov_deg: 60.0,
-            width: 320,
-            height: 240,
-        };
+        let cam = Camera { position: Vec3::new(-10.0, 1.0, 4.0), target: Vec3::new(6.0, 0.0, 3.0), up: Vec3::Z, fov_deg: 60.0, width: 320, height: 240 };
         let p = RenderParams::default();
         let v = render(&c, &cam, 0.05, &frame(), &p);
         let filled: Vec<usize> = (0..v.pixels()).filter(|&i| v.index[i] >= 0).collect();
@@ -318,10 +269,7 @@ mod tests {
             let (u, vv, z) = cam.project(pt).unwrap();
             let rad = (p.splat_scale * 0.05 * f / z).clamp(0.5, p.max_splat_px);
             assert!(
-                u >= x - rad - 1.0
-                    && u <= x + 1.0 + rad
-                    && vv >= y - rad - 1.0
-                    && vv <= y + 1.0 + rad,
+                u >= x - rad - 1.0 && u <= x + 1.0 + rad && vv >= y - rad - 1.0 && vv <= y + 1.0 + rad,
                 "pixel ({x},{y}) holds a point projecting to ({u},{vv}), splat radius {rad}"
             );
             assert!((v.depth[px] - z).abs() < 1e-4);
@@ -338,71 +286,29 @@ mod tests {
         let c = plane_cloud();
         let p = RenderParams::default();
         let n_wall = 120 * 120;
-        let front = Camera {
-            position: Vec3::new(-10.0, 0.0, 3.0),
-            target: Vec3::new(6.0, 0.0, 3.0),
-            up: Vec3::Z,
-            fov_deg: 60.0,
-            width: 320,
-            height: 240,
-        };
+        let front = Camera { position: Vec3::new(-10.0, 0.0, 3.0), target: Vec3::new(6.0, 0.0, 3.0), up: Vec3::Z, fov_deg: 60.0, width: 320, height: 240 };
         let v = render(&c, &front, 0.05, &frame(), &p);
-        let pier_seen = v
-            .visible
-            .iter()
-            .filter(|&&(i, _)| i as usize >= n_wall)
-            .count();
-        let wall_seen = v
-            .visible
-            .iter()
-            .filter(|&&(i, _)| (i as usize) < n_wall)
-            .count();
-        assert_eq!(
-            pier_seen, 0,
-            "pier behind the wall labelled from the wall's pixels"
-        );
+        let pier_seen = v.visible.iter().filter(|&&(i, _)| i as usize >= n_wall).count();
+        let wall_seen = v.visible.iter().filter(|&&(i, _)| (i as usize) < n_wall).count();
+        assert_eq!(pier_seen, 0, "pier behind the wall labelled from the wall's pixels");
         assert!(wall_seen > 5000, "wall visible: {wall_seen}");
-        assert!(
-            v.index.iter().all(|&i| i < 0 || (i as usize) < n_wall),
-            "pier in front-most index map"
-        );
-        let back = Camera {
-            position: Vec3::new(25.0, 0.0, 3.0),
-            ..front
-        };
+        assert!(v.index.iter().all(|&i| i < 0 || (i as usize) < n_wall), "pier in front-most index map");
+        let back = Camera { position: Vec3::new(25.0, 0.0, 3.0), ..front };
         let v = render(&c, &back, 0.05, &frame(), &p);
-        assert!(
-            v.visible
-                .iter()
-                .filter(|&&(i, _)| i as usize >= n_wall)
-                .count()
-                > 200,
-            "pier visible from behind"
-        );
+        assert!(v.visible.iter().filter(|&&(i, _)| i as usize >= n_wall).count() > 200, "pier visible from behind");
     }
 
     #[test]
     fn renders_are_deterministic_and_shaded() {
         let c = plane_cloud();
-        let cam = Camera {
-            position: Vec3::new(-10.0, 4.0, 6.0),
-            target: Vec3::new(6.0, 0.0, 3.0),
-            up: Vec3::Z,
-            fov_deg: 60.0,
-            width: 200,
-            height: 150,
-        };
+        let cam = Camera { position: Vec3::new(-10.0, 4.0, 6.0), target: Vec3::new(6.0, 0.0, 3.0), up: Vec3::Z, fov_deg: 60.0, width: 200, height: 150 };
         let a = render(&c, &cam, 0.05, &frame(), &RenderParams::default());
         let b = render(&c, &cam, 0.05, &frame(), &RenderParams::default());
         assert_eq!(a.rgb, b.rgb);
         assert_eq!(a.index, b.index);
         assert_eq!(a.visible, b.visible);
         let wall_px = (0..a.pixels()).find(|&i| a.index[i] >= 0).unwrap();
-        assert!(
-            a.normal[wall_px].x < -0.9,
-            "wall normal faces the camera: {}",
-            a.normal[wall_px]
-        );
+        assert!(a.normal[wall_px].x < -0.9, "wall normal faces the camera: {}", a.normal[wall_px]);
         assert_ne!(&a.rgb[wall_px * 3..wall_px * 3 + 3], &[255, 255, 255]);
     }
 }

@@ -7,14 +7,12 @@
 
 use std::time::Instant;
 
-use rayon::prelude::*;
-
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::kdtree::estimate_spacing;
 use crate::params::Params;
 use crate::progress::Progress;
-use crate::render::{render, View};
+use crate::render::{render_with, View};
 use crate::viewpoints::{candidates, select, visibility_rate, BridgeFrame, Candidate, Selection};
 use crate::visibility::{visible_points, visible_voxels};
 use crate::voxel::{auto_voxel_size, VoxelGrid};
@@ -50,7 +48,7 @@ pub struct Multiview {
     pub candidates: Vec<Candidate>,
     /// The selection (view order).
     pub selection: Selection,
-    /// Visible point indices per candidate (ascending), for studies and coverage.
+    /// Visible point indices per candidate (in voxel order), for studies and coverage.
     pub visible: Vec<Vec<u32>>,
     /// Rendered selected views, in view order.
     pub views: Vec<View>,
@@ -59,17 +57,10 @@ pub struct Multiview {
 }
 
 /// Run the multi-view projection on `cloud`.
-pub fn multiview(
-    cloud: &PointCloud,
-    params: &Params,
-    progress: &dyn Progress,
-) -> Result<Multiview> {
+pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -> Result<Multiview> {
     params.validate().map_err(Error::InvalidParams)?;
     if cloud.len() < MIN_POINTS {
-        return Err(Error::TooFewPoints {
-            points: cloud.len(),
-            min: MIN_POINTS,
-        });
+        return Err(Error::TooFewPoints { points: cloud.len(), min: MIN_POINTS });
     }
     let vp = &params.views;
     let t0 = Instant::now();
@@ -81,8 +72,7 @@ pub fn multiview(
     let spacing = estimate_spacing(&cloud.points, 200_000).max(bounds.size().length() * 1e-5);
     let l = auto_voxel_size(&bounds, spacing, vp);
     let grid = VoxelGrid::build(&cloud.points, l);
-    let (frame, structure) =
-        BridgeFrame::estimate_with_structure(&grid, &bounds, glam::Vec3::from_array(vp.up));
+    let (frame, structure) = BridgeFrame::estimate_with_structure(&grid, &bounds, glam::Vec3::from_array(vp.up));
     progress.advance(1);
     let t_vox = t0.elapsed().as_secs_f64();
 
@@ -90,6 +80,9 @@ pub fn multiview(
     let mut cands = candidates(&frame, vp);
     progress.start("visibility", cands.len() as u64);
     let mut visible = Vec::with_capacity(cands.len());
+    let bin = vp.bin_width.unwrap_or(4.0 * l);
+    let dth = vp.d_threshold.unwrap_or(2.0 * l);
+    let mut t_rate = 0.0;
     for c in cands.iter_mut() {
         let vis = visible_voxels(&grid, c.camera.position, vp.visibility_skip_voxels);
         c.visible_voxels = vis.iter().filter(|&&v| v).count();
@@ -97,45 +90,27 @@ pub fn multiview(
         let pts = visible_points(&grid, &vis);
         c.visible_points = pts.len();
         visible.push(pts);
+        let tr = Instant::now();
+        let n_vis = c.visible_points;
+        let stride = if vp.rate_sample_points > 0 && n_vis > vp.rate_sample_points { n_vis.div_ceil(vp.rate_sample_points) } else { 1 };
+        let coords: Vec<glam::Vec3> =
+            vis.iter().enumerate().filter(|(_, &v)| v).flat_map(|(v, _)| grid.member_points(v).iter().copied()).step_by(stride).collect();
+        c.rate = visibility_rate(&coords, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth);
+        t_rate += tr.elapsed().as_secs_f64();
         progress.advance(1);
     }
-    let t_vis = t1.elapsed().as_secs_f64();
+    let t_vis = t1.elapsed().as_secs_f64() - t_rate;
 
     let t2 = Instant::now();
-    let bin = vp.bin_width.unwrap_or(4.0 * l);
-    let dth = vp.d_threshold.unwrap_or(2.0 * l);
-    let rates: Vec<f64> = cands
-        .par_iter()
-        .zip(visible.par_iter())
-        .map(|(c, pts)| {
-            visibility_rate(
-                &cloud.points,
-                pts,
-                c.camera.position,
-                &frame,
-                vp.delta_alpha_deg,
-                bin,
-                dth,
-            )
-        })
-        .collect();
-    for (c, r) in cands.iter_mut().zip(rates) {
-        c.rate = r;
-    }
     let selection = select(&mut cands, vp);
-    let t_sel = t2.elapsed().as_secs_f64();
+    let t_sel = t2.elapsed().as_secs_f64() + t_rate;
 
     let t3 = Instant::now();
     progress.start("rendering", selection.order.len() as u64);
     let mut views = Vec::with_capacity(selection.order.len());
+    let mut scratch = Vec::new();
     for &ci in &selection.order {
-        views.push(render(
-            cloud,
-            &cands[ci].camera,
-            spacing,
-            &frame,
-            &params.render,
-        ));
+        views.push(render_with(cloud, &cands[ci].camera, spacing, &frame, &params.render, &mut scratch));
         progress.advance(1);
     }
     let t_ren = t3.elapsed().as_secs_f64();
@@ -148,11 +123,6 @@ pub fn multiview(
         selection,
         visible,
         views,
-        timings: MultiviewTimings {
-            voxelise: t_vox,
-            visibility: t_vis,
-            selection: t_sel,
-            render: t_ren,
-        },
+        timings: MultiviewTimings { voxelise: t_vox, visibility: t_vis, selection: t_sel, render: t_ren },
     })
 }

@@ -44,9 +44,7 @@ impl std::str::FromStr for BridgeKind {
         match s.to_ascii_lowercase().as_str() {
             "beam" => Ok(BridgeKind::Beam),
             "suspension" => Ok(BridgeKind::Suspension),
-            _ => Err(format!(
-                "unknown bridge kind {s:?}; expected beam or suspension"
-            )),
+            _ => Err(format!("unknown bridge kind {s:?}; expected beam or suspension")),
         }
     }
 }
@@ -72,15 +70,7 @@ pub struct SynthParams {
 
 impl Default for SynthParams {
     fn default() -> Self {
-        SynthParams {
-            kind: BridgeKind::Beam,
-            seed: 1,
-            points: 1_000_000,
-            clutter: false,
-            georef: false,
-            color: true,
-            noise: 0.003,
-        }
+        SynthParams { kind: BridgeKind::Beam, seed: 1, points: 1_000_000, clutter: false, georef: false, color: true, noise: 0.003 }
     }
 }
 
@@ -119,33 +109,20 @@ pub enum Shape {
 impl Shape {
     /// Axis-aligned box between two corners.
     pub fn aabox(lo: DVec3, hi: DVec3) -> Shape {
-        Shape::Box {
-            c: (lo + hi) * 0.5,
-            ax: [DVec3::X, DVec3::Y, DVec3::Z],
-            h: (hi - lo).abs() * 0.5,
-        }
+        Shape::Box { c: (lo + hi) * 0.5, ax: [DVec3::X, DVec3::Y, DVec3::Z], h: (hi - lo).abs() * 0.5 }
     }
 
     /// Box with its first axis rotated by `yaw` about +z.
     pub fn yawed_box(c: DVec3, h: DVec3, yaw: f64) -> Shape {
         let (s, co) = yaw.sin_cos();
-        Shape::Box {
-            c,
-            ax: [DVec3::new(co, s, 0.0), DVec3::new(-s, co, 0.0), DVec3::Z],
-            h,
-        }
+        Shape::Box { c, ax: [DVec3::new(co, s, 0.0), DVec3::new(-s, co, 0.0), DVec3::Z], h }
     }
 
     /// Cylinder between two points.
     pub fn cyl(a: DVec3, b: DVec3, r: f64) -> Shape {
         let v = b - a;
         let len = v.length();
-        Shape::Cyl {
-            a,
-            d: v / len.max(1e-12),
-            len,
-            r,
-        }
+        Shape::Cyl { a, d: v / len.max(1e-12), len, r }
     }
 
     fn bounds(&self) -> (DVec3, DVec3) {
@@ -157,11 +134,7 @@ impl Shape {
             Shape::Cyl { a, d, len, r } => {
                 let b = *a + *d * *len;
                 // Exact extent of a capped cylinder: r * sqrt(1 - d_i^2) per axis.
-                let e = DVec3::new(
-                    (1.0 - d.x * d.x).max(0.0).sqrt(),
-                    (1.0 - d.y * d.y).max(0.0).sqrt(),
-                    (1.0 - d.z * d.z).max(0.0).sqrt(),
-                ) * *r;
+                let e = DVec3::new((1.0 - d.x * d.x).max(0.0).sqrt(), (1.0 - d.y * d.y).max(0.0).sqrt(), (1.0 - d.z * d.z).max(0.0).sqrt()) * *r;
                 (a.min(b) - e, a.max(b) + e)
             }
             Shape::Sphere { c, r } => (*c - DVec3::splat(*r), *c + DVec3::splat(*r)),
@@ -325,12 +298,7 @@ impl Bvh {
     fn build(solids: &[Solid]) -> Bvh {
         let boxes: Vec<(DVec3, DVec3)> = solids.iter().map(|s| s.shape.bounds()).collect();
         let mut order: Vec<u32> = (0..solids.len() as u32).collect();
-        let mut nodes = vec![Node {
-            lo: DVec3::ZERO,
-            hi: DVec3::ZERO,
-            first: 0,
-            count: 0,
-        }];
+        let mut nodes = vec![Node { lo: DVec3::ZERO, hi: DVec3::ZERO, first: 0, count: 0 }];
         let mut stack = vec![(0usize, 0usize, order.len())];
         while let Some((ni, start, end)) = stack.pop() {
             let mut lo = DVec3::splat(f64::INFINITY);
@@ -361,18 +329,8 @@ impl Bvh {
                 ca.total_cmp(&cb)
             });
             let left = nodes.len();
-            nodes.push(Node {
-                lo,
-                hi,
-                first: 0,
-                count: 0,
-            });
-            nodes.push(Node {
-                lo,
-                hi,
-                first: 0,
-                count: 0,
-            });
+            nodes.push(Node { lo, hi, first: 0, count: 0 });
+            nodes.push(Node { lo, hi, first: 0, count: 0 });
             nodes[ni].first = left as u32;
             nodes[ni].count = 0;
             stack.push((left, start, mid));
@@ -407,12 +365,7 @@ impl Scene {
     /// Assemble a scene and build its acceleration structure.
     pub fn new(solids: Vec<Solid>, ground: (DVec3, DVec3), stations: Vec<Station>) -> Scene {
         let bvh = Bvh::build(&solids);
-        Scene {
-            solids,
-            ground,
-            stations,
-            bvh,
-        }
+        Scene { solids, ground, stations, bvh }
     }
 
     /// Nearest hit of the ray `o + t d` (d unit) with t in (1e-6, t_max).
@@ -427,11 +380,7 @@ impl Scene {
                 let (lo, hi) = self.ground;
                 if p.x >= lo.x && p.x <= hi.x && p.y >= lo.y && p.y <= hi.y {
                     t_best = t;
-                    best = Some(Hit {
-                        t,
-                        normal: DVec3::Z,
-                        solid: usize::MAX,
-                    });
+                    best = Some(Hit { t, normal: DVec3::Z, solid: usize::MAX });
                 }
             }
         }
@@ -451,15 +400,10 @@ impl Scene {
             sp -= 1;
             let node = &self.bvh.nodes[stack[sp] as usize];
             if node.count > 0 {
-                for &si in &self.bvh.order[node.first as usize..(node.first + node.count) as usize]
-                {
+                for &si in &self.bvh.order[node.first as usize..(node.first + node.count) as usize] {
                     if let Some((t, n)) = self.solids[si as usize].shape.hit(o, d, 1e-6, t_best) {
                         t_best = t;
-                        best = Some(Hit {
-                            t,
-                            normal: n,
-                            solid: si as usize,
-                        });
+                        best = Some(Hit { t, normal: n, solid: si as usize });
                     }
                 }
                 continue;
@@ -506,12 +450,7 @@ impl Builder<'_> {
         // Per-solid colour variation, as weathering differs between members.
         let v = self.rng.range(-8.0, 8.0);
         let color = color.map(|c| (c as f64 + v).clamp(0.0, 255.0) as u8);
-        self.solids.push(Solid {
-            shape,
-            label: class.id(),
-            color,
-            reflect,
-        });
+        self.solids.push(Solid { shape, label: class.id(), color, reflect });
     }
 
     fn concrete(&mut self, shape: Shape, class: Class) {
@@ -524,82 +463,28 @@ impl Builder<'_> {
         let n = ((x1 - x0) / post).floor().max(1.0) as usize;
         let steel = [96, 100, 104];
         // Low concrete plinth (kerb) under the railing, part of the parapet.
-        self.concrete(
-            Shape::aabox(
-                DVec3::new(x0, y - 0.2, z),
-                DVec3::new(x1, y + 0.2, z + 0.25),
-            ),
-            Class::Parapet,
-        );
+        self.concrete(Shape::aabox(DVec3::new(x0, y - 0.2, z), DVec3::new(x1, y + 0.2, z + 0.25)), Class::Parapet);
         for k in 0..=n {
             let x = x0 + (x1 - x0) * k as f64 / n as f64;
-            self.add(
-                Shape::aabox(
-                    DVec3::new(x - 0.06, y - 0.06, z + 0.25),
-                    DVec3::new(x + 0.06, y + 0.06, z + height),
-                ),
-                Class::Parapet,
-                steel,
-                0.4,
-            );
+            self.add(Shape::aabox(DVec3::new(x - 0.06, y - 0.06, z + 0.25), DVec3::new(x + 0.06, y + 0.06, z + height)), Class::Parapet, steel, 0.4);
         }
         for (zr, hh) in [(z + height - 0.06, 0.06), (z + height * 0.55, 0.04)] {
-            self.add(
-                Shape::aabox(
-                    DVec3::new(x0, y - hh, zr - hh),
-                    DVec3::new(x1, y + hh, zr + hh),
-                ),
-                Class::Parapet,
-                steel,
-                0.4,
-            );
+            self.add(Shape::aabox(DVec3::new(x0, y - hh, zr - hh), DVec3::new(x1, y + hh, zr + hh)), Class::Parapet, steel, 0.4);
         }
     }
 
     fn tree(&mut self, x: f64, y: f64) {
         let h = self.rng.range(3.0, 6.0);
         let r = self.rng.range(1.8, 3.5);
-        self.add(
-            Shape::cyl(DVec3::new(x, y, -0.2), DVec3::new(x, y, h), 0.2),
-            Class::Other,
-            [92, 70, 50],
-            0.3,
-        );
-        self.add(
-            Shape::Sphere {
-                c: DVec3::new(x, y, h + r * 0.7),
-                r,
-            },
-            Class::Other,
-            [52, 96, 44],
-            0.35,
-        );
+        self.add(Shape::cyl(DVec3::new(x, y, -0.2), DVec3::new(x, y, h), 0.2), Class::Other, [92, 70, 50], 0.3);
+        self.add(Shape::Sphere { c: DVec3::new(x, y, h + r * 0.7), r }, Class::Other, [52, 96, 44], 0.35);
     }
 
     fn vehicle(&mut self, x: f64, y: f64, z: f64, yaw: f64) {
-        let palette = [
-            [200, 30, 30],
-            [30, 60, 170],
-            [230, 230, 230],
-            [30, 30, 30],
-            [200, 180, 40],
-        ];
+        let palette = [[200, 30, 30], [30, 60, 170], [230, 230, 230], [30, 30, 30], [200, 180, 40]];
         let c = palette[self.rng.int(0, 4) as usize];
-        let (l, w, h) = (
-            self.rng.range(4.0, 5.0),
-            self.rng.range(1.7, 2.0),
-            self.rng.range(1.4, 1.9),
-        );
-        self.add(
-            Shape::yawed_box(
-                DVec3::new(x, y, z + h * 0.5 + 0.2),
-                DVec3::new(l * 0.5, w * 0.5, h * 0.5),
-                yaw,
-            ),
-            Class::Other,
-            c,
-            0.6,
-        );
+        let (l, w, h) = (self.rng.range(4.0, 5.0), self.rng.range(1.7, 2.0), self.rng.range(1.4, 1.9));
+        self.add(Shape::yawed_box(DVec3::new(x, y, z + h * 0.5 + 0.2), DVec3::new(l * 0.5, w * 0.5, h * 0.5), yaw), Class::Other, c, 0.6);
     }
 }
 
@@ -615,39 +500,16 @@ fn beam(rng: &mut Rng, clutter: bool) -> Scene {
     let z_soffit = clearance; // girder bottom
     let z_slab = z_soffit + girder_d;
     let z_top = z_slab + slab;
-    let mut b = Builder {
-        solids: Vec::new(),
-        rng,
-    };
+    let mut b = Builder { solids: Vec::new(), rng };
 
     // Deck: slab, surfacing, girders (all deck).
-    b.concrete(
-        Shape::aabox(
-            DVec3::new(0.0, -width / 2.0, z_slab),
-            DVec3::new(len, width / 2.0, z_top - 0.05),
-        ),
-        Class::Deck,
-    );
-    b.add(
-        Shape::aabox(
-            DVec3::new(0.0, -width / 2.0 + 0.5, z_top - 0.05),
-            DVec3::new(len, width / 2.0 - 0.5, z_top),
-        ),
-        Class::Deck,
-        ASPHALT,
-        0.25,
-    );
+    b.concrete(Shape::aabox(DVec3::new(0.0, -width / 2.0, z_slab), DVec3::new(len, width / 2.0, z_top - 0.05)), Class::Deck);
+    b.add(Shape::aabox(DVec3::new(0.0, -width / 2.0 + 0.5, z_top - 0.05), DVec3::new(len, width / 2.0 - 0.5, z_top)), Class::Deck, ASPHALT, 0.25);
     let n_girders = b.rng.int(3, 6) as usize;
     let gw = b.rng.range(0.35, 0.6);
     for k in 0..n_girders {
         let y = -width * 0.4 + width * 0.8 * k as f64 / (n_girders - 1) as f64;
-        b.concrete(
-            Shape::aabox(
-                DVec3::new(0.0, y - gw / 2.0, z_soffit),
-                DVec3::new(len, y + gw / 2.0, z_slab),
-            ),
-            Class::Deck,
-        );
+        b.concrete(Shape::aabox(DVec3::new(0.0, y - gw / 2.0, z_soffit), DVec3::new(len, y + gw / 2.0, z_slab)), Class::Deck);
     }
 
     // Parapets.
@@ -657,24 +519,14 @@ fn beam(rng: &mut Rng, clutter: bool) -> Scene {
         if solid {
             let t = b.rng.range(0.25, 0.4);
             let y0 = side * (width / 2.0 - t / 2.0);
-            b.concrete(
-                Shape::aabox(
-                    DVec3::new(0.0, y0 - t / 2.0, z_top - 0.05),
-                    DVec3::new(len, y0 + t / 2.0, z_top + ph),
-                ),
-                Class::Parapet,
-            );
+            b.concrete(Shape::aabox(DVec3::new(0.0, y0 - t / 2.0, z_top - 0.05), DVec3::new(len, y0 + t / 2.0, z_top + ph)), Class::Parapet);
         } else {
             b.railing(0.0, len, side * (width / 2.0 - 0.25), z_top - 0.05, ph);
         }
     }
 
     // Pier lines at the interior supports.
-    let skew = if b.rng.chance(0.5) {
-        b.rng.range(-30f64, 30.0).to_radians()
-    } else {
-        0.0
-    };
+    let skew = if b.rng.chance(0.5) { b.rng.range(-30f64, 30.0).to_radians() } else { 0.0 };
     let n_cols = b.rng.int(1, 4) as usize;
     let round = b.rng.chance(0.5);
     let cap_h = b.rng.range(0.7, 1.2);
@@ -690,20 +542,12 @@ fn beam(rng: &mut Rng, clutter: bool) -> Scene {
         let along = DVec3::new(skew.cos(), -skew.sin(), 0.0);
         let cz = z_soffit - cap_h / 2.0;
         b.concrete(
-            Shape::Box {
-                c: DVec3::new(x, 0.0, cz),
-                ax: [across, along, DVec3::Z],
-                h: DVec3::new(cap_len / 2.0, cap_w / 2.0, cap_h / 2.0),
-            },
+            Shape::Box { c: DVec3::new(x, 0.0, cz), ax: [across, along, DVec3::Z], h: DVec3::new(cap_len / 2.0, cap_w / 2.0, cap_h / 2.0) },
             Class::PierCap,
         );
         let z_col = z_soffit - cap_h;
         for k in 0..n_cols {
-            let f = if n_cols == 1 {
-                0.0
-            } else {
-                -0.5 + k as f64 / (n_cols - 1) as f64
-            };
+            let f = if n_cols == 1 { 0.0 } else { -0.5 + k as f64 / (n_cols - 1) as f64 };
             let c = DVec3::new(x, 0.0, 0.0) + across * (f * cap_len * 0.75);
             if n_cols == 1 {
                 // A single wide wall-like column.
@@ -717,10 +561,7 @@ fn beam(rng: &mut Rng, clutter: bool) -> Scene {
                 );
             } else if round {
                 let r = b.rng.range(0.35, 0.6).min(cap_w * 0.45);
-                b.concrete(
-                    Shape::cyl(DVec3::new(c.x, c.y, -0.5), DVec3::new(c.x, c.y, z_col), r),
-                    Class::Pier,
-                );
+                b.concrete(Shape::cyl(DVec3::new(c.x, c.y, -0.5), DVec3::new(c.x, c.y, z_col), r), Class::Pier);
             } else {
                 let hw = b.rng.range(0.3, 0.45);
                 b.concrete(
@@ -740,33 +581,16 @@ fn beam(rng: &mut Rng, clutter: bool) -> Scene {
     for (x0, dir) in [(0.0, -1.0), (len, 1.0)] {
         // Abutment wall under the deck end, then the approach embankment behind it.
         let joint = x0 + dir * 0.05;
-        b.concrete(
-            Shape::aabox(
-                DVec3::new(joint, -aw / 2.0, -0.5),
-                DVec3::new(x0 - dir * 0.3, aw / 2.0, z_soffit),
-            ),
-            Class::Other,
-        );
+        b.concrete(Shape::aabox(DVec3::new(joint, -aw / 2.0, -0.5), DVec3::new(x0 - dir * 0.3, aw / 2.0, z_soffit)), Class::Other);
         let wing = b.rng.range(6.0, 10.0);
         for side in [-1.0, 1.0] {
             b.concrete(
-                Shape::aabox(
-                    DVec3::new(joint, side * aw / 2.0 - 0.2, -0.5),
-                    DVec3::new(joint + dir * wing, side * aw / 2.0 + 0.2, z_top + 0.6),
-                ),
+                Shape::aabox(DVec3::new(joint, side * aw / 2.0 - 0.2, -0.5), DVec3::new(joint + dir * wing, side * aw / 2.0 + 0.2, z_top + 0.6)),
                 Class::Other,
             );
         }
         let emb = 18.0;
-        b.add(
-            Shape::aabox(
-                DVec3::new(joint, -aw / 2.0 + 0.2, -0.5),
-                DVec3::new(joint + dir * emb, aw / 2.0 - 0.2, z_top),
-            ),
-            Class::Other,
-            [80, 78, 74],
-            0.3,
-        );
+        b.add(Shape::aabox(DVec3::new(joint, -aw / 2.0 + 0.2, -0.5), DVec3::new(joint + dir * emb, aw / 2.0 - 0.2, z_top)), Class::Other, [80, 78, 74], 0.3);
     }
 
     let margin = 22.0;
@@ -782,11 +606,7 @@ fn beam(rng: &mut Rng, clutter: bool) -> Scene {
         let n_cars = b.rng.int(1, 4);
         for _ in 0..n_cars {
             let x = b.rng.range(3.0, len - 3.0);
-            let y = if b.rng.chance(0.5) {
-                -width / 4.0
-            } else {
-                width / 4.0
-            };
+            let y = if b.rng.chance(0.5) { -width / 4.0 } else { width / 4.0 };
             b.vehicle(x, y, z_top, 0.0);
         }
         // A vehicle on the road below, between the piers.
@@ -804,38 +624,23 @@ fn beam(rng: &mut Rng, clutter: bool) -> Scene {
         let n = n_spans + 1;
         for k in 0..n {
             let x = -4.0 + (len + 8.0) * k as f64 / (n - 1) as f64;
-            stations.push(Station {
-                pos: DVec3::new(x, side * (width / 2.0 + d), 1.6),
-                range: 120.0,
-                el_min: (-40f64).to_radians(),
-            });
+            stations.push(Station { pos: DVec3::new(x, side * (width / 2.0 + d), 1.6), range: 120.0, el_min: (-40f64).to_radians() });
         }
     }
     let mut sx = 0.0;
     for s in &spans {
-        stations.push(Station {
-            pos: DVec3::new(sx + s * 0.5, b.rng.range(-1.0, 1.0), 1.6),
-            range: 120.0,
-            el_min: (-40f64).to_radians(),
-        });
+        stations.push(Station { pos: DVec3::new(sx + s * 0.5, b.rng.range(-1.0, 1.0), 1.6), range: 120.0, el_min: (-40f64).to_radians() });
         sx += s;
     }
     for k in 0..2 {
         let x = len * (0.25 + 0.5 * k as f64);
         stations.push(Station {
-            pos: DVec3::new(
-                x,
-                if k == 0 { -width / 5.0 } else { width / 5.0 },
-                z_top + 1.6,
-            ),
+            pos: DVec3::new(x, if k == 0 { -width / 5.0 } else { width / 5.0 }, z_top + 1.6),
             range: 120.0,
             el_min: (-75f64).to_radians(),
         });
     }
-    let ground = (
-        DVec3::new(-margin, -half_w, 0.0),
-        DVec3::new(len + margin, half_w, 0.0),
-    );
+    let ground = (DVec3::new(-margin, -half_w, 0.0), DVec3::new(len + margin, half_w, 0.0));
     Scene::new(b.solids, ground, stations)
 }
 
@@ -852,92 +657,32 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
     let cable_y = width / 2.0 + 1.2;
     let cable_r = rng.range(0.3, 0.45);
     let (x_start, x_end) = (-side, main + side);
-    let mut b = Builder {
-        solids: Vec::new(),
-        rng,
-    };
+    let mut b = Builder { solids: Vec::new(), rng };
 
     // Deck: box girder + surfacing.
-    b.add(
-        Shape::aabox(
-            DVec3::new(x_start, -width / 2.0, z_d - depth),
-            DVec3::new(x_end, width / 2.0, z_d - 0.05),
-        ),
-        Class::Deck,
-        [150, 150, 146],
-        0.5,
-    );
-    b.add(
-        Shape::aabox(
-            DVec3::new(x_start, -width / 2.0 + 0.6, z_d - 0.05),
-            DVec3::new(x_end, width / 2.0 - 0.6, z_d),
-        ),
-        Class::Deck,
-        ASPHALT,
-        0.25,
-    );
+    b.add(Shape::aabox(DVec3::new(x_start, -width / 2.0, z_d - depth), DVec3::new(x_end, width / 2.0, z_d - 0.05)), Class::Deck, [150, 150, 146], 0.5);
+    b.add(Shape::aabox(DVec3::new(x_start, -width / 2.0 + 0.6, z_d - 0.05), DVec3::new(x_end, width / 2.0 - 0.6, z_d)), Class::Deck, ASPHALT, 0.25);
 
     // Piers: under each tower (tower stands on it) and at the deck ends.
     let pier_top = z_d - depth - 0.8;
-    let tower_color = if b.rng.chance(0.5) {
-        [176, 70, 52]
-    } else {
-        [182, 178, 168]
-    };
+    let tower_color = if b.rng.chance(0.5) { [176, 70, 52] } else { [182, 178, 168] };
     for xt in [0.0, main] {
-        b.concrete(
-            Shape::aabox(
-                DVec3::new(xt - 3.0, -cable_y - 2.5, -1.0),
-                DVec3::new(xt + 3.0, cable_y + 2.5, pier_top),
-            ),
-            Class::Pier,
-        );
+        b.concrete(Shape::aabox(DVec3::new(xt - 3.0, -cable_y - 2.5, -1.0), DVec3::new(xt + 3.0, cable_y + 2.5, pier_top)), Class::Pier);
         // Tower: two legs from the pier top and two cross beams above the deck.
         let leg = b.rng.range(2.2, 3.0) / 2.0;
         for s in [-1.0, 1.0] {
             let y = s * cable_y;
-            b.add(
-                Shape::aabox(
-                    DVec3::new(xt - leg, y - leg, pier_top),
-                    DVec3::new(xt + leg, y + leg, z_t),
-                ),
-                Class::Tower,
-                tower_color,
-                0.5,
-            );
+            b.add(Shape::aabox(DVec3::new(xt - leg, y - leg, pier_top), DVec3::new(xt + leg, y + leg, z_t)), Class::Tower, tower_color, 0.5);
         }
         for zc in [z_d + tower_h * 0.45, z_t - 1.5] {
-            b.add(
-                Shape::aabox(
-                    DVec3::new(xt - leg * 0.8, -cable_y, zc - 1.0),
-                    DVec3::new(xt + leg * 0.8, cable_y, zc + 1.0),
-                ),
-                Class::Tower,
-                tower_color,
-                0.5,
-            );
+            b.add(Shape::aabox(DVec3::new(xt - leg * 0.8, -cable_y, zc - 1.0), DVec3::new(xt + leg * 0.8, cable_y, zc + 1.0)), Class::Tower, tower_color, 0.5);
         }
         // Cross beam under the deck carrying it at the tower (part of the tower).
-        b.add(
-            Shape::aabox(
-                DVec3::new(xt - leg * 0.8, -cable_y, pier_top),
-                DVec3::new(xt + leg * 0.8, cable_y, z_d - depth),
-            ),
-            Class::Tower,
-            tower_color,
-            0.5,
-        );
+        b.add(Shape::aabox(DVec3::new(xt - leg * 0.8, -cable_y, pier_top), DVec3::new(xt + leg * 0.8, cable_y, z_d - depth)), Class::Tower, tower_color, 0.5);
     }
     for xe in [x_start + 2.0, x_end - 2.0] {
         for s in [-1.0, 1.0] {
-            b.concrete(
-                Shape::cyl(
-                    DVec3::new(xe, s * width * 0.3, -0.5),
-                    DVec3::new(xe, s * width * 0.3, z_d - depth),
-                    0.9,
-                ),
-                Class::Pier,
-            );
+            b.concrete(Shape::cyl(DVec3::new(xe, s * width * 0.3, -0.5), DVec3::new(xe, s * width * 0.3, z_d - depth), 0.9), Class::Pier);
         }
     }
 
@@ -946,23 +691,14 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
     for (ax, dir) in [(anchor_x[0], -1.0), (anchor_x[1], 1.0)] {
         let x_edge = if dir < 0.0 { x_start } else { x_end };
         b.add(
-            Shape::aabox(
-                DVec3::new(x_edge.min(x_edge + dir * 30.0), -width / 2.0, -1.0),
-                DVec3::new(x_edge.max(x_edge + dir * 30.0), width / 2.0, z_d),
-            ),
+            Shape::aabox(DVec3::new(x_edge.min(x_edge + dir * 30.0), -width / 2.0, -1.0), DVec3::new(x_edge.max(x_edge + dir * 30.0), width / 2.0, z_d)),
             Class::Other,
             [84, 80, 76],
             0.3,
         );
         for s in [-1.0, 1.0] {
             let y = s * cable_y;
-            b.concrete(
-                Shape::aabox(
-                    DVec3::new(ax - 4.0, y - 2.0, -1.0),
-                    DVec3::new(ax + 4.0, y + 2.0, z_d + 2.5),
-                ),
-                Class::Other,
-            );
+            b.concrete(Shape::aabox(DVec3::new(ax - 4.0, y - 2.0, -1.0), DVec3::new(ax + 4.0, y + 2.0, z_d + 2.5)), Class::Other);
         }
     }
 
@@ -974,16 +710,7 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
         let n = (main / seg).ceil() as usize;
         for k in 0..n {
             let (xa, xb) = (main * k as f64 / n as f64, main * (k + 1) as f64 / n as f64);
-            b.add(
-                Shape::cyl(
-                    DVec3::new(xa, y, z_main(xa)),
-                    DVec3::new(xb, y, z_main(xb)),
-                    cable_r,
-                ),
-                Class::Cable,
-                STEEL,
-                0.35,
-            );
+            b.add(Shape::cyl(DVec3::new(xa, y, z_main(xa)), DVec3::new(xb, y, z_main(xb)), cable_r), Class::Cable, STEEL, 0.35);
         }
         for (xt, xa) in [(0.0, anchor_x[0]), (main, anchor_x[1])] {
             let (p0, p1) = (DVec3::new(xt, y, z_t), DVec3::new(xa, y, z_d + 2.0));
@@ -991,16 +718,7 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
             let stay_sag = (p1 - p0).length() / 60.0;
             let at = |f: f64| p0 + (p1 - p0) * f - DVec3::Z * (4.0 * stay_sag * f * (1.0 - f));
             for k in 0..n {
-                b.add(
-                    Shape::cyl(
-                        at(k as f64 / n as f64),
-                        at((k + 1) as f64 / n as f64),
-                        cable_r,
-                    ),
-                    Class::Cable,
-                    STEEL,
-                    0.35,
-                );
+                b.add(Shape::cyl(at(k as f64 / n as f64), at((k + 1) as f64 / n as f64), cable_r), Class::Cable, STEEL, 0.35);
             }
         }
         // Suspenders every `spacing` metres along the main span, with outrigger beams.
@@ -1009,26 +727,9 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
         for k in 1..n_s {
             let x = main * k as f64 / n_s as f64;
             let zc = z_main(x) - cable_r;
-            b.add(
-                Shape::cyl(DVec3::new(x, y, z_d - 0.3), DVec3::new(x, y, zc), 0.06),
-                Class::Suspender,
-                [60, 62, 66],
-                0.3,
-            );
-            let (ya, yb) = if s < 0.0 {
-                (y - 0.3, -width / 2.0)
-            } else {
-                (width / 2.0, y + 0.3)
-            };
-            b.add(
-                Shape::aabox(
-                    DVec3::new(x - 0.3, ya, z_d - 0.8),
-                    DVec3::new(x + 0.3, yb, z_d - 0.3),
-                ),
-                Class::Deck,
-                [150, 150, 146],
-                0.5,
-            );
+            b.add(Shape::cyl(DVec3::new(x, y, z_d - 0.3), DVec3::new(x, y, zc), 0.06), Class::Suspender, [60, 62, 66], 0.3);
+            let (ya, yb) = if s < 0.0 { (y - 0.3, -width / 2.0) } else { (width / 2.0, y + 0.3) };
+            b.add(Shape::aabox(DVec3::new(x - 0.3, ya, z_d - 0.8), DVec3::new(x + 0.3, yb, z_d - 0.3)), Class::Deck, [150, 150, 146], 0.5);
         }
     }
 
@@ -1049,27 +750,16 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
                 continue;
             }
             let y = s * (width / 2.0 - 0.9);
-            b.add(
-                Shape::cyl(DVec3::new(x, y, z_d), DVec3::new(x, y, z_d + pole_h), 0.1),
-                Class::Light,
-                light_color,
-                0.4,
-            );
+            b.add(Shape::cyl(DVec3::new(x, y, z_d), DVec3::new(x, y, z_d + pole_h), 0.1), Class::Light, light_color, 0.4);
             let yi = y - s * 1.6;
             b.add(
-                Shape::aabox(
-                    DVec3::new(x - 0.05, y.min(yi), z_d + pole_h - 0.1),
-                    DVec3::new(x + 0.05, y.max(yi), z_d + pole_h),
-                ),
+                Shape::aabox(DVec3::new(x - 0.05, y.min(yi), z_d + pole_h - 0.1), DVec3::new(x + 0.05, y.max(yi), z_d + pole_h)),
                 Class::Light,
                 light_color,
                 0.4,
             );
             b.add(
-                Shape::aabox(
-                    DVec3::new(x - 0.3, yi - 0.15, z_d + pole_h - 0.3),
-                    DVec3::new(x + 0.3, yi + 0.15, z_d + pole_h - 0.05),
-                ),
+                Shape::aabox(DVec3::new(x - 0.3, yi - 0.15, z_d + pole_h - 0.3), DVec3::new(x + 0.3, yi + 0.15, z_d + pole_h - 0.05)),
                 Class::Light,
                 [200, 200, 190],
                 0.7,
@@ -1088,11 +778,7 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
         }
         for _ in 0..b.rng.int(2, 6) {
             let x = b.rng.range(x_start + 5.0, x_end - 5.0);
-            let y = if b.rng.chance(0.5) {
-                -width / 4.0
-            } else {
-                width / 4.0
-            };
+            let y = if b.rng.chance(0.5) { -width / 4.0 } else { width / 4.0 };
             b.vehicle(x, y, z_d, 0.0);
         }
     }
@@ -1102,30 +788,15 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
         let d = b.rng.range(25.0, 35.0);
         for k in 0..5 {
             let x = x_start - 10.0 + (x_end - x_start + 20.0) * k as f64 / 4.0;
-            stations.push(Station {
-                pos: DVec3::new(x, s * (cable_y + d), 1.6),
-                range: 350.0,
-                el_min: (-40f64).to_radians(),
-            });
+            stations.push(Station { pos: DVec3::new(x, s * (cable_y + d), 1.6), range: 350.0, el_min: (-40f64).to_radians() });
         }
     }
     for k in 0..4 {
         let x = x_start + (x_end - x_start) * (0.125 + 0.25 * k as f64);
-        let y = if k % 2 == 0 {
-            -width / 5.0
-        } else {
-            width / 5.0
-        };
-        stations.push(Station {
-            pos: DVec3::new(x, y, z_d + 1.6),
-            range: 350.0,
-            el_min: (-75f64).to_radians(),
-        });
+        let y = if k % 2 == 0 { -width / 5.0 } else { width / 5.0 };
+        stations.push(Station { pos: DVec3::new(x, y, z_d + 1.6), range: 350.0, el_min: (-75f64).to_radians() });
     }
-    let ground = (
-        DVec3::new(anchor_x[0] - margin, -half_w, 0.0),
-        DVec3::new(anchor_x[1] + margin, half_w, 0.0),
-    );
+    let ground = (DVec3::new(anchor_x[0] - margin, -half_w, 0.0), DVec3::new(anchor_x[1] + margin, half_w, 0.0));
     Scene::new(b.solids, ground, stations)
 }
 
@@ -1150,13 +821,7 @@ struct Sample {
 const EL_MAX: f64 = 85.0 * std::f64::consts::PI / 180.0;
 
 /// Scan one station at angular step `step` (radians).
-fn scan_station(
-    scene: &Scene,
-    si: usize,
-    step: f64,
-    params: &SynthParams,
-    keep: bool,
-) -> (u64, Vec<Sample>) {
+fn scan_station(scene: &Scene, si: usize, step: f64, params: &SynthParams, keep: bool) -> (u64, Vec<Sample>) {
     let st = scene.stations[si];
     let n_az = (std::f64::consts::TAU / step).round().max(8.0) as usize;
     let n_el = ((EL_MAX - st.el_min) / step).round().max(2.0) as usize;
@@ -1192,17 +857,8 @@ fn scan_station(
                 let shade = 0.72 + 0.28 * cos_i;
                 let jitter = rng.range(-7.0, 7.0);
                 let color = base.map(|c| (c as f64 * shade + jitter).clamp(0.0, 255.0) as u8);
-                let inten = refl as f64
-                    * cos_i
-                    * (1.0 / (1.0 + h.t / 60.0))
-                    * 60000.0
-                    * (1.0 + 0.05 * rng.normal());
-                out.push(Sample {
-                    p,
-                    label,
-                    color,
-                    intensity: inten.clamp(0.0, 65535.0) as u16,
-                });
+                let inten = refl as f64 * cos_i * (1.0 / (1.0 + h.t / 60.0)) * 60000.0 * (1.0 + 0.05 * rng.normal());
+                out.push(Sample { p, label, color, intensity: inten.clamp(0.0, 65535.0) as u16 });
             }
             (hits, out)
         })
@@ -1217,15 +873,7 @@ fn scan_station(
 fn placement(params: &SynthParams) -> (DVec3, f64) {
     let mut rng = Rng::derive(params.seed, 0x6E0);
     let yaw = rng.range(0.0, std::f64::consts::PI);
-    let offset = if params.georef {
-        DVec3::new(
-            rng.range(3.0e5, 7.0e5),
-            rng.range(5.0e6, 5.9e6),
-            rng.range(5.0, 120.0),
-        )
-    } else {
-        DVec3::ZERO
-    };
+    let offset = if params.georef { DVec3::new(rng.range(3.0e5, 7.0e5), rng.range(5.0e6, 5.9e6), rng.range(5.0, 120.0)) } else { DVec3::ZERO };
     (offset, yaw)
 }
 
@@ -1243,8 +891,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
         progress.advance(1);
     }
     let target = params.points.max(100) as f64;
-    let step = (coarse * (coarse_hits.max(1) as f64 / target).sqrt())
-        .clamp(0.005f64.to_radians(), 5f64.to_radians());
+    let step = (coarse * (coarse_hits.max(1) as f64 / target).sqrt()).clamp(0.005f64.to_radians(), 5f64.to_radians());
 
     progress.start("scanning", scene.stations.len() as u64);
     let mut samples = Vec::new();
@@ -1266,27 +913,13 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
     let mut attributes = Vec::new();
     if params.color {
         for (k, name) in ["red", "green", "blue"].iter().enumerate() {
-            attributes.push(Attribute {
-                name: name.to_string(),
-                data: AttrData::U8(samples.iter().map(|s| s.color[k]).collect()),
-            });
+            attributes.push(Attribute { name: name.to_string(), data: AttrData::U8(samples.iter().map(|s| s.color[k]).collect()) });
         }
     }
-    attributes.push(Attribute {
-        name: "intensity".into(),
-        data: AttrData::U16(samples.iter().map(|s| s.intensity).collect()),
-    });
-    attributes.push(Attribute {
-        name: "label".into(),
-        data: AttrData::U8(samples.iter().map(|s| s.label).collect()),
-    });
-    let mut source = SourceInfo::generated(if params.georef {
-        ScalarType::F64
-    } else {
-        ScalarType::F32
-    });
-    source.detail =
-        format!("synthetic {:?} bridge, seed {}", params.kind, params.seed).to_lowercase();
+    attributes.push(Attribute { name: "intensity".into(), data: AttrData::U16(samples.iter().map(|s| s.intensity).collect()) });
+    attributes.push(Attribute { name: "label".into(), data: AttrData::U8(samples.iter().map(|s| s.label).collect()) });
+    let mut source = SourceInfo::generated(if params.georef { ScalarType::F64 } else { ScalarType::F32 });
+    source.detail = format!("synthetic {:?} bridge, seed {}", params.kind, params.seed).to_lowercase();
     source.comments.push(format!(
         "bridgeseg synth kind={} seed={} points={} clutter={} georef={} color={} noise={}",
         match params.kind {
@@ -1300,14 +933,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
         params.color,
         params.noise
     ));
-    let mut cloud = PointCloud {
-        origin,
-        points,
-        color: None,
-        intensity: None,
-        attributes,
-        source,
-    };
+    let mut cloud = PointCloud { origin, points, color: None, intensity: None, attributes, source };
     cloud.derive_views();
     cloud
 }
@@ -1321,42 +947,23 @@ mod tests {
     #[test]
     fn shapes_hit_where_expected() {
         let b = Shape::aabox(DVec3::new(-1.0, -1.0, -1.0), DVec3::new(1.0, 1.0, 1.0));
-        let (t, n) = b
-            .hit(DVec3::new(-5.0, 0.0, 0.0), DVec3::X, 1e-6, 100.0)
-            .unwrap();
+        let (t, n) = b.hit(DVec3::new(-5.0, 0.0, 0.0), DVec3::X, 1e-6, 100.0).unwrap();
         assert!((t - 4.0).abs() < 1e-9 && n == -DVec3::X, "{t} {n}");
-        assert!(b
-            .hit(DVec3::new(-5.0, 2.0, 0.0), DVec3::X, 1e-6, 100.0)
-            .is_none());
+        assert!(b.hit(DVec3::new(-5.0, 2.0, 0.0), DVec3::X, 1e-6, 100.0).is_none());
         let c = Shape::cyl(DVec3::ZERO, DVec3::new(0.0, 0.0, 10.0), 1.0);
-        let (t, _) = c
-            .hit(DVec3::new(-5.0, 0.0, 5.0), DVec3::X, 1e-6, 100.0)
-            .unwrap();
+        let (t, _) = c.hit(DVec3::new(-5.0, 0.0, 5.0), DVec3::X, 1e-6, 100.0).unwrap();
         assert!((t - 4.0).abs() < 1e-9, "{t}");
-        let (t, n) = c
-            .hit(DVec3::new(0.2, 0.0, 20.0), -DVec3::Z, 1e-6, 100.0)
-            .unwrap();
+        let (t, n) = c.hit(DVec3::new(0.2, 0.0, 20.0), -DVec3::Z, 1e-6, 100.0).unwrap();
         assert!((t - 10.0).abs() < 1e-9 && n == DVec3::Z, "cap {t} {n}");
-        assert!(c
-            .hit(DVec3::new(-5.0, 0.0, 11.0), DVec3::X, 1e-6, 100.0)
-            .is_none());
-        let s = Shape::Sphere {
-            c: DVec3::ZERO,
-            r: 2.0,
-        };
-        let (t, _) = s
-            .hit(DVec3::new(0.0, -10.0, 0.0), DVec3::Y, 1e-6, 100.0)
-            .unwrap();
+        assert!(c.hit(DVec3::new(-5.0, 0.0, 11.0), DVec3::X, 1e-6, 100.0).is_none());
+        let s = Shape::Sphere { c: DVec3::ZERO, r: 2.0 };
+        let (t, _) = s.hit(DVec3::new(0.0, -10.0, 0.0), DVec3::Y, 1e-6, 100.0).unwrap();
         assert!((t - 8.0).abs() < 1e-9);
     }
 
     #[test]
     fn bvh_agrees_with_brute_force() {
-        let scene = build_scene(&SynthParams {
-            kind: BridgeKind::Suspension,
-            clutter: true,
-            ..Default::default()
-        });
+        let scene = build_scene(&SynthParams { kind: BridgeKind::Suspension, clutter: true, ..Default::default() });
         let mut rng = Rng::new(5);
         for k in 0..2000 {
             let st = scene.stations[k % scene.stations.len()].pos;
@@ -1370,12 +977,7 @@ mod tests {
             }
             let fast_solid = fast.filter(|h| h.solid != usize::MAX);
             if let (Some(f), Some(b)) = (fast_solid, best) {
-                assert!(
-                    (f.t - b.0).abs() < 1e-9,
-                    "ray {k}: bvh t {} vs brute {}",
-                    f.t,
-                    b.0
-                );
+                assert!((f.t - b.0).abs() < 1e-9, "ray {k}: bvh t {} vs brute {}", f.t, b.0);
             } else if fast.is_none() {
                 assert!(best.is_none(), "ray {k}: bvh missed solid {:?}", best);
             }
@@ -1384,94 +986,41 @@ mod tests {
 
     #[test]
     fn beam_scan_has_every_component_and_is_deterministic() {
-        let p = SynthParams {
-            points: 60_000,
-            seed: 3,
-            ..Default::default()
-        };
+        let p = SynthParams { points: 60_000, seed: 3, ..Default::default() };
         let a = generate(&p, &Silent);
         let b = generate(&p, &Silent);
         assert_eq!(a, b, "same seed, same cloud");
         let n = a.len() as f64;
-        assert!(
-            (n - 60_000.0).abs() / 60_000.0 < 0.25,
-            "point count {n} far from 60000"
-        );
+        assert!((n - 60_000.0).abs() / 60_000.0 < 0.25, "point count {n} far from 60000");
         let h = histogram(&a.labels_from("label").unwrap());
-        for c in [
-            Class::Other,
-            Class::Deck,
-            Class::Parapet,
-            Class::Pier,
-            Class::PierCap,
-        ] {
-            assert!(
-                h[c.id() as usize] > 100,
-                "class {c} has {} points",
-                h[c.id() as usize]
-            );
+        for c in [Class::Other, Class::Deck, Class::Parapet, Class::Pier, Class::PierCap] {
+            assert!(h[c.id() as usize] > 100, "class {c} has {} points", h[c.id() as usize]);
         }
         for c in [Class::Tower, Class::Cable, Class::Suspender, Class::Light] {
             assert_eq!(h[c.id() as usize], 0, "beam bridge has no {c}");
         }
-        let other = generate(
-            &SynthParams {
-                seed: 4,
-                ..p.clone()
-            },
-            &Silent,
-        );
+        let other = generate(&SynthParams { seed: 4, ..p.clone() }, &Silent);
         assert_ne!(a.points.len(), 0);
         assert_ne!(a.points, other.points, "different seeds differ");
     }
 
     #[test]
     fn suspension_scan_has_every_component() {
-        let p = SynthParams {
-            kind: BridgeKind::Suspension,
-            points: 150_000,
-            seed: 2,
-            clutter: true,
-            ..Default::default()
-        };
+        let p = SynthParams { kind: BridgeKind::Suspension, points: 150_000, seed: 2, clutter: true, ..Default::default() };
         let c = generate(&p, &Silent);
         let h = histogram(&c.labels_from("label").unwrap());
-        for cl in [
-            Class::Other,
-            Class::Deck,
-            Class::Parapet,
-            Class::Pier,
-            Class::Tower,
-            Class::Cable,
-            Class::Suspender,
-            Class::Light,
-        ] {
-            assert!(
-                h[cl.id() as usize] > 50,
-                "class {cl} has {} points",
-                h[cl.id() as usize]
-            );
+        for cl in [Class::Other, Class::Deck, Class::Parapet, Class::Pier, Class::Tower, Class::Cable, Class::Suspender, Class::Light] {
+            assert!(h[cl.id() as usize] > 50, "class {cl} has {} points", h[cl.id() as usize]);
         }
         assert_eq!(h[Class::PierCap.id() as usize], 0);
     }
 
     #[test]
     fn georef_scans_sit_at_large_offsets_with_small_local_coordinates() {
-        let c = generate(
-            &SynthParams {
-                points: 20_000,
-                georef: true,
-                color: false,
-                ..Default::default()
-            },
-            &Silent,
-        );
+        let c = generate(&SynthParams { points: 20_000, georef: true, color: false, ..Default::default() }, &Silent);
         assert!(c.origin.x > 1e5 && c.origin.y > 1e6, "{:?}", c.origin);
         let b = c.bounds();
-        assert!(
-            b.min.abs().max_element() < 500.0 && b.max.abs().max_element() < 500.0,
-            "{b:?}"
-        );
+        assert!(b.min.abs().max_element() < 500.0 && b.max.abs().max_element() < 500.0, "{b:?}");
         assert!(c.color.is_none());
         assert_eq!(c.source.coord_type, ScalarType::F64);
     }

@@ -13,6 +13,8 @@
 //! sees the whole structure box in its field of view, times `distance_factor`. Candidate k of a ring has azimuth 90° + 360°·k/N from the axis
 //! (candidate 0 looks at the side of the bridge); cameras look at the centre with up = +z.
 
+use rayon::prelude::*;
+
 use crate::math::{Aabb, DVec3, Vec3};
 use crate::params::{FirstView, ViewParams};
 use crate::voxel::VoxelGrid;
@@ -57,11 +59,7 @@ impl BridgeFrame {
 
     /// [`BridgeFrame::estimate`], also returning which occupied voxels stand at least 1 m
     /// above the local ground (the "structure" voxels).
-    pub fn estimate_with_structure(
-        grid: &VoxelGrid,
-        bounds: &Aabb,
-        up: Vec3,
-    ) -> (BridgeFrame, Vec<bool>) {
+    pub fn estimate_with_structure(grid: &VoxelGrid, bounds: &Aabb, up: Vec3) -> (BridgeFrame, Vec<bool>) {
         let up = up.normalize();
         let center = bounds.center();
         // A horizontal basis.
@@ -110,14 +108,8 @@ impl BridgeFrame {
         }
         let height_range = (lo.z - grid.size * 0.5, hi.z + grid.size * 0.5);
         // Ground: lowest voxel per 2 m cell, then the minimum over 3x3 cells.
-        let cell = |q: &Vec3| {
-            (
-                ((q.x - lo.x) / GROUND_CELL) as i64,
-                ((q.y - lo.y) / GROUND_CELL) as i64,
-            )
-        };
-        let mut ground: std::collections::HashMap<(i64, i64), f32> =
-            std::collections::HashMap::new();
+        let cell = |q: &Vec3| (((q.x - lo.x) / GROUND_CELL) as i64, ((q.y - lo.y) / GROUND_CELL) as i64);
+        let mut ground: std::collections::HashMap<(i64, i64), f32> = std::collections::HashMap::new();
         for q in &local {
             let e = ground.entry(cell(q)).or_insert(f32::INFINITY);
             *e = e.min(q.z);
@@ -153,28 +145,13 @@ impl BridgeFrame {
             let zs: Vec<f32> = elevated.iter().map(|e| e.0.z).collect();
             let gs: Vec<f32> = elevated.iter().map(|e| e.1).collect();
             (
-                Vec3::new(
-                    pct(xs.clone(), 0.005),
-                    pct(ys.clone(), 0.005),
-                    pct(gs, 0.005),
-                ) - half_voxel,
+                Vec3::new(pct(xs.clone(), 0.005), pct(ys.clone(), 0.005), pct(gs, 0.005)) - half_voxel,
                 Vec3::new(pct(xs, 0.995), pct(ys, 0.995), pct(zs, 0.995)) + half_voxel,
             )
         } else {
             (lo - half_voxel, hi + half_voxel)
         };
-        (
-            BridgeFrame {
-                center,
-                up,
-                axis,
-                across,
-                box_lo,
-                box_hi,
-                height_range,
-            },
-            flags,
-        )
+        (BridgeFrame { center, up, axis, across, box_lo, box_hi, height_range }, flags)
     }
 
     /// The 8 corners of the structure box, local frame.
@@ -188,10 +165,7 @@ impl BridgeFrame {
                     self.box_lo[k]
                 }
             };
-            *o = self.center
-                + self.axis * pick(1, 0)
-                + self.across * pick(2, 1)
-                + self.up * pick(4, 2);
+            *o = self.center + self.axis * pick(1, 0) + self.across * pick(2, 1) + self.up * pick(4, 2);
         }
         out
     }
@@ -241,11 +215,7 @@ impl Camera {
     /// Intrinsics K (row-major 3x3).
     pub fn intrinsics(&self) -> [[f64; 3]; 3] {
         let f = self.focal() as f64;
-        [
-            [f, 0.0, self.width as f64 * 0.5],
-            [0.0, f, self.height as f64 * 0.5],
-            [0.0, 0.0, 1.0],
-        ]
+        [[f, 0.0, self.width as f64 * 0.5], [0.0, f, self.height as f64 * 0.5], [0.0, 0.0, 1.0]]
     }
 
     /// Camera coordinates of a local point.
@@ -262,23 +232,14 @@ impl Camera {
             return None;
         }
         let f = self.focal();
-        Some((
-            f * c.x / c.z + self.width as f32 * 0.5,
-            f * c.y / c.z + self.height as f32 * 0.5,
-            c.z,
-        ))
+        Some((f * c.x / c.z + self.width as f32 * 0.5, f * c.y / c.z + self.height as f32 * 0.5, c.z))
     }
 
     /// World -> camera 4x4 (row-major) in the scan's world coordinates, given the cloud origin.
     pub fn world_to_camera(&self, origin: DVec3) -> [[f64; 4]; 4] {
         let [r, d, f] = self.basis().map(|v| v.as_dvec3());
         let c = origin + self.position.as_dvec3();
-        [
-            [r.x, r.y, r.z, -r.dot(c)],
-            [d.x, d.y, d.z, -d.dot(c)],
-            [f.x, f.y, f.z, -f.dot(c)],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
+        [[r.x, r.y, r.z, -r.dot(c)], [d.x, d.y, d.z, -d.dot(c)], [f.x, f.y, f.z, -f.dot(c)], [0.0, 0.0, 0.0, 1.0]]
     }
 
     /// True when every point projects inside the image with `margin` (fraction) to spare.
@@ -339,14 +300,7 @@ pub fn candidates(frame: &BridgeFrame, p: &ViewParams) -> Vec<Candidate> {
                 let horiz = frame.axis * (a * c) + frame.across * (b * s);
                 let h = horiz.length();
                 let position = target + horiz + frame.up * (h * el.to_radians().tan());
-                let camera = Camera {
-                    position,
-                    target,
-                    up: frame.up,
-                    fov_deg: p.fov_deg,
-                    width: p.width,
-                    height: p.height,
-                };
+                let camera = Camera { position, target, up: frame.up, fov_deg: p.fov_deg, width: p.width, height: p.height };
                 out.push(Candidate {
                     index: out.len(),
                     ring,
@@ -383,7 +337,7 @@ pub fn candidates(frame: &BridgeFrame, p: &ViewParams) -> Vec<Candidate> {
     make(hi * p.distance_factor)
 }
 
-/// Component visibility rate r_k (Eqs. 2-5) of the points `visible` seen from `eye`.
+/// Component visibility rate r_k (Eqs. 2-5) of the visible points `visible` seen from `eye`.
 ///
 /// Reading of the paper, in the bridge frame (horizontal = normal to up): Eq. 2 assigns each
 /// point to a segment by the *signed horizontal* angle in [0, 2π) between the viewpoint ->
@@ -394,58 +348,54 @@ pub fn candidates(frame: &BridgeFrame, p: &ViewParams) -> Vec<Candidate> {
 /// line is fitted per segment through the prototypes (a horizontal line through a single
 /// prototype). Points within `d_threshold` (perpendicular, in that plane) of their segment's
 /// line are the cues P_kg; r_k = |P_kg| / |P_k|. An empty view has rate 0.
-pub fn visibility_rate(
-    points: &[Vec3],
-    visible: &[u32],
-    eye: Vec3,
-    frame: &BridgeFrame,
-    delta_alpha_deg: f32,
-    bin_width: f32,
-    d_threshold: f32,
-) -> f64 {
+pub fn visibility_rate(visible: &[Vec3], eye: Vec3, frame: &BridgeFrame, delta_alpha_deg: f32, bin_width: f32, d_threshold: f32) -> f64 {
     if visible.is_empty() {
         return 0.0;
     }
-    let h2 = |p: Vec3| -> (f64, f64, f64) {
+    let h2 = |p: Vec3| -> (f32, f32, f32) {
         let q = p - eye;
-        (
-            q.dot(frame.axis) as f64,
-            q.dot(frame.across) as f64,
-            q.dot(frame.up) as f64,
-        )
+        (q.dot(frame.axis), q.dot(frame.across), q.dot(frame.up))
     };
-    let mut c = (0f64, 0f64);
-    for &i in visible {
-        let (x, y, _) = h2(points[i as usize]);
-        c.0 += x;
-        c.1 += y;
-    }
+    // Centroid in fixed-size chunks summed in order: deterministic under rayon.
+    let c = visible
+        .par_chunks(1 << 16)
+        .map(|ch| {
+            ch.iter().fold((0f64, 0f64), |acc, &p| {
+                let (x, y, _) = h2(p);
+                (acc.0 + x as f64, acc.1 + y as f64)
+            })
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold((0f64, 0f64), |a, b| (a.0 + b.0, a.1 + b.1));
     let n = visible.len() as f64;
-    let nc = (c.0 / n, c.1 / n);
-    let da = (delta_alpha_deg as f64).to_radians();
-    let n_seg = (std::f64::consts::TAU / da).ceil() as usize;
+    let nc = ((c.0 / n) as f32, (c.1 / n) as f32);
+    let da = delta_alpha_deg.to_radians();
+    let n_seg = (std::f32::consts::TAU / da).ceil() as usize;
     // (segment, horizontal distance, height) per point.
-    let info: Vec<(usize, f64, f64)> = visible
-        .iter()
-        .map(|&i| {
-            let (x, y, z) = h2(points[i as usize]);
+    let info: Vec<(u32, f32, f32)> = visible
+        .par_iter()
+        .with_min_len(8192)
+        .map(|&p| {
+            let (x, y, z) = h2(p);
             let cross = nc.0 * y - nc.1 * x;
             let dot = nc.0 * x + nc.1 * y;
-            let mut th = cross.atan2(dot);
+            let mut th = atan2_fast(cross, dot);
             if th < 0.0 {
-                th += std::f64::consts::TAU;
+                th += std::f32::consts::TAU;
             }
             let s = ((th / da) as usize).min(n_seg - 1);
-            (s, (x * x + y * y).sqrt(), z)
+            (s as u32, (x * x + y * y).sqrt(), z)
         })
         .collect();
-    // Prototypes: lowest point per (segment, bin).
-    let bw = bin_width as f64;
-    let mut protos: std::collections::BTreeMap<(usize, u64), (f64, f64)> =
-        std::collections::BTreeMap::new();
+    // Prototypes: lowest point per (segment, bin), in a dense table.
+    let bw = bin_width;
+    let max_h = info.iter().map(|e| e.1).fold(0.0f32, f32::max);
+    let n_bins = ((max_h / bw) as usize + 1).min(1 << 16);
+    let mut protos = vec![(0f32, f32::INFINITY); n_seg * n_bins];
     for &(s, h, z) in &info {
-        let b = (h / bw) as u64;
-        let e = protos.entry((s, b)).or_insert((h, z));
+        let b = ((h / bw) as usize).min(n_bins - 1);
+        let e = &mut protos[s as usize * n_bins + b];
         if z < e.1 {
             *e = (h, z);
         }
@@ -453,8 +403,12 @@ pub fn visibility_rate(
     // Least-squares line z = a h + b per segment.
     let mut lines = vec![None::<(f64, f64)>; n_seg];
     let mut acc = vec![(0f64, 0f64, 0f64, 0f64, 0usize); n_seg];
-    for (&(s, _), &(h, z)) in &protos {
-        let a = &mut acc[s];
+    for (k, &(h, z)) in protos.iter().enumerate() {
+        if z == f32::INFINITY {
+            continue;
+        }
+        let (h, z) = (h as f64, z as f64);
+        let a = &mut acc[k / n_bins];
         a.0 += h;
         a.1 += z;
         a.2 += h * h;
@@ -476,13 +430,39 @@ pub fn visibility_rate(
     }
     let dt = d_threshold as f64;
     let cues = info
-        .iter()
+        .par_iter()
+        .with_min_len(8192)
         .filter(|&&(s, h, z)| {
-            let (a, b) = lines[s].expect("every occupied segment has a line");
-            (a * h - z + b).abs() / (a * a + 1.0).sqrt() <= dt
+            let (a, b) = lines[s as usize].expect("every occupied segment has a line");
+            (a * h as f64 - z as f64 + b).abs() / (a * a + 1.0).sqrt() <= dt
         })
         .count();
     cues as f64 / n
+}
+
+/// atan2 to about 1e-5 rad (a minimax polynomial on [0, 1] with octant reduction), a
+/// quarter of the cost of `f32::atan2`; only segment membership (5° wide) depends on it.
+#[inline]
+fn atan2_fast(y: f32, x: f32) -> f32 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let (mx, mn) = (ax.max(ay), ax.min(ay));
+    if mx == 0.0 {
+        return 0.0;
+    }
+    let a = mn / mx;
+    let s = a * a;
+    let mut r = ((-0.046_496_475 * s + 0.159_314_22) * s - 0.327_622_76) * s * a + a;
+    if ay > ax {
+        r = std::f32::consts::FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = std::f32::consts::PI - r;
+    }
+    if y < 0.0 {
+        -r
+    } else {
+        r
+    }
 }
 
 /// How the selection was made.
@@ -540,10 +520,7 @@ pub fn select(cands: &mut [Candidate], p: &ViewParams) -> Selection {
         rule = SelectionRule::Uniform;
         for c in cands.iter_mut() {
             c.selected = c.k % 2 == 0;
-            c.reason = format!(
-                "rates similar (cv {cv:.3} < {}): uniform, every other candidate",
-                p.similar_cv
-            );
+            c.reason = format!("rates similar (cv {cv:.3} < {}): uniform, every other candidate", p.similar_cv);
         }
     } else {
         for i in 0..cands.len() {
@@ -559,29 +536,14 @@ pub fn select(cands: &mut [Candidate], p: &ViewParams) -> Selection {
             match c {
                 Some(c) if c >= p.consensus_min as f64 && c <= p.consensus_max as f64 => {
                     cands[i].selected = true;
-                    cands[i].reason = format!(
-                        "rate {r:.3} > {} and consensus {c:.3} in [{}, {}]",
-                        p.r_threshold, p.consensus_min, p.consensus_max
-                    );
+                    cands[i].reason = format!("rate {r:.3} > {} and consensus {c:.3} in [{}, {}]", p.r_threshold, p.consensus_min, p.consensus_max);
                 }
-                Some(c) => {
-                    cands[i].reason = format!(
-                        "consensus {c:.3} outside [{}, {}]",
-                        p.consensus_min, p.consensus_max
-                    )
-                }
-                None => {
-                    cands[i].reason =
-                        "consensus infinite (equal to the next view, not the previous)".into()
-                }
+                Some(c) => cands[i].reason = format!("consensus {c:.3} outside [{}, {}]", p.consensus_min, p.consensus_max),
+                None => cands[i].reason = "consensus infinite (equal to the next view, not the previous)".into(),
             }
         }
     }
-    let mut chosen: Vec<usize> = cands
-        .iter()
-        .filter(|c| c.selected)
-        .map(|c| c.index)
-        .collect();
+    let mut chosen: Vec<usize> = cands.iter().filter(|c| c.selected).map(|c| c.index).collect();
     let mut fallback = false;
     if chosen.len() < p.min_views {
         fallback = true;
@@ -596,8 +558,7 @@ pub fn select(cands: &mut [Candidate], p: &ViewParams) -> Selection {
             for &i in &by_rate {
                 let ok = chosen.iter().all(|&j: &usize| {
                     let d = (cands[i].k as i64 - cands[j].k as i64).rem_euclid(n as i64);
-                    d.min(n as i64 - d) as usize >= sep
-                        || cands[i].ring != cands[j].ring && sep <= 1
+                    d.min(n as i64 - d) as usize >= sep || cands[i].ring != cands[j].ring && sep <= 1
                 });
                 if ok {
                     chosen.push(i);
@@ -623,18 +584,10 @@ pub fn select(cands: &mut [Candidate], p: &ViewParams) -> Selection {
         FirstView::Rate => rates[i],
         FirstView::Structure => cands[i].structure_voxels as f64,
     };
-    let best = *chosen
-        .iter()
-        .max_by(|&&a, &&b| score(a).total_cmp(&score(b)).then(b.cmp(&a)))
-        .expect("at least one view");
+    let best = *chosen.iter().max_by(|&&a, &&b| score(a).total_cmp(&score(b)).then(b.cmp(&a))).expect("at least one view");
     let bk = cands[best].k;
     chosen.sort_by_key(|&i| (((cands[i].k + n - bk) % n), cands[i].ring));
-    Selection {
-        order: chosen,
-        rule,
-        rate_cv: cv,
-        fallback,
-    }
+    Selection { order: chosen, rule, rate_cv: cv, fallback }
 }
 
 #[cfg(test)]
@@ -642,14 +595,7 @@ mod tests {
     use super::*;
 
     fn cands_with(rates: &[f64]) -> Vec<Candidate> {
-        let cam = Camera {
-            position: Vec3::ZERO,
-            target: Vec3::X,
-            up: Vec3::Z,
-            fov_deg: 60.0,
-            width: 100,
-            height: 100,
-        };
+        let cam = Camera { position: Vec3::ZERO, target: Vec3::X, up: Vec3::Z, fov_deg: 60.0, width: 100, height: 100 };
         rates
             .iter()
             .enumerate()
@@ -672,6 +618,20 @@ mod tests {
     }
 
     #[test]
+    fn fast_atan2_is_accurate_everywhere() {
+        let mut worst = 0f32;
+        for i in 0..100_000 {
+            let t = i as f32 / 100_000.0 * std::f32::consts::TAU;
+            for r in [1e-3f32, 1.0, 1e4] {
+                let (y, x) = (t.sin() * r, t.cos() * r);
+                worst = worst.max((atan2_fast(y, x) - y.atan2(x)).abs());
+            }
+        }
+        assert!(worst < 2e-5, "max error {worst}");
+        assert_eq!(atan2_fast(0.0, 0.0), 0.0);
+    }
+
+    #[test]
     fn consensus_edge_cases() {
         assert_eq!(consensus(0.5, 0.5, 0.5), Some(1.0));
         assert_eq!(consensus(0.4, 0.5, 0.5), None);
@@ -681,10 +641,7 @@ mod tests {
 
     #[test]
     fn similar_rates_select_every_other() {
-        let p = ViewParams {
-            candidates: 8,
-            ..Default::default()
-        };
+        let p = ViewParams { candidates: 8, ..Default::default() };
         let mut c = cands_with(&[0.5, 0.51, 0.5, 0.49, 0.5, 0.5, 0.52, 0.5]);
         let s = select(&mut c, &p);
         assert_eq!(s.rule, SelectionRule::Uniform);
@@ -694,46 +651,26 @@ mod tests {
 
     #[test]
     fn consensus_rule_and_order_start_at_the_best_view() {
-        let p = ViewParams {
-            candidates: 8,
-            first_view: FirstView::Rate,
-            ..Default::default()
-        };
+        let p = ViewParams { candidates: 8, first_view: FirstView::Rate, ..Default::default() };
         //            0    1    2    3    4    5    6    7
         let rates = [0.1, 0.5, 0.6, 0.7, 0.65, 0.3, 0.05, 0.1];
         let mut c = cands_with(&rates);
         let s = select(&mut c, &p);
         assert_eq!(s.rule, SelectionRule::Consensus);
         // 1: |.5-.1|/|.5-.6| = 4 in band; 2: .1/.1 = 1; 3: .1/.05 = 2; 4: .05/.35 = .14 out; 5: .35/.25 = 1.4.
-        assert_eq!(
-            s.order,
-            vec![3, 5, 1, 2],
-            "highest rate first, then around the ring"
-        );
+        assert_eq!(s.order, vec![3, 5, 1, 2], "highest rate first, then around the ring");
         assert!(c[4].reason.contains("outside"));
         assert!(c[0].reason.contains("r_threshold"));
         // Starting at the view that sees the most structure instead (here: the highest index).
         let mut c = cands_with(&rates);
-        let s = select(
-            &mut c,
-            &ViewParams {
-                first_view: FirstView::Structure,
-                ..p
-            },
-        );
+        let s = select(&mut c, &ViewParams { first_view: FirstView::Structure, ..p });
         assert_eq!(s.order, vec![5, 1, 2, 3]);
     }
 
     #[test]
     fn too_few_views_fall_back_to_spread_high_rates() {
-        let p = ViewParams {
-            candidates: 12,
-            first_view: FirstView::Rate,
-            ..Default::default()
-        };
-        let rates = [
-            0.9, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.8,
-        ];
+        let p = ViewParams { candidates: 12, first_view: FirstView::Rate, ..Default::default() };
+        let rates = [0.9, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.8];
         let mut c = cands_with(&rates);
         let s = select(&mut c, &p);
         assert!(s.fallback);
@@ -766,17 +703,10 @@ mod tests {
         assert_eq!(cs.len(), 20);
         for c in &cs {
             let (u, v, _) = c.camera.project(frame.center).unwrap();
-            assert!(
-                (u - 512.0).abs() < 0.01 && (v - 384.0).abs() < 0.01,
-                "{u} {v}"
-            );
+            assert!((u - 512.0).abs() < 0.01 && (v - 384.0).abs() < 0.01, "{u} {v}");
             for corner in frame.corners() {
                 let (u, v, _) = c.camera.project(corner).expect("in front");
-                assert!(
-                    (0.0..1024.0).contains(&u) && (0.0..768.0).contains(&v),
-                    "candidate {} misses corner: {u} {v}",
-                    c.index
-                );
+                assert!((0.0..1024.0).contains(&u) && (0.0..768.0).contains(&v), "candidate {} misses corner: {u} {v}", c.index);
             }
             // Up in the world is up in the image.
             let (_, v_top, _) = c.camera.project(frame.center + Vec3::Z).unwrap();
@@ -789,22 +719,47 @@ mod tests {
     }
 
     #[test]
-    fn world_to_camera_matches_local_projection() {
-        let cam = Camera {
-            position: Vec3::new(-30.0, 2.0, 10.0),
-            target: Vec3::new(5.0, 0.0, 1.0),
+    fn visibility_rate_counts_points_on_the_lowest_envelope() {
+        let frame = BridgeFrame {
+            center: Vec3::ZERO,
             up: Vec3::Z,
-            fov_deg: 60.0,
-            width: 640,
-            height: 480,
+            axis: Vec3::X,
+            across: Vec3::Y,
+            box_lo: Vec3::splat(-20.0),
+            box_hi: Vec3::splat(20.0),
+            height_range: (0.0, 5.0),
         };
+        let mut pts = Vec::new();
+        for i in 0..100 {
+            for j in 0..100 {
+                pts.push(Vec3::new(-10.0 + i as f32 * 0.2, -10.0 + j as f32 * 0.2, 0.0));
+                // ground
+            }
+        }
+        let n_ground = pts.len();
+        for i in 0..50 {
+            for j in 0..50 {
+                pts.push(Vec3::new(5.0, -5.0 + i as f32 * 0.2, 1.0 + j as f32 * 0.1));
+                // a wall standing on it
+            }
+        }
+        let eye = Vec3::new(-40.0, 0.0, 10.0);
+        let r = visibility_rate(&pts[..n_ground], eye, &frame, 5.0, 1.0, 0.3);
+        assert!((r - 1.0).abs() < 1e-9, "flat ground is all cues: {r}");
+        let r = visibility_rate(&pts, eye, &frame, 5.0, 1.0, 0.3);
+        let want = n_ground as f64 / pts.len() as f64;
+        assert!((r - want).abs() < 0.02, "wall points are not cues: {r} vs {want}");
+        assert_eq!(visibility_rate(&[], eye, &frame, 5.0, 1.0, 0.3), 0.0);
+    }
+
+    #[test]
+    fn world_to_camera_matches_local_projection() {
+        let cam = Camera { position: Vec3::new(-30.0, 2.0, 10.0), target: Vec3::new(5.0, 0.0, 1.0), up: Vec3::Z, fov_deg: 60.0, width: 640, height: 480 };
         let origin = DVec3::new(551234.0, 5412345.0, 10.0);
         let m = cam.world_to_camera(origin);
         let p = Vec3::new(3.0, -1.0, 2.0);
         let w = origin + p.as_dvec3();
-        let c: Vec<f64> = (0..3)
-            .map(|r| m[r][0] * w.x + m[r][1] * w.y + m[r][2] * w.z + m[r][3])
-            .collect();
+        let c: Vec<f64> = (0..3).map(|r| m[r][0] * w.x + m[r][1] * w.y + m[r][2] * w.z + m[r][3]).collect();
         let local = cam.to_camera(p);
         for a in 0..3 {
             assert!((c[a] - local[a] as f64).abs() < 1e-4, "{c:?} vs {local}");

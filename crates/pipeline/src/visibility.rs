@@ -77,9 +77,7 @@ pub fn visible_voxels(grid: &VoxelGrid, viewpoint: Vec3, skip_voxels: f32) -> Ve
             let mut visible = true;
             traverse(a, u, dims, |cell, t| {
                 // traverse never leaves the grid, so the cell is inside.
-                if t >= t_skip
-                    && grid.occupied_key(grid.key([cell[0] as u32, cell[1] as u32, cell[2] as u32]))
-                {
+                if t >= t_skip && grid.occupied_key(grid.key([cell[0] as u32, cell[1] as u32, cell[2] as u32])) {
                     visible = false;
                     return false;
                 }
@@ -90,16 +88,9 @@ pub fn visible_voxels(grid: &VoxelGrid, viewpoint: Vec3, skip_voxels: f32) -> Ve
         .collect()
 }
 
-/// Indices of the points in the visible voxels, ascending.
+/// Indices of the points in the visible voxels, in voxel order (deterministic, not sorted).
 pub fn visible_points(grid: &VoxelGrid, visible: &[bool]) -> Vec<u32> {
-    let mut out: Vec<u32> = visible
-        .iter()
-        .enumerate()
-        .filter(|(_, &vis)| vis)
-        .flat_map(|(v, _)| grid.members(v).iter().copied())
-        .collect();
-    out.par_sort_unstable();
-    out
+    visible.iter().enumerate().filter(|(_, &vis)| vis).flat_map(|(v, _)| grid.members(v).iter().copied()).collect()
 }
 
 #[cfg(test)]
@@ -144,18 +135,12 @@ mod tests {
         let dims = [40u32, 30, 20];
         let mut r = Rng::new(11);
         for case in 0..1000 {
-            let rnd = |r: &mut Rng| {
-                Vec3::new(
-                    r.range(0.0, 40.0) as f32,
-                    r.range(0.0, 30.0) as f32,
-                    r.range(0.0, 20.0) as f32,
-                )
-            };
+            let rnd = |r: &mut Rng| Vec3::new(r.range(0.0, 40.0) as f32, r.range(0.0, 30.0) as f32, r.range(0.0, 20.0) as f32);
             let a = rnd(&mut r);
             let mut b = rnd(&mut r);
             match case % 5 {
-                0 => b = Vec3::new(b.x, a.y, a.z), // axis-parallel x
-                1 => b = Vec3::new(a.x, a.y, b.z), // axis-parallel z
+                0 => b = Vec3::new(b.x, a.y, a.z),                     // axis-parallel x
+                1 => b = Vec3::new(a.x, a.y, b.z),                     // axis-parallel z
                 2 => b = a + Vec3::splat(r.range(-15.0, 15.0) as f32), // diagonal (1,1,1)
                 3 => b = a + Vec3::new(1.0, -1.0, 0.0) * r.range(-15.0, 15.0) as f32,
                 _ => {}
@@ -171,10 +156,7 @@ mod tests {
                 let c = [p.x.floor() as i64, p.y.floor() as i64, p.z.floor() as i64];
                 // Samples exactly on a cell boundary belong to either side.
                 let on_boundary = (0..3).any(|i| (p[i] - p[i].round()).abs() < 1e-4);
-                assert!(
-                    set.contains(&c) || on_boundary,
-                    "case {case}: {a} -> {b} missed cell {c:?} at sample {k}"
-                );
+                assert!(set.contains(&c) || on_boundary, "case {case}: {a} -> {b} missed cell {c:?} at sample {k}");
             }
             // Every cell walked is crossed, and consecutive cells are neighbours.
             for w in walked.windows(2) {
@@ -182,32 +164,20 @@ mod tests {
                 assert_eq!(dist, 1, "case {case}: jump from {:?} to {:?}", w[0], w[1]);
             }
             for c in &walked {
-                assert!(
-                    crosses(a, b, *c, 1e-4),
-                    "case {case}: {a} -> {b} visits {c:?} it does not cross"
-                );
+                assert!(crosses(a, b, *c, 1e-4), "case {case}: {a} -> {b} visits {c:?} it does not cross");
             }
-            assert_eq!(
-                *walked.last().unwrap(),
-                [b.x.floor() as i64, b.y.floor() as i64, b.z.floor() as i64],
-                "case {case}: ends in b's cell"
-            );
+            assert_eq!(*walked.last().unwrap(), [b.x.floor() as i64, b.y.floor() as i64, b.z.floor() as i64], "case {case}: ends in b's cell");
         }
     }
 
     #[test]
     fn dda_stops_at_the_grid_boundary() {
         let mut last = [0i64; 3];
-        traverse(
-            Vec3::new(0.5, 0.5, 0.5),
-            Vec3::new(100.5, 0.5, 0.5),
-            [10, 1, 1],
-            |c, _| {
-                assert!(c[0] < 10, "left the grid: {c:?}");
-                last = c;
-                true
-            },
-        );
+        traverse(Vec3::new(0.5, 0.5, 0.5), Vec3::new(100.5, 0.5, 0.5), [10, 1, 1], |c, _| {
+            assert!(c[0] < 10, "left the grid: {c:?}");
+            last = c;
+            true
+        });
         assert_eq!(last, [9, 0, 0]);
     }
 
@@ -239,24 +209,12 @@ mod tests {
         let seen = visible_points(&g, &vis);
         let count = |t: u8| seen.iter().filter(|&&i| tag[i as usize] == t).count();
         assert_eq!(count(1), 0, "pier behind the wall must be hidden");
-        assert!(
-            count(2) >= 25,
-            "post in front must be visible, saw {}",
-            count(2)
-        );
-        assert!(
-            count(0) > 1000,
-            "the wall face is visible, saw {}",
-            count(0)
-        );
+        assert!(count(2) >= 25, "post in front must be visible, saw {}", count(2));
+        assert!(count(0) > 1000, "the wall face is visible, saw {}", count(0));
         // From the other side the pier is visible.
         let vis = visible_voxels(&g, Vec3::new(30.0, 0.0, 1.5), 2.0);
         let seen = visible_points(&g, &vis);
         assert!(seen.iter().filter(|&&i| tag[i as usize] == 1).count() >= 25);
-        assert_eq!(
-            seen.iter().filter(|&&i| tag[i as usize] == 2).count(),
-            0,
-            "post hidden behind the wall"
-        );
+        assert_eq!(seen.iter().filter(|&&i| tag[i as usize] == 2).count(), 0, "post hidden behind the wall");
     }
 }

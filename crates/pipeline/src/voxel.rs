@@ -27,6 +27,9 @@ pub struct VoxelGrid {
     pub keys: Vec<u64>,
     start: Vec<u32>,
     members: Vec<u32>,
+    /// Point coordinates in `members` order: per-voxel work reads memory sequentially
+    /// instead of gathering from a cloud in scan order.
+    member_points: Vec<Vec3>,
     /// Occupied-voxel number of every point.
     pub point_voxel: Vec<u32>,
 }
@@ -35,9 +38,7 @@ pub struct VoxelGrid {
 /// the grid has at most [`MAX_CELLS`] cells.
 pub fn auto_voxel_size(bounds: &Aabb, spacing: f32, p: &ViewParams) -> f32 {
     let diag = bounds.size().length().max(1e-3);
-    let mut l = p
-        .voxel_size
-        .unwrap_or_else(|| (p.voxel_spacing_factor * spacing).max(diag / p.voxel_max_divisions));
+    let mut l = p.voxel_size.unwrap_or_else(|| (p.voxel_spacing_factor * spacing).max(diag / p.voxel_max_divisions));
     loop {
         let d = (bounds.size() / l).floor() + Vec3::ONE;
         if (d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64 {
@@ -63,11 +64,7 @@ impl VoxelGrid {
             let iz = (c.z as u64).min(dims[2] as u64 - 1);
             ix + nx * (iy + ny * iz)
         };
-        let mut pairs: Vec<(u64, u32)> = points
-            .par_iter()
-            .enumerate()
-            .map(|(i, &p)| (key_of(p), i as u32))
-            .collect();
+        let mut pairs: Vec<(u64, u32)> = points.par_iter().enumerate().map(|(i, &p)| (key_of(p), i as u32)).collect();
         pairs.par_sort_unstable();
         let mut occ = vec![0u64; cells.div_ceil(64) as usize];
         let mut keys = Vec::new();
@@ -84,16 +81,8 @@ impl VoxelGrid {
             members.push(i);
         }
         start.push(members.len() as u32);
-        VoxelGrid {
-            origin,
-            size,
-            dims,
-            occ,
-            keys,
-            start,
-            members,
-            point_voxel,
-        }
+        let member_points = members.par_iter().map(|&i| points[i as usize]).collect();
+        VoxelGrid { origin, size, dims, occ, keys, start, members, member_points, point_voxel }
     }
 
     /// Number of occupied voxels.
@@ -109,11 +98,7 @@ impl VoxelGrid {
     /// Integer coordinates of a linear index.
     pub fn coords(&self, key: u64) -> [u32; 3] {
         let (nx, ny) = (self.dims[0] as u64, self.dims[1] as u64);
-        [
-            (key % nx) as u32,
-            ((key / nx) % ny) as u32,
-            (key / (nx * ny)) as u32,
-        ]
+        [(key % nx) as u32, ((key / nx) % ny) as u32, (key / (nx * ny)) as u32]
     }
 
     /// Linear index of integer coordinates (must be inside the grid).
@@ -138,13 +123,17 @@ impl VoxelGrid {
     /// Centre of occupied voxel `v`.
     pub fn center(&self, v: usize) -> Vec3 {
         let c = self.coords(self.keys[v]);
-        self.origin
-            + (Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) + Vec3::splat(0.5)) * self.size
+        self.origin + (Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) + Vec3::splat(0.5)) * self.size
     }
 
     /// Points of occupied voxel `v`.
     pub fn members(&self, v: usize) -> &[u32] {
         &self.members[self.start[v] as usize..self.start[v + 1] as usize]
+    }
+
+    /// Coordinates of the points of occupied voxel `v` (same order as `members`).
+    pub fn member_points(&self, v: usize) -> &[Vec3] {
+        &self.member_points[self.start[v] as usize..self.start[v + 1] as usize]
     }
 }
 
@@ -154,13 +143,7 @@ mod tests {
 
     #[test]
     fn points_map_to_their_voxels_and_back() {
-        let pts = vec![
-            Vec3::new(0.0, 0.0, 0.0),
-            Vec3::new(0.05, 0.05, 0.05),
-            Vec3::new(1.0, 0.0, 0.0),
-            Vec3::new(0.95, 0.5, 0.2),
-            Vec3::new(0.0, 0.0, 0.0),
-        ];
+        let pts = vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(0.05, 0.05, 0.05), Vec3::new(1.0, 0.0, 0.0), Vec3::new(0.95, 0.5, 0.2), Vec3::new(0.0, 0.0, 0.0)];
         let g = VoxelGrid::build(&pts, 0.1);
         assert_eq!(g.dims, [11, 6, 3]);
         assert_eq!(g.len(), 3);
@@ -168,11 +151,7 @@ mod tests {
         for (i, p) in pts.iter().enumerate() {
             let v = g.point_voxel[i] as usize;
             assert!(g.members(v).contains(&(i as u32)));
-            assert!(
-                (g.center(v) - *p).abs().max_element() <= 0.05 + 1e-6,
-                "point {i} at {p} in voxel centred {}",
-                g.center(v)
-            );
+            assert!((g.center(v) - *p).abs().max_element() <= 0.05 + 1e-6, "point {i} at {p} in voxel centred {}", g.center(v));
         }
         assert!(g.occupied([0, 0, 0]));
         assert!(!g.occupied([5, 5, 2]));
@@ -181,27 +160,14 @@ mod tests {
 
     #[test]
     fn auto_size_respects_spacing_and_cell_cap() {
-        let b = Aabb {
-            min: Vec3::ZERO,
-            max: Vec3::new(100.0, 30.0, 10.0),
-        };
+        let b = Aabb { min: Vec3::ZERO, max: Vec3::new(100.0, 30.0, 10.0) };
         let p = ViewParams::default();
         let l = auto_voxel_size(&b, 0.1, &p);
         assert!((l - 0.3).abs() < 1e-6, "{l}");
         let l = auto_voxel_size(&b, 0.001, &p);
         assert!((l - b.size().length() / 700.0).abs() < 1e-4, "{l}");
-        let huge = Aabb {
-            min: Vec3::ZERO,
-            max: Vec3::splat(10_000.0),
-        };
-        let l = auto_voxel_size(
-            &huge,
-            0.001,
-            &ViewParams {
-                voxel_size: Some(0.01),
-                ..p
-            },
-        );
+        let huge = Aabb { min: Vec3::ZERO, max: Vec3::splat(10_000.0) };
+        let l = auto_voxel_size(&huge, 0.001, &ViewParams { voxel_size: Some(0.01), ..p });
         let d = (huge.size() / l).floor() + Vec3::ONE;
         assert!((d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64);
     }

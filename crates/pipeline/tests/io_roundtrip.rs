@@ -14,44 +14,26 @@ use pipeline::progress::Silent;
 use pipeline::synth::{self, SynthParams};
 
 fn shared(rel: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data")
-        .join(rel);
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data").join(rel);
     if p.exists() {
         Some(p)
     } else {
-        eprintln!(
-            "SKIPPED: {} not found (CI has ../shared/data beside the clone)",
-            p.display()
-        );
+        eprintln!("SKIPPED: {} not found (CI has ../shared/data beside the clone)", p.display());
         None
     }
 }
 
 fn write_mem(cloud: &PointCloud, format: Format, labels: Option<&[u8]>) -> Vec<u8> {
-    io::write(
-        Cursor::new(Vec::new()),
-        format,
-        cloud,
-        labels,
-        &WriteOptions::default(),
-    )
-    .unwrap_or_else(|e| panic!("writing {format:?}: {e}"))
-    .into_inner()
+    io::write(Cursor::new(Vec::new()), format, cloud, labels, &WriteOptions::default()).unwrap_or_else(|e| panic!("writing {format:?}: {e}")).into_inner()
 }
 
 fn read_mem(bytes: Vec<u8>, name: &str) -> PointCloud {
-    io::read_file(Cursor::new(bytes), Some(name), &ReadOptions::default())
-        .unwrap_or_else(|e| panic!("reading back {name}: {e}"))
+    io::read_file(Cursor::new(bytes), Some(name), &ReadOptions::default()).unwrap_or_else(|e| panic!("reading back {name}: {e}"))
 }
 
 /// A georeferenced cloud with doubles and a few attribute types.
 fn georef_cloud() -> PointCloud {
-    let world = [
-        DVec3::new(551234.567, 5412345.678, 78.9),
-        DVec3::new(551301.001, 5412299.999, 80.25),
-        DVec3::new(551250.5, 5412400.125, 75.0),
-    ];
+    let world = [DVec3::new(551234.567, 5412345.678, 78.9), DVec3::new(551301.001, 5412299.999, 80.25), DVec3::new(551250.5, 5412400.125, 75.0)];
     let origin = DVec3::new(551235.0, 5412346.0, 0.0);
     let mut c = PointCloud {
         origin,
@@ -59,30 +41,12 @@ fn georef_cloud() -> PointCloud {
         color: None,
         intensity: None,
         attributes: vec![
-            Attribute {
-                name: "red".into(),
-                data: AttrData::U8(vec![10, 20, 30]),
-            },
-            Attribute {
-                name: "green".into(),
-                data: AttrData::U8(vec![40, 50, 60]),
-            },
-            Attribute {
-                name: "blue".into(),
-                data: AttrData::U8(vec![70, 80, 90]),
-            },
-            Attribute {
-                name: "intensity".into(),
-                data: AttrData::U16(vec![100, 200, 65535]),
-            },
-            Attribute {
-                name: "scalar_curvature".into(),
-                data: AttrData::F32(vec![0.5, -1.25, 3.0e-7]),
-            },
-            Attribute {
-                name: "segment_id".into(),
-                data: AttrData::I32(vec![-5, 0, 123456]),
-            },
+            Attribute { name: "red".into(), data: AttrData::U8(vec![10, 20, 30]) },
+            Attribute { name: "green".into(), data: AttrData::U8(vec![40, 50, 60]) },
+            Attribute { name: "blue".into(), data: AttrData::U8(vec![70, 80, 90]) },
+            Attribute { name: "intensity".into(), data: AttrData::U16(vec![100, 200, 65535]) },
+            Attribute { name: "scalar_curvature".into(), data: AttrData::F32(vec![0.5, -1.25, 3.0e-7]) },
+            Attribute { name: "segment_id".into(), data: AttrData::I32(vec![-5, 0, 123456]) },
         ],
         source: SourceInfo::generated(ScalarType::F64),
     };
@@ -94,36 +58,21 @@ fn assert_world_close(a: &PointCloud, b: &PointCloud, tol: f64, what: &str) {
     assert_eq!(a.len(), b.len(), "{what}: point count");
     for i in 0..a.len() {
         let d = (a.world(i) - b.world(i)).abs().max_element();
-        assert!(
-            d <= tol,
-            "{what}: point {i} moved by {d} m ({} vs {})",
-            a.world(i),
-            b.world(i)
-        );
+        assert!(d <= tol, "{what}: point {i} moved by {d} m ({} vs {})", a.world(i), b.world(i));
     }
 }
 
 #[test]
 fn georeferenced_coordinates_survive_every_format_within_a_millimetre() {
     let c = georef_cloud();
-    for (format, name) in [
-        (Format::Ply, "a.ply"),
-        (Format::Las, "a.las"),
-        (Format::Laz, "a.laz"),
-        (Format::Xyz, "a.xyz"),
-    ] {
+    for (format, name) in [(Format::Ply, "a.ply"), (Format::Las, "a.las"), (Format::Laz, "a.laz"), (Format::Xyz, "a.xyz")] {
         let back = read_mem(write_mem(&c, format, None), name);
         assert_world_close(&c, &back, 1e-3, name);
         let again = read_mem(write_mem(&back, format, None), name);
         assert_world_close(&c, &again, 1e-3, &format!("{name} twice"));
     }
     let w = c.world(0);
-    assert!(
-        (w.x - 551234.567).abs() < 1e-3
-            && (w.y - 5412345.678).abs() < 1e-3
-            && (w.z - 78.9).abs() < 1e-3,
-        "{w}"
-    );
+    assert!((w.x - 551234.567).abs() < 1e-3 && (w.y - 5412345.678).abs() < 1e-3 && (w.z - 78.9).abs() < 1e-3, "{w}");
 }
 
 #[test]
@@ -131,11 +80,7 @@ fn ply_round_trip_keeps_every_property_exactly() {
     let c = georef_cloud();
     let back = read_mem(write_mem(&c, Format::Ply, None), "a.ply");
     assert_eq!(back.attributes, c.attributes);
-    assert_eq!(
-        back.source.coord_type,
-        ScalarType::F64,
-        "large coordinates are written as double"
-    );
+    assert_eq!(back.source.coord_type, ScalarType::F64, "large coordinates are written as double");
     assert_eq!(back.color, c.color);
 }
 
@@ -151,28 +96,10 @@ fn las_round_trip_keeps_attributes_as_extra_bytes() {
             other => panic!("classification is {other:?}"),
         };
         assert_eq!(codes, vec![17, 64, 70], "{name}: label -> LAS code table");
-        assert_eq!(
-            codes
-                .iter()
-                .map(|&c| map.label(c).unwrap())
-                .collect::<Vec<_>>(),
-            labels
-        );
-        assert_eq!(
-            back.attribute("scalar_curvature").unwrap().data,
-            c.attribute("scalar_curvature").unwrap().data,
-            "{name}"
-        );
-        assert_eq!(
-            back.attribute("segment_id").unwrap().data,
-            c.attribute("segment_id").unwrap().data,
-            "{name}"
-        );
-        assert_eq!(
-            back.attribute("intensity").unwrap().data,
-            c.attribute("intensity").unwrap().data,
-            "{name}"
-        );
+        assert_eq!(codes.iter().map(|&c| map.label(c).unwrap()).collect::<Vec<_>>(), labels);
+        assert_eq!(back.attribute("scalar_curvature").unwrap().data, c.attribute("scalar_curvature").unwrap().data, "{name}");
+        assert_eq!(back.attribute("segment_id").unwrap().data, c.attribute("segment_id").unwrap().data, "{name}");
+        assert_eq!(back.attribute("intensity").unwrap().data, c.attribute("intensity").unwrap().data, "{name}");
         assert_eq!(back.color, c.color, "{name}: RGB carried");
         assert_eq!(back.source.format, format);
     }
@@ -180,15 +107,7 @@ fn las_round_trip_keeps_attributes_as_extra_bytes() {
 
 #[test]
 fn synthetic_scan_round_trips_through_ply_to_a_fixed_point() {
-    let c = synth::generate(
-        &SynthParams {
-            points: 30_000,
-            seed: 9,
-            georef: true,
-            ..Default::default()
-        },
-        &Silent,
-    );
+    let c = synth::generate(&SynthParams { points: 30_000, seed: 9, georef: true, ..Default::default() }, &Silent);
     let back = read_mem(write_mem(&c, Format::Ply, None), "s.ply");
     assert_world_close(&c, &back, 1e-3, "synthetic");
     assert_eq!(back.attributes, c.attributes);
@@ -203,11 +122,7 @@ fn synthetic_scan_round_trips_through_ply_to_a_fixed_point() {
 fn point_order_is_kept_by_every_writer() {
     let mut c = georef_cloud();
     c.points.reverse();
-    for (format, name) in [
-        (Format::Ply, "a.ply"),
-        (Format::Las, "a.las"),
-        (Format::Xyz, "a.xyz"),
-    ] {
+    for (format, name) in [(Format::Ply, "a.ply"), (Format::Las, "a.las"), (Format::Xyz, "a.xyz")] {
         let back = read_mem(write_mem(&c, format, None), name);
         assert_world_close(&c, &back, 1e-3, name);
     }
@@ -215,71 +130,32 @@ fn point_order_is_kept_by_every_writer() {
 
 #[test]
 fn unsupported_and_empty_inputs_have_their_own_errors() {
-    let e = io::read(
-        Cursor::new(b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR".to_vec()),
-        Some("mask.png"),
-        &ReadOptions::default(),
-    )
-    .unwrap_err();
+    let e = io::read(Cursor::new(b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR".to_vec()), Some("mask.png"), &ReadOptions::default()).unwrap_err();
     assert!(matches!(e, IoError::UnsupportedFormat { .. }), "{e}");
-    let e = io::read(
-        Cursor::new(Vec::new()),
-        Some("a.ply"),
-        &ReadOptions::default(),
-    )
-    .unwrap_err();
+    let e = io::read(Cursor::new(Vec::new()), Some("a.ply"), &ReadOptions::default()).unwrap_err();
     assert!(matches!(e, IoError::Empty), "{e}");
-    let e = io::read(
-        Cursor::new(b"LASF\0\0\0\0".to_vec()),
-        Some("a.las"),
-        &ReadOptions::default(),
-    )
-    .unwrap_err();
-    assert!(
-        matches!(e, IoError::Io(_) | IoError::Las(_)),
-        "truncated LAS header: {e}"
-    );
+    let e = io::read(Cursor::new(b"LASF\0\0\0\0".to_vec()), Some("a.las"), &ReadOptions::default()).unwrap_err();
+    assert!(matches!(e, IoError::Io(_) | IoError::Las(_)), "truncated LAS header: {e}");
 }
 
 #[test]
 fn max_points_limit_applies_to_every_reader() {
     let c = georef_cloud();
     let opts = ReadOptions { max_points: 2 };
-    for (format, name) in [
-        (Format::Ply, "a.ply"),
-        (Format::Las, "a.las"),
-        (Format::Xyz, "a.xyz"),
-    ] {
-        let e =
-            io::read_file(Cursor::new(write_mem(&c, format, None)), Some(name), &opts).unwrap_err();
-        assert!(
-            matches!(e, IoError::TooManyPoints { max: 2, .. }),
-            "{name}: {e}"
-        );
+    for (format, name) in [(Format::Ply, "a.ply"), (Format::Las, "a.las"), (Format::Xyz, "a.xyz")] {
+        let e = io::read_file(Cursor::new(write_mem(&c, format, None)), Some(name), &opts).unwrap_err();
+        assert!(matches!(e, IoError::TooManyPoints { max: 2, .. }), "{name}: {e}");
     }
 }
 
 #[test]
 fn truncated_las_body_is_reported() {
-    let c = synth::generate(
-        &SynthParams {
-            points: 5_000,
-            seed: 1,
-            ..Default::default()
-        },
-        &Silent,
-    );
+    let c = synth::generate(&SynthParams { points: 5_000, seed: 1, ..Default::default() }, &Silent);
     let mut bytes = write_mem(&c, Format::Las, None);
     let n = bytes.len();
     bytes.truncate(n - n / 3);
     let e = io::read_file(Cursor::new(bytes), Some("t.las"), &ReadOptions::default()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            IoError::Truncated { .. } | IoError::Io(_) | IoError::Las(_)
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, IoError::Truncated { .. } | IoError::Io(_) | IoError::Las(_)), "{e}");
 }
 
 struct Expect {
@@ -355,12 +231,7 @@ fn real_laspy_files_read_correctly() {
         let Some(path) = shared(&format!("laspy/{}", e.file)) else {
             return;
         };
-        let c = io::read_file(
-            std::fs::File::open(&path).unwrap(),
-            Some(e.file),
-            &ReadOptions::default(),
-        )
-        .unwrap_or_else(|err| panic!("{}: {err}", e.file));
+        let c = io::read_file(std::fs::File::open(&path).unwrap(), Some(e.file), &ReadOptions::default()).unwrap_or_else(|err| panic!("{}: {err}", e.file));
         assert_eq!(c.len(), e.points, "{}", e.file);
         let codes = match &c.attribute("classification").unwrap().data {
             AttrData::U8(v) => v.clone(),
@@ -373,28 +244,13 @@ fn real_laspy_files_read_correctly() {
         for (i, want) in [(0, e.first), (e.points - 1, e.last)] {
             let d = (c.world(i) - DVec3::from_array(want)).abs().max_element();
             // The precision contract (cloud.rs): half an f32 ulp of the local offset.
-            assert!(
-                d < 5e-4,
-                "{}: point {i} is {} want {want:?}",
-                e.file,
-                c.world(i)
-            );
+            assert!(d < 5e-4, "{}: point {i} is {} want {want:?}", e.file, c.world(i));
         }
-        assert_eq!(
-            c.attribute("intensity").unwrap().data.get_f64(0),
-            e.intensity0,
-            "{}",
-            e.file
-        );
+        assert_eq!(c.attribute("intensity").unwrap().data.get_f64(0), e.intensity0, "{}", e.file);
         match e.rgb0 {
             Some(rgb) => {
                 for (k, ch) in ["red", "green", "blue"].iter().enumerate() {
-                    assert_eq!(
-                        c.attribute(ch).unwrap().data.get_f64(0),
-                        rgb[k],
-                        "{} {ch}",
-                        e.file
-                    );
+                    assert_eq!(c.attribute(ch).unwrap().data.get_f64(0), rgb[k], "{} {ch}", e.file);
                 }
             }
             None => assert!(c.color.is_none(), "{}", e.file),
@@ -407,43 +263,19 @@ fn las_extra_bytes_are_kept_under_their_names() {
     let Some(path) = shared("laspy/extrabytes.las") else {
         return;
     };
-    let c = io::read_file(
-        std::fs::File::open(&path).unwrap(),
-        Some("extrabytes.las"),
-        &ReadOptions::default(),
-    )
-    .unwrap();
-    let get = |n: &str, i: usize| {
-        c.attributes
-            .iter()
-            .find(|a| a.name == n)
-            .unwrap_or_else(|| panic!("no {n}"))
-            .data
-            .get_f64(i)
-    };
+    let c = io::read_file(std::fs::File::open(&path).unwrap(), Some("extrabytes.las"), &ReadOptions::default()).unwrap();
+    let get = |n: &str, i: usize| c.attributes.iter().find(|a| a.name == n).unwrap_or_else(|| panic!("no {n}")).data.get_f64(i);
     assert_eq!(get("Time", 0), 245380.0);
     assert_eq!(get("Time", 2), 245382.0);
     assert_eq!(get("Intensity", 1), 18.0);
     assert_eq!(get("Colors_0", 0), 68.0);
     assert_eq!(get("Colors_2", 1), 68.0);
     assert_eq!(get("Flags_1", 1), 2.0);
-    assert_eq!(
-        c.attributes
-            .iter()
-            .find(|a| a.name == "Time")
-            .unwrap()
-            .data
-            .scalar_type(),
-        ScalarType::U64
-    );
+    assert_eq!(c.attributes.iter().find(|a| a.name == "Time").unwrap().data.scalar_type(), ScalarType::U64);
     // And they survive a write to LAS and back.
     let back = read_mem(write_mem(&c, Format::Las, None), "x.las");
     for name in ["Time", "Intensity", "Colors_0", "Flags_1", "Reserved_6"] {
-        assert_eq!(
-            back.attribute(name).map(|a| &a.data),
-            c.attribute(name).map(|a| &a.data),
-            "{name}"
-        );
+        assert_eq!(back.attribute(name).map(|a| &a.data), c.attribute(name).map(|a| &a.data), "{name}");
     }
 }
 
@@ -452,12 +284,7 @@ fn real_text_scan_of_bridge_piers_reads() {
     let Some(path) = shared("lu-bridge3/pier_1.txt") else {
         return;
     };
-    let c = io::read_file(
-        std::fs::File::open(&path).unwrap(),
-        Some("pier_1.txt"),
-        &ReadOptions::default(),
-    )
-    .unwrap();
+    let c = io::read_file(std::fs::File::open(&path).unwrap(), Some("pier_1.txt"), &ReadOptions::default()).unwrap();
     assert_eq!(c.len(), 120_636);
     assert_eq!(c.points[0], Vec3::new(1.5215, 14.685, -1.6972));
     assert!(c.attributes.is_empty());
@@ -467,29 +294,13 @@ fn real_text_scan_of_bridge_piers_reads() {
 fn las_header_claiming_more_records_than_the_file_holds_fails_fast() {
     // Found by fuzzing: a header with a huge point count and record length made the
     // decoder allocate count x length bytes.
-    let c = synth::generate(
-        &SynthParams {
-            points: 2_000,
-            seed: 2,
-            ..Default::default()
-        },
-        &Silent,
-    );
+    let c = synth::generate(&SynthParams { points: 2_000, seed: 2, ..Default::default() }, &Silent);
     let mut bytes = write_mem(&c, Format::Las, None);
     // LAS 1.4: legacy count at 107 (u32), 64-bit count at 247 (u64).
     bytes[107..111].copy_from_slice(&0u32.to_le_bytes());
     bytes[247..255].copy_from_slice(&(50_000_000u64).to_le_bytes());
     let e = io::read_file(Cursor::new(bytes), Some("x.las"), &ReadOptions::default()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            IoError::Truncated {
-                declared: 50_000_000,
-                ..
-            } | IoError::Las(_)
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, IoError::Truncated { declared: 50_000_000, .. } | IoError::Las(_)), "{e}");
 }
 
 #[test]
@@ -503,4 +314,16 @@ fn las_extended_vlr_longer_than_the_file_is_refused() {
     bytes[first + 20..first + 28].copy_from_slice(&0x4c00_0000_0000_0000u64.to_le_bytes());
     let e = io::read_file(Cursor::new(bytes), Some("x.las"), &ReadOptions::default()).unwrap_err();
     assert!(e.to_string().contains("beyond the end of the file"), "{e}");
+}
+
+#[test]
+fn laz_chunk_table_claiming_billions_of_chunks_is_refused() {
+    // Found by fuzzing: `laz` reserved a vector by the chunk count (48 GB).
+    let Some(path) = shared("laspy/simple.laz") else { return };
+    let mut bytes = std::fs::read(path).unwrap();
+    let data = u32::from_le_bytes(bytes[96..100].try_into().unwrap()) as usize;
+    let table = i64::from_le_bytes(bytes[data..data + 8].try_into().unwrap()) as usize;
+    bytes[table + 4..table + 8].copy_from_slice(&0x0b60_09b1u32.to_le_bytes());
+    let e = io::read_file(Cursor::new(bytes), Some("x.laz"), &ReadOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("chunk table claims"), "{e}");
 }

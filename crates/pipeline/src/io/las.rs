@@ -80,14 +80,9 @@ fn eb_code(t: ScalarType) -> u8 {
 /// Types 1..=10 are scalars; the deprecated 11..=30 are 2- and 3-element arrays of them;
 /// type 0 is `options` undocumented bytes. Each element becomes its own column.
 fn extra_fields(vlrs: &[&Vlr], total: usize, warnings: &mut Vec<String>) -> Vec<ExtraField> {
-    let Some(vlr) = vlrs
-        .iter()
-        .find(|v| v.user_id.trim_end_matches('\0') == "LASF_Spec" && v.record_id == 4)
-    else {
+    let Some(vlr) = vlrs.iter().find(|v| v.user_id.trim_end_matches('\0') == "LASF_Spec" && v.record_id == 4) else {
         if total > 0 {
-            warnings.push(format!(
-                "{total} undescribed extra bytes per point were dropped"
-            ));
+            warnings.push(format!("{total} undescribed extra bytes per point were dropped"));
         }
         return Vec::new();
     };
@@ -98,40 +93,25 @@ fn extra_fields(vlrs: &[&Vlr], total: usize, warnings: &mut Vec<String>) -> Vec<
         let options = d[3];
         let raw_name = &d[4..36];
         let end = raw_name.iter().position(|&b| b == 0).unwrap_or(32);
-        let mut name: String = String::from_utf8_lossy(&raw_name[..end])
-            .trim()
-            .replace(' ', "_");
+        let mut name: String = String::from_utf8_lossy(&raw_name[..end]).trim().replace(' ', "_");
         if name.is_empty() {
             name = format!("extra_{offset}");
         }
         let (ty, count) = match code {
             0 => (ScalarType::U8, options as usize),
-            1..=30 => (
-                eb_type((code - 1) % 10 + 1).expect("1..=10"),
-                (code as usize - 1) / 10 + 1,
-            ),
+            1..=30 => (eb_type((code - 1) % 10 + 1).expect("1..=10"), (code as usize - 1) / 10 + 1),
             _ => {
                 warnings.push(format!("extra-bytes field {name:?} has unknown type {code}; the remaining extra bytes were dropped"));
                 break;
             }
         };
         if offset + ty.size() * count > total {
-            warnings.push(format!(
-                "extra-bytes field {name:?} runs past the record and was dropped"
-            ));
+            warnings.push(format!("extra-bytes field {name:?} runs past the record and was dropped"));
             break;
         }
         for k in 0..count {
-            let n = if count == 1 {
-                name.clone()
-            } else {
-                format!("{name}_{k}")
-            };
-            out.push(ExtraField {
-                name: n,
-                ty,
-                offset: offset + k * ty.size(),
-            });
+            let n = if count == 1 { name.clone() } else { format!("{name}_{k}") };
+            out.push(ExtraField { name: n, ty, offset: offset + k * ty.size() });
         }
         offset += ty.size() * count;
     }
@@ -162,16 +142,12 @@ fn check_evlrs<R: Read + Seek>(r: &mut R, start: u64, len: u64) -> Result<()> {
     }
     let bad = |what: String| IoError::Las(format!("corrupt file: {what}"));
     if count.saturating_mul(60) > len {
-        return Err(bad(format!(
-            "{count} extended VLRs cannot fit in {len} bytes"
-        )));
+        return Err(bad(format!("{count} extended VLRs cannot fit in {len} bytes")));
     }
     let mut pos = first;
     for k in 0..count {
         if pos.saturating_add(60) > len {
-            return Err(bad(format!(
-                "extended VLR {k} starts past the end of the file"
-            )));
+            return Err(bad(format!("extended VLR {k} starts past the end of the file")));
         }
         r.seek(std::io::SeekFrom::Start(start + pos + 20))?;
         let mut b = [0u8; 8];
@@ -179,39 +155,67 @@ fn check_evlrs<R: Read + Seek>(r: &mut R, start: u64, len: u64) -> Result<()> {
         let size = u64::from_le_bytes(b);
         pos = pos.saturating_add(60).saturating_add(size);
         if pos > len {
-            return Err(bad(format!(
-                "extended VLR {k} declares {size} bytes, beyond the end of the file"
-            )));
+            return Err(bad(format!("extended VLR {k} declares {size} bytes, beyond the end of the file")));
         }
     }
     Ok(())
 }
 
+/// Refuse a LAZ chunk table that claims more chunks than its bytes can hold, before `laz`
+/// reserves a vector by that count (found by fuzzing: a 48 GB allocation). Each entry takes
+/// at least a bit of the arithmetic-coded table, so chunks <= 8 x table bytes.
+fn check_laz_chunk_table<R: Read + Seek>(r: &mut R, start: u64, len: u64) -> Result<()> {
+    let mut head = [0u8; 105];
+    r.seek(std::io::SeekFrom::Start(start))?;
+    if r.read_exact(&mut head).is_err() || head[104] & 0xC0 == 0 {
+        return Ok(()); // not compressed (or too short: `las` reports that)
+    }
+    let data = u32::from_le_bytes(head[96..100].try_into().expect("4 bytes")) as u64;
+    let read_i64 = |r: &mut R, at: u64| -> Option<i64> {
+        r.seek(std::io::SeekFrom::Start(start + at)).ok()?;
+        let mut b = [0u8; 8];
+        r.read_exact(&mut b).ok()?;
+        Some(i64::from_le_bytes(b))
+    };
+    let Some(mut table) = read_i64(r, data) else { return Ok(()) };
+    if table <= data as i64 && len >= 8 {
+        table = read_i64(r, len - 8).unwrap_or(-1);
+    }
+    if table <= data as i64 {
+        return Ok(()); // no chunk table: `laz` reports or scans
+    }
+    let table = table as u64;
+    let bad = |what: String| IoError::Las(format!("corrupt LAZ file: {what}"));
+    if table.saturating_add(8) > len {
+        return Err(bad(format!("the chunk table offset {table} is past the end of the file ({len} bytes)")));
+    }
+    r.seek(std::io::SeekFrom::Start(start + table + 4))?;
+    let mut b = [0u8; 4];
+    r.read_exact(&mut b)?;
+    let chunks = u32::from_le_bytes(b) as u64;
+    if chunks > (len - table - 8).saturating_mul(8) {
+        return Err(bad(format!("the chunk table claims {chunks} chunks in {} bytes", len - table - 8)));
+    }
+    Ok(())
+}
+
 fn flags(p: &Point) -> u8 {
-    p.is_synthetic as u8
-        | (p.is_key_point as u8) << 1
-        | (p.is_withheld as u8) << 2
-        | (p.is_overlap as u8) << 3
+    p.is_synthetic as u8 | (p.is_key_point as u8) << 1 | (p.is_withheld as u8) << 2 | (p.is_overlap as u8) << 3
 }
 
 /// Read LAS or LAZ.
-pub fn read<R: Read + Seek + Send + Sync + 'static>(
-    mut r: R,
-    opts: &ReadOptions,
-) -> Result<PointCloud> {
+pub fn read<R: Read + Seek + Send + Sync + 'static>(mut r: R, opts: &ReadOptions) -> Result<PointCloud> {
     let start = r.stream_position()?;
     let stream_len = r.seek(std::io::SeekFrom::End(0))? - start;
     r.seek(std::io::SeekFrom::Start(start))?;
     check_evlrs(&mut r, start, stream_len)?;
+    check_laz_chunk_table(&mut r, start, stream_len)?;
     r.seek(std::io::SeekFrom::Start(start))?;
     let mut reader = las::Reader::new(r).map_err(las_err)?;
     let header = reader.header().clone();
     let declared = header.number_of_points();
     if declared > opts.max_points {
-        return Err(IoError::TooManyPoints {
-            declared,
-            max: opts.max_points,
-        });
+        return Err(IoError::TooManyPoints { declared, max: opts.max_points });
     }
     if declared == 0 {
         return Err(IoError::Empty);
@@ -220,12 +224,7 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
     let record_len = fmt.len().max(1) as u64;
     if !fmt.is_compressed && declared.saturating_mul(record_len) > stream_len {
         // Uncompressed records have a fixed size: a short file is known before reading it.
-        return Err(IoError::Truncated {
-            format: "LAS",
-            what: "points".into(),
-            declared,
-            actual: stream_len / record_len,
-        });
+        return Err(IoError::Truncated { format: "LAS", what: "points".into(), declared, actual: stream_len / record_len });
     }
     // Decode buffers stay near 4 MiB whatever the record length the header claims.
     let batch = (BATCH_BYTES / record_len).clamp(1, BATCH);
@@ -261,19 +260,13 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
     if fmt.has_nir {
         cols.push(("nir", u16col()));
     }
-    let mut extra_cols: Vec<(usize, AttrData)> = extras
-        .iter()
-        .enumerate()
-        .map(|(i, f)| (i, AttrData::with_capacity(f.ty, 0)))
-        .collect();
+    let mut extra_cols: Vec<(usize, AttrData)> = extras.iter().enumerate().map(|(i, f)| (i, AttrData::with_capacity(f.ty, 0))).collect();
 
     // Origin at the centre of the header bounds (halves the largest local offset compared
     // with the first point); the first point when the header bounds are not usable.
     let hb = header.bounds();
-    let centre =
-        (DVec3::new(hb.min.x, hb.min.y, hb.min.z) + DVec3::new(hb.max.x, hb.max.y, hb.max.z)) * 0.5;
-    let mut origin: Option<DVec3> =
-        (centre.is_finite() && hb.min.x <= hb.max.x).then(|| origin_for(centre));
+    let centre = (DVec3::new(hb.min.x, hb.min.y, hb.min.z) + DVec3::new(hb.max.x, hb.max.y, hb.max.z)) * 0.5;
+    let mut origin: Option<DVec3> = (centre.is_finite() && hb.min.x <= hb.max.x).then(|| origin_for(centre));
     let mut points: Vec<Vec3> = Vec::new();
     let mut bad = 0u64;
     let mut first_bad = 0u64;
@@ -287,12 +280,7 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
             Err(e) => return Err(las_err(e)),
         };
         if n == 0 {
-            return Err(IoError::Truncated {
-                format: "LAS",
-                what: "points".into(),
-                declared,
-                actual: total,
-            });
+            return Err(IoError::Truncated { format: "LAS", what: "points".into(), declared, actual: total });
         }
         for p in pd.points() {
             let p = p.map_err(las_err)?;
@@ -303,13 +291,7 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
                 }
                 bad += 1;
             }
-            let o = *origin.get_or_insert_with(|| {
-                if w.is_finite() {
-                    origin_for(w)
-                } else {
-                    DVec3::ZERO
-                }
-            });
+            let o = *origin.get_or_insert_with(|| if w.is_finite() { origin_for(w) } else { DVec3::ZERO });
             points.push((w - o).as_vec3());
             let mut k = 0;
             let mut push = |v: f64| {
@@ -343,28 +325,16 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
             }
             for (fi, col) in extra_cols.iter_mut() {
                 let f = &extras[*fi];
-                let b = p
-                    .extra_bytes
-                    .get(f.offset..f.offset + f.ty.size())
-                    .unwrap_or(&[0u8; 8][..f.ty.size()]);
+                let b = p.extra_bytes.get(f.offset..f.offset + f.ty.size()).unwrap_or(&[0u8; 8][..f.ty.size()]);
                 col.push_f64(le_value(b, f.ty));
             }
         }
         total += n;
     }
     if bad > 0 {
-        return Err(IoError::NonFiniteCoordinates {
-            count: bad,
-            first: first_bad,
-        });
+        return Err(IoError::NonFiniteCoordinates { count: bad, first: first_bad });
     }
-    let mut attributes: Vec<Attribute> = cols
-        .into_iter()
-        .map(|(name, data)| Attribute {
-            name: name.to_string(),
-            data,
-        })
-        .collect();
+    let mut attributes: Vec<Attribute> = cols.into_iter().map(|(name, data)| Attribute { name: name.to_string(), data }).collect();
     for (fi, data) in extra_cols {
         let mut name = extras[fi].name.clone();
         if attributes.iter().any(|a| a.name == name) {
@@ -373,11 +343,7 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
         attributes.push(Attribute { name, data });
     }
     let t = header.transforms();
-    let format = if fmt.is_compressed {
-        Format::Laz
-    } else {
-        Format::Las
-    };
+    let format = if fmt.is_compressed { Format::Laz } else { Format::Las };
     let mut cloud = PointCloud {
         origin: origin.unwrap_or(DVec3::ZERO),
         points,
@@ -386,29 +352,13 @@ pub fn read<R: Read + Seek + Send + Sync + 'static>(
         attributes,
         source: SourceInfo {
             format,
-            detail: format!(
-                "LAS {}.{} point format {}",
-                version.major, version.minor, fmt_id
-            ),
+            detail: format!("LAS {}.{} point format {}", version.major, version.minor, fmt_id),
             coord_type: ScalarType::I32,
-            las_transform: Some([
-                (t.x.scale, t.x.offset),
-                (t.y.scale, t.y.offset),
-                (t.z.scale, t.z.offset),
-            ]),
-            comments: vec![
-                header
-                    .system_identifier()
-                    .trim_end_matches('\0')
-                    .to_string(),
-                header
-                    .generating_software()
-                    .trim_end_matches('\0')
-                    .to_string(),
-            ]
-            .into_iter()
-            .filter(|s| !s.trim().is_empty())
-            .collect(),
+            las_transform: Some([(t.x.scale, t.x.offset), (t.y.scale, t.y.offset), (t.z.scale, t.z.offset)]),
+            comments: vec![header.system_identifier().trim_end_matches('\0').to_string(), header.generating_software().trim_end_matches('\0').to_string()]
+                .into_iter()
+                .filter(|s| !s.trim().is_empty())
+                .collect(),
             warnings,
         },
     };
@@ -455,21 +405,12 @@ const STANDARD: [&str; 17] = [
 ];
 
 /// Write LAS 1.4 (or LAZ when `compress`).
-pub fn write<W: Write + Seek + Send + Sync + 'static>(
-    w: W,
-    cloud: &PointCloud,
-    labels: Option<&[u8]>,
-    opts: &WriteOptions,
-    compress: bool,
-) -> Result<W> {
+pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, cloud: &PointCloud, labels: Option<&[u8]>, opts: &WriteOptions, compress: bool) -> Result<W> {
     let n = cloud.len();
     let fmtname = if compress { "laz" } else { "las" };
     if let Some(l) = labels {
         if l.len() != n {
-            return Err(IoError::Unwritable {
-                format: fmtname,
-                reason: format!("{} labels for {} points", l.len(), n),
-            });
+            return Err(IoError::Unwritable { format: fmtname, reason: format!("{} labels for {} points", l.len(), n) });
         }
     }
     let owned_labels;
@@ -501,15 +442,7 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(
         .filter(|a| !STANDARD.contains(&a.name.as_str()))
         .filter(|a| {
             !(has_color
-                && [
-                    "r",
-                    "g",
-                    "b",
-                    "diffuse_red",
-                    "diffuse_green",
-                    "diffuse_blue",
-                ]
-                .contains(&a.name.to_ascii_lowercase().as_str())
+                && ["r", "g", "b", "diffuse_red", "diffuse_green", "diffuse_blue"].contains(&a.name.to_ascii_lowercase().as_str())
                 && get("red").is_none())
         })
         .collect();
@@ -527,10 +460,7 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(
         eb_size += a.data.scalar_type().size();
     }
     if eb_size > u16::MAX as usize {
-        return Err(IoError::Unwritable {
-            format: fmtname,
-            reason: "too many extra attributes for one LAS record".into(),
-        });
+        return Err(IoError::Unwritable { format: fmtname, reason: "too many extra attributes for one LAS record".into() });
     }
     fmt.extra_bytes = eb_size as u16;
     fmt.is_compressed = compress;
@@ -550,57 +480,26 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(
         }
     };
     // Check the i32 range; fall back to coarser scales if the extent is huge.
-    let mut tr = [
-        Transform {
-            scale: t[0].0,
-            offset: t[0].1,
-        },
-        Transform {
-            scale: t[1].0,
-            offset: t[1].1,
-        },
-        Transform {
-            scale: t[2].0,
-            offset: t[2].1,
-        },
-    ];
+    let mut tr = [Transform { scale: t[0].0, offset: t[0].1 }, Transform { scale: t[1].0, offset: t[1].1 }, Transform { scale: t[2].0, offset: t[2].1 }];
     for (axis, tr) in tr.iter_mut().enumerate() {
-        let ext = (lo[axis] - tr.offset)
-            .abs()
-            .max((hi[axis] - tr.offset).abs());
+        let ext = (lo[axis] - tr.offset).abs().max((hi[axis] - tr.offset).abs());
         while ext / tr.scale > i32::MAX as f64 * 0.99 {
             tr.scale *= 10.0;
         }
     }
-    b.transforms = Vector {
-        x: tr[0],
-        y: tr[1],
-        z: tr[2],
-    };
+    b.transforms = Vector { x: tr[0], y: tr[1], z: tr[2] };
     if !eb_data.is_empty() {
-        b.vlrs.push(Vlr {
-            user_id: "LASF_Spec".into(),
-            record_id: 4,
-            description: "Extra Bytes".into(),
-            data: eb_data,
-        });
+        b.vlrs.push(Vlr { user_id: "LASF_Spec".into(), record_id: 4, description: "Extra Bytes".into(), data: eb_data });
     }
     let header = b.into_header().map_err(las_err)?;
     let mut writer = las::Writer::new(w, header).map_err(las_err)?;
 
     let num = |name: &str, i: usize| get(name).map(|a| a.data.get_f64(i));
     let intensity_scale = match get("intensity") {
-        Some(a)
-            if a.data.scalar_type().is_float()
-                && a.data.min_max().is_some_and(|(_, hi)| hi <= 1.0) =>
-        {
-            65535.0
-        }
+        Some(a) if a.data.scalar_type().is_float() && a.data.min_max().is_some_and(|(_, hi)| hi <= 1.0) => 65535.0,
         _ => 1.0,
     };
-    let u16_rgb = ["red", "green", "blue"]
-        .iter()
-        .all(|c| get(c).is_some_and(|a| a.data.scalar_type() == ScalarType::U16));
+    let u16_rgb = ["red", "green", "blue"].iter().all(|c| get(c).is_some_and(|a| a.data.scalar_type() == ScalarType::U16));
     let mut pd_points = Vec::with_capacity(BATCH as usize);
     for i in 0..n {
         let wp = cloud.world(i);
@@ -609,28 +508,14 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(
             None => num("classification", i).map_or(1, |v| v.clamp(0.0, 255.0) as u8),
         };
         let fl = num("classification_flags", i).unwrap_or(0.0) as u8;
-        let (classification, overlap) = if class_code == 12 {
-            (Classification::Unclassified, true)
-        } else {
-            (
-                Classification::new(class_code).map_err(las_err)?,
-                fl & 8 != 0,
-            )
-        };
+        let (classification, overlap) =
+            if class_code == 12 { (Classification::Unclassified, true) } else { (Classification::new(class_code).map_err(las_err)?, fl & 8 != 0) };
         let color = if has_color {
             Some(if u16_rgb {
-                Color {
-                    red: num("red", i).unwrap_or(0.0) as u16,
-                    green: num("green", i).unwrap_or(0.0) as u16,
-                    blue: num("blue", i).unwrap_or(0.0) as u16,
-                }
+                Color { red: num("red", i).unwrap_or(0.0) as u16, green: num("green", i).unwrap_or(0.0) as u16, blue: num("blue", i).unwrap_or(0.0) as u16 }
             } else {
                 let c = cloud.color.as_ref().expect("has colour")[i];
-                Color {
-                    red: c[0] as u16 * 257,
-                    green: c[1] as u16 * 257,
-                    blue: c[2] as u16 * 257,
-                }
+                Color { red: c[0] as u16 * 257, green: c[1] as u16 * 257, blue: c[2] as u16 * 257 }
             })
         } else {
             None
@@ -644,16 +529,10 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(
             x: wp.x,
             y: wp.y,
             z: wp.z,
-            intensity: num("intensity", i).map_or(0, |v| {
-                (v * intensity_scale).round().clamp(0.0, 65535.0) as u16
-            }),
+            intensity: num("intensity", i).map_or(0, |v| (v * intensity_scale).round().clamp(0.0, 65535.0) as u16),
             return_number: clamp_u8(num("return_number", i), 1).clamp(0, 15),
             number_of_returns: clamp_u8(num("number_of_returns", i), 1).clamp(0, 15),
-            scan_direction: if num("scan_direction_flag", i).unwrap_or(0.0) != 0.0 {
-                ScanDirection::LeftToRight
-            } else {
-                ScanDirection::RightToLeft
-            },
+            scan_direction: if num("scan_direction_flag", i).unwrap_or(0.0) != 0.0 { ScanDirection::LeftToRight } else { ScanDirection::RightToLeft },
             is_edge_of_flight_line: num("edge_of_flight_line", i).unwrap_or(0.0) != 0.0,
             classification,
             is_synthetic: fl & 1 != 0,
@@ -667,19 +546,12 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(
             gps_time: Some(num("gps_time", i).unwrap_or(0.0)),
             color,
             waveform: None,
-            nir: if has_nir {
-                Some(num("nir", i).unwrap_or(0.0) as u16)
-            } else {
-                None
-            },
+            nir: if has_nir { Some(num("nir", i).unwrap_or(0.0) as u16) } else { None },
             extra_bytes,
         };
         pd_points.push(p);
         if pd_points.len() as u64 == BATCH || i + 1 == n {
-            let pd = PointDataBuilder::new()
-                .for_header(writer.header())
-                .build_from_points(pd_points.drain(..))
-                .map_err(las_err)?;
+            let pd = PointDataBuilder::new().for_header(writer.header()).build_from_points(pd_points.drain(..)).map_err(las_err)?;
             writer.write_points(&pd).map_err(las_err)?;
         }
     }

@@ -130,9 +130,7 @@ impl Default for ReadOptions {
     fn default() -> Self {
         // 200M points is ~10 GB of working memory through the pipeline: beyond what a
         // 24 GiB machine should accept from one upload.
-        ReadOptions {
-            max_points: 200_000_000,
-        }
+        ReadOptions { max_points: 200_000_000 }
     }
 }
 
@@ -154,36 +152,22 @@ pub fn sniff(head: &[u8], name: Option<&str>) -> Result<Format> {
     if head.starts_with(b"LASF") {
         // LAZ sets bit 7 (or 6) of the point data format id at byte 104.
         let laz = head.get(104).is_some_and(|b| b & 0xC0 != 0);
-        return Ok(if laz || by_name == Some(Format::Laz) {
-            Format::Laz
-        } else {
-            Format::Las
-        });
+        return Ok(if laz || by_name == Some(Format::Laz) { Format::Laz } else { Format::Las });
     }
     if head.is_empty() {
         return Err(IoError::Empty);
     }
-    let looks_text = !head.contains(&0)
-        && std::str::from_utf8(head).is_ok_or_truncated()
-        && head
-            .iter()
-            .all(|&b| b >= 0x20 || b == b'\n' || b == b'\r' || b == b'\t');
+    let looks_text =
+        !head.contains(&0) && std::str::from_utf8(head).is_ok_or_truncated() && head.iter().all(|&b| b >= 0x20 || b == b'\n' || b == b'\r' || b == b'\t');
     if !looks_text {
-        return Err(IoError::UnsupportedFormat {
-            name: name.map(str::to_string),
-            detail: "binary data that is neither PLY nor LAS".into(),
-        });
+        return Err(IoError::UnsupportedFormat { name: name.map(str::to_string), detail: "binary data that is neither PLY nor LAS".into() });
     }
     match by_name {
         Some(Format::Pts) => Ok(Format::Pts),
         Some(Format::Xyz) => Ok(Format::Xyz),
         Some(f @ (Format::Ply | Format::Las | Format::Laz)) => Err(IoError::UnsupportedFormat {
             name: name.map(str::to_string),
-            detail: format!(
-                "named .{} but the content is text without a {} signature",
-                f.name(),
-                f.name().to_uppercase()
-            ),
+            detail: format!("named .{} but the content is text without a {} signature", f.name(), f.name().to_uppercase()),
         }),
         None => {
             // PTS: the first line is a single integer count.
@@ -232,11 +216,7 @@ pub fn read(r: impl Read, name: Option<&str>, opts: &ReadOptions) -> Result<Poin
 }
 
 /// Read a cloud from a file that supports seeking (LAS is read without buffering it whole).
-pub fn read_file<R: Read + Seek + Send + Sync + 'static>(
-    r: R,
-    name: Option<&str>,
-    opts: &ReadOptions,
-) -> Result<PointCloud> {
+pub fn read_file<R: Read + Seek + Send + Sync + 'static>(r: R, name: Option<&str>, opts: &ReadOptions) -> Result<PointCloud> {
     let mut br = BufReader::with_capacity(1 << 16, r);
     let head = fill_head(&mut br)?;
     match sniff(&head, name)? {
@@ -271,22 +251,13 @@ fn fill_head<R: Read>(br: &mut BufReader<R>) -> Result<Vec<u8>> {
 /// classification through [`WriteOptions::las_classes`]; an input attribute of the same
 /// name is replaced. (`las` needs an owned, seekable, `'static` writer: it patches its
 /// header at the end, which is why the writer is handed back instead of borrowed.)
-pub fn write<W: Write + Seek + Send + Sync + 'static>(
-    w: W,
-    format: Format,
-    cloud: &PointCloud,
-    labels: Option<&[u8]>,
-    opts: &WriteOptions,
-) -> Result<W> {
+pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, format: Format, cloud: &PointCloud, labels: Option<&[u8]>, opts: &WriteOptions) -> Result<W> {
     match format {
         Format::Ply => ply::write(w, cloud, labels, opts),
         Format::Las => las::write(w, cloud, labels, opts, false),
         Format::Laz => las::write(w, cloud, labels, opts, true),
         Format::Xyz => text::write_xyz(w, cloud, labels),
-        Format::Pts => Err(IoError::Unwritable {
-            format: "pts",
-            reason: "PTS output is not supported; write PLY, LAS, LAZ or XYZ".into(),
-        }),
+        Format::Pts => Err(IoError::Unwritable { format: "pts", reason: "PTS output is not supported; write PLY, LAS, LAZ or XYZ".into() }),
     }
 }
 
@@ -296,22 +267,13 @@ mod tests {
 
     #[test]
     fn sniff_by_signature_then_extension() {
-        assert_eq!(
-            sniff(b"ply\nformat ascii 1.0\n", Some("a.xyz")).unwrap(),
-            Format::Ply
-        );
+        assert_eq!(sniff(b"ply\nformat ascii 1.0\n", Some("a.xyz")).unwrap(), Format::Ply);
         assert_eq!(sniff(b"1 2 3\n", Some("a.xyz")).unwrap(), Format::Xyz);
         assert_eq!(sniff(b"1 2 3\n", Some("a.pts")).unwrap(), Format::Pts);
         assert_eq!(sniff(b"3\n1 2 3\n", None).unwrap(), Format::Pts);
         assert_eq!(sniff(b"x,y,z\n1,2,3\n", None).unwrap(), Format::Xyz);
-        assert!(matches!(
-            sniff(b"\x89PNG\r\n\x1a\n\0\0", Some("a.png")),
-            Err(IoError::UnsupportedFormat { .. })
-        ));
-        assert!(matches!(
-            sniff(b"1 2 3\n", Some("a.las")),
-            Err(IoError::UnsupportedFormat { .. })
-        ));
+        assert!(matches!(sniff(b"\x89PNG\r\n\x1a\n\0\0", Some("a.png")), Err(IoError::UnsupportedFormat { .. })));
+        assert!(matches!(sniff(b"1 2 3\n", Some("a.las")), Err(IoError::UnsupportedFormat { .. })));
         assert!(matches!(sniff(b"", None), Err(IoError::Empty)));
     }
 }

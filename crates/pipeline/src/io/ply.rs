@@ -19,9 +19,7 @@
 
 use std::io::{BufRead, Read, Write};
 
-use crate::cloud::{
-    origin_for, with_attr, AttrData, Attribute, Format, PointCloud, ScalarType, SourceInfo,
-};
+use crate::cloud::{origin_for, with_attr, AttrData, Attribute, Format, PointCloud, ScalarType, SourceInfo};
 use crate::io::{IoError, ReadOptions, Result, WriteOptions};
 use crate::labels::CLASS_NAMES;
 use crate::math::{DVec3, Vec3};
@@ -107,15 +105,9 @@ pub fn read_header<R: BufRead>(r: &mut R) -> Result<Header> {
             return Ok(None);
         }
         if got as u64 > MAX_LINE {
-            return Err(IoError::PlyHeader {
-                line: *n,
-                message: format!("line longer than {MAX_LINE} bytes"),
-            });
+            return Err(IoError::PlyHeader { line: *n, message: format!("line longer than {MAX_LINE} bytes") });
         }
-        let s = std::str::from_utf8(line).map_err(|_| IoError::PlyHeader {
-            line: *n,
-            message: "header is not text".into(),
-        })?;
+        let s = std::str::from_utf8(line).map_err(|_| IoError::PlyHeader { line: *n, message: "header is not text".into() })?;
         Ok(Some(s.trim_end_matches(['\n', '\r']).to_string()))
     };
     let bad = |line: usize, message: String| IoError::PlyHeader { line, message };
@@ -140,26 +132,17 @@ pub fn read_header<R: BufRead>(r: &mut R) -> Result<Header> {
             None => continue,
             Some("end_header") => break,
             Some("comment") => comments.push(s.trim_start()["comment".len()..].trim().to_string()),
-            Some("obj_info") => {
-                obj_info.push(s.trim_start()["obj_info".len()..].trim().to_string())
-            }
+            Some("obj_info") => obj_info.push(s.trim_start()["obj_info".len()..].trim().to_string()),
             Some("format") => {
                 let enc = match words.next() {
                     Some("ascii") => Encoding::Ascii,
                     Some("binary_little_endian") => Encoding::BinaryLe,
                     Some("binary_big_endian") => Encoding::BinaryBe,
-                    other => {
-                        return Err(bad(n, format!("unknown format {:?}", other.unwrap_or(""))))
-                    }
+                    other => return Err(bad(n, format!("unknown format {:?}", other.unwrap_or("")))),
                 };
                 match words.next() {
                     Some("1.0") | Some("1") => {}
-                    v => {
-                        return Err(bad(
-                            n,
-                            format!("unsupported PLY version {:?}", v.unwrap_or("")),
-                        ))
-                    }
+                    v => return Err(bad(n, format!("unsupported PLY version {:?}", v.unwrap_or("")))),
                 }
                 encoding = Some(enc);
             }
@@ -167,39 +150,18 @@ pub fn read_header<R: BufRead>(r: &mut R) -> Result<Header> {
                 let (Some(name), Some(count)) = (words.next(), words.next()) else {
                     return Err(bad(n, "expected \"element NAME COUNT\"".into()));
                 };
-                let count: u64 = count.parse().map_err(|_| {
-                    bad(
-                        n,
-                        format!("element count {count:?} is not a non-negative integer"),
-                    )
-                })?;
-                elements.push(Element {
-                    name: name.to_string(),
-                    count,
-                    props: Vec::new(),
-                });
+                let count: u64 = count.parse().map_err(|_| bad(n, format!("element count {count:?} is not a non-negative integer")))?;
+                elements.push(Element { name: name.to_string(), count, props: Vec::new() });
             }
             Some("property") => {
                 let Some(el) = elements.last_mut() else {
                     return Err(bad(n, "property before any element".into()));
                 };
                 let w: Vec<&str> = words.collect();
-                let ty = |t: &str| {
-                    ScalarType::from_ply_name(t)
-                        .ok_or_else(|| bad(n, format!("unknown property type {t:?}")))
-                };
+                let ty = |t: &str| ScalarType::from_ply_name(t).ok_or_else(|| bad(n, format!("unknown property type {t:?}")));
                 let prop = match w.as_slice() {
-                    ["list", c, i, name] => Property {
-                        name: name.to_string(),
-                        kind: PropKind::List {
-                            count: ty(c)?,
-                            item: ty(i)?,
-                        },
-                    },
-                    [t, name] => Property {
-                        name: name.to_string(),
-                        kind: PropKind::Scalar(ty(t)?),
-                    },
+                    ["list", c, i, name] => Property { name: name.to_string(), kind: PropKind::List { count: ty(c)?, item: ty(i)? } },
+                    [t, name] => Property { name: name.to_string(), kind: PropKind::Scalar(ty(t)?) },
                     _ => return Err(bad(n, format!("malformed property line {s:?}"))),
                 };
                 if let PropKind::List { count, .. } = prop.kind {
@@ -216,13 +178,7 @@ pub fn read_header<R: BufRead>(r: &mut R) -> Result<Header> {
         }
     }
     let encoding = encoding.ok_or_else(|| bad(n, "no format line".into()))?;
-    Ok(Header {
-        encoding,
-        elements,
-        comments,
-        obj_info,
-        lines: n as u64,
-    })
+    Ok(Header { encoding, elements, comments, obj_info, lines: n as u64 })
 }
 
 /// A fixed-size number decodable from bytes in either byte order.
@@ -280,14 +236,7 @@ fn column<T: Scalar>(buf: &[u8], stride: usize, off: usize, n: usize, be: bool, 
 
 /// Decode one coordinate column of `n` records into `out[i][axis]` as f64.
 #[inline]
-fn coord_column<T: Scalar>(
-    buf: &[u8],
-    stride: usize,
-    off: usize,
-    be: bool,
-    axis: usize,
-    out: &mut [[f64; 3]],
-) {
+fn coord_column<T: Scalar>(buf: &[u8], stride: usize, off: usize, be: bool, axis: usize, out: &mut [[f64; 3]]) {
     let recs = buf.chunks_exact(stride);
     if be {
         for (o, r) in out.iter_mut().zip(recs) {
@@ -319,16 +268,7 @@ struct Sink {
 
 impl Sink {
     fn new(types: &[ScalarType]) -> Self {
-        Sink {
-            origin: None,
-            points: Vec::new(),
-            attrs: types
-                .iter()
-                .map(|&t| AttrData::with_capacity(t, 0))
-                .collect(),
-            bad: 0,
-            first_bad: 0,
-        }
+        Sink { origin: None, points: Vec::new(), attrs: types.iter().map(|&t| AttrData::with_capacity(t, 0)).collect(), bad: 0, first_bad: 0 }
     }
 
     /// Append a block of world coordinates.
@@ -348,44 +288,19 @@ impl Sink {
                 }
                 self.bad += 1;
             }
-            self.points.push(Vec3::new(
-                (p[0] - o.x) as f32,
-                (p[1] - o.y) as f32,
-                (p[2] - o.z) as f32,
-            ));
+            self.points.push(Vec3::new((p[0] - o.x) as f32, (p[1] - o.y) as f32, (p[2] - o.z) as f32));
         }
     }
 
-    fn finish(
-        self,
-        h: &Header,
-        vertex: &Element,
-        coord_idx: [usize; 3],
-        encoding: &str,
-        warnings: Vec<String>,
-    ) -> Result<PointCloud> {
+    fn finish(self, h: &Header, vertex: &Element, coord_idx: [usize; 3], encoding: &str, warnings: Vec<String>) -> Result<PointCloud> {
         if self.bad > 0 {
-            return Err(IoError::NonFiniteCoordinates {
-                count: self.bad,
-                first: self.first_bad,
-            });
+            return Err(IoError::NonFiniteCoordinates { count: self.bad, first: self.first_bad });
         }
         if self.points.is_empty() {
             return Err(IoError::Empty);
         }
-        let mut names = vertex
-            .props
-            .iter()
-            .enumerate()
-            .filter(|(i, p)| !coord_idx.contains(i) && matches!(p.kind, PropKind::Scalar(_)));
-        let attributes = self
-            .attrs
-            .into_iter()
-            .map(|data| Attribute {
-                name: names.next().expect("one name per column").1.name.clone(),
-                data,
-            })
-            .collect();
+        let mut names = vertex.props.iter().enumerate().filter(|(i, p)| !coord_idx.contains(i) && matches!(p.kind, PropKind::Scalar(_)));
+        let attributes = self.attrs.into_iter().map(|data| Attribute { name: names.next().expect("one name per column").1.name.clone(), data }).collect();
         let coord_type = match vertex.props[coord_idx[0]].kind {
             PropKind::Scalar(t) => t,
             PropKind::List { .. } => unreachable!("coordinates are checked to be scalars"),
@@ -398,14 +313,7 @@ impl Sink {
             color: None,
             intensity: None,
             attributes,
-            source: SourceInfo {
-                format: Format::Ply,
-                detail: format!("{encoding} 1.0"),
-                coord_type,
-                las_transform: None,
-                comments,
-                warnings,
-            },
+            source: SourceInfo { format: Format::Ply, detail: format!("{encoding} 1.0"), coord_type, las_transform: None, comments, warnings },
         };
         cloud.derive_views();
         Ok(cloud)
@@ -419,45 +327,22 @@ pub fn read<R: BufRead>(mut r: R, opts: &ReadOptions) -> Result<PointCloud> {
         .elements
         .iter()
         .position(|e| e.name == "vertex")
-        .ok_or_else(|| IoError::PlyHeader {
-            line: h.lines as usize,
-            message: "no \"vertex\" element".into(),
-        })?;
+        .ok_or_else(|| IoError::PlyHeader { line: h.lines as usize, message: "no \"vertex\" element".into() })?;
     let vertex = &h.elements[vi];
     if vertex.count > opts.max_points {
-        return Err(IoError::TooManyPoints {
-            declared: vertex.count,
-            max: opts.max_points,
-        });
+        return Err(IoError::TooManyPoints { declared: vertex.count, max: opts.max_points });
     }
-    let find = |axis: &'static str| -> Result<usize> {
-        let i = vertex
-            .props
-            .iter()
-            .position(|p| p.name == axis)
-            .or_else(|| {
-                vertex
-                    .props
-                    .iter()
-                    .position(|p| p.name.eq_ignore_ascii_case(axis))
-            })
-            .ok_or_else(|| IoError::MissingCoordinate {
-                axis,
-                available: vertex
-                    .props
-                    .iter()
-                    .map(|p| p.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            })?;
-        match vertex.props[i].kind {
-            PropKind::Scalar(_) => Ok(i),
-            PropKind::List { .. } => Err(IoError::PlyHeader {
-                line: h.lines as usize,
-                message: format!("coordinate {axis} is a list property"),
-            }),
-        }
-    };
+    let find =
+        |axis: &'static str| -> Result<usize> {
+            let i =
+                vertex.props.iter().position(|p| p.name == axis).or_else(|| vertex.props.iter().position(|p| p.name.eq_ignore_ascii_case(axis))).ok_or_else(
+                    || IoError::MissingCoordinate { axis, available: vertex.props.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ") },
+                )?;
+            match vertex.props[i].kind {
+                PropKind::Scalar(_) => Ok(i),
+                PropKind::List { .. } => Err(IoError::PlyHeader { line: h.lines as usize, message: format!("coordinate {axis} is a list property") }),
+            }
+        };
     let coord_idx = [find("x")?, find("y")?, find("z")?];
     let mut warnings = Vec::new();
     for p in &vertex.props {
@@ -483,12 +368,7 @@ pub fn read<R: BufRead>(mut r: R, opts: &ReadOptions) -> Result<PointCloud> {
             for el in &h.elements[..vi] {
                 for k in 0..el.count {
                     if !next_data_line(&mut r, &mut line, &mut line_no)? {
-                        return Err(IoError::Truncated {
-                            format: "PLY",
-                            what: plural(&el.name),
-                            declared: el.count,
-                            actual: k,
-                        });
+                        return Err(IoError::Truncated { format: "PLY", what: plural(&el.name), declared: el.count, actual: k });
                     }
                 }
             }
@@ -500,20 +380,12 @@ pub fn read<R: BufRead>(mut r: R, opts: &ReadOptions) -> Result<PointCloud> {
             for el in &h.elements[..vi] {
                 skip_binary_element(&mut r, el, be)?;
             }
-            if vertex
-                .props
-                .iter()
-                .all(|p| matches!(p.kind, PropKind::Scalar(_)))
-            {
+            if vertex.props.iter().all(|p| matches!(p.kind, PropKind::Scalar(_))) {
                 read_fixed_stride(&mut r, vertex, coord_idx, be, &mut sink)?;
             } else {
                 read_binary_records(&mut r, vertex, coord_idx, be, &mut sink)?;
             }
-            let enc = if be {
-                "binary_big_endian"
-            } else {
-                "binary_little_endian"
-            };
+            let enc = if be { "binary_big_endian" } else { "binary_little_endian" };
             sink.finish(&h, vertex, coord_idx, enc, warnings)
         }
     }
@@ -542,13 +414,7 @@ fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     Ok(got)
 }
 
-fn read_fixed_stride(
-    r: &mut impl Read,
-    vertex: &Element,
-    coord_idx: [usize; 3],
-    be: bool,
-    sink: &mut Sink,
-) -> Result<()> {
+fn read_fixed_stride(r: &mut impl Read, vertex: &Element, coord_idx: [usize; 3], be: bool, sink: &mut Sink) -> Result<()> {
     let types: Vec<ScalarType> = vertex
         .props
         .iter()
@@ -574,10 +440,7 @@ fn read_fixed_stride(
         let n = got / stride;
         let recs = &buf[..n * stride];
         for (axis, &ci) in coord_idx.iter().enumerate() {
-            dispatch!(
-                types[ci],
-                coord_column(recs, stride, offsets[ci], be, axis, &mut xyz[..n])
-            );
+            dispatch!(types[ci], coord_column(recs, stride, offsets[ci], be, axis, &mut xyz[..n]));
         }
         sink.push_coords(&xyz[..n]);
         let mut col = 0;
@@ -590,33 +453,17 @@ fn read_fixed_stride(
         }
         done += n as u64;
         if n < want {
-            return Err(IoError::Truncated {
-                format: "PLY",
-                what: "vertices".into(),
-                declared: total,
-                actual: done,
-            });
+            return Err(IoError::Truncated { format: "PLY", what: "vertices".into(), declared: total, actual: done });
         }
     }
     Ok(())
 }
 
 /// Record-by-record binary reader for vertex elements that hold list properties.
-fn read_binary_records(
-    r: &mut impl Read,
-    vertex: &Element,
-    coord_idx: [usize; 3],
-    be: bool,
-    sink: &mut Sink,
-) -> Result<()> {
+fn read_binary_records(r: &mut impl Read, vertex: &Element, coord_idx: [usize; 3], be: bool, sink: &mut Sink) -> Result<()> {
     let mut xyz = Vec::with_capacity(4096);
     let mut row = Vec::with_capacity(vertex.props.len());
-    let eof = |done: u64| IoError::Truncated {
-        format: "PLY",
-        what: "vertices".into(),
-        declared: vertex.count,
-        actual: done,
-    };
+    let eof = |done: u64| IoError::Truncated { format: "PLY", what: "vertices".into(), declared: vertex.count, actual: done };
     let mut done = 0u64;
     while done < vertex.count {
         row.clear();
@@ -624,13 +471,7 @@ fn read_binary_records(
         for (pi, prop) in vertex.props.iter().enumerate() {
             match prop.kind {
                 PropKind::Scalar(t) => {
-                    let v = dispatch!(t, read_one(r, be)).map_err(|e| {
-                        if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                            eof(done)
-                        } else {
-                            e.into()
-                        }
-                    })?;
+                    let v = dispatch!(t, read_one(r, be)).map_err(|e| if e.kind() == std::io::ErrorKind::UnexpectedEof { eof(done) } else { e.into() })?;
                     if let Some(axis) = coord_idx.iter().position(|&c| c == pi) {
                         p[axis] = v;
                     } else {
@@ -639,9 +480,7 @@ fn read_binary_records(
                 }
                 PropKind::List { count, item } => {
                     skip_list(r, count, item, be).map_err(|e| match e {
-                        IoError::Io(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-                            eof(done)
-                        }
+                        IoError::Io(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => eof(done),
                         e => e,
                     })?;
                 }
@@ -664,10 +503,7 @@ fn read_binary_records(
 fn skip_list(r: &mut impl Read, count: ScalarType, item: ScalarType, be: bool) -> Result<()> {
     let n = dispatch!(count, read_one(r, be))?;
     if !(0.0..=MAX_LIST as f64).contains(&n) {
-        return Err(IoError::PlyHeader {
-            line: 0,
-            message: format!("list of {n} items in the body; the limit is {MAX_LIST}"),
-        });
+        return Err(IoError::PlyHeader { line: 0, message: format!("list of {n} items in the body; the limit is {MAX_LIST}") });
     }
     let bytes = n as u64 * item.size() as u64;
     let copied = std::io::copy(&mut r.take(bytes), &mut std::io::sink())?;
@@ -678,28 +514,9 @@ fn skip_list(r: &mut impl Read, count: ScalarType, item: ScalarType, be: bool) -
 }
 
 fn skip_binary_element(r: &mut impl Read, el: &Element, be: bool) -> Result<()> {
-    let truncated = |actual| IoError::Truncated {
-        format: "PLY",
-        what: plural(&el.name),
-        declared: el.count,
-        actual,
-    };
-    if el
-        .props
-        .iter()
-        .all(|p| matches!(p.kind, PropKind::Scalar(_)))
-    {
-        let stride: u64 = el
-            .props
-            .iter()
-            .map(|p| {
-                if let PropKind::Scalar(t) = p.kind {
-                    t.size() as u64
-                } else {
-                    0
-                }
-            })
-            .sum();
+    let truncated = |actual| IoError::Truncated { format: "PLY", what: plural(&el.name), declared: el.count, actual };
+    if el.props.iter().all(|p| matches!(p.kind, PropKind::Scalar(_))) {
+        let stride: u64 = el.props.iter().map(|p| if let PropKind::Scalar(t) = p.kind { t.size() as u64 } else { 0 }).sum();
         let bytes = el.count.checked_mul(stride).ok_or_else(|| truncated(0))?;
         let copied = std::io::copy(&mut r.take(bytes), &mut std::io::sink())?;
         if copied < bytes {
@@ -710,16 +527,12 @@ fn skip_binary_element(r: &mut impl Read, el: &Element, be: bool) -> Result<()> 
     for k in 0..el.count {
         for p in &el.props {
             let res = match p.kind {
-                PropKind::Scalar(t) => dispatch!(t, read_one(r, be))
-                    .map(|_| ())
-                    .map_err(IoError::from),
+                PropKind::Scalar(t) => dispatch!(t, read_one(r, be)).map(|_| ()).map_err(IoError::from),
                 PropKind::List { count, item } => skip_list(r, count, item, be),
             };
             match res {
                 Ok(()) => {}
-                Err(IoError::Io(e)) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-                    return Err(truncated(k))
-                }
+                Err(IoError::Io(e)) if e.kind() == std::io::ErrorKind::UnexpectedEof => return Err(truncated(k)),
                 Err(e) => return Err(e),
             }
         }
@@ -733,11 +546,7 @@ fn next_data_line(r: &mut impl BufRead, line: &mut String, line_no: &mut u64) ->
         line.clear();
         let got = r.by_ref().take(1 << 20).read_line(line).map_err(|e| {
             if e.kind() == std::io::ErrorKind::InvalidData {
-                IoError::MalformedNumber {
-                    line: *line_no + 1,
-                    token: "<not UTF-8>".into(),
-                    field: "body".into(),
-                }
+                IoError::MalformedNumber { line: *line_no + 1, token: "<not UTF-8>".into(), field: "body".into() }
             } else {
                 e.into()
             }
@@ -781,24 +590,13 @@ pub(crate) fn parse_value(tok: &str, t: ScalarType) -> Option<f64> {
     (lo..=hi).contains(&v).then_some(v)
 }
 
-fn read_ascii_vertices(
-    r: &mut impl BufRead,
-    vertex: &Element,
-    coord_idx: [usize; 3],
-    sink: &mut Sink,
-    line_no: &mut u64,
-) -> Result<()> {
+fn read_ascii_vertices(r: &mut impl BufRead, vertex: &Element, coord_idx: [usize; 3], sink: &mut Sink, line_no: &mut u64) -> Result<()> {
     let mut line = String::new();
     let mut xyz = Vec::with_capacity(4096);
     let mut row: Vec<f64> = Vec::with_capacity(vertex.props.len());
     for k in 0..vertex.count {
         if !next_data_line(r, &mut line, line_no)? {
-            return Err(IoError::Truncated {
-                format: "PLY",
-                what: "vertices".into(),
-                declared: vertex.count,
-                actual: k,
-            });
+            return Err(IoError::Truncated { format: "PLY", what: "vertices".into(), declared: vertex.count, actual: k });
         }
         let mut toks = line.split_ascii_whitespace();
         let mut p = [0f64; 3];
@@ -806,11 +604,7 @@ fn read_ascii_vertices(
         let mut found = 0usize;
         for (pi, prop) in vertex.props.iter().enumerate() {
             let mut take = |field: &str, t: ScalarType| -> Result<f64> {
-                let tok = toks.next().ok_or(IoError::ColumnCount {
-                    line: *line_no,
-                    expected: vertex.props.len(),
-                    found,
-                })?;
+                let tok = toks.next().ok_or(IoError::ColumnCount { line: *line_no, expected: vertex.props.len(), found })?;
                 found += 1;
                 parse_value(tok, t).ok_or_else(|| IoError::MalformedNumber {
                     line: *line_no,
@@ -830,11 +624,7 @@ fn read_ascii_vertices(
                 PropKind::List { count, item } => {
                     let n = take(&prop.name, count)?;
                     if n > MAX_LIST as f64 {
-                        return Err(IoError::MalformedNumber {
-                            line: *line_no,
-                            token: n.to_string(),
-                            field: format!("{} (list length)", prop.name),
-                        });
+                        return Err(IoError::MalformedNumber { line: *line_no, token: n.to_string(), field: format!("{} (list length)", prop.name) });
                     }
                     for _ in 0..n as u64 {
                         take(&prop.name, item)?;
@@ -869,32 +659,17 @@ fn needs_double(cloud: &PointCloud) -> bool {
 /// Write `cloud` as binary little-endian PLY: x, y, z (double when the input had doubles or
 /// the world coordinates are large, else float), every attribute in its original type, and
 /// `label` (uchar) when `labels` is given (replacing an input attribute of that name).
-pub fn write<W: Write>(
-    w: W,
-    cloud: &PointCloud,
-    labels: Option<&[u8]>,
-    opts: &WriteOptions,
-) -> Result<W> {
+pub fn write<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[u8]>, opts: &WriteOptions) -> Result<W> {
     let mut w = std::io::BufWriter::with_capacity(1 << 20, w);
     if let Some(l) = labels {
         if l.len() != cloud.len() {
-            return Err(IoError::Unwritable {
-                format: "ply",
-                reason: format!("{} labels for {} points", l.len(), cloud.len()),
-            });
+            return Err(IoError::Unwritable { format: "ply", reason: format!("{} labels for {} points", l.len(), cloud.len()) });
         }
     }
     let double = needs_double(cloud);
-    let attrs: Vec<&Attribute> = cloud
-        .attributes
-        .iter()
-        .filter(|a| labels.is_none() || a.name != "label")
-        .collect();
+    let attrs: Vec<&Attribute> = cloud.attributes.iter().filter(|a| labels.is_none() || a.name != "label").collect();
     let mut h = String::from("ply\nformat binary_little_endian 1.0\n");
-    h.push_str(&format!(
-        "comment generated by bridgeseg {}\n",
-        env!("CARGO_PKG_VERSION")
-    ));
+    h.push_str(&format!("comment generated by bridgeseg {}\n", env!("CARGO_PKG_VERSION")));
     let has_labels = labels.is_some() || cloud.attribute("label").is_some();
     if has_labels {
         for (i, name) in CLASS_NAMES.iter().enumerate() {
@@ -918,11 +693,7 @@ pub fn write<W: Write>(
         h.push_str(&format!("property {ct} {axis}\n"));
     }
     for a in &attrs {
-        h.push_str(&format!(
-            "property {} {}\n",
-            a.data.scalar_type().ply_name(),
-            sanitize(&a.name)
-        ));
+        h.push_str(&format!("property {} {}\n", a.data.scalar_type().ply_name(), sanitize(&a.name)));
     }
     if labels.is_some() {
         h.push_str("property uchar label\n");
@@ -930,12 +701,7 @@ pub fn write<W: Write>(
     h.push_str("end_header\n");
     w.write_all(h.as_bytes())?;
 
-    let stride = if double { 24 } else { 12 }
-        + attrs
-            .iter()
-            .map(|a| a.data.scalar_type().size())
-            .sum::<usize>()
-        + labels.map_or(0, |_| 1);
+    let stride = if double { 24 } else { 12 } + attrs.iter().map(|a| a.data.scalar_type().size()).sum::<usize>() + labels.map_or(0, |_| 1);
     let n = cloud.len();
     let mut buf = vec![0u8; CHUNK.min(n.max(1)) * stride];
     let o = cloud.origin;
@@ -943,10 +709,7 @@ pub fn write<W: Write>(
     while start < n {
         let m = CHUNK.min(n - start);
         let recs = &mut buf[..m * stride];
-        for (rec, p) in recs
-            .chunks_exact_mut(stride)
-            .zip(&cloud.points[start..start + m])
-        {
+        for (rec, p) in recs.chunks_exact_mut(stride).zip(&cloud.points[start..start + m]) {
             let wp = o + p.as_dvec3();
             if double {
                 rec[0..8].copy_from_slice(&wp.x.to_le_bytes());
@@ -994,10 +757,7 @@ fn put_column<T: LeBytes>(recs: &mut [u8], stride: usize, off: usize, vals: &[T]
 
 /// PLY names are single words.
 fn sanitize(name: &str) -> String {
-    let s: String = name
-        .chars()
-        .map(|c| if c.is_whitespace() { '_' } else { c })
-        .collect();
+    let s: String = name.chars().map(|c| if c.is_whitespace() { '_' } else { c }).collect();
     if s.is_empty() {
         "unnamed".into()
     } else {
@@ -1015,9 +775,7 @@ mod tests {
     }
 
     fn binary(encoding: &str, props: &str, count: u64, body: &[u8]) -> Vec<u8> {
-        let mut v =
-            format!("ply\nformat {encoding} 1.0\nelement vertex {count}\n{props}end_header\n")
-                .into_bytes();
+        let mut v = format!("ply\nformat {encoding} 1.0\nelement vertex {count}\n{props}end_header\n").into_bytes();
         v.extend_from_slice(body);
         v
     }
@@ -1029,10 +787,7 @@ mod tests {
         assert_eq!(c.len(), 2);
         assert_eq!(c.points[1], Vec3::new(4.0, 5.0, 6.0));
         assert_eq!(c.color.as_ref().unwrap()[0], [255, 128, 0]);
-        assert_eq!(
-            c.source.comments,
-            vec!["made by hand".to_string(), "obj_info scanner X".to_string()]
-        );
+        assert_eq!(c.source.comments, vec!["made by hand".to_string(), "obj_info scanner X".to_string()]);
         assert_eq!(c.attributes.len(), 3, "list property dropped, colours kept");
         assert_eq!(c.source.warnings.len(), 1);
     }
@@ -1055,16 +810,14 @@ mod tests {
         let mut src = b"ply\nformat binary_little_endian 1.0\nelement face 2\nproperty list uchar int vertex_indices\nelement vertex 2\nproperty double x\nproperty double y\nproperty double z\nend_header\n".to_vec();
         src.extend_from_slice(&body);
         let c = read_bytes(&src).unwrap();
-        assert_eq!(
-            c.points,
-            vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(-1.0, -2.0, -3.0)]
-        );
+        assert_eq!(c.points, vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(-1.0, -2.0, -3.0)]);
         assert_eq!(c.source.coord_type, ScalarType::F64);
     }
 
     #[test]
     fn big_endian_integers_and_every_type() {
-        let props = "property int x\nproperty short y\nproperty uchar z\nproperty char a\nproperty ushort b\nproperty uint c\nproperty float d\nproperty double e\n";
+        let props =
+            "property int x\nproperty short y\nproperty uchar z\nproperty char a\nproperty ushort b\nproperty uint c\nproperty float d\nproperty double e\n";
         let mut body = Vec::new();
         body.extend_from_slice(&(-7i32).to_be_bytes());
         body.extend_from_slice(&300i16.to_be_bytes());
@@ -1083,23 +836,9 @@ mod tests {
 
     #[test]
     fn huge_declared_count_fails_fast() {
-        let src = binary(
-            "binary_little_endian",
-            "property float x\nproperty float y\nproperty float z\n",
-            1_000_000_000_000,
-            b"abc",
-        );
+        let src = binary("binary_little_endian", "property float x\nproperty float y\nproperty float z\n", 1_000_000_000_000, b"abc");
         let e = read_bytes(&src).unwrap_err();
-        assert!(
-            matches!(
-                e,
-                IoError::TooManyPoints {
-                    declared: 1_000_000_000_000,
-                    ..
-                }
-            ),
-            "{e}"
-        );
+        assert!(matches!(e, IoError::TooManyPoints { declared: 1_000_000_000_000, .. }), "{e}");
     }
 
     #[test]
@@ -1108,28 +847,10 @@ mod tests {
         for v in [1.0f32, 2.0, 3.0, 4.0, 5.0] {
             body.extend_from_slice(&v.to_le_bytes());
         }
-        let src = binary(
-            "binary_little_endian",
-            "property float x\nproperty float y\nproperty float z\n",
-            5_000_000,
-            &body,
-        );
+        let src = binary("binary_little_endian", "property float x\nproperty float y\nproperty float z\n", 5_000_000, &body);
         let e = read_bytes(&src).unwrap_err();
-        assert!(
-            matches!(
-                e,
-                IoError::Truncated {
-                    declared: 5_000_000,
-                    actual: 1,
-                    ..
-                }
-            ),
-            "{e}"
-        );
-        assert_eq!(
-            e.to_string(),
-            "PLY header declares 5000000 vertices but the body holds 1"
-        );
+        assert!(matches!(e, IoError::Truncated { declared: 5_000_000, actual: 1, .. }), "{e}");
+        assert_eq!(e.to_string(), "PLY header declares 5000000 vertices but the body holds 1");
     }
 
     #[test]
@@ -1149,10 +870,7 @@ mod tests {
     fn nan_coordinates_are_counted() {
         let src = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\nnan 2 3\n4 5 6\n1 inf 2\n";
         let e = read_bytes(src.as_bytes()).unwrap_err();
-        assert!(
-            matches!(e, IoError::NonFiniteCoordinates { count: 2, first: 0 }),
-            "{e}"
-        );
+        assert!(matches!(e, IoError::NonFiniteCoordinates { count: 2, first: 0 }), "{e}");
     }
 
     #[test]
@@ -1189,10 +907,7 @@ mod tests {
         write(&mut out, &c, Some(&labels), &WriteOptions::default()).unwrap();
         let text = String::from_utf8_lossy(&out[..400]).to_string();
         assert!(text.contains("comment class 4 pier_cap"), "{text}");
-        assert!(
-            text.contains("property float x"),
-            "small coordinates stay float: {text}"
-        );
+        assert!(text.contains("property float x"), "small coordinates stay float: {text}");
         let back = read_bytes(&out).unwrap();
         assert_eq!(back.points, c.points, "float coordinates are exact");
         assert_eq!(&back.attributes[..5], &c.attributes[..]);

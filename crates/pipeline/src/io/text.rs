@@ -69,19 +69,13 @@ impl<R: BufRead> Lines<R> {
     fn next(&mut self) -> Result<Option<&str>> {
         loop {
             self.buf.clear();
-            let got = Read::take(&mut self.r, MAX_LINE)
-                .read_line(&mut self.buf)
-                .map_err(|e| {
-                    if e.kind() == std::io::ErrorKind::InvalidData {
-                        IoError::MalformedNumber {
-                            line: self.line + 1,
-                            token: "<not UTF-8>".into(),
-                            field: "line".into(),
-                        }
-                    } else {
-                        e.into()
-                    }
-                })?;
+            let got = Read::take(&mut self.r, MAX_LINE).read_line(&mut self.buf).map_err(|e| {
+                if e.kind() == std::io::ErrorKind::InvalidData {
+                    IoError::MalformedNumber { line: self.line + 1, token: "<not UTF-8>".into(), field: "line".into() }
+                } else {
+                    e.into()
+                }
+            })?;
             if got == 0 {
                 return Ok(None);
             }
@@ -117,15 +111,9 @@ fn table_from_header(names: &[&str], delim: Delim) -> Result<Table> {
                     "g" => "green".to_string(),
                     "b" => "blue".to_string(),
                     "i" => "intensity".to_string(),
-                    _ => raw
-                        .trim_start_matches("//")
-                        .trim()
-                        .replace(char::is_whitespace, "_"),
+                    _ => raw.trim_start_matches("//").trim().replace(char::is_whitespace, "_"),
                 };
-                attrs.push(Attribute {
-                    name,
-                    data: AttrData::with_capacity(ty, 0),
-                });
+                attrs.push(Attribute { name, data: AttrData::with_capacity(ty, 0) });
                 Role::Attr(attrs.len() - 1)
             }
         };
@@ -133,17 +121,10 @@ fn table_from_header(names: &[&str], delim: Delim) -> Result<Table> {
     }
     for (axis, role) in [("x", Role::X), ("y", Role::Y), ("z", Role::Z)] {
         if !roles.contains(&role) {
-            return Err(IoError::MissingCoordinate {
-                axis,
-                available: names.join(", "),
-            });
+            return Err(IoError::MissingCoordinate { axis, available: names.join(", ") });
         }
     }
-    Ok(Table {
-        roles,
-        attrs,
-        delim,
-    })
+    Ok(Table { roles, attrs, delim })
 }
 
 fn is_byte(tok: &str) -> bool {
@@ -154,11 +135,7 @@ fn is_byte(tok: &str) -> bool {
 fn table_from_row(toks: &[&str], delim: Delim, pts: bool) -> Result<Table> {
     let n = toks.len();
     if n < 3 {
-        return Err(IoError::ColumnCount {
-            line: 0,
-            expected: 3,
-            found: n,
-        });
+        return Err(IoError::ColumnCount { line: 0, expected: 3, found: n });
     }
     let mut names: Vec<String> = vec!["x".into(), "y".into(), "z".into()];
     let rgb_at = |k: usize| n >= k + 3 && toks[k..k + 3].iter().all(|t| is_byte(t));
@@ -168,11 +145,7 @@ fn table_from_row(toks: &[&str], delim: Delim, pts: bool) -> Result<Table> {
         7 if rgb_at(4) => names.extend(["intensity", "red", "green", "blue"].map(String::from)),
         _ => {
             if pts && n != 3 {
-                return Err(IoError::ColumnCount {
-                    line: 0,
-                    expected: 7,
-                    found: n,
-                });
+                return Err(IoError::ColumnCount { line: 0, expected: 7, found: n });
             }
             names.extend((3..n).map(|k| format!("scalar_{k}")));
         }
@@ -219,25 +192,14 @@ fn read_rows<R: BufRead>(
         let mut toks = Vec::with_capacity(fields.len());
         table.delim.split(&line, &mut toks);
         if toks.len() != table.roles.len() {
-            return Err(IoError::ColumnCount {
-                line: line_no,
-                expected: table.roles.len(),
-                found: toks.len(),
-            });
+            return Err(IoError::ColumnCount { line: line_no, expected: table.roles.len(), found: toks.len() });
         }
         if points.len() as u64 >= opts.max_points {
-            return Err(IoError::TooManyPoints {
-                declared: points.len() as u64 + 1,
-                max: opts.max_points,
-            });
+            return Err(IoError::TooManyPoints { declared: points.len() as u64 + 1, max: opts.max_points });
         }
         let mut p = [0f64; 3];
         for ((tok, role), field) in toks.iter().zip(&table.roles).zip(&fields) {
-            let malformed = || IoError::MalformedNumber {
-                line: line_no,
-                token: tok.chars().take(40).collect(),
-                field: field.clone(),
-            };
+            let malformed = || IoError::MalformedNumber { line: line_no, token: tok.chars().take(40).collect(), field: field.clone() };
             match role {
                 Role::Skip => {}
                 Role::X => p[0] = tok.parse().map_err(|_| malformed())?,
@@ -260,50 +222,25 @@ fn read_rows<R: BufRead>(
             origin = Some(origin_for(DVec3::from_array(p)));
         }
         let o = origin.unwrap_or(DVec3::ZERO);
-        points.push(Vec3::new(
-            (p[0] - o.x) as f32,
-            (p[1] - o.y) as f32,
-            (p[2] - o.z) as f32,
-        ));
+        points.push(Vec3::new((p[0] - o.x) as f32, (p[1] - o.y) as f32, (p[2] - o.z) as f32));
     }
     if bad > 0 {
-        return Err(IoError::NonFiniteCoordinates {
-            count: bad,
-            first: first_bad,
-        });
+        return Err(IoError::NonFiniteCoordinates { count: bad, first: first_bad });
     }
     if points.is_empty() {
         return Err(IoError::Empty);
     }
-    Ok((
-        origin.unwrap_or(DVec3::ZERO),
-        points,
-        table.attrs,
-        table.delim,
-    ))
+    Ok((origin.unwrap_or(DVec3::ZERO), points, table.attrs, table.delim))
 }
 
-fn build(
-    origin: DVec3,
-    points: Vec<Vec3>,
-    attributes: Vec<Attribute>,
-    format: Format,
-    detail: String,
-) -> PointCloud {
+fn build(origin: DVec3, points: Vec<Vec3>, attributes: Vec<Attribute>, format: Format, detail: String) -> PointCloud {
     let mut c = PointCloud {
         origin,
         points,
         color: None,
         intensity: None,
         attributes,
-        source: SourceInfo {
-            format,
-            detail,
-            coord_type: ScalarType::F64,
-            las_transform: None,
-            comments: Vec::new(),
-            warnings: Vec::new(),
-        },
+        source: SourceInfo { format, detail, coord_type: ScalarType::F64, las_transform: None, comments: Vec::new(), warnings: Vec::new() },
     };
     c.derive_views();
     c
@@ -311,96 +248,48 @@ fn build(
 
 /// Read XYZ/TXT/CSV.
 pub fn read_xyz<R: BufRead>(r: R, opts: &ReadOptions) -> Result<PointCloud> {
-    let mut lines = Lines {
-        r,
-        buf: String::new(),
-        line: 0,
-    };
+    let mut lines = Lines { r, buf: String::new(), line: 0 };
     let first = lines.next()?.ok_or(IoError::Empty)?.to_string();
     let delim = Delim::detect(&first);
     let mut toks = Vec::new();
     delim.split(&first, &mut toks);
     let header = first.starts_with("//") || toks.iter().any(|t| t.parse::<f64>().is_err());
-    let (table, pending) = if header {
-        (table_from_header(&toks, delim)?, None)
-    } else {
-        (table_from_row(&toks, delim, false)?, Some(first.clone()))
-    };
+    let (table, pending) = if header { (table_from_header(&toks, delim)?, None) } else { (table_from_row(&toks, delim, false)?, Some(first.clone())) };
     let (origin, points, attrs, delim) = read_rows(&mut lines, pending, table, u64::MAX, opts)?;
     let d = match delim {
         Delim::Whitespace => "whitespace".to_string(),
         Delim::Char(c) => format!("{c:?}"),
     };
-    Ok(build(
-        origin,
-        points,
-        attrs,
-        Format::Xyz,
-        format!(
-            "text, {d}-separated{}",
-            if header { ", with header" } else { "" }
-        ),
-    ))
+    Ok(build(origin, points, attrs, Format::Xyz, format!("text, {d}-separated{}", if header { ", with header" } else { "" })))
 }
 
 /// Read Leica PTS.
 pub fn read_pts<R: BufRead>(r: R, opts: &ReadOptions) -> Result<PointCloud> {
-    let mut lines = Lines {
-        r,
-        buf: String::new(),
-        line: 0,
-    };
+    let mut lines = Lines { r, buf: String::new(), line: 0 };
     let first = lines.next()?.ok_or(IoError::Empty)?.to_string();
-    let declared: u64 = first.parse().map_err(|_| IoError::MalformedNumber {
-        line: lines.line,
-        token: first.chars().take(40).collect(),
-        field: "PTS point count".into(),
-    })?;
+    let declared: u64 =
+        first.parse().map_err(|_| IoError::MalformedNumber { line: lines.line, token: first.chars().take(40).collect(), field: "PTS point count".into() })?;
     if declared > opts.max_points {
-        return Err(IoError::TooManyPoints {
-            declared,
-            max: opts.max_points,
-        });
+        return Err(IoError::TooManyPoints { declared, max: opts.max_points });
     }
     if declared == 0 {
         return Err(IoError::Empty);
     }
-    let row = lines
-        .next()?
-        .ok_or(IoError::Truncated {
-            format: "PTS",
-            what: "points".into(),
-            declared,
-            actual: 0,
-        })?
-        .to_string();
+    let row = lines.next()?.ok_or(IoError::Truncated { format: "PTS", what: "points".into(), declared, actual: 0 })?.to_string();
     let delim = Delim::detect(&row);
     let mut toks = Vec::new();
     delim.split(&row, &mut toks);
     let table = table_from_row(&toks, delim, true).map_err(|e| match e {
-        IoError::ColumnCount {
-            expected, found, ..
-        } => IoError::ColumnCount {
-            line: lines.line,
-            expected,
-            found,
-        },
+        IoError::ColumnCount { expected, found, .. } => IoError::ColumnCount { line: lines.line, expected, found },
         e => e,
     })?;
     let (origin, points, attrs, _) = read_rows(&mut lines, Some(row), table, declared, opts)?;
     if (points.len() as u64) < declared {
-        return Err(IoError::Truncated {
-            format: "PTS",
-            what: "points".into(),
-            declared,
-            actual: points.len() as u64,
-        });
+        return Err(IoError::Truncated { format: "PTS", what: "points".into(), declared, actual: points.len() as u64 });
     }
     let mut c = build(origin, points, attrs, Format::Pts, "PTS".into());
     if lines.next()?.is_some() {
-        c.source.warnings.push(format!(
-            "lines after the {declared} declared points were ignored"
-        ));
+        c.source.warnings.push(format!("lines after the {declared} declared points were ignored"));
     }
     Ok(c)
 }
@@ -408,11 +297,7 @@ pub fn read_pts<R: BufRead>(r: R, opts: &ReadOptions) -> Result<PointCloud> {
 /// Write space-separated text with a header line: x y z, every attribute, then `label`.
 pub fn write_xyz<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[u8]>) -> Result<W> {
     let mut w = std::io::BufWriter::new(w);
-    let attrs: Vec<&Attribute> = cloud
-        .attributes
-        .iter()
-        .filter(|a| labels.is_none() || a.name != "label")
-        .collect();
+    let attrs: Vec<&Attribute> = cloud.attributes.iter().filter(|a| labels.is_none() || a.name != "label").collect();
     let mut head = String::from("x y z");
     for a in &attrs {
         head.push(' ');
@@ -467,16 +352,10 @@ mod tests {
 
     #[test]
     fn csv_with_header_and_georef() {
-        let c = xyz(
-            "X,Y,Z,Intensity,label\n551234.567,5412345.678,78.9,7,3\n551235.5,5412346.0,79.0,8,1\n",
-        )
-        .unwrap();
+        let c = xyz("X,Y,Z,Intensity,label\n551234.567,5412345.678,78.9,7,3\n551235.5,5412346.0,79.0,8,1\n").unwrap();
         assert_eq!(c.len(), 2);
         let w = c.world(0);
-        assert!(
-            (w.x - 551234.567).abs() < 1e-3 && (w.y - 5412345.678).abs() < 1e-3,
-            "{w:?}"
-        );
+        assert!((w.x - 551234.567).abs() < 1e-3 && (w.y - 5412345.678).abs() < 1e-3, "{w:?}");
         assert_eq!(c.labels_from("label").unwrap(), vec![3, 1]);
         let c = xyz("//X Y Z R G B\n1 2 3 4 5 6\n").unwrap();
         assert_eq!(c.color.unwrap()[0], [4, 5, 6]);
@@ -487,62 +366,24 @@ mod tests {
         let e = xyz("1 2 3\n# comment\n4 x 6\n").unwrap_err();
         assert!(matches!(e, IoError::MalformedNumber { line: 3, .. }), "{e}");
         let e = xyz("1 2 3\n4 5\n").unwrap_err();
-        assert!(
-            matches!(
-                e,
-                IoError::ColumnCount {
-                    line: 2,
-                    expected: 3,
-                    found: 2
-                }
-            ),
-            "{e}"
-        );
+        assert!(matches!(e, IoError::ColumnCount { line: 2, expected: 3, found: 2 }), "{e}");
         let e = xyz("a,b,c\n1,2,3\n").unwrap_err();
-        assert!(
-            matches!(e, IoError::MissingCoordinate { axis: "x", .. }),
-            "{e}"
-        );
+        assert!(matches!(e, IoError::MissingCoordinate { axis: "x", .. }), "{e}");
         let c = xyz("x y z red green blue\n1 2 3 25600 26624 65535\n").unwrap();
-        assert_eq!(
-            c.color.unwrap()[0],
-            [100, 104, 255],
-            "16-bit colours in text are scaled"
-        );
+        assert_eq!(c.color.unwrap()[0], [100, 104, 255], "16-bit colours in text are scaled");
         let e = xyz("1 nan 3\n1 2 3\n").unwrap_err();
-        assert!(
-            matches!(e, IoError::NonFiniteCoordinates { count: 1, first: 0 }),
-            "{e}"
-        );
+        assert!(matches!(e, IoError::NonFiniteCoordinates { count: 1, first: 0 }), "{e}");
     }
 
     #[test]
     fn pts_counts_and_truncation() {
-        let c = read_pts(
-            Cursor::new("2\n1 2 3 -100 10 20 30\n4 5 6 200 40 50 60\n"),
-            &ReadOptions::default(),
-        )
-        .unwrap();
+        let c = read_pts(Cursor::new("2\n1 2 3 -100 10 20 30\n4 5 6 200 40 50 60\n"), &ReadOptions::default()).unwrap();
         assert_eq!(c.len(), 2);
         assert_eq!(c.color.unwrap()[1], [40, 50, 60]);
         assert_eq!(c.intensity.unwrap(), vec![-100.0, 200.0]);
         let e = read_pts(Cursor::new("3\n1 2 3\n"), &ReadOptions::default()).unwrap_err();
-        assert!(
-            matches!(
-                e,
-                IoError::Truncated {
-                    declared: 3,
-                    actual: 1,
-                    ..
-                }
-            ),
-            "{e}"
-        );
-        let e = read_pts(
-            Cursor::new("1000000000000\n1 2 3\n"),
-            &ReadOptions::default(),
-        )
-        .unwrap_err();
+        assert!(matches!(e, IoError::Truncated { declared: 3, actual: 1, .. }), "{e}");
+        let e = read_pts(Cursor::new("1000000000000\n1 2 3\n"), &ReadOptions::default()).unwrap_err();
         assert!(matches!(e, IoError::TooManyPoints { .. }), "{e}");
     }
 
