@@ -201,7 +201,7 @@ impl Params {
         if !(v.consensus_min > 0.0 && v.consensus_min <= v.consensus_max) {
             return Err("views.consensus_min must be positive and at most consensus_max".into());
         }
-        if !(v.similar_cv >= 0.0) {
+        if !(v.similar_cv.is_finite() && v.similar_cv >= 0.0) {
             return Err("views.similar_cv must be >= 0".into());
         }
         if v.min_views < 1 || v.min_views > v.candidates * v.elevations_deg.len() {

@@ -13,7 +13,7 @@ use crate::kdtree::estimate_spacing;
 use crate::params::Params;
 use crate::progress::Progress;
 use crate::render::{render_with, View};
-use crate::viewpoints::{candidates, select, visibility_rate, BridgeFrame, Candidate, Selection};
+use crate::viewpoints::{candidates, select, visibility_rate, visibility_rate_chunks, BridgeFrame, Candidate, Selection};
 use crate::visibility::{visible_points, visible_voxels};
 use crate::voxel::{auto_voxel_size, VoxelGrid};
 
@@ -92,10 +92,14 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
         visible.push(pts);
         let tr = Instant::now();
         let n_vis = c.visible_points;
-        let stride = if vp.rate_sample_points > 0 && n_vis > vp.rate_sample_points { n_vis.div_ceil(vp.rate_sample_points) } else { 1 };
-        let coords: Vec<glam::Vec3> =
-            vis.iter().enumerate().filter(|(_, &v)| v).flat_map(|(v, _)| grid.member_points(v).iter().copied()).step_by(stride).collect();
-        c.rate = visibility_rate(&coords, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth);
+        let chunks: Vec<&[glam::Vec3]> = vis.iter().enumerate().filter(|(_, &v)| v).map(|(v, _)| grid.member_points(v)).collect();
+        c.rate = if vp.rate_sample_points > 0 && n_vis > vp.rate_sample_points {
+            let stride = n_vis.div_ceil(vp.rate_sample_points);
+            let sample: Vec<glam::Vec3> = chunks.iter().flat_map(|c| c.iter().copied()).step_by(stride).collect();
+            visibility_rate(&sample, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)
+        } else {
+            visibility_rate_chunks(&chunks, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)
+        };
         t_rate += tr.elapsed().as_secs_f64();
         progress.advance(1);
     }
