@@ -20,6 +20,8 @@
 
 pub mod cloud;
 pub mod error;
+pub mod features;
+pub mod fusion;
 pub mod io;
 pub mod kdtree;
 pub mod labels;
@@ -28,6 +30,7 @@ pub mod params;
 pub mod progress;
 pub mod render;
 pub mod run;
+pub mod segmenter;
 pub mod synth;
 pub mod viewpoints;
 pub mod visibility;

@@ -52,6 +52,8 @@ pub struct Multiview {
     pub visible: Vec<Vec<u32>>,
     /// Rendered selected views, in view order.
     pub views: Vec<View>,
+    /// The voxel grid (the segmenter's features and the voting use it).
+    pub grid: VoxelGrid,
     /// Stage timings.
     pub timings: MultiviewTimings,
 }
@@ -127,6 +129,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
         selection,
         visible,
         views,
+        grid,
         timings: MultiviewTimings { voxelise: t_vox, visibility: t_vis, selection: t_sel, render: t_ren },
     })
 }

@@ -1,0 +1,234 @@
+//! Per-point geometric features for the builtin segmenter, computed once per cloud.
+//!
+//! Everything is derived at voxel level (a voxel's features are those of its points), from
+//! voxel moments: for every occupied voxel the count, sum and sum of outer products of its
+//! points. The covariance of a neighbourhood of (2r+1)^3 voxels is the sum of their moments,
+//! so local PCA at two radii costs O(voxels), not a KD-tree query per point.
+//!
+//! Features (all dimensionless or normalised, so the classifier sees comparable scales):
+//! - |normal . up| (verticality) and |normal . axis| (orientation relative to the bridge axis),
+//!   from the smallest-eigenvalue eigenvector at radius 1;
+//! - linearity, planarity, scattering ((l1-l2)/l1, (l2-l3)/l1, l3/l1) at radii 1 and 3 voxels;
+//! - |principal direction . up| at radius 3 (vertical vs horizontal linear members);
+//! - height above the local ground (lowest voxel within a 3x3 of 2 m cells), divided by the
+//!   structure height;
+//! - position in the bridge frame: along-axis and across coordinates divided by the
+//!   structure box's half-length and half-width, height by the structure box height.
+//!
+//! Invariant: `point_features(v)` has [`N_GEOM`] entries for occupied voxel v.
+
+use rayon::prelude::*;
+
+use crate::math::{Mat3, Vec3};
+use crate::viewpoints::BridgeFrame;
+use crate::voxel::VoxelGrid;
+
+/// Number of geometric features per voxel.
+pub const N_GEOM: usize = 12;
+
+/// Features of every occupied voxel.
+#[derive(Clone, Debug)]
+pub struct VoxelFeatures {
+    /// Row-major [voxels x N_GEOM].
+    pub data: Vec<f32>,
+}
+
+impl VoxelFeatures {
+    /// Features of occupied voxel `v`.
+    pub fn of(&self, v: usize) -> &[f32] {
+        &self.data[v * N_GEOM..(v + 1) * N_GEOM]
+    }
+}
+
+#[derive(Clone, Copy, Default)]
+struct Moments {
+    n: f64,
+    s: [f64; 3],
+    ss: [f64; 6], // xx, xy, xz, yy, yz, zz
+}
+
+impl Moments {
+    fn add(&mut self, o: &Moments) {
+        self.n += o.n;
+        for k in 0..3 {
+            self.s[k] += o.s[k];
+        }
+        for k in 0..6 {
+            self.ss[k] += o.ss[k];
+        }
+    }
+
+    /// Eigenvalues (descending) and eigenvectors (columns, same order) of the covariance.
+    fn pca(&self) -> Option<([f32; 3], [Vec3; 3])> {
+        if self.n < 3.0 {
+            return None;
+        }
+        let m = [self.s[0] / self.n, self.s[1] / self.n, self.s[2] / self.n];
+        let c = |a: usize, b: usize, k: usize| (self.ss[k] / self.n - m[a] * m[b]) as f32;
+        let cov = Mat3::from_cols(
+            Vec3::new(c(0, 0, 0), c(0, 1, 1), c(0, 2, 2)),
+            Vec3::new(c(0, 1, 1), c(1, 1, 3), c(1, 2, 4)),
+            Vec3::new(c(0, 2, 2), c(1, 2, 4), c(2, 2, 5)),
+        );
+        Some(symmetric_eigen(cov))
+    }
+}
+
+/// Eigen-decomposition of a symmetric 3x3 matrix by cyclic Jacobi rotations; eigenvalues
+/// descending (clamped at 0), unit eigenvectors in the same order.
+#[allow(clippy::needless_range_loop)] // index form mirrors the textbook rotation formulas
+pub fn symmetric_eigen(m: Mat3) -> ([f32; 3], [Vec3; 3]) {
+    let mut a = [
+        [m.x_axis.x as f64, m.y_axis.x as f64, m.z_axis.x as f64],
+        [m.x_axis.y as f64, m.y_axis.y as f64, m.z_axis.y as f64],
+        [m.x_axis.z as f64, m.y_axis.z as f64, m.z_axis.z as f64],
+    ];
+    let mut v = [[1.0f64, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    for _ in 0..20 {
+        let off = a[0][1].abs() + a[0][2].abs() + a[1][2].abs();
+        if off < 1e-15 {
+            break;
+        }
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            if a[p][q].abs() < 1e-18 {
+                continue;
+            }
+            let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+            let t = if theta == 0.0 { 1.0 } else { t };
+            let c = 1.0 / (t * t + 1.0).sqrt();
+            let s = t * c;
+            for k in 0..3 {
+                let (akp, akq) = (a[k][p], a[k][q]);
+                a[k][p] = c * akp - s * akq;
+                a[k][q] = s * akp + c * akq;
+            }
+            for k in 0..3 {
+                let (apk, aqk) = (a[p][k], a[q][k]);
+                a[p][k] = c * apk - s * aqk;
+                a[q][k] = s * apk + c * aqk;
+            }
+            for k in 0..3 {
+                let (vkp, vkq) = (v[k][p], v[k][q]);
+                v[k][p] = c * vkp - s * vkq;
+                v[k][q] = s * vkp + c * vkq;
+            }
+        }
+    }
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&i, &j| a[j][j].total_cmp(&a[i][i]));
+    let vals = idx.map(|i| a[i][i].max(0.0) as f32);
+    let vecs = idx.map(|i| Vec3::new(v[0][i] as f32, v[1][i] as f32, v[2][i] as f32).normalize_or_zero());
+    (vals, vecs)
+}
+
+/// Compute the features of every occupied voxel of `grid`.
+pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame) -> VoxelFeatures {
+    let nv = grid.len();
+    let moments: Vec<Moments> = (0..nv)
+        .into_par_iter()
+        .map(|v| {
+            let mut m = Moments::default();
+            for p in grid.member_points(v) {
+                let (x, y, z) = (p.x as f64, p.y as f64, p.z as f64);
+                m.n += 1.0;
+                m.s = [m.s[0] + x, m.s[1] + y, m.s[2] + z];
+                m.ss = [m.ss[0] + x * x, m.ss[1] + x * y, m.ss[2] + x * z, m.ss[3] + y * y, m.ss[4] + y * z, m.ss[5] + z * z];
+            }
+            m
+        })
+        .collect();
+    let lookup = |c: [i64; 3]| -> Option<usize> {
+        if (0..3).any(|a| c[a] < 0 || c[a] >= grid.dims[a] as i64) {
+            return None;
+        }
+        let key = grid.key([c[0] as u32, c[1] as u32, c[2] as u32]);
+        grid.keys.binary_search(&key).ok()
+    };
+    let neighbourhood = |v: usize, r: i64| -> Moments {
+        let c = grid.coords(grid.keys[v]);
+        let mut m = Moments::default();
+        for dz in -r..=r {
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    if let Some(u) = lookup([c[0] as i64 + dx, c[1] as i64 + dy, c[2] as i64 + dz]) {
+                        m.add(&moments[u]);
+                    }
+                }
+            }
+        }
+        m
+    };
+    // Local ground: lowest voxel per 2 m cell, min over 3x3 cells (as in BridgeFrame).
+    let local: Vec<Vec3> = (0..nv)
+        .map(|v| {
+            let p = grid.center(v) - frame.center;
+            Vec3::new(p.dot(frame.axis), p.dot(frame.across), p.dot(frame.up))
+        })
+        .collect();
+    let lo = local.iter().fold(Vec3::splat(f32::INFINITY), |a, b| a.min(*b));
+    let cell = |q: &Vec3| (((q.x - lo.x) / 2.0) as i64, ((q.y - lo.y) / 2.0) as i64);
+    let mut ground: std::collections::HashMap<(i64, i64), f32> = std::collections::HashMap::new();
+    for q in &local {
+        let e = ground.entry(cell(q)).or_insert(f32::INFINITY);
+        *e = e.min(q.z);
+    }
+    let half_len = ((frame.box_hi.x - frame.box_lo.x) * 0.5).max(1e-3);
+    let half_wid = ((frame.box_hi.y - frame.box_lo.y) * 0.5).max(1e-3);
+    let height = (frame.box_hi.z - frame.box_lo.z).max(1e-3);
+    let mid = (frame.box_lo + frame.box_hi) * 0.5;
+    let data: Vec<f32> = (0..nv)
+        .into_par_iter()
+        .flat_map_iter(|v| {
+            let q = local[v];
+            let (cx, cy) = cell(&q);
+            let mut g = f32::INFINITY;
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    if let Some(&z) = ground.get(&(cx + dx, cy + dy)) {
+                        g = g.min(z);
+                    }
+                }
+            }
+            let mut f = [0f32; N_GEOM];
+            let shape = |m: &Moments| -> ([f32; 3], Vec3, Vec3) {
+                match m.pca() {
+                    Some((l, e)) if l[0] > 1e-12 => ([(l[0] - l[1]) / l[0], (l[1] - l[2]) / l[0], l[2] / l[0]], e[2], e[0]),
+                    _ => ([0.0, 0.0, 1.0], Vec3::ZERO, Vec3::ZERO),
+                }
+            };
+            let (s1, n1, _) = shape(&neighbourhood(v, 1));
+            let (s3, _, d3) = shape(&neighbourhood(v, 3));
+            f[0] = n1.dot(frame.up).abs();
+            f[1] = n1.dot(frame.axis).abs();
+            f[2..5].copy_from_slice(&s1);
+            f[5..8].copy_from_slice(&s3);
+            f[8] = d3.dot(frame.up).abs();
+            f[9] = (q.z - g) / height;
+            f[10] = (q.x - mid.x) / half_len;
+            f[11] = ((q.y - mid.y) / half_wid).abs();
+            f
+        })
+        .collect();
+    VoxelFeatures { data }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jacobi_eigen_decomposes_a_known_matrix() {
+        // Rotation of diag(9, 4, 1).
+        let r = Mat3::from_rotation_z(0.3) * Mat3::from_rotation_x(0.7);
+        let m = r * Mat3::from_diagonal(Vec3::new(4.0, 9.0, 1.0)) * r.transpose();
+        let (vals, vecs) = symmetric_eigen(m);
+        for (got, want) in vals.iter().zip([9.0, 4.0, 1.0]) {
+            assert!((got - want).abs() < 1e-4, "{vals:?}");
+        }
+        for (k, e) in vecs.iter().enumerate() {
+            let back = m * *e;
+            assert!((back - *e * vals[k]).length() < 1e-3, "eigenvector {k}");
+        }
+    }
+}

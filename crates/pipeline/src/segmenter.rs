@@ -1,0 +1,414 @@
+//! 2D in-context segmentation (§3.3): the [`Segmenter`] trait and the builtin segmenter.
+//!
+//! A segmenter labels one rendered [`View`] from prompts: views with a class-id [`Mask`]
+//! (255 = not annotated). Masks are multi-class: every class is segmented in one pass.
+//! Segmenters are `Send + Sync` and report errors, never panic.
+//!
+//! [`BuiltinSegmenter`] learns from its prompts at inference time and has nothing
+//! bridge-specific in it: it segments whatever classes the prompts annotate. Per pixel it
+//! uses the front-most point's geometric features ([`crate::features`]: normal orientation,
+//! linearity / planarity / scattering at two radii, height above the local ground, position
+//! in the bridge frame) and, when the scan has colour, the pixel colour. It fits an
+//! extremely-randomised forest on the annotated prompt pixels (class-balanced subsample),
+//! classifies the target's pixels, then smooths the labels with an edge-aware majority
+//! filter that only mixes pixels of the same surface (similar depth and normal).
+
+use rayon::prelude::*;
+
+use crate::cloud::PointCloud;
+use crate::features::{VoxelFeatures, N_GEOM};
+use crate::labels::UNANNOTATED;
+use crate::math::Rng;
+use crate::render::View;
+use crate::voxel::VoxelGrid;
+
+/// A class-id mask of a view (row-major, `UNANNOTATED` where unknown or empty).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Mask {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// Class id per pixel.
+    pub data: Vec<u8>,
+}
+
+impl Mask {
+    /// A mask of `UNANNOTATED` pixels.
+    pub fn empty(width: u32, height: u32) -> Mask {
+        Mask { width, height, data: vec![UNANNOTATED; (width * height) as usize] }
+    }
+}
+
+/// One prompt: a view and its mask.
+#[derive(Clone, Copy, Debug)]
+pub struct Prompt<'a> {
+    /// The prompt view.
+    pub view: &'a View,
+    /// Its mask.
+    pub mask: &'a Mask,
+}
+
+/// Why segmentation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SegmentError {
+    /// No prompt pixel is annotated (and has a point behind it).
+    #[error("the prompts have no annotated pixel on a point")]
+    NoAnnotation,
+    /// Mask and view sizes differ.
+    #[error("mask is {mask_w}x{mask_h} but the view is {view_w}x{view_h}")]
+    SizeMismatch {
+        /// Mask width.
+        mask_w: u32,
+        /// Mask height.
+        mask_h: u32,
+        /// View width.
+        view_w: u32,
+        /// View height.
+        view_h: u32,
+    },
+    /// The backend failed (model, runtime).
+    #[error("segmenter backend: {0}")]
+    Backend(String),
+}
+
+/// A 2D in-context segmenter.
+pub trait Segmenter: Send + Sync {
+    /// Short name ("builtin", "seggpt").
+    fn name(&self) -> &str;
+    /// Label every pixel of `target` from `prompts`.
+    fn segment(&self, target: &View, prompts: &[Prompt<'_>]) -> Result<Mask, SegmentError>;
+}
+
+/// Parameters of the builtin segmenter.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BuiltinParams {
+    /// Trees in the forest.
+    pub trees: usize,
+    /// Maximum tree depth.
+    pub max_depth: usize,
+    /// Fewest samples in a leaf.
+    pub min_leaf: usize,
+    /// Training pixels kept per class (class-balanced subsample of the prompt pixels).
+    pub samples_per_class: usize,
+    /// Random features tried per split.
+    pub features_per_split: usize,
+    /// Edge-aware majority filter: window radius in pixels (0: off).
+    pub smooth_radius: usize,
+    /// Neighbours must be within this relative depth difference to vote.
+    pub smooth_depth_rel: f32,
+    /// ... and have normals with a dot product above this.
+    pub smooth_normal_dot: f32,
+    /// Seed of the forest.
+    pub seed: u64,
+}
+
+impl Default for BuiltinParams {
+    fn default() -> Self {
+        BuiltinParams {
+            trees: 16,
+            max_depth: 16,
+            min_leaf: 2,
+            samples_per_class: 4000,
+            features_per_split: 5,
+            smooth_radius: 2,
+            smooth_depth_rel: 0.02,
+            smooth_normal_dot: 0.8,
+            seed: 7,
+        }
+    }
+}
+
+/// The builtin segmenter for one cloud (it holds the cloud's per-voxel features).
+pub struct BuiltinSegmenter {
+    point_voxel: Vec<u32>,
+    features: VoxelFeatures,
+    color: Option<Vec<[u8; 3]>>,
+    params: BuiltinParams,
+}
+
+impl BuiltinSegmenter {
+    /// Prepare for `cloud` voxelised as `grid`, with features computed for it.
+    pub fn new(cloud: &PointCloud, grid: &VoxelGrid, features: VoxelFeatures, params: BuiltinParams) -> Self {
+        BuiltinSegmenter { point_voxel: grid.point_voxel.clone(), features, color: cloud.color.clone(), params }
+    }
+
+    fn n_features(&self) -> usize {
+        N_GEOM + if self.color.is_some() { 3 } else { 0 }
+    }
+
+    fn pixel_features(&self, point: usize, out: &mut [f32]) {
+        out[..N_GEOM].copy_from_slice(self.features.of(self.point_voxel[point] as usize));
+        if let Some(c) = &self.color {
+            let c = c[point];
+            for k in 0..3 {
+                out[N_GEOM + k] = c[k] as f32 / 255.0;
+            }
+        }
+    }
+}
+
+/// One node of a tree: inner (feature, threshold, children) or leaf (class distribution).
+#[derive(Clone, Debug)]
+enum Node {
+    Split { feature: u16, threshold: f32, left: u32, right: u32 },
+    Leaf { probs: Vec<f32> },
+}
+
+struct Forest {
+    trees: Vec<Vec<Node>>,
+    n_classes: usize,
+}
+
+fn gini(counts: &[u32], n: u32) -> f32 {
+    if n == 0 {
+        return 0.0;
+    }
+    let n = n as f32;
+    1.0 - counts.iter().map(|&c| (c as f32 / n).powi(2)).sum::<f32>()
+}
+
+/// The training data of one forest.
+struct Train<'a> {
+    x: &'a [f32],
+    nf: usize,
+    y: &'a [u8],
+    n_classes: usize,
+    p: &'a BuiltinParams,
+}
+
+fn grow(t: &Train<'_>, idx: &mut [u32], depth: usize, rng: &mut Rng, nodes: &mut Vec<Node>) -> u32 {
+    let (x, nf, y, p, n_classes) = (t.x, t.nf, t.y, t.p, t.n_classes);
+    let me = nodes.len() as u32;
+    let mut counts = vec![0u32; n_classes];
+    for &i in idx.iter() {
+        counts[y[i as usize] as usize] += 1;
+    }
+    let n = idx.len() as u32;
+    let pure = counts.iter().filter(|&&c| c > 0).count() <= 1;
+    let leaf = |counts: &[u32]| Node::Leaf { probs: counts.iter().map(|&c| c as f32 / n.max(1) as f32).collect() };
+    if pure || depth >= p.max_depth || idx.len() < 2 * p.min_leaf.max(1) {
+        nodes.push(leaf(&counts));
+        return me;
+    }
+    nodes.push(Node::Leaf { probs: Vec::new() }); // placeholder
+    let parent = gini(&counts, n);
+    let mut best: Option<(f32, u16, f32)> = None;
+    for _ in 0..p.features_per_split.max(1) {
+        let f = rng.int(0, nf as i64 - 1) as usize;
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        for &i in idx.iter() {
+            let v = x[i as usize * nf + f];
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        if hi - lo <= 1e-9 {
+            continue;
+        }
+        let t = (lo as f64 + rng.f64() * (hi - lo) as f64) as f32;
+        let mut lc = vec![0u32; n_classes];
+        let mut ln = 0u32;
+        for &i in idx.iter() {
+            if x[i as usize * nf + f] < t {
+                lc[y[i as usize] as usize] += 1;
+                ln += 1;
+            }
+        }
+        let rn = n - ln;
+        if (ln as usize) < p.min_leaf || (rn as usize) < p.min_leaf {
+            continue;
+        }
+        let rc: Vec<u32> = counts.iter().zip(&lc).map(|(a, b)| a - b).collect();
+        let gain = parent - (ln as f32 * gini(&lc, ln) + rn as f32 * gini(&rc, rn)) / n as f32;
+        if best.is_none_or(|b| gain > b.0) {
+            best = Some((gain, f as u16, t));
+        }
+    }
+    let Some((_, feature, threshold)) = best else {
+        nodes[me as usize] = leaf(&counts);
+        return me;
+    };
+    // Partition idx in place.
+    let mut k = 0;
+    for j in 0..idx.len() {
+        if x[idx[j] as usize * nf + feature as usize] < threshold {
+            idx.swap(j, k);
+            k += 1;
+        }
+    }
+    let (l, r) = idx.split_at_mut(k);
+    let left = grow(t, l, depth + 1, rng, nodes);
+    let right = grow(t, r, depth + 1, rng, nodes);
+    nodes[me as usize] = Node::Split { feature, threshold, left, right };
+    me
+}
+
+impl Forest {
+    fn fit(x: &[f32], nf: usize, y: &[u8], n_classes: usize, p: &BuiltinParams) -> Forest {
+        let trees = (0..p.trees)
+            .into_par_iter()
+            .map(|t| {
+                let mut rng = Rng::derive(p.seed, t as u64);
+                // Bootstrap-free extra trees: every tree sees every sample.
+                let mut idx: Vec<u32> = (0..y.len() as u32).collect();
+                let mut nodes = Vec::new();
+                grow(&Train { x, nf, y, n_classes, p }, &mut idx, 0, &mut rng, &mut nodes);
+                nodes
+            })
+            .collect();
+        Forest { trees, n_classes }
+    }
+
+    fn predict(&self, f: &[f32], probs: &mut [f32]) {
+        probs.iter_mut().for_each(|p| *p = 0.0);
+        for t in &self.trees {
+            let mut n = 0usize;
+            loop {
+                match &t[n] {
+                    Node::Split { feature, threshold, left, right } => n = if f[*feature as usize] < *threshold { *left as usize } else { *right as usize },
+                    Node::Leaf { probs: lp } => {
+                        for (a, b) in probs.iter_mut().zip(lp) {
+                            *a += b;
+                        }
+                        break;
+                    }
+                }
+            }
+        }
+        let _ = self.n_classes;
+    }
+}
+
+impl Segmenter for BuiltinSegmenter {
+    fn name(&self) -> &str {
+        "builtin"
+    }
+
+    fn segment(&self, target: &View, prompts: &[Prompt<'_>]) -> Result<Mask, SegmentError> {
+        let nf = self.n_features();
+        // Training set: annotated prompt pixels that have a point, class-balanced.
+        let mut by_class: Vec<Vec<usize>> = vec![Vec::new(); 256];
+        let mut samples: Vec<(usize, usize)> = Vec::new(); // (prompt, pixel)
+        for (pi, pr) in prompts.iter().enumerate() {
+            if pr.mask.width != pr.view.width || pr.mask.height != pr.view.height {
+                return Err(SegmentError::SizeMismatch { mask_w: pr.mask.width, mask_h: pr.mask.height, view_w: pr.view.width, view_h: pr.view.height });
+            }
+            for (px, &c) in pr.mask.data.iter().enumerate() {
+                if c != UNANNOTATED && pr.view.index[px] >= 0 {
+                    by_class[c as usize].push(samples.len());
+                    samples.push((pi, px));
+                }
+            }
+        }
+        if samples.is_empty() {
+            return Err(SegmentError::NoAnnotation);
+        }
+        let classes: Vec<u8> = (0..255u8).filter(|&c| !by_class[c as usize].is_empty()).collect();
+        let mut rng = Rng::derive(self.params.seed, 0x5EED);
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        let mut f = vec![0f32; nf];
+        for (ci, &c) in classes.iter().enumerate() {
+            let list = &by_class[c as usize];
+            let take = list.len().min(self.params.samples_per_class.max(1));
+            // Deterministic stride subsample with a random phase.
+            let stride = list.len() as f64 / take as f64;
+            let phase = rng.f64() * stride;
+            for k in 0..take {
+                let (pi, px) = samples[list[((phase + k as f64 * stride) as usize).min(list.len() - 1)]];
+                self.pixel_features(prompts[pi].view.index[px] as usize, &mut f);
+                x.extend_from_slice(&f);
+                y.push(ci as u8);
+            }
+        }
+        let n_classes = classes.len();
+        let mut out = Mask::empty(target.width, target.height);
+        if n_classes == 1 {
+            for (o, &i) in out.data.iter_mut().zip(&target.index) {
+                if i >= 0 {
+                    *o = classes[0];
+                }
+            }
+            return Ok(out);
+        }
+        let forest = Forest::fit(&x, nf, &y, n_classes, &self.params);
+        // Classify pixels with a point.
+        let w = target.width as usize;
+        let probs: Vec<(u8, f32)> = target
+            .index
+            .par_iter()
+            .with_min_len(2048)
+            .map_init(
+                || (vec![0f32; nf], vec![0f32; n_classes]),
+                |(f, pr), &i| {
+                    if i < 0 {
+                        return (UNANNOTATED, 0.0);
+                    }
+                    self.pixel_features(i as usize, f);
+                    forest.predict(f, pr);
+                    let (best, conf) = pr.iter().enumerate().fold((0, f32::NEG_INFINITY), |a, (k, &v)| if v > a.1 { (k, v) } else { a });
+                    (best as u8, conf)
+                },
+            )
+            .collect();
+        // Edge-aware majority: neighbours on the same surface vote, weighted by confidence.
+        let r = self.params.smooth_radius as i64;
+        let h = target.height as usize;
+        out.data.par_iter_mut().enumerate().for_each(|(px, o)| {
+            let (lab, _) = probs[px];
+            if lab == UNANNOTATED {
+                return;
+            }
+            if r == 0 {
+                *o = classes[lab as usize];
+                return;
+            }
+            let (x0, y0) = ((px % w) as i64, (px / w) as i64);
+            let (d0, n0) = (target.depth[px], target.normal[px]);
+            let mut votes = [0f32; 256];
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (xx, yy) = (x0 + dx, y0 + dy);
+                    if xx < 0 || yy < 0 || xx >= w as i64 || yy >= h as i64 {
+                        continue;
+                    }
+                    let q = yy as usize * w + xx as usize;
+                    let (l, c) = probs[q];
+                    if l == UNANNOTATED {
+                        continue;
+                    }
+                    if (target.depth[q] - d0).abs() > self.params.smooth_depth_rel * d0 {
+                        continue;
+                    }
+                    if n0 != crate::math::Vec3::ZERO && target.normal[q] != crate::math::Vec3::ZERO && n0.dot(target.normal[q]) < self.params.smooth_normal_dot
+                    {
+                        continue;
+                    }
+                    votes[l as usize] += c;
+                }
+            }
+            let best = (0..n_classes).max_by(|&a, &b| votes[a].total_cmp(&votes[b]).then(b.cmp(&a))).unwrap_or(lab as usize);
+            *o = classes[best];
+        });
+        Ok(out)
+    }
+}
+
+/// The mask a careful annotator would paint on `view`: every pixel with a point takes the
+/// point's true label (`labels` per input point); empty pixels stay unannotated.
+pub fn oracle_mask(view: &View, labels: &[u8]) -> Mask {
+    Mask { width: view.width, height: view.height, data: view.index.iter().map(|&i| if i >= 0 { labels[i as usize] } else { UNANNOTATED }).collect() }
+}
+
+/// Share of pixels annotated in `truth` that `pred` labels the same (None when none are).
+pub fn pixel_accuracy(pred: &Mask, truth: &Mask) -> Option<f64> {
+    let (mut n, mut ok) = (0u64, 0u64);
+    for (&p, &t) in pred.data.iter().zip(&truth.data) {
+        if t != UNANNOTATED {
+            n += 1;
+            ok += (p == t) as u64;
+        }
+    }
+    (n > 0).then(|| ok as f64 / n as f64)
+}

@@ -1,0 +1,64 @@
+//! The builtin segmenter with cross-view self-prompt fusion on a synthetic beam scan, from
+//! the oracle prompt of view 0: every selected view must be labelled well above what a
+//! broken segmenter reaches (one label everywhere scores ~0.8 pixel accuracy but 0.2 mean
+//! class recall, so both are asserted).
+
+use pipeline::features::voxel_features;
+use pipeline::fusion::{propagate, PromptStrategy};
+use pipeline::params::Params;
+use pipeline::progress::Silent;
+use pipeline::run::multiview;
+use pipeline::segmenter::{oracle_mask, pixel_accuracy, BuiltinParams, BuiltinSegmenter, Segmenter};
+use pipeline::synth::{generate, SynthParams};
+
+#[test]
+fn builtin_with_fusion_labels_every_view_from_one_annotated_view() {
+    let cloud = generate(&SynthParams { points: 200_000, seed: 11, ..Default::default() }, &Silent);
+    let labels = cloud.labels_from("label").unwrap();
+    let mut params = Params::default();
+    params.views.width = 512;
+    params.views.height = 384;
+    let mv = multiview(&cloud, &params, &Silent).unwrap();
+    let feats = voxel_features(&mv.grid, &mv.frame);
+    let seg = BuiltinSegmenter::new(&cloud, &mv.grid, feats, BuiltinParams::default());
+    let truth: Vec<_> = mv.views.iter().map(|v| oracle_mask(v, &labels)).collect();
+    let masks = propagate(&seg, &mv.views, &truth[0], PromptStrategy::Fusion, &|| false, &mut |_| {}).unwrap();
+    assert_eq!(masks.len(), mv.views.len());
+    let mut worst = 1.0f64;
+    for (i, (m, t)) in masks.iter().zip(&truth).enumerate() {
+        let acc = pixel_accuracy(m, t).unwrap();
+        // Mean recall over the classes present: a segmenter that predicts one label scores
+        // 1 / classes (0.2 here) however large that class is.
+        let mut hit = [0u64; 256];
+        let mut tot = [0u64; 256];
+        for (&p, &c) in m.data.iter().zip(&t.data) {
+            if c != 255 {
+                tot[c as usize] += 1;
+                hit[c as usize] += (p == c) as u64;
+            }
+        }
+        let present: Vec<usize> = (0..255).filter(|&c| tot[c] > 0).collect();
+        let balanced = present.iter().map(|&c| hit[c] as f64 / tot[c] as f64).sum::<f64>() / present.len() as f64;
+        eprintln!("view {i}: pixel accuracy {acc:.4}, mean class recall {balanced:.4} over {} classes", present.len());
+        worst = worst.min(acc);
+        assert!(balanced >= 0.7, "view {i}: mean class recall {balanced:.3}");
+    }
+    assert!(worst >= 0.9, "worst view pixel accuracy {worst:.3}");
+    assert_eq!(seg.name(), "builtin");
+}
+
+#[test]
+fn builtin_refuses_prompts_without_annotation_or_of_the_wrong_size() {
+    let cloud = generate(&SynthParams { points: 30_000, seed: 2, ..Default::default() }, &Silent);
+    let mut params = Params::default();
+    params.views.width = 256;
+    params.views.height = 192;
+    let mv = multiview(&cloud, &params, &Silent).unwrap();
+    let seg = BuiltinSegmenter::new(&cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), BuiltinParams::default());
+    let empty = pipeline::segmenter::Mask::empty(256, 192);
+    let e = seg.segment(&mv.views[1], &[pipeline::segmenter::Prompt { view: &mv.views[0], mask: &empty }]).unwrap_err();
+    assert!(e.to_string().contains("no annotated pixel"), "{e}");
+    let small = pipeline::segmenter::Mask::empty(10, 10);
+    let e = seg.segment(&mv.views[1], &[pipeline::segmenter::Prompt { view: &mv.views[0], mask: &small }]).unwrap_err();
+    assert!(e.to_string().contains("10x10"), "{e}");
+}
