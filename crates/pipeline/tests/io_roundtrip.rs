@@ -327,3 +327,11 @@ fn laz_chunk_table_claiming_billions_of_chunks_is_refused() {
     let e = io::read_file(Cursor::new(bytes), Some("x.laz"), &ReadOptions::default()).unwrap_err();
     assert!(e.to_string().contains("chunk table claims"), "{e}");
 }
+
+#[test]
+fn laz_decoder_panics_become_errors() {
+    // Found by fuzzing: laz's arithmetic decoder indexes out of bounds on this file.
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fuzz_laz_decoder_panic.laz")).unwrap();
+    let e = io::read_file(Cursor::new(bytes), Some("x.laz"), &ReadOptions::default()).unwrap_err();
+    assert!(matches!(e, IoError::Las(_)), "{e}");
+}

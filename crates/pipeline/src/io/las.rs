@@ -204,7 +204,19 @@ fn flags(p: &Point) -> u8 {
 }
 
 /// Read LAS or LAZ.
-pub fn read<R: Read + Seek + Send + Sync + 'static>(mut r: R, opts: &ReadOptions) -> Result<PointCloud> {
+///
+/// The `las`/`laz` decoders index tables by values read from the file and can panic on
+/// corrupt data (found by fuzzing: an out-of-bounds index in laz's arithmetic decoder). Such a
+/// panic is caught here and reported as [`IoError::Las`]: untrusted input must never take
+/// the process down.
+pub fn read<R: Read + Seek + Send + Sync + 'static>(r: R, opts: &ReadOptions) -> Result<PointCloud> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| read_unguarded(r, opts))) {
+        Ok(res) => res,
+        Err(_) => Err(IoError::Las("the LAS/LAZ decoder failed on corrupt data".into())),
+    }
+}
+
+fn read_unguarded<R: Read + Seek + Send + Sync + 'static>(mut r: R, opts: &ReadOptions) -> Result<PointCloud> {
     let start = r.stream_position()?;
     let stream_len = r.seek(std::io::SeekFrom::End(0))? - start;
     r.seek(std::io::SeekFrom::Start(start))?;
