@@ -92,6 +92,9 @@ pub struct BuiltinParams {
     pub min_leaf: usize,
     /// Training pixels kept per class (class-balanced subsample of the prompt pixels).
     pub samples_per_class: usize,
+    /// Training share of prompts after the first (predicted masks) relative to the first (the
+    /// annotation): their pixels per class are capped at `samples_per_class * secondary_weight`.
+    pub secondary_weight: f32,
     /// Random features tried per split.
     pub features_per_split: usize,
     /// Edge-aware majority filter: window radius in pixels (0: off).
@@ -111,6 +114,7 @@ impl Default for BuiltinParams {
             max_depth: 16,
             min_leaf: 2,
             samples_per_class: 4000,
+            secondary_weight: 0.25,
             features_per_split: 5,
             smooth_radius: 2,
             smooth_depth_rel: 0.02,
@@ -288,38 +292,48 @@ impl Segmenter for BuiltinSegmenter {
     fn segment(&self, target: &View, prompts: &[Prompt<'_>]) -> Result<Mask, SegmentError> {
         let nf = self.n_features();
         // Training set: annotated prompt pixels that have a point, class-balanced.
-        let mut by_class: Vec<Vec<usize>> = vec![Vec::new(); 256];
-        let mut samples: Vec<(usize, usize)> = Vec::new(); // (prompt, pixel)
-        for (pi, pr) in prompts.iter().enumerate() {
+        // Annotated prompt pixels with a point, per prompt and class.
+        let mut lists: Vec<Vec<Vec<usize>>> = Vec::with_capacity(prompts.len());
+        for pr in prompts {
             if pr.mask.width != pr.view.width || pr.mask.height != pr.view.height {
                 return Err(SegmentError::SizeMismatch { mask_w: pr.mask.width, mask_h: pr.mask.height, view_w: pr.view.width, view_h: pr.view.height });
             }
+            let mut by_class: Vec<Vec<usize>> = vec![Vec::new(); 256];
             for (px, &c) in pr.mask.data.iter().enumerate() {
                 if c != UNANNOTATED && pr.view.index[px] >= 0 {
-                    by_class[c as usize].push(samples.len());
-                    samples.push((pi, px));
+                    by_class[c as usize].push(px);
                 }
             }
+            lists.push(by_class);
         }
-        if samples.is_empty() {
+        let classes: Vec<u8> = (0..255u8).filter(|&c| lists.iter().any(|l| !l[c as usize].is_empty())).collect();
+        if classes.is_empty() {
             return Err(SegmentError::NoAnnotation);
         }
-        let classes: Vec<u8> = (0..255u8).filter(|&c| !by_class[c as usize].is_empty()).collect();
         let mut rng = Rng::derive(self.params.seed, 0x5EED);
         let mut x = Vec::new();
         let mut y = Vec::new();
         let mut f = vec![0f32; nf];
         for (ci, &c) in classes.iter().enumerate() {
-            let list = &by_class[c as usize];
-            let take = list.len().min(self.params.samples_per_class.max(1));
-            // Deterministic stride subsample with a random phase.
-            let stride = list.len() as f64 / take as f64;
-            let phase = rng.f64() * stride;
-            for k in 0..take {
-                let (pi, px) = samples[list[((phase + k as f64 * stride) as usize).min(list.len() - 1)]];
-                self.pixel_features(prompts[pi].view.index[px] as usize, &mut f);
-                x.extend_from_slice(&f);
-                y.push(ci as u8);
+            for (pi, by_class) in lists.iter().enumerate() {
+                let list = &by_class[c as usize];
+                if list.is_empty() {
+                    continue;
+                }
+                // The first prompt is the user's annotation; later ones are predictions and
+                // get a smaller share, so their errors do not compound around the ring.
+                let budget =
+                    if pi == 0 { self.params.samples_per_class } else { (self.params.samples_per_class as f32 * self.params.secondary_weight) as usize };
+                let take = list.len().min(budget.max(1));
+                // Deterministic stride subsample with a random phase.
+                let stride = list.len() as f64 / take as f64;
+                let phase = rng.f64() * stride;
+                for k in 0..take {
+                    let px = list[((phase + k as f64 * stride) as usize).min(list.len() - 1)];
+                    self.pixel_features(prompts[pi].view.index[px] as usize, &mut f);
+                    x.extend_from_slice(&f);
+                    y.push(ci as u8);
+                }
             }
         }
         let n_classes = classes.len();
