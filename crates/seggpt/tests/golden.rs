@@ -175,3 +175,40 @@ fn missing_library_or_model_is_a_clear_error() {
         assert!(e.to_string().contains("cannot load the SegGPT model"), "{e}");
     }
 }
+
+#[test]
+fn segmenter_trait_maps_classes_through_the_palette() {
+    use pipeline::segmenter::{Mask, Prompt, Segmenter};
+    let Some(lib) = library() else { return };
+    let model = SegGpt::load(&lib, &fixtures().join("seggpt-tiny.onnx"), 1).unwrap();
+    let (w, h) = (64u32, 48u32);
+    let cam =
+        pipeline::viewpoints::Camera { position: Default::default(), target: glam_target(), up: pipeline::math::Vec3::Z, fov_deg: 60.0, width: w, height: h };
+    let n = (w * h) as usize;
+    let view = pipeline::render::View {
+        camera: cam,
+        width: w,
+        height: h,
+        rgb: (0..n * 3).map(|i| (i * 13 % 251) as u8).collect(),
+        depth: vec![1.0; n],
+        index: (0..n as i32).map(|i| if i % 7 == 0 { -1 } else { i }).collect(),
+        normal: vec![pipeline::math::Vec3::Z; n],
+        visible: vec![],
+    };
+    let mask = Mask { width: w, height: h, data: (0..n).map(|i| if i % 5 == 0 { 255 } else { (i % 9) as u8 }).collect() };
+    let out = model.segment(&view, &[Prompt { view: &view, mask: &mask }]).unwrap();
+    assert_eq!((out.width, out.height, out.data.len()), (w, h, n));
+    for (i, &c) in out.data.iter().enumerate() {
+        assert!(c < 9 || c == 255, "pixel {i}: class {c}");
+        if view.index[i] < 0 {
+            assert_eq!(c, 255, "empty pixels stay unannotated");
+        }
+    }
+    let empty = Mask::empty(w, h);
+    assert!(model.segment(&view, &[Prompt { view: &view, mask: &empty }]).unwrap_err().to_string().contains("no annotated pixel"));
+    assert_eq!(model.name(), "seggpt");
+}
+
+fn glam_target() -> pipeline::math::Vec3 {
+    pipeline::math::Vec3::X
+}
