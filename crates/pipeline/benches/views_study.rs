@@ -64,7 +64,12 @@ fn main() {
                 &Silent,
             )
             .unwrap();
-            let sampled = multiview(&cloud, &Params::default(), &Silent).unwrap();
+            let sampled = multiview(
+                &cloud,
+                &Params { views: pipeline::params::ViewParams { rate_sample_points: 300_000, ..Default::default() }, ..Default::default() },
+                &Silent,
+            )
+            .unwrap();
             let d = full.candidates.iter().zip(&sampled.candidates).map(|(a, b)| (a.rate - b.rate).abs()).fold(0.0, f64::max);
             println!("{kind:?} seed {seed}: {points} points, max |rate(all) - rate(sampled)| = {d:.4}; views {} vs {}", full.views.len(), sampled.views.len());
         }

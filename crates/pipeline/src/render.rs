@@ -40,7 +40,7 @@ pub struct View {
     pub index: Vec<i32>,
     /// Unit world-frame normal per pixel (zero where empty or unknown), facing the camera.
     pub normal: Vec<Vec3>,
-    /// (point, pixel) for every point visible in this view, ascending by point.
+    /// (point, pixel) for every point visible in this view (in processing order).
     pub visible: Vec<(u32, u32)>,
 }
 
@@ -56,12 +56,30 @@ const EMPTY: u64 = u64::MAX;
 /// Render `cloud` through `camera`. `spacing` is the cloud's point spacing (metres), `frame`
 /// gives the height axis for the pseudo-colour.
 pub fn render(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &BridgeFrame, p: &RenderParams) -> View {
-    render_with(cloud, camera, spacing, frame, p, &mut Vec::new())
+    render_with(cloud, camera, spacing, frame, p, None, &mut Vec::new())
 }
 
-/// [`render`] with a caller-owned projection buffer, reused across views (it is one entry
-/// per point; allocating it afresh for every view costs page faults).
-pub fn render_with(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &BridgeFrame, p: &RenderParams, proj: &mut Vec<(f32, f32, f32)>) -> View {
+/// [`render`] with a processing order and a caller-owned projection buffer.
+///
+/// `order` = (points, their indices in the cloud): the points in a spatially coherent order,
+/// such as the voxel grid's members. Splatting a scan in acquisition order writes pixels all
+/// over the z-buffer; in voxel order neighbouring points hit neighbouring pixels and stay in
+/// cache. The result does not depend on the order (ties break on the cloud index). The
+/// projection buffer has one entry per point and is reused across views.
+pub fn render_with(
+    cloud: &PointCloud,
+    camera: &Camera,
+    spacing: f32,
+    frame: &BridgeFrame,
+    p: &RenderParams,
+    order: Option<(&[Vec3], &[u32])>,
+    proj: &mut Vec<(f32, f32, f32)>,
+) -> View {
+    let (pts, ids): (&[Vec3], Option<&[u32]>) = match order {
+        Some((pts, ids)) => (pts, Some(ids)),
+        None => (&cloud.points, None),
+    };
+    let id_of = |k: usize| ids.map_or(k, |ids| ids[k] as usize);
     let (w, h) = (camera.width as i64, camera.height as i64);
     let npx = (w * h) as usize;
     let zbuf: Vec<AtomicU64> = (0..npx).map(|_| AtomicU64::new(EMPTY)).collect();
@@ -79,8 +97,8 @@ pub fn render_with(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &Br
     };
     let world_r = p.splat_scale * spacing.max(1e-4) * f;
     // Project once; both the splat pass and the visibility pass read it.
-    proj.resize(cloud.len(), (0.0, 0.0, -1.0));
-    proj.par_iter_mut().zip(cloud.points.par_iter()).with_min_len(4096).for_each(|(o, &q)| *o = project(q).unwrap_or((0.0, 0.0, -1.0)));
+    proj.resize(pts.len(), (0.0, 0.0, -1.0));
+    proj.par_iter_mut().zip(pts.par_iter()).with_min_len(4096).for_each(|(o, &q)| *o = project(q).unwrap_or((0.0, 0.0, -1.0)));
     proj.par_iter().enumerate().with_min_len(4096).for_each(|(i, &(u, v, z))| {
         if z <= 0.0 {
             return;
@@ -96,7 +114,7 @@ pub fn render_with(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &Br
         if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
             return;
         }
-        let key = ((z.to_bits() as u64) << 32) | i as u64;
+        let key = ((z.to_bits() as u64) << 32) | id_of(i) as u64;
         for y in y0.max(0)..=y1.min(h - 1) {
             for x in x0.max(0)..=x1.min(w - 1) {
                 let cell = &zbuf[(y * w + x) as usize];
@@ -201,7 +219,7 @@ pub fn render_with(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &Br
                 return None;
             }
             let px = (y * w + x) as usize;
-            (z <= depth[px] + tol_abs + tol_rel * z).then_some((i as u32, px as u32))
+            (z <= depth[px] + tol_abs + tol_rel * z).then_some((id_of(i) as u32, px as u32))
         })
         .collect();
 

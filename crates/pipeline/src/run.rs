@@ -116,7 +116,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let mut views = Vec::with_capacity(selection.order.len());
     let mut scratch = Vec::new();
     for &ci in &selection.order {
-        views.push(render_with(cloud, &cands[ci].camera, spacing, &frame, &params.render, &mut scratch));
+        views.push(render_with(cloud, &cands[ci].camera, spacing, &frame, &params.render, Some(grid.ordered()), &mut scratch));
         progress.advance(1);
     }
     let t_ren = t3.elapsed().as_secs_f64();

@@ -131,6 +131,12 @@ impl VoxelGrid {
         &self.members[self.start[v] as usize..self.start[v + 1] as usize]
     }
 
+    /// Every point index, grouped by voxel (voxel order), and their coordinates alike: a
+    /// spatially coherent order of the whole cloud.
+    pub fn ordered(&self) -> (&[Vec3], &[u32]) {
+        (&self.member_points, &self.members)
+    }
+
     /// Coordinates of the points of occupied voxel `v` (same order as `members`).
     pub fn member_points(&self, v: usize) -> &[Vec3] {
         &self.member_points[self.start[v] as usize..self.start[v + 1] as usize]
