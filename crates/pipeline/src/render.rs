@@ -106,11 +106,11 @@ pub fn render_with(
         // Pixels whose centres lie within `rad` of (u, v) (Chebyshev), at least the pixel
         // that holds (u, v) itself.
         let rad = (world_r / z).clamp(0.5, p.max_splat_px);
-        let (cxp, cyp) = (u.floor() as i64, v.floor() as i64);
-        let x0 = ((u - rad - 0.5).ceil() as i64).min(cxp);
-        let x1 = ((u + rad - 0.5).floor() as i64).max(cxp);
-        let y0 = ((v - rad - 0.5).ceil() as i64).min(cyp);
-        let y1 = ((v + rad - 0.5).floor() as i64).max(cyp);
+        let (cxp, cyp) = (ifloor(u), ifloor(v));
+        let x0 = iceil(u - rad - 0.5).min(cxp);
+        let x1 = ifloor(u + rad - 0.5).max(cxp);
+        let y0 = iceil(v - rad - 0.5).min(cyp);
+        let y1 = ifloor(v + rad - 0.5).max(cyp);
         if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
             return;
         }
@@ -214,7 +214,7 @@ pub fn render_with(
             if z <= 0.0 {
                 return None;
             }
-            let (x, y) = (u.floor() as i64, v.floor() as i64);
+            let (x, y) = (ifloor(u), ifloor(v));
             if x < 0 || y < 0 || x >= w || y >= h {
                 return None;
             }
@@ -224,6 +224,29 @@ pub fn render_with(
         .collect();
 
     View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, normal, visible }
+}
+
+/// floor(x) as an integer without a libm call (baseline x86-64 has no SSE4.1 `roundss`, so
+/// `f32::floor` is a function call; it was 7 % of a 5M-point render). Exact for |x| < 2^31.
+#[inline(always)]
+fn ifloor(x: f32) -> i64 {
+    let i = x as i64;
+    if (i as f32) > x {
+        i - 1
+    } else {
+        i
+    }
+}
+
+/// ceil(x) as an integer, see [`ifloor`].
+#[inline(always)]
+fn iceil(x: f32) -> i64 {
+    let i = x as i64;
+    if (i as f32) < x {
+        i + 1
+    } else {
+        i
+    }
 }
 
 /// A perceptually ordered blue -> green -> yellow -> red ramp.
@@ -314,6 +337,14 @@ mod tests {
         let back = Camera { position: Vec3::new(25.0, 0.0, 3.0), ..front };
         let v = render(&c, &back, 0.05, &frame(), &p);
         assert!(v.visible.iter().filter(|&&(i, _)| i as usize >= n_wall).count() > 200, "pier visible from behind");
+    }
+
+    #[test]
+    fn integer_floor_and_ceil_match_libm() {
+        for x in [-2.5f32, -2.0, -1.0e-7, 0.0, 1.0e-7, 0.5, 1.0, 3.999, 1023.5, -1023.5] {
+            assert_eq!(ifloor(x), x.floor() as i64, "floor {x}");
+            assert_eq!(iceil(x), x.ceil() as i64, "ceil {x}");
+        }
     }
 
     #[test]
