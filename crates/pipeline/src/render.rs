@@ -73,7 +73,7 @@ pub fn render_with(
     frame: &BridgeFrame,
     p: &RenderParams,
     order: Option<(&[Vec3], &[u32])>,
-    proj: &mut Vec<(f32, f32, f32)>,
+    proj: &mut Vec<(u32, f32)>,
 ) -> View {
     let (pts, ids): (&[Vec3], Option<&[u32]>) = match order {
         Some((pts, ids)) => (pts, Some(ids)),
@@ -97,12 +97,12 @@ pub fn render_with(
     };
     let world_r = p.splat_scale * spacing.max(1e-4) * f;
     // Project once; both the splat pass and the visibility pass read it.
-    proj.resize(pts.len(), (0.0, 0.0, -1.0));
-    proj.par_iter_mut().zip(pts.par_iter()).with_min_len(4096).for_each(|(o, &q)| *o = project(q).unwrap_or((0.0, 0.0, -1.0)));
-    proj.par_iter().enumerate().with_min_len(4096).for_each(|(i, &(u, v, z))| {
-        if z <= 0.0 {
-            return;
-        }
+    // One pass: project, splat, and remember each point's centre pixel and depth for the
+    // visibility pass (u32::MAX: not in the image).
+    proj.resize(pts.len(), (u32::MAX, 0.0));
+    proj.par_iter_mut().zip(pts.par_iter()).enumerate().with_min_len(4096).for_each(|(i, (o, &q))| {
+        *o = (u32::MAX, 0.0);
+        let Some((u, v, z)) = project(q) else { return };
         // Pixels whose centres lie within `rad` of (u, v) (Chebyshev), at least the pixel
         // that holds (u, v) itself.
         let rad = (world_r / z).clamp(0.5, p.max_splat_px);
@@ -113,6 +113,9 @@ pub fn render_with(
         let y1 = ifloor(v + rad - 0.5).max(cyp);
         if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
             return;
+        }
+        if cxp >= 0 && cyp >= 0 && cxp < w && cyp < h {
+            *o = ((cyp * w + cxp) as u32, z);
         }
         let key = ((z.to_bits() as u64) << 32) | id_of(i) as u64;
         for y in y0.max(0)..=y1.min(h - 1) {
@@ -210,17 +213,7 @@ pub fn render_with(
         .par_iter()
         .enumerate()
         .with_min_len(4096)
-        .filter_map(|(i, &(u, v, z))| {
-            if z <= 0.0 {
-                return None;
-            }
-            let (x, y) = (ifloor(u), ifloor(v));
-            if x < 0 || y < 0 || x >= w || y >= h {
-                return None;
-            }
-            let px = (y * w + x) as usize;
-            (z <= depth[px] + tol_abs + tol_rel * z).then_some((id_of(i) as u32, px as u32))
-        })
+        .filter_map(|(i, &(px, z))| (px != u32::MAX && z <= depth[px as usize] + tol_abs + tol_rel * z).then_some((id_of(i) as u32, px)))
         .collect();
 
     View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, normal, visible }
