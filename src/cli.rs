@@ -38,6 +38,24 @@ enum Command {
     Convert(ConvertArgs),
     /// Select viewpoints by view consensus and render them with index maps (paper §3.2).
     Views(ViewsArgs),
+    /// Compare a labelled cloud with the ground truth: per-class Pr, R, IoU, F1 (Eqs. 11-14).
+    Eval(EvalArgs),
+}
+
+#[derive(Args, Debug)]
+struct EvalArgs {
+    /// The predicted labelling (any format; the same points in the same order as GT).
+    pred: PathBuf,
+    /// The ground truth.
+    gt: PathBuf,
+    /// Attribute holding label ids in both files (LAS: the classification through the label table when absent).
+    #[arg(long, default_value = "label")]
+    field: String,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    limits: Limits,
 }
 
 #[derive(Args, Debug)]
@@ -140,6 +158,7 @@ pub fn run() -> Result<()> {
         Command::Info(a) => info(a, quiet),
         Command::Convert(a) => convert(a, quiet),
         Command::Views(a) => views(a, quiet),
+        Command::Eval(a) => eval(a, quiet),
     }
 }
 
@@ -336,5 +355,60 @@ fn views(a: ViewsArgs, quiet: bool) -> Result<()> {
         let t = &mv.timings;
         println!("seconds: voxelise {:.2}, visibility {:.2}, selection {:.2}, render {:.2}", t.voxelise, t.visibility, t.selection, t.render);
     }
+    Ok(())
+}
+
+/// Label ids of `cloud` from `field`, or from the LAS classification through the default table.
+fn labels_of(cloud: &PointCloud, field: &str, path: &Path) -> Result<Vec<u8>> {
+    if let Some(l) = cloud.labels_from(field) {
+        return Ok(l);
+    }
+    if let Some(AttrData::U8(codes)) = cloud.attribute("classification").map(|a| &a.data) {
+        let map = LasClassMap::default();
+        return Ok(codes.iter().map(|&c| map.label(c).unwrap_or(0)).collect());
+    }
+    anyhow::bail!("{}: no integer attribute {field:?} with label ids (and no LAS classification)", path.display())
+}
+
+fn eval(a: EvalArgs, quiet: bool) -> Result<()> {
+    let pred = files::read_cloud(&a.pred, &a.limits.read_options(), quiet)?;
+    let gt = files::read_cloud(&a.gt, &a.limits.read_options(), quiet)?;
+    anyhow::ensure!(
+        pred.len() == gt.len(),
+        "{} has {} points but {} has {}: eval needs the same points in the same order",
+        a.pred.display(),
+        pred.len(),
+        a.gt.display(),
+        gt.len()
+    );
+    // Same order: every point within 1 mm (LAS quantisation and f32 local frames stay below that).
+    if let Some(i) = (0..pred.len()).find(|&i| (pred.world(i) - gt.world(i)).abs().max_element() > 1e-3) {
+        anyhow::bail!(
+            "point {i} differs between the files ({:?} vs {:?}): eval needs the same points in the same order",
+            pred.world(i).to_array(),
+            gt.world(i).to_array()
+        );
+    }
+    let p = labels_of(&pred, &a.field, &a.pred)?;
+    let t = labels_of(&gt, &a.field, &a.gt)?;
+    let report = pipeline::metrics::evaluate(&p, &t);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!("{:<10} {:>10} {:>8} {:>8} {:>8} {:>8}", "class", "points", "Pr %", "R %", "IoU %", "F1 %");
+    for c in &report.classes {
+        println!("{:<10} {:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}", c.name, c.support, c.precision * 100.0, c.recall * 100.0, c.iou * 100.0, c.f1 * 100.0);
+    }
+    println!(
+        "{:<10} {:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}",
+        "mean",
+        "",
+        report.mean_precision * 100.0,
+        report.mean_recall * 100.0,
+        report.mean_iou * 100.0,
+        report.mean_f1 * 100.0
+    );
+    println!("(means over the component classes present in the ground truth; accuracy {:.2} %)", report.accuracy * 100.0);
     Ok(())
 }

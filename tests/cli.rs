@@ -192,3 +192,29 @@ fn views_rejects_bad_params_and_tiny_clouds() {
     }
     assert!(!d.join("o").exists());
 }
+
+#[test]
+fn eval_reports_the_paper_metrics_and_refuses_mismatched_clouds() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("gt.csv"), "x,y,z,label\n0,0,0,1\n1,0,0,1\n2,0,0,1\n3,0,0,1\n4,0,0,3\n5,0,0,3\n6,0,0,0\n7,0,0,0\n").unwrap();
+    std::fs::write(d.join("pred.csv"), "x,y,z,label\n0,0,0,1\n1,0,0,1\n2,0,0,1\n3,0,0,3\n4,0,0,3\n5,0,0,1\n6,0,0,0\n7,0,0,0\n").unwrap();
+    std::fs::write(d.join("short.csv"), "x,y,z,label\n0,0,0,1\n").unwrap();
+    std::fs::write(d.join("moved.csv"), "x,y,z,label\n0,0,0,1\n1,0,0,1\n2,0,0,1\n3,0,0,1\n4,0,0,3\n5,0,0,3\n7,0,0,0\n6,0,0,0\n").unwrap();
+    let out = ok(&bridgeseg(&["eval", "pred.csv", "gt.csv", "--json"], d), "eval");
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let deck = r["classes"].as_array().unwrap().iter().find(|c| c["name"] == "deck").unwrap();
+    assert!((deck["iou"].as_f64().unwrap() - 0.6).abs() < 1e-9, "{deck}");
+    assert!((r["mean_iou"].as_f64().unwrap() - (0.6 + 1.0 / 3.0) / 2.0).abs() < 1e-9, "{r}");
+    let table = ok(&bridgeseg(&["eval", "pred.csv", "gt.csv"], d), "eval table");
+    assert!(table.contains("deck") && table.contains("mean"), "{table}");
+    for (args, want) in [
+        (vec!["eval", "short.csv", "gt.csv"], "same points in the same order"),
+        (vec!["eval", "moved.csv", "gt.csv"], "point 6 differs"),
+        (vec!["eval", "pred.csv", "gt.csv", "--field", "nope"], "no integer attribute"),
+    ] {
+        let out = bridgeseg(&args, d);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains(want), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+}

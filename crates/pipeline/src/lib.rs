@@ -26,6 +26,7 @@ pub mod io;
 pub mod kdtree;
 pub mod labels;
 pub mod math;
+pub mod metrics;
 pub mod params;
 pub mod progress;
 pub mod render;
