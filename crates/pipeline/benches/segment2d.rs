@@ -17,6 +17,7 @@ use pipeline::progress::Silent;
 use pipeline::run::multiview;
 use pipeline::segmenter::{oracle_mask, pixel_accuracy, BuiltinParams, BuiltinSegmenter};
 use pipeline::synth::{generate, BridgeKind, SynthParams};
+use pipeline::vote;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
@@ -43,20 +44,9 @@ fn main() {
             if strategy == PromptStrategy::Fusion {
                 per_view.push((name.clone(), accs.clone()));
             }
-            // Coarse 3D: majority of the views' labels per visible point.
-            let mut votes = vec![[0u16; 9]; cloud.len()];
-            for (v, m) in mv.views.iter().zip(&masks) {
-                for &(p, px) in &v.visible {
-                    let c = m.data[px as usize];
-                    if (c as usize) < 9 {
-                        votes[p as usize][c as usize] += 1;
-                    }
-                }
-            }
-            let pred: Vec<Option<u8>> = votes
-                .iter()
-                .map(|v| if v.iter().all(|&x| x == 0) { None } else { Some((0..9).max_by_key(|&c| (v[c], std::cmp::Reverse(c))).unwrap() as u8) })
-                .collect();
+            // Coarse 3D: the class most of a point's views gave it (hard voting with no
+            // threshold: Eq. 10 with k = 0).
+            let pred = vote::decide(&vote::count(cloud.len(), &mv.views, &masks), vote::VoteRule::FixedK { k: 0 });
             let voted = pred.iter().filter(|p| p.is_some()).count();
             let mut ious = Vec::new();
             let mut f1s = Vec::new();

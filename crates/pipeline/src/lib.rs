@@ -35,4 +35,5 @@ pub mod segmenter;
 pub mod synth;
 pub mod viewpoints;
 pub mod visibility;
+pub mod vote;
 pub mod voxel;

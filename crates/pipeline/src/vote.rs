@@ -1,0 +1,189 @@
+//! Back-projection and hard voting (§3.4.1), and labelling of points no view saw.
+//!
+//! Every view's mask goes back to the points through the view's point -> pixel map (visible
+//! points only, see [`crate::render`]). Per point, [`Votes`] counts the votes for each class
+//! and the views it was visible in.
+//!
+//! The paper picks its voting parameter k from the ground truth (Eq. 9); a user has none, so
+//! the default rule is automatic: [`VoteRule::Ratio`] — a point takes class c when c is its
+//! argmax and votes(c) / visible views >= tau. Ties between classes go to the class that is
+//! not `other` with the lowest id (a component beats background on a tie, deterministic
+//! order among components). The paper's rule is kept as [`VoteRule::FixedK`]: a point is in
+//! class c's 3D mask when votes(c) > k (Eq. 10), the argmax when several are.
+//!
+//! Points without a decision (visible in no view, or below tau) are labelled by
+//! [`propagate`]: the majority of their k nearest decided points within a distance cap
+//! (KD-tree); beyond the cap they become `other`, and the count is reported.
+
+use rayon::prelude::*;
+
+use crate::kdtree::KdTree;
+use crate::labels::{NUM_CLASSES, OTHER};
+use crate::math::Vec3;
+use crate::render::View;
+use crate::segmenter::Mask;
+
+/// How votes become a label.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", tag = "rule")]
+pub enum VoteRule {
+    /// argmax class with votes / visible >= tau.
+    Ratio {
+        /// Minimum share of the visible views.
+        tau: f32,
+    },
+    /// The paper's Eq. 10: votes > k.
+    FixedK {
+        /// Votes needed, exclusive.
+        k: u16,
+    },
+}
+
+impl Default for VoteRule {
+    fn default() -> Self {
+        VoteRule::Ratio { tau: 0.5 }
+    }
+}
+
+/// Per-point vote counts.
+#[derive(Clone, Debug)]
+pub struct Votes {
+    /// Votes per class (ids 0..NUM_CLASSES).
+    pub counts: Vec<[u16; NUM_CLASSES]>,
+    /// Views in which the point was visible.
+    pub visible: Vec<u16>,
+}
+
+/// Count votes of `masks[i]` over `views[i]` for a cloud of `n` points.
+pub fn count(n: usize, views: &[View], masks: &[Mask]) -> Votes {
+    let mut counts = vec![[0u16; NUM_CLASSES]; n];
+    let mut visible = vec![0u16; n];
+    for (v, m) in views.iter().zip(masks) {
+        for &(p, px) in &v.visible {
+            let p = p as usize;
+            visible[p] = visible[p].saturating_add(1);
+            let c = m.data[px as usize] as usize;
+            if c < NUM_CLASSES {
+                counts[p][c] = counts[p][c].saturating_add(1);
+            }
+        }
+    }
+    Votes { counts, visible }
+}
+
+/// The label of each point under `rule`, or None when undecided.
+pub fn decide(votes: &Votes, rule: VoteRule) -> Vec<Option<u8>> {
+    votes
+        .counts
+        .par_iter()
+        .zip(&votes.visible)
+        .map(|(c, &vis)| {
+            // argmax; ties: a component beats other, then the lowest id.
+            let mut best: Option<usize> = None;
+            for k in 0..NUM_CLASSES {
+                if c[k] == 0 {
+                    continue;
+                }
+                best = match best {
+                    None => Some(k),
+                    Some(b) if c[k] > c[b] || (c[k] == c[b] && b == OTHER as usize) => Some(k),
+                    keep => keep,
+                };
+            }
+            let b = best?;
+            let ok = match rule {
+                VoteRule::Ratio { tau } => vis > 0 && c[b] as f32 / vis as f32 >= tau,
+                VoteRule::FixedK { k } => c[b] > k,
+            };
+            ok.then_some(b as u8)
+        })
+        .collect()
+}
+
+/// Outcome of [`propagate`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Propagation {
+    /// Points that were undecided.
+    pub undecided: usize,
+    /// Of those, labelled from neighbours within the cap.
+    pub from_neighbours: usize,
+    /// Of those, set to `other` because no decided point was within the cap.
+    pub beyond_cap: usize,
+}
+
+/// Label undecided points by the majority of their `k` nearest decided points within
+/// `max_dist`; farther ones become `other`. Decided points keep their label.
+pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32) -> (Vec<u8>, Propagation) {
+    let decided: Vec<usize> = (0..points.len()).filter(|&i| labels[i].is_some()).collect();
+    let undecided = points.len() - decided.len();
+    if undecided == 0 {
+        return (labels.iter().map(|l| l.expect("decided")).collect(), Propagation { undecided: 0, from_neighbours: 0, beyond_cap: 0 });
+    }
+    let tree = KdTree::build(&decided.iter().map(|&i| points[i]).collect::<Vec<_>>());
+    let d2max = max_dist * max_dist;
+    let out: Vec<(u8, u8)> = (0..points.len())
+        .into_par_iter()
+        .map_init(Vec::new, |buf, i| {
+            if let Some(l) = labels[i] {
+                return (l, 0);
+            }
+            tree.knn(points[i], k.max(1), buf);
+            let mut hist = [0u32; NUM_CLASSES];
+            let mut any = false;
+            for &(d2, j) in buf.iter() {
+                if d2 <= d2max {
+                    hist[labels[decided[j as usize]].expect("decided") as usize] += 1;
+                    any = true;
+                }
+            }
+            if !any {
+                return (OTHER, 2);
+            }
+            let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+            (best as u8, 1)
+        })
+        .collect();
+    let from_neighbours = out.iter().filter(|o| o.1 == 1).count();
+    let beyond_cap = out.iter().filter(|o| o.1 == 2).count();
+    (out.into_iter().map(|o| o.0).collect(), Propagation { undecided, from_neighbours, beyond_cap })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn votes(rows: &[([u16; NUM_CLASSES], u16)]) -> Votes {
+        Votes { counts: rows.iter().map(|r| r.0).collect(), visible: rows.iter().map(|r| r.1).collect() }
+    }
+
+    #[test]
+    fn ratio_rule_fixed_k_and_ties() {
+        let mut a = [0u16; NUM_CLASSES];
+        a[1] = 3; // deck 3 of 4 views
+        let mut b = [0u16; NUM_CLASSES];
+        b[1] = 1; // deck 1 of 4
+        let mut tie = [0u16; NUM_CLASSES];
+        tie[0] = 2;
+        tie[3] = 2; // other vs pier tie: pier
+        let mut tie2 = [0u16; NUM_CLASSES];
+        tie2[2] = 2;
+        tie2[3] = 2; // parapet vs pier tie: the lower id
+        let v = votes(&[(a, 4), (b, 4), (tie, 4), (tie2, 4), ([0; NUM_CLASSES], 0)]);
+        assert_eq!(decide(&v, VoteRule::Ratio { tau: 0.5 }), vec![Some(1), None, Some(3), Some(2), None]);
+        assert_eq!(decide(&v, VoteRule::FixedK { k: 0 }), vec![Some(1), Some(1), Some(3), Some(2), None]);
+        assert_eq!(decide(&v, VoteRule::FixedK { k: 2 }), vec![Some(1), None, None, None, None]);
+    }
+
+    #[test]
+    fn propagation_fills_from_neighbours_within_the_cap() {
+        let pts: Vec<Vec3> = (0..10).map(|i| Vec3::new(i as f32, 0.0, 0.0)).chain([Vec3::new(100.0, 0.0, 0.0)]).collect();
+        let mut labels: Vec<Option<u8>> = vec![Some(1), Some(1), Some(1), None, Some(3), Some(3), Some(3), None, Some(3), Some(3), None];
+        labels[3] = None;
+        let (out, p) = propagate(&pts, &labels, 3, 2.5);
+        assert_eq!(out[0], 1);
+        assert_eq!(out[7], 3, "between pier points");
+        assert_eq!(out[10], OTHER, "far from everything: other");
+        assert_eq!(p, Propagation { undecided: 3, from_neighbours: 2, beyond_cap: 1 });
+        assert!([1, 3].contains(&out[3]));
+    }
+}
