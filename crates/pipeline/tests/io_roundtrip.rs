@@ -158,6 +158,7 @@ fn truncated_las_body_is_reported() {
     assert!(matches!(e, IoError::Truncated { .. } | IoError::Io(_) | IoError::Las(_)), "{e}");
 }
 
+#[derive(Clone, Copy)]
 struct Expect {
     file: &'static str,
     points: usize,
@@ -171,25 +172,18 @@ struct Expect {
 #[test]
 fn real_laspy_files_read_correctly() {
     // Expected values were read with laspy 2 from the same files.
+    let simple = Expect {
+        file: "simple.las",
+        points: 1065,
+        classes: &[(1, 789), (2, 276)],
+        first: [637012.24, 849028.31, 431.66],
+        last: [637342.85, 853240.32, 423.92],
+        intensity0: 143.0,
+        rgb0: Some([68.0, 77.0, 88.0]),
+    };
     let cases = [
-        Expect {
-            file: "simple.las",
-            points: 1065,
-            classes: &[(1, 789), (2, 276)],
-            first: [637012.24, 849028.31, 431.66],
-            last: [637342.85, 853240.32, 423.92],
-            intensity0: 143.0,
-            rgb0: Some([68.0, 77.0, 88.0]),
-        },
-        Expect {
-            file: "simple.laz",
-            points: 1065,
-            classes: &[(1, 789), (2, 276)],
-            first: [637012.24, 849028.31, 431.66],
-            last: [637342.85, 853240.32, 423.92],
-            intensity0: 143.0,
-            rgb0: Some([68.0, 77.0, 88.0]),
-        },
+        simple,
+        Expect { file: "simple.laz", ..simple },
         Expect {
             file: "autzen_trim.laz",
             points: 110000,
@@ -217,15 +211,7 @@ fn real_laspy_files_read_correctly() {
             intensity0: 0.0,
             rgb0: Some([25600.0, 26624.0, 26880.0]),
         },
-        Expect {
-            file: "extrabytes.las",
-            points: 1065,
-            classes: &[(1, 789), (2, 276)],
-            first: [637012.24, 849028.31, 431.66],
-            last: [637342.85, 853240.32, 423.92],
-            intensity0: 143.0,
-            rgb0: Some([68.0, 77.0, 88.0]),
-        },
+        Expect { file: "extrabytes.las", ..simple },
     ];
     for e in cases {
         let Some(path) = shared(&format!("laspy/{}", e.file)) else {

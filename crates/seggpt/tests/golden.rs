@@ -47,6 +47,20 @@ fn npy_f32(path: &Path) -> (Vec<usize>, Vec<f32>) {
     (shape, b[10 + hl..].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect())
 }
 
+/// Largest |ours - want| where `want` is `ours` (CHW, 448 x 448) subsampled by `step`.
+fn max_diff_sub(ours: &[f32], want: &[f32], step: usize) -> f32 {
+    let n = SIDE / step;
+    let mut worst = 0f32;
+    for ch in 0..3 {
+        for y in 0..n {
+            for x in 0..n {
+                worst = worst.max((ours[ch * SIDE * SIDE + (y * step) * SIDE + x * step] - want[(ch * n + y) * n + x]).abs());
+            }
+        }
+    }
+    worst
+}
+
 fn library() -> Option<PathBuf> {
     match std::env::var_os("ORT_DYLIB_PATH") {
         Some(p) => Some(PathBuf::from(p)),
@@ -94,28 +108,12 @@ fn preprocessing_matches_the_hf_pil_processor() {
         let ours = image_tensor(t, *w, *h);
         let (shape, want) = npy_f32(&c.dir.join("pixel_values_sub4.npy"));
         assert_eq!(shape, vec![3, SIDE / 4, SIDE / 4]);
-        let mut worst = 0f32;
-        for ch in 0..3 {
-            for y in 0..SIDE / 4 {
-                for x in 0..SIDE / 4 {
-                    let a = ours[ch * SIDE * SIDE + (y * 4) * SIDE + x * 4];
-                    let b = want[(ch * (SIDE / 4) + y) * (SIDE / 4) + x];
-                    worst = worst.max((a - b).abs());
-                }
-            }
-        }
+        let worst = max_diff_sub(&ours, &want, 4);
         assert!(worst < 1e-5, "{}: image tensor differs by {worst} (PIL bicubic not reproduced)", c.dir.display());
         let (pw, ph, _, idx) = &c.prompts[0];
         let ours = mask_tensor(idx, *pw, *ph, &palette(NUM_LABELS));
         let (_, want) = npy_f32(&c.dir.join("prompt_masks_sub4.npy"));
-        let mut worst = 0f32;
-        for ch in 0..3 {
-            for y in 0..SIDE / 4 {
-                for x in 0..SIDE / 4 {
-                    worst = worst.max((ours[ch * SIDE * SIDE + (y * 4) * SIDE + x * 4] - want[(ch * (SIDE / 4) + y) * (SIDE / 4) + x]).abs());
-                }
-            }
-        }
+        let worst = max_diff_sub(&ours, &want, 4);
         assert!(worst < 1e-5, "{}: mask tensor differs by {worst}", c.dir.display());
     }
 }
@@ -130,14 +128,7 @@ fn tiny_model_reproduces_pytorch_outputs() {
         let (bottom, decoded) = model.infer(t, *w, *h, &raw).unwrap();
         let (shape, want) = npy_f32(&c.dir.join("pred_bottom_sub2.npy"));
         assert_eq!(shape, vec![3, SIDE / 2, SIDE / 2]);
-        let mut worst = 0f32;
-        for ch in 0..3 {
-            for y in 0..SIDE / 2 {
-                for x in 0..SIDE / 2 {
-                    worst = worst.max((bottom[ch * SIDE * SIDE + (y * 2) * SIDE + x * 2] - want[(ch * (SIDE / 2) + y) * (SIDE / 2) + x]).abs());
-                }
-            }
-        }
+        let worst = max_diff_sub(&bottom, &want, 2);
         assert!(worst <= 1e-3, "{}: raw output differs by {worst}", c.dir.display());
         let (dw, dh, _, want_mask) = png(&c.dir.join("decoded.png"));
         assert_eq!((dw, dh), (*w, *h));
