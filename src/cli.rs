@@ -40,6 +40,61 @@ enum Command {
     Views(ViewsArgs),
     /// Compare a labelled cloud with the ground truth: per-class Pr, R, IoU, F1 (Eqs. 11-14).
     Eval(EvalArgs),
+    /// Label every point from one annotated view (view 0 of `bridgeseg views`).
+    Segment(SegmentArgs),
+    /// Synthesise a scan, annotate view 0 from its ground truth, segment and evaluate.
+    Demo(DemoArgs),
+}
+
+#[derive(Args, Debug)]
+struct SegmentArgs {
+    /// The point cloud.
+    cloud: PathBuf,
+    /// View 0's mask: 8-bit gray class ids (255 = not annotated) or RGB in the README palette.
+    #[arg(long)]
+    prompt: PathBuf,
+    /// Output cloud (.ply, .las, .laz, .xyz); OUT.json is written beside it.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Segmenter.
+    #[arg(long, value_enum, default_value = "builtin")]
+    segmenter: crate::segment::SegmenterKind,
+    /// SegGPT ONNX model (for --segmenter seggpt).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// ONNX Runtime shared library (default: ORT_DYLIB_PATH).
+    #[arg(long)]
+    ort_lib: Option<PathBuf>,
+    /// JSON parameters file (any subset of the defaults).
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Classes the mask may use, e.g. "deck,pier,pier_cap" (other is always allowed).
+    #[arg(long)]
+    classes: Option<String>,
+    /// Write every view's image, its prompt and its predicted mask as PNG into DIR.
+    #[arg(long)]
+    dump: Option<PathBuf>,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    limits: Limits,
+}
+
+#[derive(Args, Debug)]
+struct DemoArgs {
+    /// Bridge family: beam or suspension.
+    #[arg(long, default_value = "beam")]
+    kind: BridgeKind,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Approximate number of points.
+    #[arg(long, default_value_t = 400_000)]
+    points: u64,
+    /// Output directory.
+    #[arg(long, short, default_value = "demo")]
+    out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -159,6 +214,8 @@ pub fn run() -> Result<()> {
         Command::Convert(a) => convert(a, quiet),
         Command::Views(a) => views(a, quiet),
         Command::Eval(a) => eval(a, quiet),
+        Command::Segment(a) => segment_cmd(a, quiet),
+        Command::Demo(a) => demo(a, quiet),
     }
 }
 
@@ -410,5 +467,84 @@ fn eval(a: EvalArgs, quiet: bool) -> Result<()> {
         report.mean_f1 * 100.0
     );
     println!("(means over the component classes present in the ground truth; accuracy {:.2} %)", report.accuracy * 100.0);
+    Ok(())
+}
+
+fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
+    let params = load_params(a.params.as_deref(), None)?;
+    let allowed = crate::segment::parse_classes(a.classes.as_deref())?;
+    files::format_of(&a.out)?;
+    // Configuration errors before any expensive work.
+    if a.segmenter == crate::segment::SegmenterKind::Seggpt {
+        let model = a.model.as_deref().context("--segmenter seggpt needs --model FILE.onnx (export it with tools/export_seggpt.py)")?;
+        anyhow::ensure!(model.exists(), "--model {}: no such file", model.display());
+    }
+    let prompt = crate::segment::load_prompt(&a.prompt)?;
+    let cloud = files::read_cloud(&a.cloud, &a.limits.read_options(), quiet)?;
+    let bar = Bar::new(quiet);
+    let (mv, seg, summary) =
+        crate::segment::run_segment(&cloud, &prompt, &params, a.segmenter, a.model.as_deref(), a.ort_lib.as_deref(), allowed.as_deref(), &bar)?;
+    bar.bar.finish_and_clear();
+    let json_path = crate::segment::write_outputs(&a.out, &cloud, &seg.labels, &summary)?;
+    if let Some(dir) = &a.dump {
+        crate::segment::dump(dir, &cloud, &mv, &seg, &params)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!("labelled {} points with {} views -> {} ({})", cloud.len(), mv.views.len(), a.out.display(), json_path.display());
+        for (k, v) in summary["classes"].as_object().expect("object") {
+            println!("  {k:<10} {v}");
+        }
+        let t = &summary["timings"];
+        println!(
+            "seconds: multi-view projection {:.2}, 2D inference {:.2}, 3D segmentation {:.2}",
+            t["multiview_projection"].as_f64().unwrap_or(0.0),
+            t["inference_2d"].as_f64().unwrap_or(0.0),
+            t["segmentation_3d"].as_f64().unwrap_or(0.0)
+        );
+    }
+    Ok(())
+}
+
+fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+    let bar = Bar::new(quiet);
+    let synth = SynthParams { kind: a.kind, seed: a.seed, points: a.points, ..Default::default() };
+    let cloud = pipeline::synth::generate(&synth, &bar);
+    let scan = a.out.join("scan.ply");
+    files::write_cloud(&scan, &cloud, None, &WriteOptions::default())?;
+    let truth = cloud.labels_from("label").expect("synthetic scans are labelled");
+    let params = Params::default();
+    let mv = pipeline::run::multiview(&cloud, &params, &bar)?;
+    // The prompt a careful annotator would paint on view 0: every pixel with a point.
+    let prompt = pipeline::segmenter::oracle_mask(&mv.views[0], &truth);
+    let prompt_path = a.out.join("prompt.png");
+    files::write_bytes(&prompt_path, &crate::imageio::encode_png(prompt.width, prompt.height, 1, &prompt.data)?)?;
+    crate::views::write_views(&a.out.join("views"), &cloud, &mv, &params)?;
+    let seg = crate::segment::make_segmenter(crate::segment::SegmenterKind::Builtin, None, None, 1, &cloud, &mv, &params)?;
+    let t0 = Instant::now();
+    let result = pipeline::run::segment(&cloud, &mv, seg.as_ref(), &prompt, &params, &|| false, &bar)?;
+    bar.bar.finish_and_clear();
+    let summary = crate::segment::summary_json(&cloud, &mv, &result, &params, seg.name(), t0.elapsed().as_secs_f64());
+    let out = a.out.join("labelled.ply");
+    crate::segment::write_outputs(&out, &cloud, &result.labels, &summary)?;
+    let report = pipeline::metrics::evaluate(&result.labels, &truth);
+    println!("{:?} bridge, seed {}, {} points, {} views (no refinement yet: coarse voting result)", a.kind, a.seed, cloud.len(), mv.views.len());
+    println!("{:<10} {:>10} {:>8} {:>8} {:>8} {:>8}", "class", "points", "Pr %", "R %", "IoU %", "F1 %");
+    for c in &report.classes {
+        println!("{:<10} {:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}", c.name, c.support, c.precision * 100.0, c.recall * 100.0, c.iou * 100.0, c.f1 * 100.0);
+    }
+    println!(
+        "{:<10} {:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}",
+        "mean",
+        "",
+        report.mean_precision * 100.0,
+        report.mean_recall * 100.0,
+        report.mean_iou * 100.0,
+        report.mean_f1 * 100.0
+    );
+    println!("files: scan {}, views {}, prompt {}, labelled {} (+ .json)", scan.display(), a.out.join("views").display(), prompt_path.display(), out.display());
+    files::write_bytes(&a.out.join("metrics.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(())
 }

@@ -1,4 +1,4 @@
-//! PNG and NumPy .npy encoding for views and index maps.
+//! PNG and NumPy .npy encoding for views and index maps, PNG decoding for prompt masks.
 
 use anyhow::{bail, Context, Result};
 
@@ -17,6 +17,41 @@ pub fn encode_png(width: u32, height: u32, channels: u8, data: &[u8]) -> Result<
         w.write_image_data(data).context("PNG data")?;
     }
     Ok(out)
+}
+
+/// A decoded 8-bit image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// 1 (gray) or 3 (RGB) channels.
+    pub channels: u8,
+    /// Row-major samples.
+    pub data: Vec<u8>,
+}
+
+/// Decode an 8-bit grayscale, gray+alpha, RGB or RGBA PNG (alpha dropped, palette expanded).
+pub fn decode_png(bytes: &[u8]) -> Result<Image> {
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
+    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+    let mut reader = dec.read_info().context("not a PNG image")?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    if (w as u64) * (h as u64) > 100_000_000 {
+        bail!("image of {w}x{h} pixels is too large");
+    }
+    let mut buf = vec![0; reader.output_buffer_size().context("image too large")?];
+    let info = reader.next_frame(&mut buf).context("corrupt PNG data")?;
+    buf.truncate(info.buffer_size());
+    let (channels, data) = match info.color_type {
+        png::ColorType::Grayscale => (1, buf),
+        png::ColorType::GrayscaleAlpha => (1, buf.chunks_exact(2).map(|c| c[0]).collect()),
+        png::ColorType::Rgb => (3, buf),
+        png::ColorType::Rgba => (3, buf.chunks_exact(4).flat_map(|c| [c[0], c[1], c[2]]).collect()),
+        png::ColorType::Indexed => bail!("indexed PNG was not expanded"),
+    };
+    Ok(Image { width: w, height: h, channels, data })
 }
 
 /// Encode a row-major int32 H x W array as NumPy .npy (version 1.0, little endian).
@@ -42,11 +77,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn png_encodes_gray_and_rgb() {
+    fn png_round_trip_gray_and_rgb() {
         let gray: Vec<u8> = (0..12).collect();
-        let png = encode_png(4, 3, 1, &gray).unwrap();
-        assert_eq!(&png[1..4], b"PNG");
-        assert!(encode_png(4, 3, 3, &(0..36).collect::<Vec<u8>>()).is_ok());
+        let img = decode_png(&encode_png(4, 3, 1, &gray).unwrap()).unwrap();
+        assert_eq!((img.width, img.height, img.channels), (4, 3, 1));
+        assert_eq!(img.data, gray);
+        let rgb: Vec<u8> = (0..36).collect();
+        assert_eq!(decode_png(&encode_png(4, 3, 3, &rgb).unwrap()).unwrap().data, rgb);
+        assert!(decode_png(b"not a png").is_err());
         assert!(encode_png(4, 3, 2, &gray).is_err());
     }
 

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 mod cli;
 mod files;
 mod imageio;
+mod segment;
 mod views;
 
 fn main() -> ExitCode {

@@ -218,3 +218,77 @@ fn eval_reports_the_paper_metrics_and_refuses_mismatched_clouds() {
         assert!(String::from_utf8_lossy(&out.stderr).contains(want), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
     }
 }
+
+fn write_gray_png(path: &Path, w: u32, h: u32, data: &[u8]) {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header().unwrap().write_image_data(data).unwrap();
+    }
+    std::fs::write(path, out).unwrap();
+}
+
+#[test]
+fn segment_labels_every_point_from_one_annotated_view() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&bridgeseg(&["synth", "--seed", "6", "--points", "120000", "--out", "scan.ply"], d), "synth");
+    std::fs::write(d.join("p.json"), r#"{"views": {"width": 512, "height": 384}}"#).unwrap();
+    ok(&bridgeseg(&["views", "scan.ply", "--out", "v", "--params", "p.json"], d), "views");
+    // The annotator paints view 0 from the ground truth.
+    let cloud = pipeline::io::read_file(std::fs::File::open(d.join("scan.ply")).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
+    let truth = cloud.labels_from("label").unwrap();
+    let (h, w, idx) = read_npy_i32(&std::fs::read(d.join("v/view_000_index.npy")).unwrap());
+    let mask: Vec<u8> = idx.iter().map(|&i| if i >= 0 { truth[i as usize] } else { 255 }).collect();
+    write_gray_png(&d.join("prompt.png"), w as u32, h as u32, &mask);
+    let out =
+        ok(&bridgeseg(&["segment", "scan.ply", "--prompt", "prompt.png", "--out", "out.ply", "--params", "p.json", "--dump", "dump", "--json"], d), "segment");
+    let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(summary["timings"]["inference_2d"].as_f64().is_some(), "{summary}");
+    assert!(d.join("out.json").exists() && d.join("dump/prompt_000.png").exists() && d.join("dump/mask_001.png").exists());
+    let labelled = pipeline::io::read_file(std::fs::File::open(d.join("out.ply")).unwrap(), Some("out.ply"), &Default::default()).unwrap();
+    assert_eq!(labelled.len(), cloud.len());
+    for i in (0..cloud.len()).step_by(997) {
+        assert!((labelled.world(i) - cloud.world(i)).abs().max_element() < 1e-3, "point {i} moved: order kept");
+    }
+    let r: serde_json::Value = serde_json::from_str(&ok(&bridgeseg(&["eval", "out.ply", "scan.ply", "--json"], d), "eval")).unwrap();
+    let miou = r["mean_iou"].as_f64().unwrap();
+    // Everything "other" scores 0 here, one class everywhere at most 1/4.
+    assert!(miou > 0.6, "mean IoU {miou}: {r}");
+
+    // Bad prompts: a clear error, non-zero exit, nothing written.
+    write_gray_png(&d.join("small.png"), 10, 10, &[1u8; 100]);
+    write_gray_png(&d.join("unknown.png"), w as u32, h as u32, &vec![42u8; w * h]);
+    write_gray_png(&d.join("empty.png"), w as u32, h as u32, &vec![255u8; w * h]);
+    std::fs::write(d.join("notpng.png"), b"hello").unwrap();
+    for (prompt, want) in [
+        ("small.png", "10x10 but view 0 is 512x384"),
+        ("unknown.png", "unknown class ids [42]"),
+        ("empty.png", "no annotated pixel"),
+        ("notpng.png", "not a PNG"),
+    ] {
+        let out = bridgeseg(&["segment", "scan.ply", "--prompt", prompt, "--out", "bad.ply", "--params", "p.json"], d);
+        assert!(!out.status.success(), "{prompt}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{prompt}: {err}");
+        assert!(!d.join("bad.ply").exists() && !d.join("bad.json").exists(), "{prompt}: output written");
+    }
+    let out = bridgeseg(&["segment", "scan.ply", "--prompt", "prompt.png", "--out", "bad.ply", "--params", "p.json", "--classes", "deck"], d);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown class ids"), "--classes restricts the mask");
+    let out = bridgeseg(&["segment", "scan.ply", "--prompt", "prompt.png", "--out", "bad.ply", "--segmenter", "seggpt"], d);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("needs --model"), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn demo_runs_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = ok(&bridgeseg(&["demo", "--points", "60000", "--out", "demo"], dir.path()), "demo");
+    assert!(out.contains("mean") && out.contains("deck"), "{out}");
+    for f in ["scan.ply", "prompt.png", "labelled.ply", "labelled.json", "metrics.json", "views/views.json"] {
+        assert!(dir.path().join("demo").join(f).exists(), "{f} missing");
+    }
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("demo/metrics.json")).unwrap()).unwrap();
+    assert!(m["mean_iou"].as_f64().unwrap() > 0.5, "{m}");
+}

@@ -17,6 +17,17 @@ pub enum Error {
     /// The geometry does not allow the stage (flat, zero extent, nothing visible).
     #[error("{0}")]
     Degenerate(String),
+    /// The prompt mask cannot be used.
+    #[error("prompt mask: {0}")]
+    Prompt(String),
+    /// A view could not be segmented.
+    #[error("segmenting view {view}: {message}")]
+    Segmenter {
+        /// The view.
+        view: usize,
+        /// What the segmenter said.
+        message: String,
+    },
     /// The caller cancelled the run.
     #[error("cancelled")]
     Cancelled,

@@ -16,6 +16,23 @@ pub const NUM_CLASSES: usize = 9;
 /// Lowercase class names, indexed by label id.
 pub const CLASS_NAMES: [&str; NUM_CLASSES] = ["other", "deck", "parapet", "pier", "pier_cap", "tower", "cable", "suspender", "light"];
 
+/// Colours of the RGB form of masks (prompts, dumps), indexed by label id; unannotated
+/// pixels are black. Chosen to be distinct for colour-blind readers (Okabe-Ito based).
+pub const PALETTE: [[u8; 3]; NUM_CLASSES] = [
+    [128, 128, 128], // other
+    [0, 114, 178],   // deck
+    [230, 159, 0],   // parapet
+    [213, 94, 0],    // pier
+    [0, 158, 115],   // pier_cap
+    [204, 121, 167], // tower
+    [86, 180, 233],  // cable
+    [240, 228, 66],  // suspender
+    [255, 255, 255], // light
+];
+
+/// Colour of unannotated pixels in RGB masks.
+pub const UNANNOTATED_COLOR: [u8; 3] = [0, 0, 0];
+
 /// A bridge component class (or `Other`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u8)]

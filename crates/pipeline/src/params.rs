@@ -13,6 +13,12 @@ pub struct Params {
     pub views: ViewParams,
     /// Rendering and index maps (end of §3.2).
     pub render: RenderParams,
+    /// Which prompts each view gets (§3.3, Eq. 7).
+    pub fusion: crate::fusion::PromptStrategy,
+    /// The builtin segmenter.
+    pub builtin: crate::segmenter::BuiltinParams,
+    /// Hard voting and propagation (§3.4.1).
+    pub vote: crate::vote::VoteParams,
 }
 
 /// Multi-view projection (§3.2, Algorithm 1).
@@ -206,6 +212,20 @@ impl Params {
         }
         if v.min_views < 1 || v.min_views > v.candidates * v.elevations_deg.len() {
             return Err("views.min_views must be between 1 and the number of candidates".into());
+        }
+        match self.vote.rule {
+            crate::vote::VoteRule::Ratio { tau } if !(tau > 0.0 && tau <= 1.0) => return Err(format!("vote.rule tau must be in (0, 1], got {tau}")),
+            _ => {}
+        }
+        if self.vote.propagate_k == 0 {
+            return Err("vote.propagate_k must be at least 1".into());
+        }
+        if let Some(d) = self.vote.propagate_max_dist {
+            pos("vote.propagate_max_dist", d)?;
+        }
+        let b = &self.builtin;
+        if b.trees == 0 || b.max_depth == 0 || b.samples_per_class == 0 || b.features_per_split == 0 {
+            return Err("builtin.trees, max_depth, samples_per_class and features_per_split must be positive".into());
         }
         let r = &self.render;
         pos("render.splat_scale", r.splat_scale)?;

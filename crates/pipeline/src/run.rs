@@ -133,3 +133,91 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
         timings: MultiviewTimings { voxelise: t_vox, visibility: t_vis, selection: t_sel, render: t_ren },
     })
 }
+
+/// Check a user's prompt mask against view 0: its size, its values (class ids of the
+/// vocabulary, or `allowed` when given, and 255), and that it annotates at least one pixel
+/// with a point behind it.
+pub fn validate_prompt(mask: &crate::segmenter::Mask, view0: &View, allowed: Option<&[u8]>) -> Result<()> {
+    use crate::labels::{Class, UNANNOTATED};
+    if mask.width != view0.width || mask.height != view0.height {
+        return Err(Error::Prompt(format!(
+            "the mask is {}x{} but view 0 is {}x{} (render it with the same parameters)",
+            mask.width, mask.height, view0.width, view0.height
+        )));
+    }
+    let mut bad: Vec<u8> =
+        mask.data.iter().copied().filter(|&c| c != UNANNOTATED && Class::from_id(c).is_none_or(|cl| allowed.is_some_and(|a| !a.contains(&cl.id())))).collect();
+    bad.sort_unstable();
+    bad.dedup();
+    if !bad.is_empty() {
+        let known = match allowed {
+            Some(a) => a.iter().map(|&c| format!("{c} {}", Class::from_id(c).map_or("?", |c| c.name()))).collect::<Vec<_>>().join(", "),
+            None => crate::labels::CLASS_NAMES.iter().enumerate().map(|(i, n)| format!("{i} {n}")).collect::<Vec<_>>().join(", "),
+        };
+        return Err(Error::Prompt(format!("unknown class ids {bad:?}; allowed: {known}, 255 not annotated")));
+    }
+    if !mask.data.iter().zip(&view0.index).any(|(&c, &i)| c != UNANNOTATED && i >= 0) {
+        return Err(Error::Prompt("no annotated pixel lies on a point of view 0".into()));
+    }
+    Ok(())
+}
+
+/// Timings of the 2D inference and 3D segmentation, seconds.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SegmentTimings {
+    /// 2D inference over all views.
+    pub inference: f64,
+    /// Voting and propagation.
+    pub voting: f64,
+}
+
+/// Result of [`segment`].
+#[derive(Clone, Debug)]
+pub struct Segmentation {
+    /// One label per input point, in input order.
+    pub labels: Vec<u8>,
+    /// Per-view masks (view 0: the prompt).
+    pub masks: Vec<crate::segmenter::Mask>,
+    /// Points decided by the votes.
+    pub decided: usize,
+    /// How the rest were labelled.
+    pub propagation: crate::vote::Propagation,
+    /// Stage timings.
+    pub timings: SegmentTimings,
+}
+
+/// 2D inference with cross-view self-prompt fusion, then back-projection, hard voting and
+/// propagation: every point of `cloud` gets a label. `prompt` is the user's mask of view 0.
+pub fn segment(
+    cloud: &PointCloud,
+    mv: &Multiview,
+    seg: &dyn crate::segmenter::Segmenter,
+    prompt: &crate::segmenter::Mask,
+    params: &Params,
+    cancelled: &dyn Fn() -> bool,
+    progress: &dyn Progress,
+) -> Result<Segmentation> {
+    params.validate().map_err(Error::InvalidParams)?;
+    let view0 = mv.views.first().ok_or_else(|| Error::Degenerate("no views".into()))?;
+    validate_prompt(prompt, view0, None)?;
+    let t0 = Instant::now();
+    progress.start("segmenting views", mv.views.len() as u64);
+    progress.advance(1);
+    let masks = crate::fusion::propagate(seg, &mv.views, prompt, params.fusion, cancelled, &mut |_| progress.advance(1)).map_err(|e| match e {
+        crate::fusion::FusionError::Segment { view, source } => Error::Segmenter { view, message: source.to_string() },
+        crate::fusion::FusionError::Pipeline(e) => e,
+    })?;
+    let t_inf = t0.elapsed().as_secs_f64();
+    if cancelled() {
+        return Err(Error::Cancelled);
+    }
+    let t1 = Instant::now();
+    progress.start("voting", 1);
+    let votes = crate::vote::count(cloud.len(), &mv.views, &masks);
+    let decided = crate::vote::decide(&votes, params.vote.rule);
+    let n_decided = decided.iter().filter(|d| d.is_some()).count();
+    let cap = params.vote.propagate_max_dist.unwrap_or(5.0 * mv.voxel_size);
+    let (labels, propagation) = crate::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
+    progress.advance(1);
+    Ok(Segmentation { labels, masks, decided: n_decided, propagation, timings: SegmentTimings { inference: t_inf, voting: t1.elapsed().as_secs_f64() } })
+}

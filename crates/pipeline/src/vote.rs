@@ -45,6 +45,24 @@ impl Default for VoteRule {
     }
 }
 
+/// Voting and propagation parameters.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VoteParams {
+    /// The voting rule.
+    pub rule: VoteRule,
+    /// Neighbours consulted when labelling an undecided point.
+    pub propagate_k: usize,
+    /// Farthest a labelled neighbour may be, metres (`None`: 5 voxel lengths).
+    pub propagate_max_dist: Option<f32>,
+}
+
+impl Default for VoteParams {
+    fn default() -> Self {
+        VoteParams { rule: VoteRule::default(), propagate_k: 8, propagate_max_dist: None }
+    }
+}
+
 /// Per-point vote counts.
 #[derive(Clone, Debug)]
 pub struct Votes {

@@ -1,0 +1,171 @@
+//! The `segment` and `demo` commands: a scan and one annotated view in, every point labelled out.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use pipeline::cloud::PointCloud;
+use pipeline::features::voxel_features;
+use pipeline::io::WriteOptions;
+use pipeline::labels::{histogram, Class, CLASS_NAMES, PALETTE, UNANNOTATED, UNANNOTATED_COLOR};
+use pipeline::params::Params;
+use pipeline::progress::Progress;
+use pipeline::run::{Multiview, Segmentation};
+use pipeline::segmenter::{BuiltinSegmenter, Mask, Segmenter};
+use serde_json::json;
+
+use crate::files;
+use crate::imageio::{decode_png, encode_png};
+
+/// Which segmenter to use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SegmenterKind {
+    /// Pure Rust, no model files (default).
+    Builtin,
+    /// SegGPT exported to ONNX (needs --model and ONNX Runtime).
+    Seggpt,
+}
+
+/// Read a prompt mask: 8-bit gray class ids (255 = not annotated), or RGB in the README's
+/// palette (black = not annotated).
+pub fn load_prompt(path: &Path) -> Result<Mask> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let img = decode_png(&bytes).with_context(|| format!("{} is not a PNG mask", path.display()))?;
+    let data = if img.channels == 1 {
+        img.data
+    } else {
+        let mut unknown = Vec::new();
+        let ids: Vec<u8> = img
+            .data
+            .chunks_exact(3)
+            .map(|c| {
+                let c = [c[0], c[1], c[2]];
+                if c == UNANNOTATED_COLOR {
+                    return UNANNOTATED;
+                }
+                match PALETTE.iter().position(|p| *p == c) {
+                    Some(i) => i as u8,
+                    None => {
+                        if unknown.len() < 5 && !unknown.contains(&c) {
+                            unknown.push(c);
+                        }
+                        UNANNOTATED
+                    }
+                }
+            })
+            .collect();
+        if !unknown.is_empty() {
+            bail!("{}: colours {unknown:?} are not in the mask palette (see README, Labels)", path.display());
+        }
+        ids
+    };
+    Ok(Mask { width: img.width, height: img.height, data })
+}
+
+/// A mask as an RGB image in the palette.
+pub fn mask_rgb(m: &Mask) -> Vec<u8> {
+    m.data.iter().flat_map(|&c| if (c as usize) < PALETTE.len() { PALETTE[c as usize] } else { UNANNOTATED_COLOR }).collect()
+}
+
+/// Build the requested segmenter for `cloud`.
+pub fn make_segmenter(
+    kind: SegmenterKind,
+    model: Option<&Path>,
+    ort_lib: Option<&Path>,
+    threads: usize,
+    cloud: &PointCloud,
+    mv: &Multiview,
+    params: &Params,
+) -> Result<Box<dyn Segmenter>> {
+    Ok(match kind {
+        SegmenterKind::Builtin => Box::new(BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), params.builtin.clone())),
+        SegmenterKind::Seggpt => {
+            let model = model.context("--segmenter seggpt needs --model FILE.onnx (export it with tools/export_seggpt.py)")?;
+            let lib = match ort_lib {
+                Some(p) => p.to_path_buf(),
+                None => std::env::var_os("ORT_DYLIB_PATH")
+                    .map(PathBuf::from)
+                    .context("--segmenter seggpt needs the ONNX Runtime library: --ort-lib PATH or ORT_DYLIB_PATH")?,
+            };
+            Box::new(seggpt::SegGpt::load(&lib, model, threads)?)
+        }
+    })
+}
+
+/// Parse `--classes deck,pier,...` into ids (other is always allowed).
+pub fn parse_classes(spec: Option<&str>) -> Result<Option<Vec<u8>>> {
+    let Some(spec) = spec else { return Ok(None) };
+    let mut ids = vec![0u8];
+    for name in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let c = Class::from_name(name).with_context(|| format!("--classes: unknown class {name:?}; known: {}", CLASS_NAMES.join(", ")))?;
+        ids.push(c.id());
+    }
+    Ok(Some(ids))
+}
+
+/// Per-class point counts as JSON.
+pub fn counts_json(labels: &[u8]) -> serde_json::Value {
+    let h = histogram(labels);
+    json!(CLASS_NAMES.iter().enumerate().filter(|(i, _)| h[*i] > 0).map(|(i, n)| (n.to_string(), json!(h[i]))).collect::<serde_json::Map<_, _>>())
+}
+
+/// The summary written beside the output (OUT.json).
+pub fn summary_json(cloud: &PointCloud, mv: &Multiview, seg: &Segmentation, params: &Params, segmenter: &str, seconds_total: f64) -> serde_json::Value {
+    let views: Vec<_> = mv.selection.order.iter().enumerate().map(|(i, &c)| json!({"view": i, "candidate": c, "azimuth_deg": mv.candidates[c].azimuth_deg, "elevation_deg": mv.candidates[c].elevation_deg, "visibility_rate": mv.candidates[c].rate})).collect();
+    json!({
+        "points": cloud.len(),
+        "classes": counts_json(&seg.labels),
+        "segmenter": segmenter,
+        "views": views,
+        "decided_by_votes": seg.decided,
+        "propagation": seg.propagation,
+        "params": params,
+        "timings": {
+            "multiview_projection": mv.timings.voxelise + mv.timings.visibility + mv.timings.selection + mv.timings.render,
+            "multiview": mv.timings,
+            "inference_2d": seg.timings.inference,
+            "segmentation_3d": seg.timings.voting,
+            "total": seconds_total,
+        },
+    })
+}
+
+/// Write view images, prompts and predicted masks for a person to inspect.
+pub fn dump(dir: &Path, cloud: &PointCloud, mv: &Multiview, seg: &Segmentation, params: &Params) -> Result<()> {
+    crate::views::write_views(dir, cloud, mv, params)?;
+    for (i, (v, m)) in mv.views.iter().zip(&seg.masks).enumerate() {
+        let name = if i == 0 { "prompt_000.png".to_string() } else { format!("mask_{i:03}.png") };
+        files::write_bytes(&dir.join(name), &encode_png(v.width, v.height, 3, &mask_rgb(m))?)?;
+    }
+    Ok(())
+}
+
+/// Write the labelled cloud and its summary; both atomically.
+pub fn write_outputs(out: &Path, cloud: &PointCloud, labels: &[u8], summary: &serde_json::Value) -> Result<PathBuf> {
+    let json_path = out.with_extension("json");
+    files::write_cloud(out, cloud, Some(labels), &WriteOptions::default())?;
+    files::write_bytes(&json_path, serde_json::to_string_pretty(summary)?.as_bytes())?;
+    Ok(json_path)
+}
+
+/// Run segment end to end; returns (segmentation, summary).
+#[allow(clippy::too_many_arguments)]
+pub fn run_segment(
+    cloud: &PointCloud,
+    prompt: &Mask,
+    params: &Params,
+    kind: SegmenterKind,
+    model: Option<&Path>,
+    ort_lib: Option<&Path>,
+    allowed: Option<&[u8]>,
+    progress: &dyn Progress,
+) -> Result<(Multiview, Segmentation, serde_json::Value)> {
+    let t0 = Instant::now();
+    let mv = pipeline::run::multiview(cloud, params, progress)?;
+    pipeline::run::validate_prompt(prompt, &mv.views[0], allowed)?;
+    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let seg = make_segmenter(kind, model, ort_lib, threads, cloud, &mv, params)?;
+    let result = pipeline::run::segment(cloud, &mv, seg.as_ref(), prompt, params, &|| false, progress)?;
+    let summary = summary_json(cloud, &mv, &result, params, seg.name(), t0.elapsed().as_secs_f64());
+    Ok((mv, result, summary))
+}
