@@ -209,12 +209,14 @@ pub fn render_with(
     // Point -> pixel for visible points.
     let tol_abs = p.depth_tolerance;
     let tol_rel = p.depth_tolerance_rel;
-    let visible: Vec<(u32, u32)> = proj
-        .par_iter()
-        .enumerate()
-        .with_min_len(4096)
-        .filter_map(|(i, &(px, z))| (px != u32::MAX && z <= depth[px as usize] + tol_abs + tol_rel * z).then_some((id_of(i) as u32, px)))
-        .collect();
+    // Sequential on purpose: a parallel filter-collect of millions of pairs goes through
+    // rayon's linked list of chunks and was up to 0.3 s per view; one pass is ~0.03 s.
+    let mut visible: Vec<(u32, u32)> = Vec::with_capacity(proj.len() / 2);
+    visible.extend(
+        proj.iter()
+            .enumerate()
+            .filter_map(|(i, &(px, z))| (px != u32::MAX && z <= depth[px as usize] + tol_abs + tol_rel * z).then_some((id_of(i) as u32, px))),
+    );
 
     View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, normal, visible }
 }
