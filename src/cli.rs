@@ -65,6 +65,9 @@ struct SegmentArgs {
     /// ONNX Runtime shared library (default: ORT_DYLIB_PATH).
     #[arg(long)]
     ort_lib: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads (default: all cores).
+    #[arg(long)]
+    ort_threads: Option<usize>,
     /// JSON parameters file (any subset of the defaults).
     #[arg(long)]
     params: Option<PathBuf>,
@@ -482,8 +485,15 @@ fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
     let prompt = crate::segment::load_prompt(&a.prompt)?;
     let cloud = files::read_cloud(&a.cloud, &a.limits.read_options(), quiet)?;
     let bar = Bar::new(quiet);
-    let (mv, seg, summary) =
-        crate::segment::run_segment(&cloud, &prompt, &params, a.segmenter, a.model.as_deref(), a.ort_lib.as_deref(), allowed.as_deref(), &bar)?;
+    let (mv, seg, summary) = crate::segment::run_segment(
+        &cloud,
+        &prompt,
+        &params,
+        a.segmenter,
+        (a.model.as_deref(), a.ort_lib.as_deref(), a.ort_threads),
+        allowed.as_deref(),
+        &bar,
+    )?;
     bar.bar.finish_and_clear();
     let json_path = crate::segment::write_outputs(&a.out, &cloud, &seg.labels, &summary)?;
     if let Some(dir) = &a.dump {

@@ -148,22 +148,24 @@ pub fn write_outputs(out: &Path, cloud: &PointCloud, labels: &[u8], summary: &se
     Ok(json_path)
 }
 
-/// Run segment end to end; returns (segmentation, summary).
-#[allow(clippy::too_many_arguments)]
+/// How to load SegGPT: (model, ONNX Runtime library, intra-op threads).
+pub type OnnxConfig<'a> = (Option<&'a Path>, Option<&'a Path>, Option<usize>);
+
+/// Run segment end to end; returns (views, segmentation, summary).
 pub fn run_segment(
     cloud: &PointCloud,
     prompt: &Mask,
     params: &Params,
     kind: SegmenterKind,
-    model: Option<&Path>,
-    ort_lib: Option<&Path>,
+    onnx: OnnxConfig<'_>,
     allowed: Option<&[u8]>,
     progress: &dyn Progress,
 ) -> Result<(Multiview, Segmentation, serde_json::Value)> {
+    let (model, ort_lib, ort_threads) = onnx;
     let t0 = Instant::now();
     let mv = pipeline::run::multiview(cloud, params, progress)?;
     pipeline::run::validate_prompt(prompt, &mv.views[0], allowed)?;
-    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let threads = ort_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
     let seg = make_segmenter(kind, model, ort_lib, threads, cloud, &mv, params)?;
     let result = pipeline::run::segment(cloud, &mv, seg.as_ref(), prompt, params, &|| false, progress)?;
     let summary = summary_json(cloud, &mv, &result, params, seg.name(), t0.elapsed().as_secs_f64());

@@ -292,3 +292,73 @@ fn demo_runs_end_to_end() {
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("demo/metrics.json")).unwrap()).unwrap();
     assert!(m["mean_iou"].as_f64().unwrap() > 0.5, "{m}");
 }
+
+#[test]
+fn segment_runs_the_seggpt_backend_from_a_model_file() {
+    let Some(lib) = std::env::var_os("ORT_DYLIB_PATH") else {
+        assert!(std::env::var_os("BRIDGESEG_REQUIRE_ORT").is_none(), "BRIDGESEG_REQUIRE_ORT is set but ORT_DYLIB_PATH is not");
+        eprintln!("SKIPPED: ORT_DYLIB_PATH is not set (scripts/test sets it)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&bridgeseg(&["synth", "--seed", "8", "--points", "20000", "--out", "scan.ply"], d), "synth");
+    std::fs::write(d.join("p.json"), r#"{"views": {"width": 256, "height": 192, "candidates": 8}}"#).unwrap();
+    ok(&bridgeseg(&["views", "scan.ply", "--out", "v", "--params", "p.json"], d), "views");
+    let cloud = pipeline::io::read_file(std::fs::File::open(d.join("scan.ply")).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
+    let truth = cloud.labels_from("label").unwrap();
+    let (h, w, idx) = read_npy_i32(&std::fs::read(d.join("v/view_000_index.npy")).unwrap());
+    write_gray_png(&d.join("prompt.png"), w as u32, h as u32, &idx.iter().map(|&i| if i >= 0 { truth[i as usize] } else { 255 }).collect::<Vec<u8>>());
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/seggpt/tests/fixtures/seggpt-tiny.onnx");
+    let lib = lib.to_string_lossy().to_string();
+    let out = ok(
+        &bridgeseg(
+            &[
+                "segment",
+                "scan.ply",
+                "--prompt",
+                "prompt.png",
+                "--out",
+                "out.ply",
+                "--params",
+                "p.json",
+                "--segmenter",
+                "seggpt",
+                "--model",
+                model,
+                "--ort-lib",
+                &lib,
+                "--ort-threads",
+                "1",
+                "--json",
+            ],
+            d,
+        ),
+        "segment seggpt",
+    );
+    let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(summary["segmenter"], "seggpt");
+    let labelled = pipeline::io::read_file(std::fs::File::open(d.join("out.ply")).unwrap(), Some("out.ply"), &Default::default()).unwrap();
+    assert_eq!(labelled.labels_from("label").unwrap().len(), cloud.len());
+    let bad = bridgeseg(
+        &[
+            "segment",
+            "scan.ply",
+            "--prompt",
+            "prompt.png",
+            "--out",
+            "bad.ply",
+            "--params",
+            "p.json",
+            "--segmenter",
+            "seggpt",
+            "--model",
+            model,
+            "--ort-lib",
+            "/nonexistent/libonnxruntime.so",
+        ],
+        d,
+    );
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("cannot load ONNX Runtime"), "{}", String::from_utf8_lossy(&bad.stderr));
+    assert!(!d.join("bad.ply").exists());
+}
