@@ -456,19 +456,7 @@ fn eval(a: EvalArgs, quiet: bool) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!("{:<10} {:>10} {:>8} {:>8} {:>8} {:>8}", "class", "points", "Pr %", "R %", "IoU %", "F1 %");
-    for c in &report.classes {
-        println!("{:<10} {:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}", c.name, c.support, c.precision * 100.0, c.recall * 100.0, c.iou * 100.0, c.f1 * 100.0);
-    }
-    println!(
-        "{:<10} {:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}",
-        "mean",
-        "",
-        report.mean_precision * 100.0,
-        report.mean_recall * 100.0,
-        report.mean_iou * 100.0,
-        report.mean_f1 * 100.0
-    );
+    print_report(&report);
     println!("(means over the component classes present in the ground truth; accuracy {:.2} %)", report.accuracy * 100.0);
     Ok(())
 }
@@ -541,20 +529,20 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     crate::segment::write_outputs(&out, &cloud, &result.labels, &summary)?;
     let report = pipeline::metrics::evaluate(&result.labels, &truth);
     println!("{:?} bridge, seed {}, {} points, {} views (no refinement yet: coarse voting result)", a.kind, a.seed, cloud.len(), mv.views.len());
-    println!("{:<10} {:>10} {:>8} {:>8} {:>8} {:>8}", "class", "points", "Pr %", "R %", "IoU %", "F1 %");
-    for c in &report.classes {
-        println!("{:<10} {:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}", c.name, c.support, c.precision * 100.0, c.recall * 100.0, c.iou * 100.0, c.f1 * 100.0);
-    }
-    println!(
-        "{:<10} {:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}",
-        "mean",
-        "",
-        report.mean_precision * 100.0,
-        report.mean_recall * 100.0,
-        report.mean_iou * 100.0,
-        report.mean_f1 * 100.0
-    );
+    print_report(&report);
     println!("files: scan {}, views {}, prompt {}, labelled {} (+ .json)", scan.display(), a.out.join("views").display(), prompt_path.display(), out.display());
     files::write_bytes(&a.out.join("metrics.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(())
+}
+
+/// The per-class metrics table (Pr, R, IoU, F1 in %) and the mean row.
+fn print_report(report: &pipeline::metrics::Report) {
+    println!("{:<10} {:>10} {:>8} {:>8} {:>8} {:>8}", "class", "points", "Pr %", "R %", "IoU %", "F1 %");
+    let row = |name: &str, support: String, m: [f64; 4]| {
+        println!("{name:<10} {support:>10} {:>8.2} {:>8.2} {:>8.2} {:>8.2}", m[0] * 100.0, m[1] * 100.0, m[2] * 100.0, m[3] * 100.0)
+    };
+    for c in &report.classes {
+        row(&c.name, c.support.to_string(), [c.precision, c.recall, c.iou, c.f1]);
+    }
+    row("mean", String::new(), [report.mean_precision, report.mean_recall, report.mean_iou, report.mean_f1]);
 }

@@ -311,54 +311,44 @@ fn segment_runs_the_seggpt_backend_from_a_model_file() {
     write_gray_png(&d.join("prompt.png"), w as u32, h as u32, &idx.iter().map(|&i| if i >= 0 { truth[i as usize] } else { 255 }).collect::<Vec<u8>>());
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/seggpt/tests/fixtures/seggpt-tiny.onnx");
     let lib = lib.to_string_lossy().to_string();
-    let out = ok(
-        &bridgeseg(
-            &[
-                "segment",
-                "scan.ply",
-                "--prompt",
-                "prompt.png",
-                "--out",
-                "out.ply",
-                "--params",
-                "p.json",
-                "--segmenter",
-                "seggpt",
-                "--model",
-                model,
-                "--ort-lib",
-                &lib,
-                "--ort-threads",
-                "1",
-                "--json",
-            ],
-            d,
-        ),
-        "segment seggpt",
-    );
+    let seggpt_args = [
+        "segment",
+        "scan.ply",
+        "--prompt",
+        "prompt.png",
+        "--out",
+        "out.ply",
+        "--params",
+        "p.json",
+        "--segmenter",
+        "seggpt",
+        "--model",
+        model,
+        "--ort-lib",
+        lib.as_str(),
+        "--ort-threads",
+        "1",
+        "--json",
+    ];
+    let out = ok(&bridgeseg(&seggpt_args, d), "segment seggpt");
     let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(summary["segmenter"], "seggpt");
     let labelled = pipeline::io::read_file(std::fs::File::open(d.join("out.ply")).unwrap(), Some("out.ply"), &Default::default()).unwrap();
     assert_eq!(labelled.labels_from("label").unwrap().len(), cloud.len());
-    let bad = bridgeseg(
-        &[
-            "segment",
-            "scan.ply",
-            "--prompt",
-            "prompt.png",
-            "--out",
-            "bad.ply",
-            "--params",
-            "p.json",
-            "--segmenter",
-            "seggpt",
-            "--model",
-            model,
-            "--ort-lib",
-            "/nonexistent/libonnxruntime.so",
-        ],
-        d,
-    );
+    let bad_args: Vec<&str> = seggpt_args
+        .iter()
+        .map(|a| {
+            if *a == lib.as_str() {
+                "/nonexistent/libonnxruntime.so"
+            } else if *a == "out.ply" {
+                "bad.ply"
+            } else {
+                a
+            }
+        })
+        .filter(|a| *a != "--json")
+        .collect();
+    let bad = bridgeseg(&bad_args, d);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("cannot load ONNX Runtime"), "{}", String::from_utf8_lossy(&bad.stderr));
     assert!(!d.join("bad.ply").exists());
 }
