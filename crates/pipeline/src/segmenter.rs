@@ -162,7 +162,6 @@ enum Node {
 
 struct Forest {
     trees: Vec<Vec<Node>>,
-    n_classes: usize,
 }
 
 fn gini(counts: &[u32], n: u32) -> f32 {
@@ -261,7 +260,7 @@ impl Forest {
                 nodes
             })
             .collect();
-        Forest { trees, n_classes }
+        Forest { trees }
     }
 
     fn predict(&self, f: &[f32], probs: &mut [f32]) {
@@ -280,7 +279,6 @@ impl Forest {
                 }
             }
         }
-        let _ = self.n_classes;
     }
 }
 

@@ -436,7 +436,6 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, cloud: &PointCloud, 
     let get = |name: &str| cloud.attributes.iter().find(|a| a.name == name);
     let has_nir = get("nir").is_some();
     let has_color = cloud.color.is_some();
-    let has_gps = get("gps_time").is_some();
     let fmt_id = if has_nir {
         8
     } else if has_color {
@@ -445,7 +444,7 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, cloud: &PointCloud, 
         6
     };
     let mut fmt = las::point::Format::new(fmt_id).map_err(las_err)?;
-    let _ = has_gps; // formats 6..=10 always carry gps_time.
+    // Formats 6..=10 always carry gps_time (0 when the source had none).
 
     // Extra bytes: every attribute without a LAS field.
     let extras: Vec<&Attribute> = cloud
