@@ -20,7 +20,7 @@
 use rayon::prelude::*;
 
 use crate::math::{Mat3, Vec3};
-use crate::viewpoints::BridgeFrame;
+use crate::viewpoints::{BridgeFrame, Ground};
 use crate::voxel::VoxelGrid;
 
 /// Number of geometric features per voxel.
@@ -159,20 +159,8 @@ pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame) -> VoxelFeatures {
         }
         m
     };
-    // Local ground: lowest voxel per 2 m cell, min over 3x3 cells (as in BridgeFrame).
-    let local: Vec<Vec3> = (0..nv)
-        .map(|v| {
-            let p = grid.center(v) - frame.center;
-            Vec3::new(p.dot(frame.axis), p.dot(frame.across), p.dot(frame.up))
-        })
-        .collect();
-    let lo = local.iter().fold(Vec3::splat(f32::INFINITY), |a, b| a.min(*b));
-    let cell = |q: &Vec3| (((q.x - lo.x) / 2.0) as i64, ((q.y - lo.y) / 2.0) as i64);
-    let mut ground: std::collections::HashMap<(i64, i64), f32> = std::collections::HashMap::new();
-    for q in &local {
-        let e = ground.entry(cell(q)).or_insert(f32::INFINITY);
-        *e = e.min(q.z);
-    }
+    let local = frame.voxel_coords(grid);
+    let ground = Ground::new(&local);
     let half_len = ((frame.box_hi.x - frame.box_lo.x) * 0.5).max(1e-3);
     let half_wid = ((frame.box_hi.y - frame.box_lo.y) * 0.5).max(1e-3);
     let height = (frame.box_hi.z - frame.box_lo.z).max(1e-3);
@@ -181,15 +169,7 @@ pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame) -> VoxelFeatures {
         .into_par_iter()
         .flat_map_iter(|v| {
             let q = local[v];
-            let (cx, cy) = cell(&q);
-            let mut g = f32::INFINITY;
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    if let Some(&z) = ground.get(&(cx + dx, cy + dy)) {
-                        g = g.min(z);
-                    }
-                }
-            }
+            let g = ground.at(q);
             let mut f = [0f32; N_GEOM];
             let shape = |m: &Moments| -> ([f32; 3], Vec3, Vec3) {
                 match m.pca() {

@@ -38,6 +38,62 @@ pub struct BridgeFrame {
     pub height_range: (f32, f32),
 }
 
+/// Occupied voxel centres in (axis, across, up) coordinates relative to `center`.
+fn frame_coords(grid: &VoxelGrid, center: Vec3, axis: Vec3, across: Vec3, up: Vec3) -> Vec<Vec3> {
+    (0..grid.len())
+        .map(|v| {
+            let p = grid.center(v) - center;
+            Vec3::new(p.dot(axis), p.dot(across), p.dot(up))
+        })
+        .collect()
+}
+
+/// The local ground of a cloud in frame coordinates: the lowest occupied voxel per
+/// [`GROUND_CELL`] cell of the horizontal plane; the ground under a point is the minimum over
+/// the 3x3 cells around it (so a pier standing in its own cell still finds the ground).
+pub struct Ground {
+    lo: (f32, f32),
+    cells: std::collections::HashMap<(i64, i64), f32>,
+}
+
+impl Ground {
+    /// From voxel centres in frame coordinates.
+    pub fn new(local: &[Vec3]) -> Ground {
+        let lo = local.iter().fold((f32::INFINITY, f32::INFINITY), |a, q| (a.0.min(q.x), a.1.min(q.y)));
+        let mut g = Ground { lo, cells: std::collections::HashMap::new() };
+        for q in local {
+            let e = g.cells.entry(g.cell(*q)).or_insert(f32::INFINITY);
+            *e = e.min(q.z);
+        }
+        g
+    }
+
+    fn cell(&self, q: Vec3) -> (i64, i64) {
+        (((q.x - self.lo.0) / GROUND_CELL) as i64, ((q.y - self.lo.1) / GROUND_CELL) as i64)
+    }
+
+    /// Ground height under `q` (frame coordinates).
+    pub fn at(&self, q: Vec3) -> f32 {
+        let (cx, cy) = self.cell(q);
+        let mut g = f32::INFINITY;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                if let Some(&z) = self.cells.get(&(cx + dx, cy + dy)) {
+                    g = g.min(z);
+                }
+            }
+        }
+        g
+    }
+}
+
+impl BridgeFrame {
+    /// Occupied voxel centres of `grid` in this frame's coordinates.
+    pub fn voxel_coords(&self, grid: &VoxelGrid) -> Vec<Vec3> {
+        frame_coords(grid, self.center, self.axis, self.across, self.up)
+    }
+}
+
 /// Ground cells for the structure box, metres.
 const GROUND_CELL: f32 = 2.0;
 /// Voxels at least this high above the local ground belong to the structure box.
@@ -93,12 +149,7 @@ impl BridgeFrame {
             axis = -axis;
         }
         let across = up.cross(axis).normalize();
-        let local: Vec<Vec3> = (0..grid.len())
-            .map(|v| {
-                let p = grid.center(v) - center;
-                Vec3::new(p.dot(axis), p.dot(across), p.dot(up))
-            })
-            .collect();
+        let local = frame_coords(grid, center, axis, across, up);
         let half_voxel = Vec3::splat(grid.size * 0.5);
         let mut lo = Vec3::splat(f32::INFINITY);
         let mut hi = Vec3::splat(f32::NEG_INFINITY);
@@ -107,29 +158,11 @@ impl BridgeFrame {
             hi = hi.max(*q);
         }
         let height_range = (lo.z - grid.size * 0.5, hi.z + grid.size * 0.5);
-        // Ground: lowest voxel per 2 m cell, then the minimum over 3x3 cells.
-        let cell = |q: &Vec3| (((q.x - lo.x) / GROUND_CELL) as i64, ((q.y - lo.y) / GROUND_CELL) as i64);
-        let mut ground: std::collections::HashMap<(i64, i64), f32> = std::collections::HashMap::new();
-        for q in &local {
-            let e = ground.entry(cell(q)).or_insert(f32::INFINITY);
-            *e = e.min(q.z);
-        }
-        let ground_at = |q: &Vec3| {
-            let (cx, cy) = cell(q);
-            let mut g = f32::INFINITY;
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    if let Some(&z) = ground.get(&(cx + dx, cy + dy)) {
-                        g = g.min(z);
-                    }
-                }
-            }
-            g
-        };
+        let ground = Ground::new(&local);
         let mut flags = vec![false; local.len()];
         let mut elevated: Vec<(Vec3, f32)> = Vec::new();
         for (q, f) in local.iter().zip(flags.iter_mut()) {
-            let g = ground_at(q);
+            let g = ground.at(*q);
             if q.z - g >= ABOVE_GROUND {
                 *f = true;
                 elevated.push((*q, g));
