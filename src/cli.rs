@@ -98,6 +98,15 @@ struct DemoArgs {
     /// Output directory.
     #[arg(long, short, default_value = "demo")]
     out: PathBuf,
+    /// Add clutter (trees, vehicles) to the scene.
+    #[arg(long)]
+    clutter: bool,
+    /// Place the scan at georeferenced (UTM-like) coordinates.
+    #[arg(long)]
+    georef: bool,
+    /// Pipeline parameters (JSON, any subset; see `Params`).
+    #[arg(long)]
+    params: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -508,12 +517,12 @@ fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
 fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let bar = Bar::new(quiet);
-    let synth = SynthParams { kind: a.kind, seed: a.seed, points: a.points, ..Default::default() };
+    let params = load_params(a.params.as_deref(), None)?;
+    let synth = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, ..Default::default() };
     let cloud = pipeline::synth::generate(&synth, &bar);
     let scan = a.out.join("scan.ply");
     files::write_cloud(&scan, &cloud, None, &WriteOptions::default())?;
     let truth = cloud.labels_from("label").expect("synthetic scans are labelled");
-    let params = Params::default();
     let mv = pipeline::run::multiview(&cloud, &params, &bar)?;
     // The prompt a careful annotator would paint on view 0: every pixel with a point.
     let prompt = pipeline::segmenter::oracle_mask(&mv.views[0], &truth);
@@ -528,7 +537,9 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     let out = a.out.join("labelled.ply");
     crate::segment::write_outputs(&out, &cloud, &result.labels, &summary)?;
     let report = pipeline::metrics::evaluate(&result.labels, &truth);
-    println!("{:?} bridge, seed {}, {} points, {} views (no refinement yet: coarse voting result)", a.kind, a.seed, cloud.len(), mv.views.len());
+    let voted = pipeline::metrics::evaluate(&result.voted, &truth);
+    println!("{:?} bridge, seed {}, {} points, {} views", a.kind, a.seed, cloud.len(), mv.views.len());
+    println!("mean IoU {:.2} % after voting, {:.2} % after refinement ({} points changed)", voted.mean_iou * 100.0, report.mean_iou * 100.0, result.refine.changed);
     print_report(&report);
     println!("files: scan {}, views {}, prompt {}, labelled {} (+ .json)", scan.display(), a.out.join("views").display(), prompt_path.display(), out.display());
     files::write_bytes(&a.out.join("metrics.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;

@@ -119,12 +119,15 @@ pub fn summary_json(cloud: &PointCloud, mv: &Multiview, seg: &Segmentation, para
         "views": views,
         "decided_by_votes": seg.decided,
         "propagation": seg.propagation,
+        "refinement": seg.refine,
         "params": params,
         "timings": {
             "multiview_projection": mv.timings.voxelise + mv.timings.visibility + mv.timings.selection + mv.timings.render,
             "multiview": mv.timings,
             "inference_2d": seg.timings.inference,
-            "segmentation_3d": seg.timings.voting,
+            "segmentation_3d": seg.timings.voting + seg.timings.refine,
+            "voting": seg.timings.voting,
+            "refinement": seg.timings.refine,
             "total": seconds_total,
         },
     })

@@ -19,6 +19,8 @@ pub struct Params {
     pub builtin: crate::segmenter::BuiltinParams,
     /// Hard voting and propagation (§3.4.1).
     pub vote: crate::vote::VoteParams,
+    /// Refinement by class geometry (§3.4.2).
+    pub refine: crate::refine::RefineParams,
 }
 
 /// Multi-view projection (§3.2, Algorithm 1).
@@ -227,6 +229,7 @@ impl Params {
         if b.trees == 0 || b.max_depth == 0 || b.samples_per_class == 0 || b.features_per_split == 0 {
             return Err("builtin.trees, max_depth, samples_per_class and features_per_split must be positive".into());
         }
+        self.refine.validate()?;
         let r = &self.render;
         pos("render.splat_scale", r.splat_scale)?;
         pos("render.max_splat_px", r.max_splat_px)?;

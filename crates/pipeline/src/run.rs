@@ -169,6 +169,8 @@ pub struct SegmentTimings {
     pub inference: f64,
     /// Voting and propagation.
     pub voting: f64,
+    /// Refinement (§3.4.2).
+    pub refine: f64,
 }
 
 /// Result of [`segment`].
@@ -182,12 +184,16 @@ pub struct Segmentation {
     pub decided: usize,
     /// How the rest were labelled.
     pub propagation: crate::vote::Propagation,
+    /// What the refinement changed.
+    pub refine: crate::refine::RefineReport,
+    /// The labels after voting and propagation, before refinement (for before/after reports).
+    pub voted: Vec<u8>,
     /// Stage timings.
     pub timings: SegmentTimings,
 }
 
 /// 2D inference with cross-view self-prompt fusion, then back-projection, hard voting and
-/// propagation: every point of `cloud` gets a label. `prompt` is the user's mask of view 0.
+/// propagation, then refinement: every point of `cloud` gets a label. `prompt` is the user's mask of view 0.
 pub fn segment(
     cloud: &PointCloud,
     mv: &Multiview,
@@ -217,7 +223,17 @@ pub fn segment(
     let decided = crate::vote::decide(&votes, params.vote.rule);
     let n_decided = decided.iter().filter(|d| d.is_some()).count();
     let cap = params.vote.propagate_max_dist.unwrap_or(5.0 * mv.voxel_size);
-    let (labels, propagation) = crate::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
+    let (mut labels, propagation) = crate::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
     progress.advance(1);
-    Ok(Segmentation { labels, masks, decided: n_decided, propagation, timings: SegmentTimings { inference: t_inf, voting: t1.elapsed().as_secs_f64() } })
+    let t_vote = t1.elapsed().as_secs_f64();
+    if cancelled() {
+        return Err(Error::Cancelled);
+    }
+    let t2 = Instant::now();
+    progress.start("refining", 1);
+    let voted = labels.clone();
+    let refine = crate::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    progress.advance(1);
+    let timings = SegmentTimings { inference: t_inf, voting: t_vote, refine: t2.elapsed().as_secs_f64() };
+    Ok(Segmentation { labels, masks, decided: n_decided, propagation, refine, voted, timings })
 }

@@ -1,0 +1,823 @@
+//! Refinement of the voted labels by the geometry of each class (§3.4.2).
+//!
+//! The paper refines planar components with RANSAC planes, linear components with PCA line
+//! region growing, and removes outliers; it gives no numbers. Our reading, every number a
+//! field of [`RefineParams`]:
+//!
+//! 1. **Outliers** (every component class): the mean distance of a point to its `k` nearest
+//!    points of the same class; points above max(μ + α·σ, ratio·μ) of their class are
+//!    re-examined with their own class allowed (a sparse but genuine part of a component
+//!    keeps its label when its neighbours agree; a stray point among another class's does not).
+//! 2. **Planes** (deck, parapet, pier, pier cap, tower): repeated RANSAC extraction on a
+//!    deterministic subsample of the class, each plane refit by least squares on its inliers.
+//!    Planes are then used by their spatial relation to the class:
+//!    - the highest near-horizontal deck plane holding at least `deck_top_share` of the deck
+//!      is the deck top (the road surface). Over the deck's footprint, deck points more than
+//!      `deck_top_tol` above it are re-examined (nothing of the deck stands on the road), and
+//!      so are parapet and light points more than `deck_top_tol` below it (they stand on it)
+//!      and parapet points on a horizontal parapet plane at the deck top's height (a
+//!      parapet's horizontal face is its top, never at road level);
+//!    - parapet points with no deck point within one footprint cell are re-examined (a
+//!      parapet stands on a deck; wing walls beside the approaches do not);
+//!    - pier points on a near-horizontal pier plane are re-examined (pier faces are vertical or
+//!      curved; a horizontal patch is ground at the pier's foot);
+//!    - points farther than `far_factor` inlier distances from every plane of their class are
+//!      re-examined, their own class allowed (a curved face keeps its label when its
+//!      neighbours agree).
+//! 3. **Lines** (cable, suspender, light): class points are pooled into cells of `cell`
+//!    metres; per cell, PCA of the cell centres within `radius` gives a linearity
+//!    (λ1 − λ2) / λ1 and a direction; region growing joins adjacent linear cells whose
+//!    directions differ by less than `angle_deg`; regions shorter than `min_length` along
+//!    their direction (and not attached to a longer region) are re-examined.
+//! 4. **Components** (every component class): connected components over cells of
+//!    `adjacency` metres (26-neighbourhood). Pier components spanning less than
+//!    `pier_min_height` are re-examined first (a pier rises from the ground to its cap; a low
+//!    patch is ground at its foot). Components of fewer than `min_component_points` are
+//!    re-examined. A component must touch a class that carries it when that class is in
+//!    the result (pier cap: pier; parapet: deck; pier: pier cap or deck; light: deck, parapet
+//!    or tower; suspender: cable or deck; cable: tower or suspender); one that does not is
+//!    set to `other` (a pier cap with no pier under it is an abutment).
+//!
+//! A re-examined point takes the majority label of its `reexamine_k` nearest points that are
+//! not re-examined, within `reexamine_max_dist`, excluding the class that rejected it (unless
+//! the rule allows it); with none, it becomes `other`. Stages run in the order above; each
+//! sees the labels the previous one left.
+
+use std::collections::HashMap;
+
+use rayon::prelude::*;
+
+use crate::features::symmetric_eigen;
+use crate::kdtree::KdTree;
+use crate::labels::{Class, NUM_CLASSES, OTHER};
+use crate::math::{Mat3, Rng, Vec3};
+
+/// Refinement parameters.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefineParams {
+    /// Run the refinement at all.
+    pub enabled: bool,
+    /// Statistical outlier filter: neighbours.
+    pub outlier_k: usize,
+    /// Statistical outlier filter: α of μ + α·σ.
+    pub outlier_alpha: f32,
+    /// ... and never below this multiple of μ (on evenly sampled surfaces σ is tiny and
+    /// μ + α·σ would flag every edge point).
+    pub outlier_min_ratio: f32,
+    /// RANSAC inlier distance, metres (`None`: half a voxel length, at least 2 cm).
+    pub plane_inlier_dist: Option<f32>,
+    /// RANSAC iterations per plane.
+    pub plane_iterations: usize,
+    /// Most planes extracted per class.
+    pub max_planes: usize,
+    /// A plane needs at least this share of its class's (subsampled) points.
+    pub plane_min_share: f32,
+    /// Points of a class drawn (deterministic stride) for plane extraction.
+    pub plane_sample_points: usize,
+    /// Planes whose normal is within this angle of up are horizontal, degrees.
+    pub horizontal_deg: f32,
+    /// The deck top must hold at least this share of the deck's sampled points.
+    pub deck_top_share: f32,
+    /// Tolerance around the deck top, metres (`None`: 2 voxel lengths).
+    pub deck_top_tol: Option<f32>,
+    /// Footprint cell for the deck-top and parapet rules, metres.
+    pub footprint_cell: f32,
+    /// Points farther than this many inlier distances from every plane are re-examined.
+    pub far_factor: f32,
+    /// Line stage: cell size, metres (`None`: 2 voxel lengths).
+    pub line_cell: Option<f32>,
+    /// Line stage: PCA neighbourhood radius, metres.
+    pub line_radius: f32,
+    /// Line stage: minimum linearity (λ1 − λ2) / λ1.
+    pub min_linearity: f32,
+    /// Line stage: direction continuity for region growing, degrees.
+    pub line_angle_deg: f32,
+    /// Line stage: shortest kept linear region, metres.
+    pub min_line_length: f32,
+    /// Component stage: cell size, metres (`None`: 2 voxel lengths).
+    pub adjacency: Option<f32>,
+    /// Component stage: smaller components are re-examined.
+    pub min_component_points: usize,
+    /// Component stage: a pier component spanning less height than this, metres, is
+    /// re-examined.
+    pub pier_min_height: f32,
+    /// Neighbours consulted by a re-examined point.
+    pub reexamine_k: usize,
+    /// Farthest such neighbour, metres (`None`: 5 voxel lengths).
+    pub reexamine_max_dist: Option<f32>,
+    /// Seed of the RANSAC sampling.
+    pub seed: u64,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        RefineParams {
+            enabled: true,
+            outlier_k: 8,
+            outlier_alpha: 3.0,
+            outlier_min_ratio: 2.0,
+            plane_inlier_dist: None,
+            plane_iterations: 300,
+            max_planes: 16,
+            plane_min_share: 0.01,
+            plane_sample_points: 30_000,
+            horizontal_deg: 15.0,
+            deck_top_share: 0.05,
+            deck_top_tol: None,
+            footprint_cell: 1.0,
+            far_factor: 4.0,
+            line_cell: None,
+            line_radius: 1.5,
+            min_linearity: 0.6,
+            line_angle_deg: 20.0,
+            min_line_length: 2.0,
+            adjacency: None,
+            min_component_points: 20,
+            pier_min_height: 1.5,
+            reexamine_k: 12,
+            reexamine_max_dist: None,
+            seed: 7,
+        }
+    }
+}
+
+impl RefineParams {
+    /// Check ranges; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |name: &str, x: f32| if x.is_finite() && x > 0.0 { Ok(()) } else { Err(format!("refine.{name} must be a positive number, got {x}")) };
+        pos("outlier_alpha", self.outlier_alpha)?;
+        pos("outlier_min_ratio", self.outlier_min_ratio)?;
+        pos("footprint_cell", self.footprint_cell)?;
+        pos("far_factor", self.far_factor)?;
+        pos("line_radius", self.line_radius)?;
+        pos("pier_min_height", self.pier_min_height)?;
+        pos("min_line_length", self.min_line_length)?;
+        pos("horizontal_deg", self.horizontal_deg)?;
+        pos("line_angle_deg", self.line_angle_deg)?;
+        for (name, v) in [("plane_inlier_dist", self.plane_inlier_dist), ("deck_top_tol", self.deck_top_tol), ("line_cell", self.line_cell), ("adjacency", self.adjacency), ("reexamine_max_dist", self.reexamine_max_dist)] {
+            if let Some(x) = v {
+                pos(name, x)?;
+            }
+        }
+        if !(0.0..1.0).contains(&self.plane_min_share) || !(0.0..1.0).contains(&self.deck_top_share) || !(0.0..1.0).contains(&self.min_linearity) {
+            return Err("refine.plane_min_share, deck_top_share and min_linearity must be in [0, 1)".into());
+        }
+        if self.outlier_k == 0 || self.reexamine_k == 0 || self.plane_iterations == 0 || self.plane_sample_points < 3 {
+            return Err("refine.outlier_k, reexamine_k, plane_iterations must be positive and plane_sample_points at least 3".into());
+        }
+        Ok(())
+    }
+}
+
+/// Points each rule changed.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RefineReport {
+    /// Statistical outliers re-examined.
+    pub outliers: usize,
+    /// Deck points above the deck top, parapet/light points below it.
+    pub deck_top: usize,
+    /// Parapet points off the deck's footprint.
+    pub off_deck: usize,
+    /// Pier points on horizontal planes.
+    pub pier_horizontal: usize,
+    /// Points far from every plane of their class.
+    pub far_from_planes: usize,
+    /// Points of short linear fragments.
+    pub short_lines: usize,
+    /// Points of components too small.
+    pub small_components: usize,
+    /// Points of pier components lower than `pier_min_height`.
+    pub low_piers: usize,
+    /// Points of components that touch no carrying class (set to other).
+    pub unsupported: usize,
+    /// Of all re-examined points, those whose label changed.
+    pub changed: usize,
+    /// Planes found per class id.
+    pub planes: Vec<(u8, usize)>,
+}
+
+/// A plane n·p = d with |n| = 1.
+#[derive(Clone, Copy, Debug)]
+struct Plane {
+    n: Vec3,
+    d: f32,
+    /// Inliers in the sample.
+    support: usize,
+    /// Mean height (along up) of the sample inliers.
+    height: f32,
+}
+
+const PLANAR: [u8; 5] = [Class::Deck as u8, Class::Parapet as u8, Class::Pier as u8, Class::PierCap as u8, Class::Tower as u8];
+const LINEAR: [u8; 3] = [Class::Cable as u8, Class::Suspender as u8, Class::Light as u8];
+
+/// What a re-examined point may become.
+#[derive(Clone, Copy, PartialEq)]
+enum Verdict {
+    Keep,
+    /// Neighbour majority, own class allowed.
+    Neighbours,
+    /// Neighbour majority, own class excluded.
+    NotOwn,
+}
+
+/// Refine `labels` in place. `votes` is not needed: every rule works on geometry and labels.
+pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &RefineParams) -> RefineReport {
+    let mut rep = RefineReport::default();
+    if !p.enabled || points.is_empty() {
+        return rep;
+    }
+    let up = up.normalize();
+    let cap = p.reexamine_max_dist.unwrap_or(5.0 * voxel);
+
+    // 1. Outliers.
+    let mut verdict = vec![Verdict::Keep; points.len()];
+    for c in 1..NUM_CLASSES as u8 {
+        let idx = class_points(labels, c);
+        if idx.len() <= p.outlier_k + 1 {
+            continue;
+        }
+        let pts: Vec<Vec3> = idx.iter().map(|&i| points[i as usize]).collect();
+        let tree = KdTree::build(&pts);
+        let mean: Vec<f32> = pts
+            .par_iter()
+            .map_init(Vec::new, |buf, &q| {
+                tree.knn(q, p.outlier_k + 1, buf);
+                buf.iter().skip(1).map(|e| e.0.sqrt()).sum::<f32>() / p.outlier_k as f32
+            })
+            .collect();
+        let mu = mean.iter().map(|&m| m as f64).sum::<f64>() / mean.len() as f64;
+        let var = mean.iter().map(|&m| (m as f64 - mu).powi(2)).sum::<f64>() / mean.len() as f64;
+        let limit = (mu + p.outlier_alpha as f64 * var.sqrt()).max(p.outlier_min_ratio as f64 * mu) as f32;
+        for (k, &m) in mean.iter().enumerate() {
+            if m > limit {
+                verdict[idx[k] as usize] = Verdict::Neighbours;
+                rep.outliers += 1;
+            }
+        }
+    }
+    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+
+    // 2. Planes.
+    let inlier = p.plane_inlier_dist.unwrap_or((0.5 * voxel).max(0.02));
+    let cos_h = p.horizontal_deg.to_radians().cos();
+    let mut planes: HashMap<u8, Vec<Plane>> = HashMap::new();
+    for &c in &PLANAR {
+        let idx = class_points(labels, c);
+        if idx.len() < 3 {
+            continue;
+        }
+        let found = extract_planes(points, &idx, up, inlier, p, c as u64);
+        rep.planes.push((c, found.len()));
+        planes.insert(c, found);
+    }
+    let mut verdict = vec![Verdict::Keep; points.len()];
+    let tol = p.deck_top_tol.unwrap_or(2.0 * voxel);
+    let (e1, e2) = basis(up);
+    let cell_of = |q: Vec3| ((q.dot(e1) / p.footprint_cell).floor() as i64, (q.dot(e2) / p.footprint_cell).floor() as i64);
+    let deck = Class::Deck as u8;
+    let mut footprint: HashMap<(i64, i64), ()> = HashMap::new();
+    for (i, &l) in labels.iter().enumerate() {
+        if l == deck {
+            footprint.insert(cell_of(points[i]), ());
+        }
+    }
+    let on_deck = |q: Vec3| {
+        let (a, b) = cell_of(q);
+        (-1..=1).any(|da| (-1..=1).any(|db| footprint.contains_key(&(a + da, b + db))))
+    };
+    let deck_planes = planes.get(&deck).map(|v| v.as_slice()).unwrap_or(&[]);
+    let sample_n = class_points(labels, deck).len().min(p.plane_sample_points).max(1);
+    let top = deck_planes
+        .iter()
+        .filter(|pl| pl.n.dot(up).abs() >= cos_h && pl.support as f32 >= p.deck_top_share * sample_n as f32)
+        .max_by(|a, b| a.height.total_cmp(&b.height))
+        .copied();
+    if std::env::var_os("BRIDGESEG_DEBUG_REFINE").is_some() {
+        eprintln!("deck planes {deck_planes:?}\ntop {top:?} sample {sample_n}");
+    }
+    let mut road_level = Vec::new();
+    for (i, l) in labels.iter().enumerate() {
+        let (q, l) = (points[i], *l);
+        if !PLANAR.contains(&l) && l != Class::Light as u8 {
+            continue;
+        }
+        if let Some(t) = top {
+            if on_deck(q) {
+                // Height of the top plane above q's horizontal position.
+                let h = q.dot(up);
+                let qh = q - h * up;
+                let ht = (t.d - t.n.dot(qh)) / t.n.dot(up);
+                let rejected = (l == deck && h > ht + tol) || ((l == Class::Parapet as u8 || l == Class::Light as u8) && h < ht - tol);
+                if rejected {
+                    verdict[i] = Verdict::NotOwn;
+                    rep.deck_top += 1;
+                    continue;
+                }
+            }
+        }
+        if l == Class::Parapet as u8 && !footprint.is_empty() && !on_deck(q) {
+            verdict[i] = Verdict::NotOwn;
+            rep.off_deck += 1;
+            continue;
+        }
+        let Some(pl) = planes.get(&l) else { continue };
+        if pl.is_empty() {
+            continue;
+        }
+        let near = pl.iter().map(|pl| ((pl.n.dot(q) - pl.d).abs(), pl)).min_by(|a, b| a.0.total_cmp(&b.0)).expect("non-empty");
+        let horizontal = near.0 <= inlier && near.1.n.dot(up).abs() >= cos_h;
+        if l == Class::Parapet as u8 && horizontal && top.is_some_and(|t| (near.1.height - t.height).abs() <= 2.0 * inlier) {
+            // A parapet's horizontal faces are its top, never at road level; the local normal
+            // tells the road from the foot of a kerb face that touches the plane's band.
+            road_level.push(i as u32);
+        } else if l == Class::Pier as u8 && horizontal {
+            verdict[i] = Verdict::NotOwn;
+            rep.pier_horizontal += 1;
+        } else if near.0 > p.far_factor * inlier {
+            verdict[i] = Verdict::Neighbours;
+            rep.far_from_planes += 1;
+        }
+    }
+    if !road_level.is_empty() {
+        let near: Vec<u32> = (0..labels.len() as u32).filter(|&i| labels[i as usize] == deck || labels[i as usize] == Class::Parapet as u8).collect();
+        let tree = KdTree::build(&near.iter().map(|&i| points[i as usize]).collect::<Vec<_>>());
+        let flat: Vec<bool> = road_level
+            .par_iter()
+            .map_init(Vec::new, |buf, &i| {
+                tree.knn(points[i as usize], p.reexamine_k, buf);
+                fit_plane(&buf.iter().map(|e| points[near[e.1 as usize] as usize]).collect::<Vec<_>>()).is_some_and(|(n, _)| n.dot(up).abs() >= cos_h)
+            })
+            .collect();
+        for (&i, f) in road_level.iter().zip(flat) {
+            if f {
+                verdict[i as usize] = Verdict::NotOwn;
+                rep.deck_top += 1;
+            }
+        }
+    }
+    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+
+    // 3. Lines.
+    let line_cell = p.line_cell.unwrap_or(2.0 * voxel);
+    let mut verdict = vec![Verdict::Keep; points.len()];
+    for &c in &LINEAR {
+        let idx = class_points(labels, c);
+        if idx.is_empty() {
+            continue;
+        }
+        for k in short_line_points(points, &idx, line_cell, p) {
+            verdict[k as usize] = Verdict::NotOwn;
+            rep.short_lines += 1;
+        }
+    }
+    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+
+    // 4. Components and their relations.
+    let adj = p.adjacency.unwrap_or(2.0 * voxel);
+    // Piers rise from the ground to their cap: a pier component lower than
+    // `pier_min_height` is a patch of something else (ground at a pier's foot, an abutment).
+    let cells = CellIndex::new(points, labels, adj);
+    let mut verdict = vec![Verdict::Keep; points.len()];
+    for comp in cells.components(Class::Pier as u8) {
+        let members = || comp.iter().flat_map(|cell| cells.members[cell].iter().copied());
+        let (lo, hi) = members().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), i| {
+            let h = points[i as usize].dot(up);
+            (lo.min(h), hi.max(h))
+        });
+        if hi - lo < p.pier_min_height {
+            for i in members() {
+                verdict[i as usize] = Verdict::NotOwn;
+                rep.low_piers += 1;
+            }
+        }
+    }
+    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+    let present: Vec<bool> = {
+        let mut v = vec![false; NUM_CLASSES];
+        for &l in labels.iter() {
+            if (l as usize) < NUM_CLASSES {
+                v[l as usize] = true;
+            }
+        }
+        v
+    };
+    let cells = CellIndex::new(points, labels, adj);
+    let mut verdict = vec![Verdict::Keep; points.len()];
+    let mut unsupported = Vec::new();
+    for c in 1..NUM_CLASSES as u8 {
+        let carriers: Vec<u8> = carriers(c).iter().copied().filter(|&s| present[s as usize]).collect();
+        for comp in cells.components(c) {
+            let n: usize = comp.iter().map(|cell| cells.members[cell].len()).sum();
+            if n < p.min_component_points {
+                for cell in &comp {
+                    for &i in &cells.members[cell] {
+                        verdict[i as usize] = Verdict::NotOwn;
+                    }
+                }
+                rep.small_components += n;
+                continue;
+            }
+            if carriers.is_empty() {
+                continue;
+            }
+            if !comp.iter().any(|cell| cells.touches(*cell, &carriers)) {
+                for cell in &comp {
+                    unsupported.extend(cells.members[cell].iter().copied());
+                }
+            }
+        }
+    }
+    rep.unsupported = unsupported.len();
+    for i in unsupported {
+        if labels[i as usize] != OTHER {
+            labels[i as usize] = OTHER;
+            rep.changed += 1;
+        }
+    }
+    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+    rep
+}
+
+/// The classes one of which a component of `c` must touch.
+fn carriers(c: u8) -> &'static [u8] {
+    use Class::*;
+    match Class::from_id(c) {
+        Some(PierCap) => &[Pier as u8],
+        Some(Parapet) => &[Deck as u8],
+        Some(Pier) => &[PierCap as u8, Deck as u8],
+        Some(Light) => &[Deck as u8, Parapet as u8, Tower as u8],
+        Some(Suspender) => &[Cable as u8, Deck as u8],
+        Some(Cable) => &[Tower as u8, Suspender as u8],
+        _ => &[],
+    }
+}
+
+fn class_points(labels: &[u8], c: u8) -> Vec<u32> {
+    (0..labels.len() as u32).filter(|&i| labels[i as usize] == c).collect()
+}
+
+/// Two unit vectors orthogonal to `up` and each other.
+fn basis(up: Vec3) -> (Vec3, Vec3) {
+    let a = if up.x.abs() < 0.9 { Vec3::X } else { Vec3::Y };
+    let e1 = (a - a.dot(up) * up).normalize();
+    (e1, up.cross(e1))
+}
+
+/// Repeated RANSAC on a stride subsample of `idx`; each plane refit on its inliers.
+fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &RefineParams, key: u64) -> Vec<Plane> {
+    let stride = idx.len().div_ceil(p.plane_sample_points).max(1);
+    let mut rest: Vec<Vec3> = idx.iter().step_by(stride).map(|&i| points[i as usize]).collect();
+    let min_support = ((p.plane_min_share * rest.len() as f32).ceil() as usize).max(10);
+    let mut rng = Rng::derive(p.seed, key);
+    let mut out = Vec::new();
+    while out.len() < p.max_planes && rest.len() >= min_support.max(3) {
+        let n_pts = rest.len();
+        let best = (0..p.plane_iterations)
+            .map(|_| {
+                let a = rest[rng.int(0, n_pts as i64 - 1) as usize];
+                let b = rest[rng.int(0, n_pts as i64 - 1) as usize];
+                let c = rest[rng.int(0, n_pts as i64 - 1) as usize];
+                (a, b, c)
+            })
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .filter_map(|(a, b, c)| {
+                let n = (b - a).cross(c - a);
+                let len = n.length();
+                if len < 1e-9 {
+                    return None;
+                }
+                let n = n / len;
+                let d = n.dot(a);
+                Some((rest.iter().filter(|q| (n.dot(**q) - d).abs() <= inlier).count(), n, d))
+            })
+            .reduce_with(|x, y| if y.0 > x.0 { y } else { x });
+        let Some((count, n, d)) = best else { break };
+        if count < min_support {
+            break;
+        }
+        let inl: Vec<Vec3> = rest.iter().copied().filter(|q| (n.dot(*q) - d).abs() <= inlier).collect();
+        let (n, d) = fit_plane(&inl).unwrap_or((n, d));
+        let height = inl.iter().map(|q| q.dot(up)).sum::<f32>() / inl.len() as f32;
+        out.push(Plane { n, d, support: inl.len(), height });
+        rest.retain(|q| (n.dot(*q) - d).abs() > inlier);
+    }
+    out
+}
+
+/// Least-squares plane through `pts`: normal is the smallest-eigenvalue eigenvector.
+fn fit_plane(pts: &[Vec3]) -> Option<(Vec3, f32)> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let (c, cov) = moments(pts.iter().copied());
+    let (_, vecs) = symmetric_eigen(cov);
+    let n = vecs[2].normalize();
+    n.is_finite().then(|| (n, n.dot(c)))
+}
+
+/// Centroid and covariance.
+fn moments(pts: impl Iterator<Item = Vec3> + Clone) -> (Vec3, Mat3) {
+    let mut n = 0usize;
+    let mut s = Vec3::ZERO;
+    for q in pts.clone() {
+        s += q;
+        n += 1;
+    }
+    let c = s / n.max(1) as f32;
+    let mut m = [[0f32; 3]; 3];
+    for q in pts {
+        let d = q - c;
+        for (r, row) in m.iter_mut().enumerate() {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v += d[r] * d[k];
+            }
+        }
+    }
+    let f = 1.0 / n.max(1) as f32;
+    (c, Mat3::from_cols_array_2d(&m) * f)
+}
+
+/// Points of `idx` in linear regions shorter than `min_line_length`.
+fn short_line_points(points: &[Vec3], idx: &[u32], cell: f32, p: &RefineParams) -> Vec<u32> {
+    // Pool into cells.
+    let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+    for &i in idx {
+        let q = points[i as usize] / cell;
+        cells.entry((q.x.floor() as i64, q.y.floor() as i64, q.z.floor() as i64)).or_default().push(i);
+    }
+    let mut keys: Vec<(i64, i64, i64)> = cells.keys().copied().collect();
+    keys.sort_unstable();
+    let centres: Vec<Vec3> = keys.iter().map(|k| cells[k].iter().map(|&i| points[i as usize]).sum::<Vec3>() / cells[k].len() as f32).collect();
+    let tree = KdTree::build(&centres);
+    // Linearity and direction per cell.
+    let shape: Vec<(f32, Vec3)> = centres
+        .par_iter()
+        .map_init(Vec::new, |buf, &q| {
+            tree.radius(q, p.line_radius, buf);
+            if buf.len() < 3 {
+                return (0.0, Vec3::ZERO);
+            }
+            let (_, cov) = moments(buf.iter().map(|&j| centres[j as usize]));
+            let (vals, vecs) = symmetric_eigen(cov);
+            let lin = if vals[0] > 0.0 { (vals[0] - vals[1]) / vals[0] } else { 0.0 };
+            (lin, vecs[0].normalize())
+        })
+        .collect();
+    // Region growing over linear cells, neighbours within 1.5 cells.
+    let cos_a = p.line_angle_deg.to_radians().cos();
+    let mut region = vec![usize::MAX; centres.len()];
+    let mut regions: Vec<Vec<usize>> = Vec::new();
+    let mut buf = Vec::new();
+    for s in 0..centres.len() {
+        if region[s] != usize::MAX || shape[s].0 < p.min_linearity {
+            continue;
+        }
+        let r = regions.len();
+        region[s] = r;
+        let mut members = vec![s];
+        let mut stack = vec![s];
+        while let Some(a) = stack.pop() {
+            tree.radius(centres[a], 1.75 * cell, &mut buf);
+            for &b in &buf {
+                let b = b as usize;
+                if region[b] == usize::MAX && shape[b].0 >= p.min_linearity && shape[a].1.dot(shape[b].1).abs() >= cos_a {
+                    region[b] = r;
+                    members.push(b);
+                    stack.push(b);
+                }
+            }
+        }
+        regions.push(members);
+    }
+    let short: Vec<bool> = regions
+        .iter()
+        .map(|m| {
+            let (c, cov) = moments(m.iter().map(|&j| centres[j]));
+            let (_, vecs) = symmetric_eigen(cov);
+            let dir = vecs[0].normalize();
+            let (lo, hi) = m.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &j| {
+                let t = (centres[j] - c).dot(dir);
+                (lo.min(t), hi.max(t))
+            });
+            hi - lo + cell < p.min_line_length
+        })
+        .collect();
+    // A short region touching a long one (a lantern on its pole) stays; so do non-linear
+    // cells (the neighbour rule of the component stage covers them).
+    let mut out = Vec::new();
+    for (r, m) in regions.iter().enumerate() {
+        if !short[r] {
+            continue;
+        }
+        let attached = m.iter().any(|&a| {
+            tree.radius(centres[a], 1.75 * cell, &mut buf);
+            buf.iter().any(|&b| region[b as usize] != usize::MAX && !short[region[b as usize]])
+        });
+        if attached {
+            continue;
+        }
+        for &j in m {
+            out.extend_from_slice(&cells[&keys[j]]);
+        }
+    }
+    out
+}
+
+/// Label each re-examined point from its nearest points that are not re-examined; returns
+/// the number of labels changed.
+fn resolve(points: &[Vec3], labels: &mut [u8], verdict: &[Verdict], k: usize, cap: f32) -> usize {
+    let keep: Vec<u32> = (0..points.len() as u32).filter(|&i| verdict[i as usize] == Verdict::Keep).collect();
+    if keep.len() == points.len() {
+        return 0;
+    }
+    let tree = KdTree::build(&keep.iter().map(|&i| points[i as usize]).collect::<Vec<_>>());
+    let cap2 = cap * cap;
+    let todo: Vec<u32> = (0..points.len() as u32).filter(|&i| verdict[i as usize] != Verdict::Keep).collect();
+    let new: Vec<u8> = todo
+        .par_iter()
+        .map_init(Vec::new, |buf, &i| {
+            let own = labels[i as usize];
+            tree.knn(points[i as usize], k, buf);
+            let mut hist = [0u32; NUM_CLASSES];
+            for &(d2, j) in buf.iter() {
+                let l = labels[keep[j as usize] as usize];
+                if d2 <= cap2 && (l as usize) < NUM_CLASSES && (l != own || verdict[i as usize] == Verdict::Neighbours) {
+                    hist[l as usize] += 1;
+                }
+            }
+            let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+            if hist[best] == 0 {
+                OTHER
+            } else {
+                best as u8
+            }
+        })
+        .collect();
+    let mut changed = 0;
+    if std::env::var_os("BRIDGESEG_DEBUG_REFINE").is_some() {
+        let mut m = std::collections::BTreeMap::new();
+        for (&i, &l) in todo.iter().zip(&new) {
+            *m.entry((labels[i as usize], l)).or_insert(0) += 1;
+        }
+        eprintln!("resolve: {m:?}");
+    }
+    for (&i, &l) in todo.iter().zip(&new) {
+        if labels[i as usize] != l {
+            labels[i as usize] = l;
+            changed += 1;
+        }
+    }
+    changed
+}
+
+/// Points of each class pooled into cubic cells, for connectivity.
+struct CellIndex {
+    /// (class, cell) -> points.
+    members: HashMap<(u8, i64, i64, i64), Vec<u32>>,
+}
+
+impl CellIndex {
+    fn new(points: &[Vec3], labels: &[u8], size: f32) -> CellIndex {
+        let mut members: HashMap<(u8, i64, i64, i64), Vec<u32>> = HashMap::new();
+        for (i, (&q, &l)) in points.iter().zip(labels).enumerate() {
+            let g = q / size;
+            members.entry((l, g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)).or_default().push(i as u32);
+        }
+        CellIndex { members }
+    }
+
+    /// Connected components (26-neighbourhood) of class `c`'s cells, deterministic order.
+    fn components(&self, c: u8) -> Vec<Vec<(u8, i64, i64, i64)>> {
+        let mut keys: Vec<_> = self.members.keys().copied().filter(|k| k.0 == c).collect();
+        keys.sort_unstable();
+        let mut seen: HashMap<(u8, i64, i64, i64), ()> = HashMap::new();
+        let mut out = Vec::new();
+        for s in keys {
+            if seen.contains_key(&s) {
+                continue;
+            }
+            seen.insert(s, ());
+            let mut comp = vec![s];
+            let mut stack = vec![s];
+            while let Some((_, x, y, z)) = stack.pop() {
+                for dx in -1..=1 {
+                    for dy in -1..=1 {
+                        for dz in -1..=1 {
+                            let k = (c, x + dx, y + dy, z + dz);
+                            if self.members.contains_key(&k) && !seen.contains_key(&k) {
+                                seen.insert(k, ());
+                                comp.push(k);
+                                stack.push(k);
+                            }
+                        }
+                    }
+                }
+            }
+            out.push(comp);
+        }
+        out
+    }
+
+    /// Whether a cell of one of `classes` is within the 26-neighbourhood of `cell`.
+    fn touches(&self, cell: (u8, i64, i64, i64), classes: &[u8]) -> bool {
+        let (_, x, y, z) = cell;
+        classes.iter().any(|&s| (-1..=1).any(|dx| (-1..=1).any(|dy| (-1..=1).any(|dz| self.members.contains_key(&(s, x + dx, y + dy, z + dz))))))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid of points on an axis-aligned rectangle.
+    fn patch(out: &mut Vec<Vec3>, lo: Vec3, du: Vec3, dv: Vec3, nu: usize, nv: usize) {
+        for a in 0..nu {
+            for b in 0..nv {
+                out.push(lo + du * a as f32 + dv * b as f32);
+            }
+        }
+    }
+
+    #[test]
+    fn ransac_finds_the_planes_of_a_box_corner() {
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::ZERO, Vec3::X * 0.05, Vec3::Y * 0.05, 60, 60);
+        patch(&mut pts, Vec3::new(0.0, 0.0, 0.05), Vec3::X * 0.05, Vec3::Z * 0.05, 60, 30);
+        let idx: Vec<u32> = (0..pts.len() as u32).collect();
+        let planes = extract_planes(&pts, &idx, Vec3::Z, 0.01, &RefineParams::default(), 1);
+        assert_eq!(planes.len(), 2, "{planes:?}");
+        assert!(planes.iter().any(|p| p.n.z.abs() > 0.999 && p.d.abs() < 1e-3));
+        assert!(planes.iter().any(|p| p.n.y.abs() > 0.999 && p.d.abs() < 1e-3));
+    }
+
+    #[test]
+    fn a_pier_cap_with_no_pier_becomes_other_and_one_on_a_pier_stays() {
+        // Deck slab at z 5; a cap block under it on a pier column, a second block on nothing.
+        let mut pts = Vec::new();
+        let mut lab = Vec::new();
+        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<u8>, from: usize, c: Class| lab.extend(std::iter::repeat_n(c as u8, pts.len() - from));
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 300, 40);
+        add(&mut pts, &mut lab, n, Class::Deck);
+        for (x, with_pier) in [(5.0, true), (20.0, false)] {
+            let n = pts.len();
+            patch(&mut pts, Vec3::new(x, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 10, 10);
+            add(&mut pts, &mut lab, n, Class::PierCap);
+            if with_pier {
+                let n = pts.len();
+                patch(&mut pts, Vec3::new(x + 0.3, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 4, 40);
+                add(&mut pts, &mut lab, n, Class::Pier);
+            }
+        }
+        let before = lab.clone();
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let cap_at = |x: f32| pts.iter().zip(&lab).filter(|(q, _)| (q.z - 4.45).abs() < 0.5 && (q.x - x - 0.45).abs() < 0.5).map(|(_, &l)| l).collect::<Vec<_>>();
+        assert!(cap_at(5.0).iter().all(|&l| l == Class::PierCap as u8), "{rep:?}");
+        assert!(cap_at(20.0).iter().all(|&l| l == OTHER), "{rep:?}");
+        assert_eq!(rep.unsupported, 100);
+        // The deck is untouched.
+        assert!(before.iter().zip(&lab).filter(|(b, _)| **b == Class::Deck as u8).all(|(b, a)| a == b));
+    }
+
+    #[test]
+    fn deck_points_above_the_road_and_parapet_points_below_it_are_relabelled() {
+        // Road at z 0 (deck), parapet wall rising from y = 4; a strip of the wall mislabelled
+        // deck, a strip of the road beside the wall mislabelled parapet.
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::new(0.0, 0.0, 0.0), Vec3::X * 0.1, Vec3::Y * 0.1, 200, 40);
+        let n_road = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 4.0, 0.1), Vec3::X * 0.1, Vec3::Z * 0.1, 200, 10);
+        let mut lab: Vec<u8> = (0..pts.len()).map(|i| if i < n_road { Class::Deck as u8 } else { Class::Parapet as u8 }).collect();
+        let truth = lab.clone();
+        for (i, q) in pts.iter().enumerate() {
+            if q.x > 5.0 && q.x < 8.0 {
+                if i >= n_road && q.z > 0.5 {
+                    lab[i] = Class::Deck as u8;
+                }
+                if i < n_road && q.y > 3.75 {
+                    lab[i] = Class::Parapet as u8;
+                }
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(wrong > 200 && left * 10 < wrong, "wrong {wrong} -> {left}: {rep:?}");
+    }
+
+    #[test]
+    fn short_linear_fragments_are_rejected_and_long_ones_kept() {
+        let mut pts = Vec::new();
+        for k in 0..400 {
+            pts.push(Vec3::new(k as f32 * 0.05, 0.0, 10.0));
+        }
+        for k in 0..10 {
+            pts.push(Vec3::new(5.0, 5.0, 10.0 + k as f32 * 0.05));
+        }
+        let idx: Vec<u32> = (0..pts.len() as u32).collect();
+        let short = short_line_points(&pts, &idx, 0.2, &RefineParams::default());
+        assert_eq!(short, (400..410).collect::<Vec<u32>>());
+    }
+}
