@@ -5,9 +5,11 @@
 //! field of [`RefineParams`]:
 //!
 //! 1. **Outliers** (every component class): the mean distance of a point to its `k` nearest
-//!    points of the same class; points above max(μ + α·σ, ratio·μ) of their class are
-//!    re-examined with their own class allowed (a sparse but genuine part of a component
-//!    keeps its label when its neighbours agree; a stray point among another class's does not).
+//!    points of the same class, divided by the same over all points (so that a component far
+//!    from the scanner, sampled sparsely, is not an outlier: only a point that is isolated
+//!    from its class but not from the scan is). Points whose ratio exceeds
+//!    max(μ + α·σ, `outlier_min_ratio`) of their class are re-examined, their own class
+//!    allowed.
 //! 2. **Planes** (deck, parapet, pier, pier cap, tower): repeated RANSAC extraction on a
 //!    deterministic subsample of the class, each plane refit by least squares on its inliers.
 //!    Planes are then used by their spatial relation to the class:
@@ -62,8 +64,8 @@ pub struct RefineParams {
     pub outlier_k: usize,
     /// Statistical outlier filter: α of μ + α·σ.
     pub outlier_alpha: f32,
-    /// ... and never below this multiple of μ (on evenly sampled surfaces σ is tiny and
-    /// μ + α·σ would flag every edge point).
+    /// ... and never below this ratio (on evenly sampled surfaces σ is tiny and μ + α·σ
+    /// would flag every edge point).
     pub outlier_min_ratio: f32,
     /// RANSAC inlier distance, metres (`None`: half a voxel length, at least 2 cm).
     pub plane_inlier_dist: Option<f32>,
@@ -79,7 +81,7 @@ pub struct RefineParams {
     pub horizontal_deg: f32,
     /// The deck top must hold at least this share of the deck's sampled points.
     pub deck_top_share: f32,
-    /// Tolerance around the deck top, metres (`None`: 2 voxel lengths).
+    /// Tolerance around the deck top and bottom, metres (`None`: 1 voxel length).
     pub deck_top_tol: Option<f32>,
     /// Footprint cell for the deck-top and parapet rules, metres.
     pub footprint_cell: f32,
@@ -133,7 +135,7 @@ impl Default for RefineParams {
             line_angle_deg: 20.0,
             min_line_length: 2.0,
             adjacency: None,
-            min_component_points: 20,
+            min_component_points: 5,
             pier_min_height: 1.5,
             reexamine_k: 12,
             reexamine_max_dist: None,
@@ -231,7 +233,12 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     let cap = p.reexamine_max_dist.unwrap_or(5.0 * voxel);
 
     // 1. Outliers.
+    let all = KdTree::build(points);
     let mut verdict = vec![Verdict::Keep; points.len()];
+    let mean_knn = |tree: &KdTree, q: Vec3, buf: &mut Vec<(f32, u32)>| {
+        tree.knn(q, p.outlier_k + 1, buf);
+        buf.iter().skip(1).map(|e| e.0.sqrt()).sum::<f32>() / p.outlier_k as f32
+    };
     for c in 1..NUM_CLASSES as u8 {
         let idx = class_points(labels, c);
         if idx.len() <= p.outlier_k + 1 {
@@ -239,23 +246,18 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         }
         let pts: Vec<Vec3> = idx.iter().map(|&i| points[i as usize]).collect();
         let tree = KdTree::build(&pts);
-        let mean: Vec<f32> = pts
-            .par_iter()
-            .map_init(Vec::new, |buf, &q| {
-                tree.knn(q, p.outlier_k + 1, buf);
-                buf.iter().skip(1).map(|e| e.0.sqrt()).sum::<f32>() / p.outlier_k as f32
-            })
-            .collect();
-        let mu = mean.iter().map(|&m| m as f64).sum::<f64>() / mean.len() as f64;
-        let var = mean.iter().map(|&m| (m as f64 - mu).powi(2)).sum::<f64>() / mean.len() as f64;
-        let limit = (mu + p.outlier_alpha as f64 * var.sqrt()).max(p.outlier_min_ratio as f64 * mu) as f32;
-        for (k, &m) in mean.iter().enumerate() {
+        let ratio: Vec<f32> = pts.par_iter().map_init(Vec::new, |buf, &q| mean_knn(&tree, q, buf) / mean_knn(&all, q, buf).max(1e-6)).collect();
+        let mu = ratio.iter().map(|&m| m as f64).sum::<f64>() / ratio.len() as f64;
+        let var = ratio.iter().map(|&m| (m as f64 - mu).powi(2)).sum::<f64>() / ratio.len() as f64;
+        let limit = (mu + p.outlier_alpha as f64 * var.sqrt()).max(p.outlier_min_ratio as f64) as f32;
+        for (k, &m) in ratio.iter().enumerate() {
             if m > limit {
                 verdict[idx[k] as usize] = Verdict::Neighbours;
                 rep.outliers += 1;
             }
         }
     }
+    drop(all);
     rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
 
     // 2. Planes.
@@ -272,7 +274,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         planes.insert(c, found);
     }
     let mut verdict = vec![Verdict::Keep; points.len()];
-    let tol = p.deck_top_tol.unwrap_or(2.0 * voxel);
+    let tol = p.deck_top_tol.unwrap_or(voxel);
     let (e1, e2) = basis(up);
     let cell_of = |q: Vec3| ((q.dot(e1) / p.footprint_cell).floor() as i64, (q.dot(e2) / p.footprint_cell).floor() as i64);
     let deck = Class::Deck as u8;
@@ -293,6 +295,10 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         .filter(|pl| pl.n.dot(up).abs() >= cos_h && pl.support as f32 >= p.deck_top_share * sample_n as f32)
         .max_by(|a, b| a.height.total_cmp(&b.height))
         .copied();
+    let height_at = |pl: &Plane, q: Vec3| {
+        let qh = q - q.dot(up) * up;
+        (pl.d - pl.n.dot(qh)) / pl.n.dot(up)
+    };
     if std::env::var_os("BRIDGESEG_DEBUG_REFINE").is_some() {
         eprintln!("deck planes {deck_planes:?}\ntop {top:?} sample {sample_n}");
     }
@@ -304,10 +310,8 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         }
         if let Some(t) = top {
             if on_deck(q) {
-                // Height of the top plane above q's horizontal position.
                 let h = q.dot(up);
-                let qh = q - h * up;
-                let ht = (t.d - t.n.dot(qh)) / t.n.dot(up);
+                let ht = height_at(&t, q);
                 let rejected = (l == deck && h > ht + tol) || ((l == Class::Parapet as u8 || l == Class::Light as u8) && h < ht - tol);
                 if rejected {
                     verdict[i] = Verdict::NotOwn;
@@ -412,7 +416,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             if n < p.min_component_points {
                 for cell in &comp {
                     for &i in &cells.members[cell] {
-                        verdict[i as usize] = Verdict::NotOwn;
+                        verdict[i as usize] = Verdict::Neighbours;
                     }
                 }
                 rep.small_components += n;
@@ -465,24 +469,34 @@ fn basis(up: Vec3) -> (Vec3, Vec3) {
 }
 
 /// Repeated RANSAC on a stride subsample of `idx`; each plane refit on its inliers.
+///
+/// A hypothesis is scored by its inliers, and the best few by the largest connected piece
+/// of their inliers (cells of three sample spacings): over a long deck a slightly tilted
+/// plane cuts through the road, the slab underside and the soffit and collects many
+/// inliers in disjoint strips, while the road itself is one piece (the connectivity test of
+/// Schnabel et al.'s efficient RANSAC). Only that piece is taken out before the next plane.
 fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &RefineParams, key: u64) -> Vec<Plane> {
+    const FINALISTS: usize = 6;
     let stride = idx.len().div_ceil(p.plane_sample_points).max(1);
     let mut rest: Vec<Vec3> = idx.iter().step_by(stride).map(|&i| points[i as usize]).collect();
+    let cell = 3.0 * crate::kdtree::estimate_spacing(&rest, 4000).max(inlier);
     let min_support = ((p.plane_min_share * rest.len() as f32).ceil() as usize).max(10);
     let mut rng = Rng::derive(p.seed, key);
     let mut out = Vec::new();
     while out.len() < p.max_planes && rest.len() >= min_support.max(3) {
         let n_pts = rest.len();
-        let best = (0..p.plane_iterations)
+        let samples: Vec<(Vec3, Vec3, Vec3)> = (0..p.plane_iterations)
             .map(|_| {
                 let a = rest[rng.int(0, n_pts as i64 - 1) as usize];
                 let b = rest[rng.int(0, n_pts as i64 - 1) as usize];
                 let c = rest[rng.int(0, n_pts as i64 - 1) as usize];
                 (a, b, c)
             })
-            .collect::<Vec<_>>()
+            .collect();
+        let mut hyp: Vec<(usize, usize, Vec3, f32)> = samples
             .into_par_iter()
-            .filter_map(|(a, b, c)| {
+            .enumerate()
+            .filter_map(|(k, (a, b, c))| {
                 let n = (b - a).cross(c - a);
                 let len = n.length();
                 if len < 1e-9 {
@@ -490,20 +504,76 @@ fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &Refin
                 }
                 let n = n / len;
                 let d = n.dot(a);
-                Some((rest.iter().filter(|q| (n.dot(**q) - d).abs() <= inlier).count(), n, d))
+                Some((rest.iter().filter(|q| (n.dot(**q) - d).abs() <= inlier).count(), k, n, d))
             })
-            .reduce_with(|x, y| if y.0 > x.0 { y } else { x });
-        let Some((count, n, d)) = best else { break };
-        if count < min_support {
+            .collect();
+        hyp.sort_unstable_by(|x, y| y.0.cmp(&x.0).then(x.1.cmp(&y.1)));
+        let best = hyp
+            .iter()
+            .take(FINALISTS)
+            .filter(|h| h.0 >= min_support)
+            .map(|&(_, _, n, d)| {
+                let inl: Vec<usize> = (0..rest.len()).filter(|&i| (n.dot(rest[i]) - d).abs() <= inlier).collect();
+                largest_piece(&rest, &inl, cell)
+            })
+            .max_by(|a, b| a.len().cmp(&b.len()).then(std::cmp::Ordering::Greater));
+        let Some(piece) = best else { break };
+        if piece.len() < min_support {
             break;
         }
-        let inl: Vec<Vec3> = rest.iter().copied().filter(|q| (n.dot(*q) - d).abs() <= inlier).collect();
-        let (n, d) = fit_plane(&inl).unwrap_or((n, d));
+        let inl: Vec<Vec3> = piece.iter().map(|&i| rest[i]).collect();
+        let Some((n, d)) = fit_plane(&inl) else { break };
         let height = inl.iter().map(|q| q.dot(up)).sum::<f32>() / inl.len() as f32;
         out.push(Plane { n, d, support: inl.len(), height });
-        rest.retain(|q| (n.dot(*q) - d).abs() > inlier);
+        let mut taken = vec![false; rest.len()];
+        for &i in &piece {
+            taken[i] = true;
+        }
+        let mut k = 0;
+        rest.retain(|_| {
+            k += 1;
+            !taken[k - 1]
+        });
     }
     out
+}
+
+/// The largest 26-connected piece of `pts[sel]` over cubic cells of `cell`.
+fn largest_piece(pts: &[Vec3], sel: &[usize], cell: f32) -> Vec<usize> {
+    let mut cells: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
+    for &i in sel {
+        let g = pts[i] / cell;
+        cells.entry((g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)).or_default().push(i);
+    }
+    let mut keys: Vec<_> = cells.keys().copied().collect();
+    keys.sort_unstable();
+    let mut seen: HashMap<(i64, i64, i64), ()> = HashMap::new();
+    let mut best: Vec<usize> = Vec::new();
+    for s in keys {
+        if seen.insert(s, ()).is_some() {
+            continue;
+        }
+        let mut piece = Vec::new();
+        let mut stack = vec![s];
+        while let Some((x, y, z)) = stack.pop() {
+            piece.extend_from_slice(&cells[&(x, y, z)]);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let k = (x + dx, y + dy, z + dz);
+                        if cells.contains_key(&k) && seen.insert(k, ()).is_none() {
+                            stack.push(k);
+                        }
+                    }
+                }
+            }
+        }
+        if piece.len() > best.len() {
+            best = piece;
+        }
+    }
+    best.sort_unstable();
+    best
 }
 
 /// Least-squares plane through `pts`: normal is the smallest-eigenvalue eigenvector.
