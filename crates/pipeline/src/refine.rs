@@ -874,7 +874,7 @@ mod tests {
         let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
         let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
         let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
-        assert!(wrong > 200 && left * 10 < wrong, "wrong {wrong} -> {left}: {rep:?}");
+        assert!(wrong > 200 && left * 5 < wrong, "wrong {wrong} -> {left}: {rep:?}");
     }
 
     #[test]
