@@ -539,7 +539,12 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     let report = pipeline::metrics::evaluate(&result.labels, &truth);
     let voted = pipeline::metrics::evaluate(&result.voted, &truth);
     println!("{:?} bridge, seed {}, {} points, {} views", a.kind, a.seed, cloud.len(), mv.views.len());
-    println!("mean IoU {:.2} % after voting, {:.2} % after refinement ({} points changed)", voted.mean_iou * 100.0, report.mean_iou * 100.0, result.refine.changed);
+    println!(
+        "mean IoU {:.2} % after voting, {:.2} % after refinement ({} points changed)",
+        voted.mean_iou * 100.0,
+        report.mean_iou * 100.0,
+        result.refine.changed
+    );
     print_report(&report);
     println!("files: scan {}, views {}, prompt {}, labelled {} (+ .json)", scan.display(), a.out.join("views").display(), prompt_path.display(), out.display());
     files::write_bytes(&a.out.join("metrics.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;

@@ -290,7 +290,8 @@ fn demo_runs_end_to_end() {
         assert!(dir.path().join("demo").join(f).exists(), "{f} missing");
     }
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("demo/metrics.json")).unwrap()).unwrap();
-    assert!(m["mean_iou"].as_f64().unwrap() > 0.5, "{m}");
+    // Measured 0.949 (deterministic per seed); voting alone gives 0.861, a broken stage far less.
+    assert!(m["mean_iou"].as_f64().unwrap() > 0.9, "{m}");
 }
 
 #[test]

@@ -105,16 +105,25 @@ impl KdTree {
     /// The `k` nearest points to `q` as (squared distance, index), nearest first.
     /// `out` is cleared and reused.
     pub fn knn(&self, q: Vec3, k: usize, out: &mut Vec<(f32, u32)>) {
+        self.knn_within(q, k, f32::INFINITY, out)
+    }
+
+    /// The `k` nearest points to `q` within squared distance `max_d2`, nearest first. Much
+    /// faster than [`KdTree::knn`] for queries far from every point.
+    pub fn knn_within(&self, q: Vec3, k: usize, max_d2: f32, out: &mut Vec<(f32, u32)>) {
         out.clear();
         if k == 0 || self.pts.is_empty() {
             return;
         }
-        let mut worst = f32::INFINITY;
-        let mut stack: [(u32, f32); 64] = [(0, 0.0); 64];
+        let mut worst = max_d2;
+        // Incremental distance to each node's cell (Arya & Mount): per axis, how far q lies
+        // outside the cell; the sum of squares is a tight lower bound, so a search with a
+        // large cap does not visit every cell that merely straddles one split plane.
+        let mut stack: [(u32, f32, [f32; 3]); 64] = [(0, 0.0, [0.0; 3]); 64];
         let mut sp = 1usize;
         while sp > 0 {
             sp -= 1;
-            let (ni, d2min) = stack[sp];
+            let (ni, d2min, off) = stack[sp];
             if d2min > worst {
                 continue;
             }
@@ -122,7 +131,7 @@ impl KdTree {
             if nd.axis == 3 {
                 for i in nd.a as usize..nd.b as usize {
                     let d2 = (self.pts[i] - q).length_squared();
-                    if out.len() < k || d2 < worst {
+                    if (out.len() < k && d2 <= max_d2) || d2 < worst {
                         let pos = out.partition_point(|e| e.0 <= d2);
                         out.insert(pos, (d2, self.idx[i]));
                         if out.len() > k {
@@ -135,14 +144,17 @@ impl KdTree {
                 }
                 continue;
             }
-            let diff = q[nd.axis as usize] - nd.split;
+            let ax = nd.axis as usize;
+            let diff = q[ax] - nd.split;
             let (near, far) = if diff < 0.0 { (nd.a, nd.b) } else { (nd.b, nd.a) };
-            let fd = diff * diff;
+            let fd = d2min - off[ax] * off[ax] + diff * diff;
             if fd <= worst && sp < 63 {
-                stack[sp] = (far, fd.max(d2min));
+                let mut o = off;
+                o[ax] = diff.abs();
+                stack[sp] = (far, fd, o);
                 sp += 1;
             }
-            stack[sp] = (near, d2min);
+            stack[sp] = (near, d2min, off);
             sp += 1;
         }
     }

@@ -19,6 +19,9 @@
 //!      so are parapet and light points more than `deck_top_tol` below it (they stand on it)
 //!      and parapet points on a horizontal parapet plane at the deck top's height (a
 //!      parapet's horizontal face is its top, never at road level);
+//!    - a horizontal pier-cap plane with most of the cap's points above it (within its
+//!      footprint) is a cap bottom: pier points more than `deck_top_tol` above it and cap
+//!      points more than that below it are re-examined (a pier ends under its cap);
 //!    - parapet points with no deck point within one footprint cell are re-examined (a
 //!      parapet stands on a deck; wing walls beside the approaches do not);
 //!    - pier points on a near-horizontal pier plane are re-examined (pier faces are vertical or
@@ -35,10 +38,12 @@
 //!    `adjacency` metres (26-neighbourhood). Pier components spanning less than
 //!    `pier_min_height` are re-examined first (a pier rises from the ground to its cap; a low
 //!    patch is ground at its foot). Components of fewer than `min_component_points` are
-//!    re-examined. A component must touch a class that carries it when that class is in
-//!    the result (pier cap: pier; parapet: deck; pier: pier cap or deck; light: deck, parapet
-//!    or tower; suspender: cable or deck; cable: tower or suspender); one that does not is
-//!    set to `other` (a pier cap with no pier under it is an abutment).
+//!    re-examined, except for the linear classes (a sparsely sampled suspender is a string of
+//!    tiny pieces; the line stage judges those). A component must touch a class that carries it when that class is in
+//!    the result (pier cap: pier; parapet: deck; pier: pier cap, deck or tower; light: deck,
+//!    parapet or tower; suspender: cable or deck); one that does not is set to `other` (a pier
+//!    cap with no pier under it is an abutment). Cables have no such rule: a backstay broken by
+//!    a scan gap has a piece that touches only its anchorage.
 //!
 //! A re-examined point takes the majority label of its `reexamine_k` nearest points that are
 //! not re-examined, within `reexamine_max_dist`, excluding the class that rejected it (unless
@@ -101,6 +106,9 @@ pub struct RefineParams {
     pub adjacency: Option<f32>,
     /// Component stage: smaller components are re-examined.
     pub min_component_points: usize,
+    /// Component stage: a component touches a carrying class when one of its cells is within
+    /// this many cells of a carrier's (1: adjacent; more tolerates scan gaps at joints).
+    pub support_reach: u32,
     /// Component stage: a pier component spanning less height than this, metres, is
     /// re-examined.
     pub pier_min_height: f32,
@@ -137,6 +145,7 @@ impl Default for RefineParams {
             adjacency: None,
             min_component_points: 5,
             pier_min_height: 1.5,
+            support_reach: 2,
             reexamine_k: 12,
             reexamine_max_dist: None,
             seed: 7,
@@ -157,7 +166,13 @@ impl RefineParams {
         pos("min_line_length", self.min_line_length)?;
         pos("horizontal_deg", self.horizontal_deg)?;
         pos("line_angle_deg", self.line_angle_deg)?;
-        for (name, v) in [("plane_inlier_dist", self.plane_inlier_dist), ("deck_top_tol", self.deck_top_tol), ("line_cell", self.line_cell), ("adjacency", self.adjacency), ("reexamine_max_dist", self.reexamine_max_dist)] {
+        for (name, v) in [
+            ("plane_inlier_dist", self.plane_inlier_dist),
+            ("deck_top_tol", self.deck_top_tol),
+            ("line_cell", self.line_cell),
+            ("adjacency", self.adjacency),
+            ("reexamine_max_dist", self.reexamine_max_dist),
+        ] {
             if let Some(x) = v {
                 pos(name, x)?;
             }
@@ -179,6 +194,8 @@ pub struct RefineReport {
     pub outliers: usize,
     /// Deck points above the deck top, parapet/light points below it.
     pub deck_top: usize,
+    /// Pier points above a pier cap's bottom face, pier-cap points below it.
+    pub cap_bottom: usize,
     /// Parapet points off the deck's footprint.
     pub off_deck: usize,
     /// Pier points on horizontal planes.
@@ -200,7 +217,7 @@ pub struct RefineReport {
 }
 
 /// A plane n·p = d with |n| = 1.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 struct Plane {
     n: Vec3,
     d: f32,
@@ -208,6 +225,8 @@ struct Plane {
     support: usize,
     /// Mean height (along up) of the sample inliers.
     height: f32,
+    /// Footprint cells (see [`footprint_key`]) of the sample inliers.
+    cells: std::collections::HashSet<(i64, i64)>,
 }
 
 const PLANAR: [u8; 5] = [Class::Deck as u8, Class::Parapet as u8, Class::Pier as u8, Class::PierCap as u8, Class::Tower as u8];
@@ -276,7 +295,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     let mut verdict = vec![Verdict::Keep; points.len()];
     let tol = p.deck_top_tol.unwrap_or(voxel);
     let (e1, e2) = basis(up);
-    let cell_of = |q: Vec3| ((q.dot(e1) / p.footprint_cell).floor() as i64, (q.dot(e2) / p.footprint_cell).floor() as i64);
+    let cell_of = |q: Vec3| footprint_key(q, e1, e2, p.footprint_cell);
     let deck = Class::Deck as u8;
     let mut footprint: HashMap<(i64, i64), ()> = HashMap::new();
     for (i, &l) in labels.iter().enumerate() {
@@ -293,15 +312,36 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     let top = deck_planes
         .iter()
         .filter(|pl| pl.n.dot(up).abs() >= cos_h && pl.support as f32 >= p.deck_top_share * sample_n as f32)
-        .max_by(|a, b| a.height.total_cmp(&b.height))
-        .copied();
+        .max_by(|a, b| a.height.total_cmp(&b.height));
     let height_at = |pl: &Plane, q: Vec3| {
         let qh = q - q.dot(up) * up;
         (pl.d - pl.n.dot(qh)) / pl.n.dot(up)
     };
-    if std::env::var_os("BRIDGESEG_DEBUG_REFINE").is_some() {
-        eprintln!("deck planes {deck_planes:?}\ntop {top:?} sample {sample_n}");
-    }
+    // Cap bottoms: horizontal pier-cap planes with most of the cap's points above them.
+    let cap_id = Class::PierCap as u8;
+    let cap_bottoms: Vec<&Plane> = planes
+        .get(&cap_id)
+        .map(|v| v.as_slice())
+        .unwrap_or(&[])
+        .iter()
+        .filter(|pl| {
+            if pl.n.dot(up).abs() < cos_h {
+                return false;
+            }
+            let (mut above, mut below) = (0usize, 0usize);
+            for (i, &l) in labels.iter().enumerate().step_by(7) {
+                if l == cap_id && near_cells(&pl.cells, cell_of(points[i])) {
+                    let dh = points[i].dot(up) - height_at(pl, points[i]);
+                    if dh > tol {
+                        above += 1;
+                    } else if dh < -tol {
+                        below += 1;
+                    }
+                }
+            }
+            above > 4 * below
+        })
+        .collect();
     let mut road_level = Vec::new();
     for (i, l) in labels.iter().enumerate() {
         let (q, l) = (points[i], *l);
@@ -311,13 +351,28 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         if let Some(t) = top {
             if on_deck(q) {
                 let h = q.dot(up);
-                let ht = height_at(&t, q);
+                let ht = height_at(t, q);
                 let rejected = (l == deck && h > ht + tol) || ((l == Class::Parapet as u8 || l == Class::Light as u8) && h < ht - tol);
                 if rejected {
                     verdict[i] = Verdict::NotOwn;
                     rep.deck_top += 1;
                     continue;
                 }
+            }
+        }
+        if l == Class::Pier as u8 || l == cap_id {
+            let key = cell_of(q);
+            let h = q.dot(up);
+            let wrong_side = cap_bottoms.iter().any(|b| {
+                near_cells(&b.cells, key) && {
+                    let dh = h - height_at(b, q);
+                    (l == cap_id && dh < -tol) || (l != cap_id && dh > tol)
+                }
+            });
+            if wrong_side {
+                verdict[i] = Verdict::NotOwn;
+                rep.cap_bottom += 1;
+                continue;
             }
         }
         if l == Class::Parapet as u8 && !footprint.is_empty() && !on_deck(q) {
@@ -413,7 +468,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         let carriers: Vec<u8> = carriers(c).iter().copied().filter(|&s| present[s as usize]).collect();
         for comp in cells.components(c) {
             let n: usize = comp.iter().map(|cell| cells.members[cell].len()).sum();
-            if n < p.min_component_points {
+            if n < p.min_component_points && !LINEAR.contains(&c) {
                 for cell in &comp {
                     for &i in &cells.members[cell] {
                         verdict[i as usize] = Verdict::Neighbours;
@@ -425,7 +480,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             if carriers.is_empty() {
                 continue;
             }
-            if !comp.iter().any(|cell| cells.touches(*cell, &carriers)) {
+            if !comp.iter().any(|cell| cells.touches(*cell, &carriers, p.support_reach as i64)) {
                 for cell in &comp {
                     unsupported.extend(cells.members[cell].iter().copied());
                 }
@@ -449,10 +504,9 @@ fn carriers(c: u8) -> &'static [u8] {
     match Class::from_id(c) {
         Some(PierCap) => &[Pier as u8],
         Some(Parapet) => &[Deck as u8],
-        Some(Pier) => &[PierCap as u8, Deck as u8],
+        Some(Pier) => &[PierCap as u8, Deck as u8, Tower as u8],
         Some(Light) => &[Deck as u8, Parapet as u8, Tower as u8],
         Some(Suspender) => &[Cable as u8, Deck as u8],
-        Some(Cable) => &[Tower as u8, Suspender as u8],
         _ => &[],
     }
 }
@@ -476,6 +530,7 @@ fn basis(up: Vec3) -> (Vec3, Vec3) {
 /// inliers in disjoint strips, while the road itself is one piece (the connectivity test of
 /// Schnabel et al.'s efficient RANSAC). Only that piece is taken out before the next plane.
 fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &RefineParams, key: u64) -> Vec<Plane> {
+    let (e1, e2) = basis(up);
     const FINALISTS: usize = 6;
     let stride = idx.len().div_ceil(p.plane_sample_points).max(1);
     let mut rest: Vec<Vec3> = idx.iter().step_by(stride).map(|&i| points[i as usize]).collect();
@@ -524,7 +579,8 @@ fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &Refin
         let inl: Vec<Vec3> = piece.iter().map(|&i| rest[i]).collect();
         let Some((n, d)) = fit_plane(&inl) else { break };
         let height = inl.iter().map(|q| q.dot(up)).sum::<f32>() / inl.len() as f32;
-        out.push(Plane { n, d, support: inl.len(), height });
+        let cells = inl.iter().map(|&q| footprint_key(q, e1, e2, p.footprint_cell)).collect();
+        out.push(Plane { n, d, support: inl.len(), height, cells });
         let mut taken = vec![false; rest.len()];
         for &i in &piece {
             taken[i] = true;
@@ -536,6 +592,16 @@ fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &Refin
         });
     }
     out
+}
+
+/// The footprint cell of `q` on the horizontal plane spanned by `e1`, `e2`.
+fn footprint_key(q: Vec3, e1: Vec3, e2: Vec3, cell: f32) -> (i64, i64) {
+    ((q.dot(e1) / cell).floor() as i64, (q.dot(e2) / cell).floor() as i64)
+}
+
+/// Whether `key` or one of its 8 neighbours is in `cells`.
+fn near_cells(cells: &std::collections::HashSet<(i64, i64)>, key: (i64, i64)) -> bool {
+    (-1..=1).any(|a| (-1..=1).any(|b| cells.contains(&(key.0 + a, key.1 + b))))
 }
 
 /// The largest 26-connected piece of `pts[sel]` over cubic cells of `cell`.
@@ -709,7 +775,7 @@ fn resolve(points: &[Vec3], labels: &mut [u8], verdict: &[Verdict], k: usize, ca
         .par_iter()
         .map_init(Vec::new, |buf, &i| {
             let own = labels[i as usize];
-            tree.knn(points[i as usize], k, buf);
+            tree.knn_within(points[i as usize], k, cap2, buf);
             let mut hist = [0u32; NUM_CLASSES];
             for &(d2, j) in buf.iter() {
                 let l = labels[keep[j as usize] as usize];
@@ -726,13 +792,6 @@ fn resolve(points: &[Vec3], labels: &mut [u8], verdict: &[Verdict], k: usize, ca
         })
         .collect();
     let mut changed = 0;
-    if std::env::var_os("BRIDGESEG_DEBUG_REFINE").is_some() {
-        let mut m = std::collections::BTreeMap::new();
-        for (&i, &l) in todo.iter().zip(&new) {
-            *m.entry((labels[i as usize], l)).or_insert(0) += 1;
-        }
-        eprintln!("resolve: {m:?}");
-    }
     for (&i, &l) in todo.iter().zip(&new) {
         if labels[i as usize] != l {
             labels[i as usize] = l;
@@ -790,10 +849,11 @@ impl CellIndex {
         out
     }
 
-    /// Whether a cell of one of `classes` is within the 26-neighbourhood of `cell`.
-    fn touches(&self, cell: (u8, i64, i64, i64), classes: &[u8]) -> bool {
+    /// Whether a cell of one of `classes` is within `reach` cells of `cell` (Chebyshev).
+    fn touches(&self, cell: (u8, i64, i64, i64), classes: &[u8], reach: i64) -> bool {
         let (_, x, y, z) = cell;
-        classes.iter().any(|&s| (-1..=1).any(|dx| (-1..=1).any(|dy| (-1..=1).any(|dz| self.members.contains_key(&(s, x + dx, y + dy, z + dz))))))
+        let r = -reach..=reach;
+        classes.iter().any(|&s| r.clone().any(|dx| r.clone().any(|dy| r.clone().any(|dz| self.members.contains_key(&(s, x + dx, y + dy, z + dz))))))
     }
 }
 
@@ -843,7 +903,8 @@ mod tests {
         }
         let before = lab.clone();
         let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
-        let cap_at = |x: f32| pts.iter().zip(&lab).filter(|(q, _)| (q.z - 4.45).abs() < 0.5 && (q.x - x - 0.45).abs() < 0.5).map(|(_, &l)| l).collect::<Vec<_>>();
+        let cap_at =
+            |x: f32| pts.iter().zip(&lab).filter(|(q, _)| (q.z - 4.45).abs() < 0.5 && (q.x - x - 0.45).abs() < 0.5).map(|(_, &l)| l).collect::<Vec<_>>();
         assert!(cap_at(5.0).iter().all(|&l| l == Class::PierCap as u8), "{rep:?}");
         assert!(cap_at(20.0).iter().all(|&l| l == OTHER), "{rep:?}");
         assert_eq!(rep.unsupported, 100);

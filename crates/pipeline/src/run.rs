@@ -222,7 +222,7 @@ pub fn segment(
     let votes = crate::vote::count(cloud.len(), &mv.views, &masks);
     let decided = crate::vote::decide(&votes, params.vote.rule);
     let n_decided = decided.iter().filter(|d| d.is_some()).count();
-    let cap = params.vote.propagate_max_dist.unwrap_or(5.0 * mv.voxel_size);
+    let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, propagation) = crate::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
     progress.advance(1);
     let t_vote = t1.elapsed().as_secs_f64();

@@ -1,0 +1,182 @@
+//! The quality suite (issue: 3D segmentation): the whole pipeline on a fixed synthetic suite
+//! from the oracle view-0 prompt with the builtin segmenter.
+//!
+//! Prints, as Markdown:
+//! 1. per scan: mean IoU after voting and after refinement, the lowest class;
+//! 2. per family and class: Pr, R, IoU, F1 before and after refinement (paper Fig. 14);
+//! 3. the voting rule ablation (tau of the ratio rule, the paper's fixed k), after refinement,
+//!    reusing each scan's 2D masks;
+//! 4. the downsampling stress test (paper Table 11) on one beam scan.
+//!
+//! `cargo bench -p bridgeseg-pipeline --bench quality -- [points] [--no-stress] [--params FILE]`
+
+use pipeline::features::voxel_features;
+use pipeline::metrics::{evaluate, Report};
+use pipeline::params::Params;
+use pipeline::progress::Silent;
+use pipeline::run::{multiview, segment};
+use pipeline::segmenter::{oracle_mask, BuiltinSegmenter, Mask};
+use pipeline::synth::{generate, BridgeKind, SynthParams};
+use pipeline::vote::{self, VoteRule};
+
+struct Case {
+    kind: BridgeKind,
+    seed: u64,
+    clutter: bool,
+    georef: bool,
+}
+
+const CLASS_NAMES: [&str; 9] = ["other", "deck", "parapet", "pier", "pier_cap", "tower", "cable", "suspender", "light"];
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    let points: u64 = args.iter().find_map(|s| s.parse().ok()).unwrap_or(400_000);
+    let stress = !args.iter().any(|a| a == "--no-stress");
+    let (params, params_text) = match args.iter().position(|a| a == "--params") {
+        Some(k) => {
+            let text = std::fs::read_to_string(&args[k + 1]).expect("params file");
+            (Params::from_json(&text).expect("params"), format!("params {}", text.trim()))
+        }
+        None => (Params::default(), "default params".to_string()),
+    };
+    let c = |kind, seed, clutter, georef| Case { kind, seed, clutter, georef };
+    use BridgeKind::{Beam, Suspension};
+    let suite = [
+        c(Beam, 1, false, false),
+        c(Beam, 2, true, false),
+        c(Beam, 3, false, true),
+        c(Beam, 4, true, true),
+        c(Beam, 5, false, false),
+        c(Suspension, 1, false, false),
+        c(Suspension, 2, true, false),
+        c(Suspension, 3, false, true),
+    ];
+    let rules: Vec<(String, VoteRule)> = [0.3f32, 0.4, 0.5, 0.6, 0.7]
+        .iter()
+        .map(|&tau| (format!("ratio tau={tau}"), VoteRule::Ratio { tau }))
+        .chain([0u16, 1, 2, 4].iter().map(|&k| (format!("fixed k={k}"), VoteRule::FixedK { k })))
+        .collect();
+
+    println!("## Suite ({points} points per scan, oracle view-0 prompt, builtin segmenter, {params_text})\n");
+    println!("| scan | points | views | mean IoU voted (%) | mean IoU refined (%) | lowest class refined | seconds |");
+    println!("|---|---|---|---|---|---|---|");
+    // (family, voted, refined) reports, and per-rule mean IoU per scan.
+    let mut reports: Vec<(BridgeKind, Report, Report)> = Vec::new();
+    let mut ablation: Vec<Vec<f64>> = vec![Vec::new(); rules.len()];
+    for case in &suite {
+        let t = std::time::Instant::now();
+        let cloud =
+            generate(&SynthParams { kind: case.kind, seed: case.seed, points, clutter: case.clutter, georef: case.georef, ..Default::default() }, &Silent);
+        let truth = cloud.labels_from("label").expect("labelled");
+        let (voted, refined, views, masks, mv) = run(&cloud, &truth, &params);
+        let secs = t.elapsed().as_secs_f64();
+        let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
+        let name =
+            format!("{:?} {}{}{}", case.kind, case.seed, if case.clutter { " clutter" } else { "" }, if case.georef { " georef" } else { "" }).to_lowercase();
+        println!(
+            "| {name} | {} | {views} | {:.2} | {:.2} | {} {:.2} | {secs:.1} |",
+            cloud.len(),
+            voted.mean_iou * 100.0,
+            refined.mean_iou * 100.0,
+            lowest.name,
+            lowest.iou * 100.0
+        );
+        let votes = vote::count(cloud.len(), &mv.views, &masks);
+        for (r, (_, rule)) in rules.iter().enumerate() {
+            let labels = relabel(&cloud, &mv, &votes, *rule, &params);
+            ablation[r].push(evaluate(&labels, &truth).mean_iou);
+        }
+        reports.push((case.kind, voted, refined));
+    }
+
+    println!("\n## Before and after refinement (paper Fig. 14): mean over the family's scans, %\n");
+    for kind in [Beam, Suspension] {
+        let rs: Vec<&(BridgeKind, Report, Report)> = reports.iter().filter(|r| r.0 == kind).collect();
+        println!("**{kind:?}** ({} scans)\n", rs.len());
+        println!("| class | Pr before | Pr after | R before | R after | IoU before | IoU after | F1 before | F1 after |");
+        println!("|---|---|---|---|---|---|---|---|---|");
+        let mut means = [[0f64; 2]; 4];
+        let mut n_classes = 0;
+        for id in 1..9u8 {
+            let get = |r: &Report| r.classes.iter().find(|m| m.id == id && m.support > 0).map(|m| [m.precision, m.recall, m.iou, m.f1]);
+            let before: Vec<[f64; 4]> = rs.iter().filter_map(|r| get(&r.1)).collect();
+            let after: Vec<[f64; 4]> = rs.iter().filter_map(|r| get(&r.2)).collect();
+            if before.is_empty() {
+                continue;
+            }
+            n_classes += 1;
+            let avg = |v: &[[f64; 4]], k: usize| v.iter().map(|m| m[k]).sum::<f64>() / v.len() as f64 * 100.0;
+            let mut row = format!("| {} ", CLASS_NAMES[id as usize]);
+            for (k, mean) in means.iter_mut().enumerate() {
+                let (b, a) = (avg(&before, k), avg(&after, k));
+                mean[0] += b;
+                mean[1] += a;
+                row += &format!("| {b:.2} | {a:.2} ");
+            }
+            println!("{row}|");
+        }
+        let mut row = "| **mean** ".to_string();
+        for m in means {
+            row += &format!("| {:.2} | {:.2} ", m[0] / n_classes as f64, m[1] / n_classes as f64);
+        }
+        println!("{row}|\n");
+    }
+
+    println!("## Voting rule ablation: mean IoU after refinement, %\n");
+    println!("| rule | beam mean | beam min | suspension mean | suspension min |");
+    println!("|---|---|---|---|---|");
+    for (r, (name, _)) in rules.iter().enumerate() {
+        let fam = |kind: BridgeKind| {
+            let v: Vec<f64> = suite.iter().zip(&ablation[r]).filter(|(c, _)| c.kind == kind).map(|(_, &x)| x * 100.0).collect();
+            (v.iter().sum::<f64>() / v.len() as f64, v.iter().copied().fold(f64::INFINITY, f64::min))
+        };
+        let (bm, bn) = fam(Beam);
+        let (sm, sn) = fam(Suspension);
+        println!("| {name} | {bm:.2} | {bn:.2} | {sm:.2} | {sn:.2} |");
+    }
+
+    if stress {
+        let base_points = 2_000_000u64;
+        println!("\n## Downsampling stress test (paper Table 11): beam seed 1, {base_points} points, every n-th point kept\n");
+        println!("| kept | points | views | mean IoU voted (%) | mean IoU refined (%) | lowest class refined |");
+        println!("|---|---|---|---|---|---|");
+        let full = generate(&SynthParams { kind: Beam, seed: 1, points: base_points, ..Default::default() }, &Silent);
+        for n in [1usize, 5, 10, 20, 50, 100] {
+            let idx: Vec<usize> = (0..full.len()).step_by(n).collect();
+            let cloud = full.select(&idx);
+            let truth = cloud.labels_from("label").expect("labelled");
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&cloud, &truth, &params))) {
+                Ok((voted, refined, views, _, _)) => {
+                    let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
+                    println!(
+                        "| 1/{n} | {} | {views} | {:.2} | {:.2} | {} {:.2} |",
+                        cloud.len(),
+                        voted.mean_iou * 100.0,
+                        refined.mean_iou * 100.0,
+                        lowest.name,
+                        lowest.iou * 100.0
+                    )
+                }
+                Err(_) => println!("| 1/{n} | {} | - | failed | failed | - |", cloud.len()),
+            }
+        }
+    }
+}
+
+/// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement.
+fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview) {
+    let mv = multiview(cloud, params, &Silent).expect("views");
+    let prompt = oracle_mask(&mv.views[0], truth);
+    let seg = BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), params.builtin.clone());
+    let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
+    (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv)
+}
+
+/// Votes -> labels under `rule`, then propagation and refinement with `params`.
+fn relabel(cloud: &pipeline::cloud::PointCloud, mv: &pipeline::run::Multiview, votes: &vote::Votes, rule: VoteRule, params: &Params) -> Vec<u8> {
+    let decided = vote::decide(votes, rule);
+    let cap = params.vote.cap(mv.voxel_size);
+    let (mut labels, _) = vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
+    pipeline::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    labels
+}
