@@ -44,6 +44,24 @@ enum Command {
     Segment(SegmentArgs),
     /// Synthesise a scan, annotate view 0 from its ground truth, segment and evaluate.
     Demo(DemoArgs),
+    /// Run the HTTP service (uploads, jobs, results; see README and openapi/openapi.yaml).
+    Serve(ServeArgs),
+}
+
+#[derive(Args, Debug)]
+struct ServeArgs {
+    /// TOML settings file (every setting is also a BRIDGESEG_* variable; see README).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Listen address, overriding the file and BRIDGESEG_BIND.
+    #[arg(long)]
+    bind: Option<String>,
+    /// Data directory, overriding the file and BRIDGESEG_DATA_DIR.
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Allow a non-loopback address without API keys.
+    #[arg(long)]
+    insecure: bool,
 }
 
 #[derive(Args, Debug)]
@@ -228,6 +246,17 @@ pub fn run() -> Result<()> {
         Command::Eval(a) => eval(a, quiet),
         Command::Segment(a) => segment_cmd(a, quiet),
         Command::Demo(a) => demo(a, quiet),
+        Command::Serve(a) => {
+            let mut config = crate::server::Config::load(a.config.as_deref())?;
+            if let Some(b) = a.bind {
+                config.bind = b;
+            }
+            if let Some(d) = a.data_dir {
+                config.data_dir = d;
+            }
+            config.insecure = a.insecure;
+            crate::server::serve(config)
+        }
     }
 }
 

@@ -1,4 +1,4 @@
-//! The `bridgeseg` binary: command-line front end (and, later, the HTTP service).
+//! The `bridgeseg` binary: the command-line front end and the HTTP service (`serve`).
 
 use std::process::ExitCode;
 
@@ -6,6 +6,7 @@ mod cli;
 mod files;
 mod imageio;
 mod segment;
+mod server;
 mod views;
 
 fn main() -> ExitCode {

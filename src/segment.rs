@@ -30,7 +30,12 @@ pub enum SegmenterKind {
 /// palette (black = not annotated).
 pub fn load_prompt(path: &Path) -> Result<Mask> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let img = decode_png(&bytes).with_context(|| format!("{} is not a PNG mask", path.display()))?;
+    prompt_from_png(&bytes).with_context(|| path.display().to_string())
+}
+
+/// Decode a prompt mask from PNG bytes (see [`load_prompt`]).
+pub fn prompt_from_png(bytes: &[u8]) -> Result<Mask> {
+    let img = decode_png(bytes).context("not a PNG mask")?;
     let data = if img.channels == 1 {
         img.data
     } else {
@@ -55,7 +60,7 @@ pub fn load_prompt(path: &Path) -> Result<Mask> {
             })
             .collect();
         if !unknown.is_empty() {
-            bail!("{}: colours {unknown:?} are not in the mask palette (see README, Labels)", path.display());
+            bail!("colours {unknown:?} are not in the mask palette (see README, Labels)");
         }
         ids
     };

@@ -24,11 +24,12 @@
 //!      points more than that below it are re-examined (a pier ends under its cap);
 //!    - parapet points with no deck point within one footprint cell are re-examined (a
 //!      parapet stands on a deck; wing walls beside the approaches do not);
-//!    - pier points on a near-horizontal pier plane are re-examined (pier faces are vertical or
-//!      curved; a horizontal patch is ground at the pier's foot);
+//!    - pier points whose local surface (PCA of their `reexamine_k` nearest points) is
+//!      near-horizontal are re-examined (pier faces are vertical walls or columns; a horizontal
+//!      patch is the cap's soffit or the ground at the pier's foot);
 //!    - points farther than `far_factor` inlier distances from every plane of their class are
 //!      re-examined, their own class allowed (a curved face keeps its label when its
-//!      neighbours agree).
+//!      neighbours agree); not piers, whose round columns are far from planes by nature.
 //! 3. **Lines** (cable, suspender, light): class points are pooled into cells of `cell`
 //!    metres; per cell, PCA of the cell centres within `radius` gives a linearity
 //!    (λ1 − λ2) / λ1 and a direction; region growing joins adjacent linear cells whose
@@ -198,7 +199,7 @@ pub struct RefineReport {
     pub cap_bottom: usize,
     /// Parapet points off the deck's footprint.
     pub off_deck: usize,
-    /// Pier points on horizontal planes.
+    /// Pier points on horizontal surfaces.
     pub pier_horizontal: usize,
     /// Points far from every plane of their class.
     pub far_from_planes: usize,
@@ -276,7 +277,6 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             }
         }
     }
-    drop(all);
     rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
 
     // 2. Planes.
@@ -390,14 +390,31 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             // A parapet's horizontal faces are its top, never at road level; the local normal
             // tells the road from the foot of a kerb face that touches the plane's band.
             road_level.push(i as u32);
-        } else if l == Class::Pier as u8 && horizontal {
-            verdict[i] = Verdict::NotOwn;
-            rep.pier_horizontal += 1;
+        } else if l == Class::Pier as u8 {
+            // Round columns are far from every plane by nature; the pier rule is the local
+            // normal below.
         } else if near.0 > p.far_factor * inlier {
             verdict[i] = Verdict::Neighbours;
             rep.far_from_planes += 1;
         }
     }
+    // Pier faces are vertical (walls, columns); a pier point on a horizontal surface is the
+    // cap's soffit or the ground at the pier's foot.
+    let pier_pts = class_points(labels, Class::Pier as u8);
+    let flat: Vec<bool> = pier_pts
+        .par_iter()
+        .map_init(Vec::new, |buf, &i| {
+            all.knn(points[i as usize], p.reexamine_k, buf);
+            fit_plane(&buf.iter().map(|e| points[e.1 as usize]).collect::<Vec<_>>()).is_some_and(|(n, _)| n.dot(up).abs() >= cos_h)
+        })
+        .collect();
+    for (&i, f) in pier_pts.iter().zip(flat) {
+        if f && verdict[i as usize] == Verdict::Keep {
+            verdict[i as usize] = Verdict::NotOwn;
+            rep.pier_horizontal += 1;
+        }
+    }
+    drop(all);
     if !road_level.is_empty() {
         let near: Vec<u32> = (0..labels.len() as u32).filter(|&i| labels[i as usize] == deck || labels[i as usize] == Class::Parapet as u8).collect();
         let tree = KdTree::build(&near.iter().map(|&i| points[i as usize]).collect::<Vec<_>>());

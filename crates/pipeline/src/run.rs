@@ -138,12 +138,14 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
 /// vocabulary, or `allowed` when given, and 255), and that it annotates at least one pixel
 /// with a point behind it.
 pub fn validate_prompt(mask: &crate::segmenter::Mask, view0: &View, allowed: Option<&[u8]>) -> Result<()> {
+    validate_prompt_against(mask, view0.width, view0.height, &view0.index, allowed)
+}
+
+/// [`validate_prompt`] against view 0's size and pixel -> point index map (-1: no point).
+pub fn validate_prompt_against(mask: &crate::segmenter::Mask, width: u32, height: u32, index: &[i32], allowed: Option<&[u8]>) -> Result<()> {
     use crate::labels::{Class, UNANNOTATED};
-    if mask.width != view0.width || mask.height != view0.height {
-        return Err(Error::Prompt(format!(
-            "the mask is {}x{} but view 0 is {}x{} (render it with the same parameters)",
-            mask.width, mask.height, view0.width, view0.height
-        )));
+    if mask.width != width || mask.height != height {
+        return Err(Error::Prompt(format!("the mask is {}x{} but view 0 is {width}x{height} (render it with the same parameters)", mask.width, mask.height)));
     }
     let mut bad: Vec<u8> =
         mask.data.iter().copied().filter(|&c| c != UNANNOTATED && Class::from_id(c).is_none_or(|cl| allowed.is_some_and(|a| !a.contains(&cl.id())))).collect();
@@ -156,7 +158,7 @@ pub fn validate_prompt(mask: &crate::segmenter::Mask, view0: &View, allowed: Opt
         };
         return Err(Error::Prompt(format!("unknown class ids {bad:?}; allowed: {known}, 255 not annotated")));
     }
-    if !mask.data.iter().zip(&view0.index).any(|(&c, &i)| c != UNANNOTATED && i >= 0) {
+    if !mask.data.iter().zip(index).any(|(&c, &i)| c != UNANNOTATED && i >= 0) {
         return Err(Error::Prompt("no annotated pixel lies on a point of view 0".into()));
     }
     Ok(())

@@ -1,0 +1,268 @@
+openapi: 3.1.0
+info:
+  title: bridgeseg
+  version: 0.1.0
+  description: |
+    Zero-training semantic segmentation of bridge point clouds. Upload a scan, fetch its
+    view 0, annotate it, submit a job, poll it, download the labelled points.
+    With API keys configured every /v1 route needs `Authorization: Bearer KEY`; scans and jobs
+    belong to the key that made them (another key gets 404). Errors are
+    `{"error": {"code": "...", "message": "..."}}` with stable codes.
+components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+  parameters:
+    id:
+      name: id
+      in: path
+      required: true
+      schema: {type: string, format: uuid}
+    k:
+      name: k
+      in: path
+      required: true
+      description: view index, 0 = the annotated view
+      schema: {type: integer, minimum: 0}
+  schemas:
+    Error:
+      type: object
+      required: [error]
+      properties:
+        error:
+          type: object
+          required: [code, message]
+          properties:
+            code:
+              type: string
+              description: |
+                stable: unauthorized, not_found, invalid_id, unknown_format, upload_too_large,
+                too_many_uploads, empty_upload, upload_interrupted, scan_not_ready, scan_busy,
+                invalid_multipart, unknown_field, missing_field, invalid_params, unknown_class,
+                invalid_prompt, callback_not_allowed, invalid_idempotency_key, invalid_status,
+                job_finished, job_not_done, internal; in a failed scan or job also
+                invalid_scan, too_many_points, pipeline_failed, worker_lost
+            message: {type: string}
+    Scan:
+      type: object
+      properties:
+        id: {type: string, format: uuid}
+        status: {type: string, enum: [preparing, ready, failed]}
+        format: {type: [string, "null"]}
+        bytes: {type: integer}
+        sha256: {type: string}
+        points: {type: [integer, "null"]}
+        info: {type: [object, "null"], description: "format, bounds (world), properties, warnings"}
+        views: {type: [integer, "null"], description: number of selected views}
+        error: {oneOf: [{type: "null"}, {type: object}]}
+        created_at: {type: integer, description: unix ms}
+        updated_at: {type: integer}
+    Job:
+      type: object
+      properties:
+        id: {type: string, format: uuid}
+        scan_id: {type: string, format: uuid}
+        status: {type: string, enum: [queued, running, succeeded, failed, cancelled]}
+        stage: {type: [string, "null"]}
+        progress: {type: number, minimum: 0, maximum: 1}
+        attempts: {type: integer}
+        created_at: {type: integer}
+        started_at: {type: [integer, "null"]}
+        finished_at: {type: [integer, "null"]}
+        timings: {type: [object, "null"], description: per-stage seconds}
+        error: {oneOf: [{type: "null"}, {type: object}]}
+        summary: {type: [object, "null"]}
+  responses:
+    Error:
+      description: error
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+security:
+  - bearer: []
+paths:
+  /healthz:
+    get:
+      summary: the process is up
+      security: []
+      responses:
+        "200": {description: up}
+  /readyz:
+    get:
+      summary: the database is reachable and the workers are alive
+      security: []
+      responses:
+        "200": {description: ready}
+        "503": {description: not ready}
+  /metrics:
+    get:
+      summary: Prometheus text (queue depth, jobs by status, stage durations)
+      security: []
+      responses:
+        "200": {description: metrics, content: {text/plain: {}}}
+  /openapi.json:
+    get:
+      summary: this document as JSON
+      security: []
+      responses:
+        "200": {description: the document}
+  /v1/scans:
+    post:
+      summary: upload a scan (the body is the file, streamed to disk)
+      parameters:
+        - name: format
+          in: query
+          schema: {type: string, enum: [ply, las, laz, xyz, txt, csv, pts]}
+          description: overrides Content-Type; otherwise the format is sniffed
+      requestBody:
+        required: true
+        content:
+          application/octet-stream: {}
+      responses:
+        "201":
+          description: stored; parsing and view selection run in the background
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Scan"}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "413": {$ref: "#/components/responses/Error"}
+        "429": {$ref: "#/components/responses/Error"}
+    get:
+      summary: list scans (newest first)
+      parameters:
+        - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 500, default: 50}}
+        - {name: offset, in: query, schema: {type: integer, minimum: 0, default: 0}}
+      responses:
+        "200": {description: "{items, total, limit, offset}"}
+  /v1/scans/{id}:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: a scan
+      responses:
+        "200":
+          description: the scan
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Scan"}
+        "404": {$ref: "#/components/responses/Error"}
+    delete:
+      summary: delete a scan, its jobs and their files
+      responses:
+        "204": {description: deleted}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/scans/{id}/views:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: the selected views (the JSON of `bridgeseg views`)
+      responses:
+        "200": {description: views.json}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/scans/{id}/views/{k}/image.png:
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/k"}]
+    get:
+      summary: the rendered view
+      responses:
+        "200": {description: RGB PNG, content: {image/png: {}}}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/scans/{id}/views/{k}/index.npy:
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/k"}]
+    get:
+      summary: the pixel -> point index map (NumPy int32 H x W, -1 = no point)
+      responses:
+        "200": {description: .npy, content: {application/octet-stream: {}}}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs:
+    post:
+      summary: segment a ready scan from its annotated view 0
+      parameters:
+        - name: Idempotency-Key
+          in: header
+          schema: {type: string, maxLength: 200}
+          description: a retry with the same key returns the same job
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              type: object
+              required: [scan_id, prompt]
+              properties:
+                scan_id: {type: string, format: uuid}
+                prompt: {type: string, format: binary, description: "view-0 mask PNG: gray class ids (255 = not annotated) or RGB palette"}
+                params: {type: string, description: "JSON: any subset of the pipeline parameters (not views/render), plus segmenter and callback_url"}
+                classes: {type: string, description: "comma-separated class names the prompt may use"}
+      responses:
+        "200": {description: the existing job for this Idempotency-Key}
+        "202":
+          description: queued
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Job"}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+    get:
+      summary: list jobs (newest first)
+      parameters:
+        - {name: status, in: query, schema: {type: string, enum: [queued, running, succeeded, failed, cancelled]}}
+        - {name: scan_id, in: query, schema: {type: string, format: uuid}}
+        - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 500, default: 50}}
+        - {name: offset, in: query, schema: {type: integer, minimum: 0, default: 0}}
+      responses:
+        "200": {description: "{items, limit, offset}"}
+  /v1/jobs/{id}:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: a job's status, stage, progress, timings, error and summary
+      responses:
+        "200":
+          description: the job
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Job"}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/cancel:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    post:
+      summary: cancel a queued or running job
+      responses:
+        "202": {description: cancelled or cancelling}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/result.ply:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: every input point with its properties and `label` (binary PLY)
+      responses:
+        "200": {description: PLY, content: {application/ply: {}}}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/result.las:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: the labelled points as LAS 1.4 (labels as classification codes)
+      responses:
+        "200": {description: LAS, content: {application/vnd.las: {}}}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/result.laz:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: the labelled points as LAZ
+      responses:
+        "200": {description: LAZ, content: {application/vnd.laszip: {}}}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/views/{k}/mask.png:
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/k"}]
+    get:
+      summary: the stored mask of view k (gray class ids; view 0 is the prompt)
+      responses:
+        "200": {description: PNG, content: {image/png: {}}}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/summary:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: component inventory (per class count, AABB and upright OBB in world coordinates, length/width/height)
+      responses:
+        "200": {description: inventory JSON}
+        "409": {$ref: "#/components/responses/Error"}

@@ -1,0 +1,603 @@
+//! The HTTP API (every route is in openapi/openapi.yaml; a test compares the two).
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::body::Body;
+use axum::extract::{DefaultBodyLimit, Multipart, Path, Query, Request, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Extension, Json, Router};
+use futures_util::StreamExt;
+use serde::Deserialize;
+use serde_json::{json, Value};
+use sha2::{Digest, Sha256};
+use sqlx::Row;
+use tokio::io::AsyncWriteExt;
+
+use super::error::{ApiError, ApiResult};
+use super::{now_ms, sha256_hex, AppState};
+
+/// Every (method, path) the router serves, as in the OpenAPI document (checked by tests).
+#[cfg(test)]
+pub const ROUTES: &[(&str, &str)] = &[
+    ("get", "/healthz"),
+    ("get", "/readyz"),
+    ("get", "/metrics"),
+    ("get", "/openapi.json"),
+    ("post", "/v1/scans"),
+    ("get", "/v1/scans"),
+    ("get", "/v1/scans/{id}"),
+    ("delete", "/v1/scans/{id}"),
+    ("get", "/v1/scans/{id}/views"),
+    ("get", "/v1/scans/{id}/views/{k}/image.png"),
+    ("get", "/v1/scans/{id}/views/{k}/index.npy"),
+    ("post", "/v1/jobs"),
+    ("get", "/v1/jobs"),
+    ("get", "/v1/jobs/{id}"),
+    ("post", "/v1/jobs/{id}/cancel"),
+    ("get", "/v1/jobs/{id}/result.ply"),
+    ("get", "/v1/jobs/{id}/result.las"),
+    ("get", "/v1/jobs/{id}/result.laz"),
+    ("get", "/v1/jobs/{id}/views/{k}/mask.png"),
+    ("get", "/v1/jobs/{id}/summary"),
+];
+
+/// The OpenAPI document, embedded.
+pub const OPENAPI_YAML: &str = include_str!("../../openapi/openapi.yaml");
+
+/// Largest multipart body of POST /v1/jobs (a view-0 mask PNG and parameters).
+const JOB_BODY_LIMIT: usize = 64 << 20;
+
+/// The owner of a request: an API key id, or "" when the service has no keys.
+#[derive(Clone)]
+struct Owner(String);
+
+/// Build the router.
+pub fn router(state: Arc<AppState>) -> Router {
+    let timeout = Duration::from_secs(state.config.request_timeout_secs);
+    let timed = |r: Router<Arc<AppState>>| r.layer(tower_http::timeout::TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, timeout));
+    // Uploads and downloads stream for as long as they need; everything else has a timeout.
+    let streaming = Router::new()
+        .route("/v1/scans", post(upload_scan).get(list_scans))
+        .route("/v1/jobs/{id}/result.ply", get(|s, o, p| result_file(s, o, p, "ply")))
+        .route("/v1/jobs/{id}/result.las", get(|s, o, p| result_file(s, o, p, "las")))
+        .route("/v1/jobs/{id}/result.laz", get(|s, o, p| result_file(s, o, p, "laz")))
+        .layer(DefaultBodyLimit::disable());
+    let api = timed(
+        Router::new()
+            .route("/v1/scans/{id}", get(get_scan).delete(delete_scan))
+            .route("/v1/scans/{id}/views", get(scan_views))
+            .route("/v1/scans/{id}/views/{k}/image.png", get(|s, o, p| view_file(s, o, p, "png")))
+            .route("/v1/scans/{id}/views/{k}/index.npy", get(|s, o, p| view_file(s, o, p, "npy")))
+            .route("/v1/jobs", post(create_job).get(list_jobs))
+            .route("/v1/jobs/{id}", get(get_job))
+            .route("/v1/jobs/{id}/cancel", post(cancel_job))
+            .route("/v1/jobs/{id}/views/{k}/mask.png", get(job_mask))
+            .route("/v1/jobs/{id}/summary", get(job_summary))
+            .layer(DefaultBodyLimit::max(JOB_BODY_LIMIT)),
+    );
+    let v1 = streaming.merge(api).layer(axum::middleware::from_fn_with_state(state.clone(), auth));
+    let open =
+        timed(Router::new().route("/healthz", get(healthz)).route("/readyz", get(readyz)).route("/metrics", get(metrics)).route("/openapi.json", get(openapi)));
+    v1.merge(open).fallback(|| async { ApiError::not_found("route") }).with_state(state)
+}
+
+async fn auth(State(st): State<Arc<AppState>>, mut req: Request, next: Next) -> Response {
+    let owner = if st.keys.is_empty() {
+        String::new()
+    } else {
+        let key = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).map(str::trim);
+        match key.and_then(|k| st.keys.get(&sha256_hex(k.as_bytes()))) {
+            Some(id) => id.clone(),
+            None => {
+                let msg = if key.is_none() { "missing Authorization: Bearer KEY" } else { "unknown API key" };
+                return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", msg).into_response();
+            }
+        }
+    };
+    req.extensions_mut().insert(Owner(owner));
+    next.run(req).await
+}
+
+fn parse_id(s: &str) -> ApiResult<String> {
+    uuid::Uuid::parse_str(s).map(|u| u.to_string()).map_err(|_| ApiError::bad("invalid_id", format!("{s:?} is not a UUID")))
+}
+
+async fn healthz() -> Json<Value> {
+    Json(json!({"status": "up"}))
+}
+
+async fn readyz(State(st): State<Arc<AppState>>) -> Response {
+    let db_ok = sqlx::query("SELECT 1").execute(&st.db).await.is_ok();
+    let workers = st.workers_alive.load(std::sync::atomic::Ordering::SeqCst);
+    let ready = db_ok && workers as usize == st.config.workers;
+    let code = if ready { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
+    (code, Json(json!({"ready": ready, "database": db_ok, "workers_alive": workers, "workers": st.config.workers}))).into_response()
+}
+
+async fn metrics(State(st): State<Arc<AppState>>) -> ApiResult<Response> {
+    let mut out = String::new();
+    out += "# HELP bridgeseg_jobs Jobs by status.\n# TYPE bridgeseg_jobs gauge\n";
+    let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status").fetch_all(&st.db).await?;
+    let mut queued = 0i64;
+    for r in rows {
+        let (s, n): (String, i64) = (r.get("status"), r.get("n"));
+        if s == "queued" {
+            queued = n;
+        }
+        out += &format!("bridgeseg_jobs{{status=\"{s}\"}} {n}\n");
+    }
+    out += &format!("# HELP bridgeseg_queue_depth Jobs waiting for a worker.\n# TYPE bridgeseg_queue_depth gauge\nbridgeseg_queue_depth {queued}\n");
+    let preparing: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM scans WHERE status = 'preparing'").fetch_one(&st.db).await?;
+    out += &format!("# HELP bridgeseg_scans_preparing Scans being parsed.\n# TYPE bridgeseg_scans_preparing gauge\nbridgeseg_scans_preparing {preparing}\n");
+    out += "# HELP bridgeseg_stage_seconds Seconds spent per pipeline stage by finished jobs.\n# TYPE bridgeseg_stage_seconds summary\n";
+    let stages = st.stage_seconds.lock().expect("metrics lock").clone();
+    let mut names: Vec<_> = stages.keys().cloned().collect();
+    names.sort();
+    for n in names {
+        let (sum, count) = stages[&n];
+        out += &format!("bridgeseg_stage_seconds_sum{{stage=\"{n}\"}} {sum}\nbridgeseg_stage_seconds_count{{stage=\"{n}\"}} {count}\n");
+    }
+    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response())
+}
+
+async fn openapi() -> ApiResult<Json<Value>> {
+    let v: Value = serde_yaml::from_str(OPENAPI_YAML).map_err(ApiError::internal)?;
+    Ok(Json(v))
+}
+
+// ---------------------------------------------------------------------------------------
+// Scans
+
+#[derive(Deserialize)]
+struct UploadQuery {
+    format: Option<String>,
+}
+
+/// Format hint from `?format=` or Content-Type.
+fn format_hint(q: &UploadQuery, headers: &HeaderMap) -> ApiResult<Option<String>> {
+    let known = ["ply", "las", "laz", "xyz", "txt", "csv", "pts"];
+    if let Some(f) = &q.format {
+        let f = f.to_lowercase();
+        if !known.contains(&f.as_str()) {
+            return Err(ApiError::bad("unknown_format", format!("format {f:?} is not one of {}", known.join(", "))));
+        }
+        return Ok(Some(f));
+    }
+    let ct = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_lowercase();
+    Ok(match ct.split(';').next().unwrap_or("").trim() {
+        "application/ply" | "application/x-ply" | "model/x-ply" => Some("ply".into()),
+        "application/vnd.las" | "application/x-las" => Some("las".into()),
+        "application/vnd.laszip" | "application/x-laz" => Some("laz".into()),
+        "text/csv" => Some("csv".into()),
+        _ => None,
+    })
+}
+
+async fn upload_scan(
+    State(st): State<Arc<AppState>>,
+    Extension(Owner(owner)): Extension<Owner>,
+    Query(q): Query<UploadQuery>,
+    headers: HeaderMap,
+    body: Body,
+) -> ApiResult<Response> {
+    let format = format_hint(&q, &headers)?;
+    let max = st.config.max_upload_bytes;
+    let too_big = || ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "upload_too_large", format!("the upload exceeds the limit of {max} bytes"));
+    if let Some(len) = headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<u64>().ok()) {
+        if len > max {
+            return Err(too_big());
+        }
+    }
+    let _permit =
+        st.uploads.try_acquire().map_err(|_| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "too_many_uploads", "too many uploads in progress; retry later"))?;
+    let id = uuid::Uuid::new_v4().to_string();
+    let part = st.path(&format!("uploads/{id}.part"));
+    let result: ApiResult<(u64, String)> = async {
+        let mut file = tokio::fs::File::create(&part).await.map_err(ApiError::internal)?;
+        let mut hasher = Sha256::new();
+        let mut n = 0u64;
+        let mut stream = body.into_data_stream();
+        while let Some(chunk) = stream.next().await {
+            let chunk = chunk.map_err(|e| ApiError::bad("upload_interrupted", format!("the upload broke off: {e}")))?;
+            n += chunk.len() as u64;
+            if n > max {
+                return Err(too_big());
+            }
+            hasher.update(&chunk);
+            file.write_all(&chunk).await.map_err(ApiError::internal)?;
+        }
+        if n == 0 {
+            return Err(ApiError::bad("empty_upload", "the request body is empty; send the scan file as the body"));
+        }
+        file.sync_all().await.map_err(ApiError::internal)?;
+        Ok((n, hex::encode(hasher.finalize())))
+    }
+    .await;
+    let (bytes, sha) = match result {
+        Ok(v) => v,
+        Err(e) => {
+            let _ = tokio::fs::remove_file(&part).await;
+            return Err(e);
+        }
+    };
+    let rel = format!("scans/{id}/scan.{}", format.as_deref().unwrap_or("bin"));
+    let dest = st.path(&rel);
+    tokio::fs::create_dir_all(dest.parent().expect("has parent")).await.map_err(ApiError::internal)?;
+    tokio::fs::rename(&part, &dest).await.map_err(ApiError::internal)?;
+    let now = now_ms();
+    sqlx::query("INSERT INTO scans (id, owner, status, format, file, bytes, sha256, created_at, updated_at) VALUES (?, ?, 'preparing', ?, ?, ?, ?, ?, ?)")
+        .bind(&id)
+        .bind(&owner)
+        .bind(&format)
+        .bind(&rel)
+        .bind(bytes as i64)
+        .bind(&sha)
+        .bind(now)
+        .bind(now)
+        .execute(&st.db)
+        .await?;
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/scans/{id}"))], Json(json!({"id": id, "status": "preparing", "bytes": bytes, "sha256": sha})))
+        .into_response())
+}
+
+fn scan_json(r: &sqlx::sqlite::SqliteRow) -> Value {
+    let parse = |c: &str| r.get::<Option<String>, _>(c).and_then(|s| serde_json::from_str::<Value>(&s).ok());
+    let views = parse("views");
+    json!({
+        "id": r.get::<String, _>("id"),
+        "status": r.get::<String, _>("status"),
+        "format": r.get::<Option<String>, _>("format"),
+        "bytes": r.get::<i64, _>("bytes"),
+        "sha256": r.get::<String, _>("sha256"),
+        "points": r.get::<Option<i64>, _>("points"),
+        "info": parse("info"),
+        "views": views.as_ref().and_then(|v| v["views"].as_array()).map(|a| a.len()),
+        "error": parse("error"),
+        "created_at": r.get::<i64, _>("created_at"),
+        "updated_at": r.get::<i64, _>("updated_at"),
+    })
+}
+
+async fn fetch_scan(st: &AppState, owner: &str, id: &str) -> ApiResult<sqlx::sqlite::SqliteRow> {
+    let id = parse_id(id)?;
+    sqlx::query("SELECT * FROM scans WHERE id = ? AND owner = ?").bind(&id).bind(owner).fetch_optional(&st.db).await?.ok_or_else(|| ApiError::not_found("scan"))
+}
+
+async fn get_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    Ok(Json(scan_json(&fetch_scan(&st, &owner, &id).await?)))
+}
+
+#[derive(Deserialize)]
+struct Page {
+    limit: Option<i64>,
+    offset: Option<i64>,
+    status: Option<String>,
+    scan_id: Option<String>,
+}
+
+async fn list_scans(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Query(p): Query<Page>) -> ApiResult<Json<Value>> {
+    let limit = p.limit.unwrap_or(50).clamp(1, 500);
+    let offset = p.offset.unwrap_or(0).max(0);
+    let rows = sqlx::query("SELECT * FROM scans WHERE owner = ? ORDER BY created_at DESC, id LIMIT ? OFFSET ?")
+        .bind(&owner)
+        .bind(limit)
+        .bind(offset)
+        .fetch_all(&st.db)
+        .await?;
+    let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM scans WHERE owner = ?").bind(&owner).fetch_one(&st.db).await?;
+    Ok(Json(json!({"items": rows.iter().map(scan_json).collect::<Vec<_>>(), "total": total, "limit": limit, "offset": offset})))
+}
+
+async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<StatusCode> {
+    let row = fetch_scan(&st, &owner, &id).await?;
+    let id: String = row.get("id");
+    let active: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE scan_id = ? AND status IN ('queued', 'running')").bind(&id).fetch_one(&st.db).await?;
+    if active > 0 {
+        return Err(ApiError::conflict("scan_busy", "a job on this scan is queued or running; cancel it first"));
+    }
+    let jobs: Vec<String> = sqlx::query_scalar("SELECT id FROM jobs WHERE scan_id = ?").bind(&id).fetch_all(&st.db).await?;
+    sqlx::query("DELETE FROM scans WHERE id = ?").bind(&id).execute(&st.db).await?;
+    let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
+    for j in jobs {
+        let _ = tokio::fs::remove_dir_all(st.path(&format!("jobs/{j}"))).await;
+    }
+    Ok(StatusCode::NO_CONTENT)
+}
+
+async fn ready_views(st: &AppState, owner: &str, id: &str) -> ApiResult<(String, Value)> {
+    let row = fetch_scan(st, owner, id).await?;
+    let status: String = row.get("status");
+    if status != "ready" {
+        return Err(ApiError::conflict("scan_not_ready", format!("the scan is {status}")));
+    }
+    let views: Value = serde_json::from_str(&row.get::<String, _>("views")).map_err(ApiError::internal)?;
+    Ok((row.get("id"), views))
+}
+
+async fn scan_views(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    Ok(Json(ready_views(&st, &owner, &id).await?.1))
+}
+
+async fn view_file(
+    State(st): State<Arc<AppState>>,
+    Extension(Owner(owner)): Extension<Owner>,
+    Path((id, k)): Path<(String, String)>,
+    kind: &'static str,
+) -> ApiResult<Response> {
+    let (id, views) = ready_views(&st, &owner, &id).await?;
+    let n = views["views"].as_array().map_or(0, |a| a.len());
+    let k: usize = k.parse().ok().filter(|&k| k < n).ok_or_else(|| ApiError::not_found("view"))?;
+    let (name, ct) = if kind == "png" { (format!("view_{k:03}.png"), "image/png") } else { (format!("view_{k:03}_index.npy"), "application/octet-stream") };
+    let bytes = tokio::fs::read(st.path(&format!("scans/{id}/views/{name}"))).await.map_err(ApiError::internal)?;
+    Ok(([(header::CONTENT_TYPE, ct)], bytes).into_response())
+}
+
+// ---------------------------------------------------------------------------------------
+// Jobs
+
+/// Parse our own .npy (int32, C order, 2-D) back into (height, width, data).
+pub fn read_npy_i32(b: &[u8]) -> Option<(u32, u32, Vec<i32>)> {
+    if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
+        return None;
+    }
+    let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
+    let header = std::str::from_utf8(b.get(10..10 + hl)?).ok()?;
+    if !header.contains("'<i4'") {
+        return None;
+    }
+    let shape = header.split("'shape': (").nth(1)?.split(')').next()?;
+    let dims: Vec<u32> = shape.split(',').filter_map(|s| s.trim().parse().ok()).collect();
+    let [h, w] = dims[..] else { return None };
+    let data: Vec<i32> = b.get(10 + hl..)?.chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    (data.len() == (h * w) as usize).then_some((h, w, data))
+}
+
+async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, headers: HeaderMap, mut mp: Multipart) -> ApiResult<Response> {
+    let idem = headers.get("idempotency-key").and_then(|v| v.to_str().ok()).map(str::to_string);
+    if let Some(key) = &idem {
+        if key.is_empty() || key.len() > 200 {
+            return Err(ApiError::bad("invalid_idempotency_key", "Idempotency-Key must be 1 to 200 characters"));
+        }
+        if let Some(r) = sqlx::query("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?").bind(&owner).bind(key).fetch_optional(&st.db).await? {
+            return Ok((StatusCode::OK, Json(job_json(&r))).into_response());
+        }
+    }
+    let (mut scan_id, mut prompt, mut params_text, mut classes) = (None, None, None, None);
+    while let Some(field) = mp.next_field().await.map_err(|e| ApiError::bad("invalid_multipart", e.to_string()))? {
+        let name = field.name().unwrap_or("").to_string();
+        let data = field.bytes().await.map_err(|e| ApiError::bad("invalid_multipart", e.to_string()))?;
+        let text = || String::from_utf8(data.to_vec()).map_err(|_| ApiError::bad("invalid_multipart", format!("field {name} is not UTF-8")));
+        match name.as_str() {
+            "scan_id" => scan_id = Some(text()?.trim().to_string()),
+            "prompt" => prompt = Some(data.to_vec()),
+            "params" => params_text = Some(text()?),
+            "classes" => classes = Some(text()?),
+            other => return Err(ApiError::bad("unknown_field", format!("unknown multipart field {other:?}; expected scan_id, prompt, params, classes"))),
+        }
+    }
+    let scan_id = scan_id.ok_or_else(|| ApiError::bad("missing_field", "multipart field scan_id is required"))?;
+    let prompt_png = prompt.ok_or_else(|| ApiError::bad("missing_field", "multipart field prompt (the view-0 mask PNG) is required"))?;
+    let (scan_id, views) = ready_views(&st, &owner, &scan_id).await?;
+    // Params: the pipeline's, plus "segmenter" and "callback_url".
+    let mut pv: Value = match &params_text {
+        Some(t) if !t.trim().is_empty() => serde_json::from_str(t).map_err(|e| ApiError::bad("invalid_params", format!("params is not JSON: {e}")))?,
+        _ => json!({}),
+    };
+    let obj = pv.as_object_mut().ok_or_else(|| ApiError::bad("invalid_params", "params must be a JSON object"))?;
+    let callback = obj.remove("callback_url");
+    let segmenter = obj.remove("segmenter").and_then(|v| v.as_str().map(String::from)).unwrap_or_else(|| "builtin".into());
+    if segmenter != "builtin" && !(segmenter == "seggpt" && st.config.seggpt_model.is_some()) {
+        return Err(ApiError::bad(
+            "invalid_params",
+            format!("segmenter {segmenter:?} is not available here (builtin{})", if st.config.seggpt_model.is_some() { ", seggpt" } else { "" }),
+        ));
+    }
+    let params = pipeline::params::Params::from_json(&pv.to_string()).map_err(|e| ApiError::bad("invalid_params", e))?;
+    let defaults = pipeline::params::Params::default();
+    if params.views != defaults.views || params.render != defaults.render {
+        return Err(ApiError::bad("invalid_params", "views and render parameters are fixed per scan (its views are rendered at upload); leave them out"));
+    }
+    if let Some(cb) = &callback {
+        let url = cb.as_str().ok_or_else(|| ApiError::bad("invalid_params", "callback_url must be a string"))?;
+        super::worker::check_callback(&st.config, url).map_err(|e| ApiError::bad("callback_not_allowed", e))?;
+    }
+    let allowed = crate::segment::parse_classes(classes.as_deref()).map_err(|e| ApiError::bad("unknown_class", format!("{e:#}")))?;
+    let mask = crate::segment::prompt_from_png(&prompt_png).map_err(|e| ApiError::bad("invalid_prompt", format!("{e:#}")))?;
+    let v0 = &views["views"][0];
+    let (w, h) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);
+    let npy = tokio::fs::read(st.path(&format!("scans/{scan_id}/views/view_000_index.npy"))).await.map_err(ApiError::internal)?;
+    let (_, _, index) = read_npy_i32(&npy).ok_or_else(|| ApiError::internal("view 0 index map unreadable"))?;
+    pipeline::run::validate_prompt_against(&mask, w, h, &index, allowed.as_deref()).map_err(|e| ApiError::bad("invalid_prompt", e.to_string()))?;
+    let id = uuid::Uuid::new_v4().to_string();
+    let now = now_ms();
+    let mut stored = serde_json::to_value(&params).map_err(ApiError::internal)?;
+    stored["segmenter"] = json!(segmenter);
+    if let Some(cb) = callback {
+        stored["callback_url"] = cb;
+    }
+    let res = sqlx::query(
+        "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?)",
+    )
+    .bind(&id)
+    .bind(&owner)
+    .bind(&scan_id)
+    .bind(&idem)
+    .bind(stored.to_string())
+    .bind(allowed.map(|a| json!(a).to_string()))
+    .bind(&prompt_png)
+    .bind(now)
+    .bind(now)
+    .execute(&st.db)
+    .await;
+    if let Err(sqlx::Error::Database(e)) = &res {
+        if e.is_unique_violation() {
+            // A concurrent retry with the same key won the race: answer with its job.
+            let r = sqlx::query("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?").bind(&owner).bind(&idem).fetch_one(&st.db).await?;
+            return Ok((StatusCode::OK, Json(job_json(&r))).into_response());
+        }
+    }
+    res?;
+    Ok((StatusCode::ACCEPTED, [(header::LOCATION, format!("/v1/jobs/{id}"))], Json(json!({"id": id, "status": "queued"}))).into_response())
+}
+
+fn job_json(r: &sqlx::sqlite::SqliteRow) -> Value {
+    let parse = |c: &str| r.get::<Option<String>, _>(c).and_then(|s| serde_json::from_str::<Value>(&s).ok());
+    json!({
+        "id": r.get::<String, _>("id"),
+        "scan_id": r.get::<String, _>("scan_id"),
+        "status": r.get::<String, _>("status"),
+        "stage": r.get::<Option<String>, _>("stage"),
+        "progress": r.get::<f64, _>("progress"),
+        "attempts": r.get::<i64, _>("attempts"),
+        "created_at": r.get::<i64, _>("created_at"),
+        "started_at": r.get::<Option<i64>, _>("started_at"),
+        "finished_at": r.get::<Option<i64>, _>("finished_at"),
+        "timings": parse("timings"),
+        "error": parse("error"),
+        "summary": parse("summary"),
+    })
+}
+
+async fn fetch_job(st: &AppState, owner: &str, id: &str) -> ApiResult<sqlx::sqlite::SqliteRow> {
+    let id = parse_id(id)?;
+    sqlx::query("SELECT * FROM jobs WHERE id = ? AND owner = ?").bind(&id).bind(owner).fetch_optional(&st.db).await?.ok_or_else(|| ApiError::not_found("job"))
+}
+
+async fn get_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
+    Ok(Json(job_json(&fetch_job(&st, &owner, &id).await?)))
+}
+
+async fn list_jobs(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Query(p): Query<Page>) -> ApiResult<Json<Value>> {
+    let limit = p.limit.unwrap_or(50).clamp(1, 500);
+    let offset = p.offset.unwrap_or(0).max(0);
+    if let Some(s) = &p.status {
+        if !["queued", "running", "succeeded", "failed", "cancelled"].contains(&s.as_str()) {
+            return Err(ApiError::bad("invalid_status", format!("unknown status {s:?}")));
+        }
+    }
+    let scan = p.scan_id.as_deref().map(parse_id).transpose()?;
+    let rows = sqlx::query(
+        "SELECT * FROM jobs WHERE owner = ? AND (?2 IS NULL OR status = ?2) AND (?3 IS NULL OR scan_id = ?3) ORDER BY created_at DESC, id LIMIT ?4 OFFSET ?5",
+    )
+    .bind(&owner)
+    .bind(&p.status)
+    .bind(&scan)
+    .bind(limit)
+    .bind(offset)
+    .fetch_all(&st.db)
+    .await?;
+    Ok(Json(json!({"items": rows.iter().map(job_json).collect::<Vec<_>>(), "limit": limit, "offset": offset})))
+}
+
+async fn cancel_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Response> {
+    let row = fetch_job(&st, &owner, &id).await?;
+    let id: String = row.get("id");
+    let now = now_ms();
+    let done = sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ?, updated_at = ? WHERE id = ? AND status = 'queued'")
+        .bind(now)
+        .bind(now)
+        .bind(&id)
+        .execute(&st.db)
+        .await?;
+    if done.rows_affected() == 0 {
+        let r =
+            sqlx::query("UPDATE jobs SET cancel_requested = 1, updated_at = ? WHERE id = ? AND status = 'running'").bind(now).bind(&id).execute(&st.db).await?;
+        if r.rows_affected() == 0 {
+            let status: String = row.get("status");
+            return Err(ApiError::conflict("job_finished", format!("the job is already {status}")));
+        }
+    }
+    let row = fetch_job(&st, &owner, &id).await?;
+    Ok((StatusCode::ACCEPTED, Json(job_json(&row))).into_response())
+}
+
+async fn succeeded_job(st: &AppState, owner: &str, id: &str) -> ApiResult<String> {
+    let row = fetch_job(st, owner, id).await?;
+    let status: String = row.get("status");
+    if status != "succeeded" {
+        return Err(ApiError::conflict("job_not_done", format!("the job is {status}; results exist once it has succeeded")));
+    }
+    Ok(row.get("id"))
+}
+
+async fn result_file(
+    State(st): State<Arc<AppState>>,
+    Extension(Owner(owner)): Extension<Owner>,
+    Path(id): Path<String>,
+    ext: &'static str,
+) -> ApiResult<Response> {
+    let id = succeeded_job(&st, &owner, &id).await?;
+    let files: String = sqlx::query_scalar("SELECT files FROM results WHERE job_id = ?").bind(&id).fetch_one(&st.db).await?;
+    let files: Value = serde_json::from_str(&files).map_err(ApiError::internal)?;
+    let rel = files[ext]["path"].as_str().ok_or_else(|| ApiError::internal("result file missing"))?;
+    let file = tokio::fs::File::open(st.path(rel)).await.map_err(ApiError::internal)?;
+    let len = file.metadata().await.map_err(ApiError::internal)?.len();
+    let ct = match ext {
+        "ply" => "application/ply",
+        "las" => "application/vnd.las",
+        _ => "application/vnd.laszip",
+    };
+    let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(file, 1 << 16));
+    Ok((
+        [
+            (header::CONTENT_TYPE, ct.to_string()),
+            (header::CONTENT_LENGTH, len.to_string()),
+            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{id}.{ext}\"")),
+        ],
+        body,
+    )
+        .into_response())
+}
+
+async fn job_mask(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path((id, k)): Path<(String, String)>) -> ApiResult<Response> {
+    let id = succeeded_job(&st, &owner, &id).await?;
+    let k: i64 = k.parse().map_err(|_| ApiError::not_found("view"))?;
+    let png: Vec<u8> = sqlx::query_scalar("SELECT png FROM masks WHERE job_id = ? AND view = ?")
+        .bind(&id)
+        .bind(k)
+        .fetch_optional(&st.db)
+        .await?
+        .ok_or_else(|| ApiError::not_found("view"))?;
+    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
+}
+
+async fn job_summary(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Response> {
+    let id = succeeded_job(&st, &owner, &id).await?;
+    let inv: String = sqlx::query_scalar("SELECT inventory FROM results WHERE job_id = ?").bind(&id).fetch_one(&st.db).await?;
+    Ok(([(header::CONTENT_TYPE, "application/json")], inv).into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_openapi_document_lists_exactly_the_routes() {
+        let doc: serde_yaml::Value = serde_yaml::from_str(OPENAPI_YAML).unwrap();
+        assert_eq!(doc["openapi"].as_str(), Some("3.1.0"));
+        let mut in_doc: Vec<(String, String)> = Vec::new();
+        for (path, item) in doc["paths"].as_mapping().unwrap() {
+            for (method, _) in item.as_mapping().unwrap() {
+                let m = method.as_str().unwrap();
+                if ["get", "post", "put", "delete", "patch"].contains(&m) {
+                    in_doc.push((m.to_string(), path.as_str().unwrap().to_string()));
+                }
+            }
+        }
+        in_doc.sort();
+        let mut in_code: Vec<(String, String)> = ROUTES.iter().map(|(m, p)| (m.to_string(), p.to_string())).collect();
+        in_code.sort();
+        assert_eq!(in_doc, in_code);
+    }
+
+    #[test]
+    fn npy_round_trip() {
+        let b = crate::imageio::encode_npy_i32(2, 3, &[1, -1, 2, 3, 4, 5]);
+        assert_eq!(read_npy_i32(&b), Some((2, 3, vec![1, -1, 2, 3, 4, 5])));
+        assert_eq!(read_npy_i32(b"nope"), None);
+    }
+}
