@@ -224,6 +224,16 @@ async fn upload_scan(
             return Err(e);
         }
     };
+    if let Some(declared) = declared_points(&part).await {
+        if declared > st.config.max_points {
+            let _ = tokio::fs::remove_file(&part).await;
+            return Err(ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "too_many_points",
+                format!("the file declares {declared} points, more than this server's limit of {}", st.config.max_points),
+            ));
+        }
+    }
     let rel = format!("scans/{id}/scan.{}", format.as_deref().unwrap_or("bin"));
     let dest = st.path(&rel);
     tokio::fs::create_dir_all(dest.parent().expect("has parent")).await.map_err(ApiError::internal)?;
@@ -242,6 +252,28 @@ async fn upload_scan(
         .await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/scans/{id}"))], Json(json!({"id": id, "status": "preparing", "bytes": bytes, "sha256": sha})))
         .into_response())
+}
+
+/// The point count a PLY or LAS header declares, read from the file's first 4 KiB, so that
+/// an upload beyond `max_points` is refused at once (other formats are checked while parsing).
+async fn declared_points(path: &std::path::Path) -> Option<u64> {
+    use tokio::io::AsyncReadExt;
+    let mut head = vec![0u8; 4096];
+    let mut f = tokio::fs::File::open(path).await.ok()?;
+    let n = f.read(&mut head).await.ok()?;
+    let head = &head[..n];
+    if head.starts_with(b"ply") {
+        let text = String::from_utf8_lossy(head);
+        let line = text.lines().take_while(|l| l.trim() != "end_header").find(|l| l.starts_with("element vertex "))?;
+        return line["element vertex ".len()..].trim().parse().ok();
+    }
+    if head.starts_with(b"LASF") && head.len() >= 255 {
+        let legacy = u32::from_le_bytes(head[107..111].try_into().ok()?) as u64;
+        let minor = head[25];
+        let long = if minor >= 4 { u64::from_le_bytes(head[247..255].try_into().ok()?) } else { 0 };
+        return Some(legacy.max(long));
+    }
+    None
 }
 
 fn scan_json(r: &sqlx::sqlite::SqliteRow) -> Value {

@@ -257,7 +257,11 @@ async fn prepare_scan(st: &Arc<AppState>, id: String, file: String, format: Opti
                 .await?;
         }
         Err(e) => {
-            let code = if format!("{e:#}").contains("points") && format!("{e:#}").contains("limit") { "too_many_points" } else { "invalid_scan" };
+            let code = if e.downcast_ref::<pipeline::io::IoError>().is_some_and(|e| matches!(e, pipeline::io::IoError::TooManyPoints { .. })) {
+                "too_many_points"
+            } else {
+                "invalid_scan"
+            };
             sqlx::query("UPDATE scans SET status = 'failed', error = ?, lease_until = NULL, updated_at = ? WHERE id = ?")
                 .bind(error_json(code, &e))
                 .bind(now)

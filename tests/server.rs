@@ -1,0 +1,372 @@
+//! The HTTP service end to end: the real binary on 127.0.0.1:0, a real HTTP client.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_bridgeseg");
+
+/// A running server; killed on drop.
+struct Server {
+    child: Child,
+    url: String,
+    data: PathBuf,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Start `bridgeseg serve` on a free port with `data` as its data directory.
+fn start(data: &Path, env: &[(&str, &str)]) -> Server {
+    let mut cmd = Command::new(BIN);
+    cmd.args(["serve", "--bind", "127.0.0.1:0", "--data-dir"]).arg(data).env("BRIDGESEG_LEASE_SECS", "2").stdout(Stdio::piped()).stderr(Stdio::null());
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().expect("spawn bridgeseg serve");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let url = line.trim().strip_prefix("listening on ").unwrap_or_else(|| panic!("unexpected first line {line:?}")).to_string();
+    Server { child, url, data: data.to_path_buf() }
+}
+
+fn client() -> reqwest::Client {
+    reqwest::Client::builder().timeout(Duration::from_secs(60)).build().unwrap()
+}
+
+/// Synthesise a labelled beam scan with `points` points.
+fn synth(dir: &Path, points: u64) -> PathBuf {
+    let out = dir.join(format!("scan_{points}.ply"));
+    let st =
+        Command::new(BIN).args(["--quiet", "synth", "--kind", "beam", "--seed", "1", "--points", &points.to_string(), "--out"]).arg(&out).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    out
+}
+
+async fn json(r: reqwest::Response) -> (u16, Value) {
+    let s = r.status().as_u16();
+    (s, r.json().await.unwrap_or(Value::Null))
+}
+
+async fn upload(c: &reqwest::Client, url: &str, key: Option<&str>, body: Vec<u8>) -> (u16, Value) {
+    let mut rq = c.post(format!("{url}/v1/scans?format=ply")).body(body);
+    if let Some(k) = key {
+        rq = rq.bearer_auth(k);
+    }
+    json(rq.send().await.unwrap()).await
+}
+
+/// Poll `path` until its status is not one of `pending`.
+async fn wait_for(c: &reqwest::Client, url: &str, path: &str, key: Option<&str>, pending: &[&str]) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let mut rq = c.get(format!("{url}{path}"));
+        if let Some(k) = key {
+            rq = rq.bearer_auth(k);
+        }
+        let (code, v) = json(rq.send().await.unwrap()).await;
+        assert_eq!(code, 200, "{v}");
+        if !pending.contains(&v["status"].as_str().unwrap_or("")) {
+            return v;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(240), "still {} after 4 min: {v}", v["status"]);
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+}
+
+/// The view-0 prompt a careful annotator paints: each pixel's point's true label.
+fn oracle_prompt(scan: &Path, npy: &[u8]) -> Vec<u8> {
+    let cloud = pipeline::io::read_file(std::fs::File::open(scan).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
+    let labels = cloud.labels_from("label").unwrap();
+    let hl = u16::from_le_bytes([npy[8], npy[9]]) as usize;
+    let header = std::str::from_utf8(&npy[10..10 + hl]).unwrap();
+    let shape = header.split("'shape': (").nth(1).unwrap().split(')').next().unwrap();
+    let dims: Vec<u32> = shape.split(',').filter_map(|s| s.trim().parse().ok()).collect();
+    let mask: Vec<u8> =
+        npy[10 + hl..].chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]])).map(|i| if i < 0 { 255 } else { labels[i as usize] }).collect();
+    png_gray(dims[1], dims[0], &mask)
+}
+
+fn png_gray(w: u32, h: u32, data: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header().unwrap().write_image_data(data).unwrap();
+    }
+    out
+}
+
+fn job_form(scan_id: &str, prompt: Vec<u8>) -> reqwest::multipart::Form {
+    reqwest::multipart::Form::new().text("scan_id", scan_id.to_string()).part("prompt", reqwest::multipart::Part::bytes(prompt).file_name("prompt.png"))
+}
+
+/// Upload `scan`, wait until ready, return (scan id, oracle prompt PNG).
+async fn ready_scan(c: &reqwest::Client, s: &Server, scan: &Path, key: Option<&str>) -> (String, Vec<u8>) {
+    let (code, v) = upload(c, &s.url, key, std::fs::read(scan).unwrap()).await;
+    assert_eq!(code, 201, "{v}");
+    let id = v["id"].as_str().unwrap().to_string();
+    let v = wait_for(c, &s.url, &format!("/v1/scans/{id}"), key, &["preparing"]).await;
+    assert_eq!(v["status"], "ready", "{v}");
+    let mut rq = c.get(format!("{}/v1/scans/{id}/views/0/index.npy", s.url));
+    if let Some(k) = key {
+        rq = rq.bearer_auth(k);
+    }
+    let npy = rq.send().await.unwrap().bytes().await.unwrap();
+    (id.clone(), oracle_prompt(scan, &npy))
+}
+
+fn labels_of(bytes: &[u8]) -> Vec<u8> {
+    let cloud = pipeline::io::read_file(std::io::Cursor::new(bytes.to_vec()), Some("x.ply"), &Default::default()).unwrap();
+    cloud.labels_from("label").unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn full_flow_gives_the_labels_of_the_cli_and_every_documented_route_is_routed() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(&dir.path().join("data"), &[]);
+    let c = client();
+    let scan = synth(dir.path(), 60_000);
+    let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;
+    let (code, views) = json(c.get(format!("{}/v1/scans/{scan_id}/views", s.url)).send().await.unwrap()).await;
+    assert_eq!(code, 200);
+    assert!(views["views"].as_array().unwrap().len() >= 3);
+    let img = c.get(format!("{}/v1/scans/{scan_id}/views/0/image.png", s.url)).send().await.unwrap();
+    assert_eq!(img.headers()["content-type"], "image/png");
+
+    let (code, job) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt.clone())).send().await.unwrap()).await;
+    assert_eq!(code, 202, "{job}");
+    let id = job["id"].as_str().unwrap();
+    let done = wait_for(&c, &s.url, &format!("/v1/jobs/{id}"), None, &["queued", "running"]).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert!(done["timings"]["inference_2d"].as_f64().unwrap() > 0.0, "{done}");
+    let ply = c.get(format!("{}/v1/jobs/{id}/result.ply", s.url)).send().await.unwrap().bytes().await.unwrap();
+    let served = labels_of(&ply);
+
+    // The same input through the CLI.
+    std::fs::write(dir.path().join("prompt.png"), &prompt).unwrap();
+    let out = Command::new(BIN)
+        .current_dir(dir.path())
+        .args(["--quiet", "segment"])
+        .arg(&scan)
+        .args(["--prompt", "prompt.png", "--out", "cli.ply"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(served, labels_of(&std::fs::read(dir.path().join("cli.ply")).unwrap()), "service and CLI disagree");
+
+    for ext in ["las", "laz"] {
+        let r = c.get(format!("{}/v1/jobs/{id}/result.{ext}", s.url)).send().await.unwrap();
+        assert_eq!(r.status(), 200);
+        assert!(r.bytes().await.unwrap().starts_with(b"LASF"));
+    }
+    let m = c.get(format!("{}/v1/jobs/{id}/views/1/mask.png", s.url)).send().await.unwrap();
+    assert_eq!(m.status(), 200);
+    let (_, inv) = json(c.get(format!("{}/v1/jobs/{id}/summary", s.url)).send().await.unwrap()).await;
+    let deck = inv["classes"].as_array().unwrap().iter().find(|c| c["name"] == "deck").expect("deck in the inventory").clone();
+    assert!(deck["dimensions"]["length"].as_f64().unwrap() > 20.0, "{deck}");
+    let (_, list) = json(c.get(format!("{}/v1/jobs?status=succeeded&scan_id={scan_id}", s.url)).send().await.unwrap()).await;
+    assert_eq!(list["items"].as_array().unwrap().len(), 1);
+    let metrics = c.get(format!("{}/metrics", s.url)).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("bridgeseg_jobs{status=\"succeeded\"} 1"), "{metrics}");
+    assert_eq!(c.get(format!("{}/readyz", s.url)).send().await.unwrap().status(), 200);
+
+    // Every route of openapi.json reaches a handler (not the fallback, not 405).
+    let (_, doc) = json(c.get(format!("{}/openapi.json", s.url)).send().await.unwrap()).await;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for method in item.as_object().unwrap().keys().filter(|m| ["get", "post", "delete"].contains(&m.as_str())) {
+            let p = path.replace("{id}", "00000000-0000-4000-8000-000000000000").replace("{k}", "0");
+            let rq = c.request(method.to_uppercase().parse().unwrap(), format!("{}{p}", s.url));
+            let r = rq.send().await.unwrap();
+            let status = r.status().as_u16();
+            let body = r.text().await.unwrap();
+            assert!(status != 405 && !body.contains("no such route"), "{method} {path}: {status} {body}");
+        }
+    }
+    // Deleting the scan removes its jobs and files.
+    assert_eq!(c.delete(format!("{}/v1/scans/{scan_id}", s.url)).send().await.unwrap().status(), 204);
+    assert_eq!(c.get(format!("{}/v1/jobs/{id}", s.url)).send().await.unwrap().status(), 404);
+    assert!(!s.data.join(format!("scans/{scan_id}")).exists());
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn idempotency_keys_and_cancellation() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(&dir.path().join("data"), &[]);
+    let c = client();
+    let scan = synth(dir.path(), 200_000);
+    let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;
+    let post = |key: &'static str| c.post(format!("{}/v1/jobs", s.url)).header("Idempotency-Key", key).multipart(job_form(&scan_id, prompt.clone())).send();
+    let (c1, a) = json(post("retry-1").await.unwrap()).await;
+    let (c2, b) = json(post("retry-1").await.unwrap()).await;
+    assert_eq!((c1, c2), (202, 200));
+    assert_eq!(a["id"], b["id"], "same key, same job");
+    let (_, other) = json(post("retry-2").await.unwrap()).await;
+    assert_ne!(other["id"], a["id"]);
+    // Cancel the first while it runs (or before), and the second while queued.
+    for j in [&a, &other] {
+        let id = j["id"].as_str().unwrap();
+        let (code, v) = json(c.post(format!("{}/v1/jobs/{id}/cancel", s.url)).send().await.unwrap()).await;
+        assert_eq!(code, 202, "{v}");
+        let v = wait_for(&c, &s.url, &format!("/v1/jobs/{id}"), None, &["queued", "running"]).await;
+        assert_eq!(v["status"], "cancelled", "{v}");
+        let (code, v) = json(c.post(format!("{}/v1/jobs/{id}/cancel", s.url)).send().await.unwrap()).await;
+        assert_eq!((code, v["error"]["code"].as_str()), (409, Some("job_finished")));
+        let (code, _) = json(c.get(format!("{}/v1/jobs/{id}/result.ply", s.url)).send().await.unwrap()).await;
+        assert_eq!(code, 409);
+    }
+    // The queue still works after cancellations.
+    let (_, j) = json(post("retry-3").await.unwrap()).await;
+    let v = wait_for(&c, &s.url, &format!("/v1/jobs/{}", j["id"].as_str().unwrap()), None, &["queued", "running"]).await;
+    assert_eq!(v["status"], "succeeded", "{v}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn api_keys_separate_tenants() {
+    let dir = tempfile::tempdir().unwrap();
+    let hashed = format!("sha256:{}", sha256_hex(b"key-two"));
+    let keys = format!("key-one,{hashed}");
+    let s = start(&dir.path().join("data"), &[("BRIDGESEG_API_KEYS", &keys)]);
+    let c = client();
+    let (code, v) = upload(&c, &s.url, None, b"ply".to_vec()).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (401, Some("unauthorized")));
+    let (code, _) = upload(&c, &s.url, Some("wrong"), b"ply".to_vec()).await;
+    assert_eq!(code, 401);
+    let scan = synth(dir.path(), 30_000);
+    let (code, v) = upload(&c, &s.url, Some("key-one"), std::fs::read(&scan).unwrap()).await;
+    assert_eq!(code, 201, "{v}");
+    let id = v["id"].as_str().unwrap();
+    let get = |k: &'static str| c.get(format!("{}/v1/scans/{id}", s.url)).bearer_auth(k).send();
+    assert_eq!(get("key-one").await.unwrap().status(), 200);
+    assert_eq!(get("key-two").await.unwrap().status(), 404, "another tenant's scan is not found");
+    let (_, list) = json(c.get(format!("{}/v1/scans", s.url)).bearer_auth("key-two").send().await.unwrap()).await;
+    assert_eq!(list["total"], 0);
+    // Health endpoints need no key.
+    assert_eq!(c.get(format!("{}/healthz", s.url)).send().await.unwrap().status(), 200);
+    // A public address without keys is refused.
+    let out = Command::new(BIN).args(["serve", "--bind", "0.0.0.0:0", "--data-dir"]).arg(dir.path().join("d2")).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--insecure"));
+}
+
+fn sha256_hex(b: &[u8]) -> String {
+    use sha2::Digest;
+    hex::encode(sha2::Sha256::digest(b))
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn bad_input_gets_4xx_json_and_the_server_keeps_serving() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(&dir.path().join("data"), &[("BRIDGESEG_MAX_UPLOAD_BYTES", "3000000")]);
+    let c = client();
+    let scan = synth(dir.path(), 60_000);
+    let bytes = std::fs::read(&scan).unwrap();
+    // Truncated PLY: accepted, then the scan fails with a reason.
+    let (code, v) = upload(&c, &s.url, None, bytes[..bytes.len() / 2].to_vec()).await;
+    assert_eq!(code, 201);
+    let v = wait_for(&c, &s.url, &format!("/v1/scans/{}", v["id"].as_str().unwrap()), None, &["preparing"]).await;
+    assert_eq!((v["status"].as_str(), v["error"]["code"].as_str()), (Some("failed"), Some("invalid_scan")), "{v}");
+    // 10^12 declared points: refused at once.
+    let huge =
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    let (code, v) = upload(&c, &s.url, None, huge).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (413, Some("too_many_points")), "{v}");
+    // Oversized body: refused from its Content-Length, before the body is sent (a client
+    // that keeps sending after the answer sees the connection close).
+    {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let mut tcp = tokio::net::TcpStream::connect(s.url.strip_prefix("http://").unwrap()).await.unwrap();
+        tcp.write_all(b"POST /v1/scans HTTP/1.1\r\nHost: x\r\nContent-Length: 3500000\r\n\r\n").await.unwrap();
+        let mut buf = vec![0u8; 4096];
+        let n = tcp.read(&mut buf).await.unwrap();
+        let text = String::from_utf8_lossy(&buf[..n]);
+        assert!(text.starts_with("HTTP/1.1 413") && text.contains("upload_too_large"), "{text}");
+    }
+    // Masks.
+    let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;
+    let post = |form: reqwest::multipart::Form| c.post(format!("{}/v1/jobs", s.url)).multipart(form).send();
+    let (code, v) = json(post(job_form(&scan_id, png_gray(10, 10, &[1; 100]))).await.unwrap()).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (400, Some("invalid_prompt")), "{v}");
+    assert!(v["error"]["message"].as_str().unwrap().contains("10x10"), "{v}");
+    let (code, v) = json(post(job_form(&scan_id, b"GIF89a not a png".to_vec())).await.unwrap()).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (400, Some("invalid_prompt")), "{v}");
+    let (code, v) = json(post(job_form(&scan_id, prompt.clone()).text("classes", "deck,bogus")).await.unwrap()).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (400, Some("unknown_class")), "{v}");
+    let (code, v) = json(post(job_form(&scan_id, prompt.clone()).text("classes", "deck")).await.unwrap()).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (400, Some("invalid_prompt")), "a prompt using classes outside --classes: {v}");
+    let (code, v) = json(post(job_form(&scan_id, prompt.clone()).text("params", "{\"vote\": {\"propagate_k\": 0}}")).await.unwrap()).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (400, Some("invalid_params")), "{v}");
+    let (code, v) = json(post(job_form(&scan_id, prompt.clone()).text("params", "{\"callback_url\": \"http://169.254.169.254/\"}")).await.unwrap()).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (400, Some("callback_not_allowed")), "{v}");
+    let (code, v) = json(c.get(format!("{}/v1/scans/not-a-uuid", s.url)).send().await.unwrap()).await;
+    assert_eq!((code, v["error"]["code"].as_str()), (400, Some("invalid_id")));
+    assert_eq!(c.get(format!("{}/healthz", s.url)).send().await.unwrap().status(), 200);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_job_survives_kill_9_of_the_server() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let c = client();
+    let scan = synth(dir.path(), 400_000);
+    let (job_id, finished_before) = {
+        let mut s = start(&data, &[]);
+        let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;
+        // One job that finishes, then one that is killed mid-run.
+        let (_, j1) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt.clone())).send().await.unwrap()).await;
+        let j1 = j1["id"].as_str().unwrap().to_string();
+        let v = wait_for(&c, &s.url, &format!("/v1/jobs/{j1}"), None, &["queued", "running"]).await;
+        assert_eq!(v["status"], "succeeded");
+        let (_, j2) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt)).send().await.unwrap()).await;
+        let j2 = j2["id"].as_str().unwrap().to_string();
+        wait_for(&c, &s.url, &format!("/v1/jobs/{j2}"), None, &["queued"]).await;
+        tokio::time::sleep(Duration::from_millis(700)).await;
+        s.child.kill().unwrap(); // SIGKILL
+        s.child.wait().unwrap();
+        (j2, j1)
+    };
+    let s = start(&data, &[]);
+    let v = wait_for(&c, &s.url, &format!("/v1/jobs/{job_id}"), None, &["queued", "running"]).await;
+    assert_eq!(v["status"], "succeeded", "{v}");
+    assert_eq!(v["attempts"], 2, "{v}");
+    let r = c.get(format!("{}/v1/jobs/{finished_before}/result.ply", s.url)).send().await.unwrap();
+    assert_eq!(r.status(), 200, "results of before the crash stay readable");
+    assert_eq!(
+        labels_of(&r.bytes().await.unwrap()).len(),
+        labels_of(&c.get(format!("{}/v1/jobs/{job_id}/result.ply", s.url)).send().await.unwrap().bytes().await.unwrap()).len()
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn parallel_uploads_and_polls_while_a_job_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(&dir.path().join("data"), &[("BRIDGESEG_MAX_CONCURRENT_UPLOADS", "32")]);
+    let c = client();
+    let scan = synth(dir.path(), 200_000);
+    let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;
+    let (_, j) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt)).send().await.unwrap()).await;
+    let job = j["id"].as_str().unwrap().to_string();
+    let small = std::fs::read(synth(dir.path(), 5_000)).unwrap();
+    let mut tasks = Vec::new();
+    for _ in 0..20 {
+        let (c, url, body, job) = (c.clone(), s.url.clone(), small.clone(), job.clone());
+        tasks.push(tokio::spawn(async move {
+            let (code, v) = upload(&c, &url, None, body).await;
+            assert_eq!(code, 201, "{v}");
+            let (code, v) = json(c.get(format!("{url}/v1/jobs/{job}")).send().await.unwrap()).await;
+            assert_eq!(code, 200, "{v}");
+        }));
+    }
+    for t in tasks {
+        t.await.unwrap();
+    }
+    let v = wait_for(&c, &s.url, &format!("/v1/jobs/{job}"), None, &["queued", "running"]).await;
+    assert_eq!(v["status"], "succeeded", "{v}");
+}
