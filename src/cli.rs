@@ -46,6 +46,25 @@ enum Command {
     Demo(DemoArgs),
     /// Run the HTTP service (uploads, jobs, results; see README and openapi/openapi.yaml).
     Serve(ServeArgs),
+    /// Paint view 0's prompt from a labelled scan, as a careful annotator would (for trying
+    /// the service and the CLI on synthetic scans).
+    Prompt(PromptArgs),
+}
+
+#[derive(Args, Debug)]
+struct PromptArgs {
+    /// A labelled cloud (e.g. from `bridgeseg synth`).
+    cloud: PathBuf,
+    /// View 0's index map (view_000_index.npy from `bridgeseg views` or the service).
+    index: PathBuf,
+    /// Output mask PNG (8-bit gray class ids, 255 = no point).
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Attribute holding the true labels.
+    #[arg(long, default_value = "label")]
+    field: String,
+    #[command(flatten)]
+    limits: Limits,
 }
 
 #[derive(Args, Debug)]
@@ -246,6 +265,7 @@ pub fn run() -> Result<()> {
         Command::Eval(a) => eval(a, quiet),
         Command::Segment(a) => segment_cmd(a, quiet),
         Command::Demo(a) => demo(a, quiet),
+        Command::Prompt(a) => prompt_cmd(a, quiet),
         Command::Serve(a) => {
             let mut config = crate::server::Config::load(a.config.as_deref())?;
             if let Some(b) = a.bind {
@@ -466,6 +486,23 @@ fn labels_of(cloud: &PointCloud, field: &str, path: &Path) -> Result<Vec<u8>> {
         return Ok(codes.iter().map(|&c| map.label(c).unwrap_or(0)).collect());
     }
     anyhow::bail!("{}: no integer attribute {field:?} with label ids (and no LAS classification)", path.display())
+}
+
+fn prompt_cmd(a: PromptArgs, quiet: bool) -> Result<()> {
+    let cloud = files::read_cloud(&a.cloud, &a.limits.read_options(), quiet)?;
+    let labels = labels_of(&cloud, &a.field, &a.cloud)?;
+    let bytes = std::fs::read(&a.index).with_context(|| format!("cannot read {}", a.index.display()))?;
+    let (h, w, index) = crate::imageio::decode_npy_i32(&bytes).with_context(|| format!("{} is not an int32 H x W .npy index map", a.index.display()))?;
+    let mut mask = Vec::with_capacity(index.len());
+    for &i in &index {
+        mask.push(match usize::try_from(i) {
+            Ok(i) => *labels.get(i).with_context(|| format!("the index map names point {i} but {} has {} points", a.cloud.display(), labels.len()))?,
+            Err(_) => pipeline::labels::UNANNOTATED,
+        });
+    }
+    files::write_bytes(&a.out, &crate::imageio::encode_png(w, h, 1, &mask)?)?;
+    println!("wrote {} ({w}x{h}, {} annotated pixels)", a.out.display(), mask.iter().filter(|&&m| m != pipeline::labels::UNANNOTATED).count());
+    Ok(())
 }
 
 fn eval(a: EvalArgs, quiet: bool) -> Result<()> {

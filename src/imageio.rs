@@ -72,8 +72,32 @@ pub fn encode_npy_i32(height: u32, width: u32, data: &[i32]) -> Vec<u8> {
     out
 }
 
+/// Parse our own .npy (int32, C order, 2-D) back into (height, width, data).
+pub fn decode_npy_i32(b: &[u8]) -> Option<(u32, u32, Vec<i32>)> {
+    if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
+        return None;
+    }
+    let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
+    let header = std::str::from_utf8(b.get(10..10 + hl)?).ok()?;
+    if !header.contains("'<i4'") {
+        return None;
+    }
+    let shape = header.split("'shape': (").nth(1)?.split(')').next()?;
+    let dims: Vec<u32> = shape.split(',').filter_map(|s| s.trim().parse().ok()).collect();
+    let [h, w] = dims[..] else { return None };
+    let data: Vec<i32> = b.get(10 + hl..)?.chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    (data.len() == (h * w) as usize).then_some((h, w, data))
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn npy_round_trip() {
+        let b = super::encode_npy_i32(2, 3, &[1, -1, 2, 3, 4, 5]);
+        assert_eq!(super::decode_npy_i32(&b), Some((2, 3, vec![1, -1, 2, 3, 4, 5])));
+        assert_eq!(super::decode_npy_i32(b"nope"), None);
+    }
+
     use super::*;
 
     #[test]

@@ -370,3 +370,63 @@ async fn parallel_uploads_and_polls_while_a_job_runs() {
     let v = wait_for(&c, &s.url, &format!("/v1/jobs/{job}"), None, &["queued", "running"]).await;
     assert_eq!(v["status"], "succeeded", "{v}");
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn webhooks_are_signed_and_sigterm_requeues_a_running_job() {
+    use hmac::Mac;
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    // A receiver that records one request.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let got = std::thread::spawn(move || {
+        use std::io::{Read, Write};
+        let (mut s, _) = listener.accept().unwrap();
+        let mut buf = Vec::new();
+        let mut chunk = [0u8; 4096];
+        while !String::from_utf8_lossy(&buf).contains("\"status\"") {
+            let n = s.read(&mut chunk).unwrap();
+            if n == 0 {
+                break;
+            }
+            buf.extend_from_slice(&chunk[..n]);
+        }
+        s.write_all(b"HTTP/1.1 204 No Content\r\nContent-Length: 0\r\n\r\n").unwrap();
+        String::from_utf8(buf).unwrap()
+    });
+    let env = [("BRIDGESEG_WEBHOOK_HOSTS", "127.0.0.1"), ("BRIDGESEG_WEBHOOK_SECRET", "s3cret"), ("BRIDGESEG_SHUTDOWN_GRACE_SECS", "0")];
+    let c = client();
+    let scan = synth(dir.path(), 400_000);
+    let mut s = start(&data, &env);
+    let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;
+    let params = format!("{{\"callback_url\": \"http://127.0.0.1:{port}/hook\"}}");
+    let (code, j) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt).text("params", params)).send().await.unwrap()).await;
+    assert_eq!(code, 202, "{j}");
+    let id = j["id"].as_str().unwrap().to_string();
+    wait_for(&c, &s.url, &format!("/v1/jobs/{id}"), None, &["queued"]).await;
+    // SIGTERM mid-job: the server exits cleanly and the job goes back to the queue.
+    let st = Command::new("kill").args(["-TERM", &s.child.id().to_string()]).status().unwrap();
+    assert!(st.success());
+    let t0 = Instant::now();
+    let code = loop {
+        if let Some(code) = s.child.try_wait().unwrap() {
+            break code;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "the server did not exit after SIGTERM");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(code.success(), "{code:?}");
+    drop(s);
+    let s = start(&data, &env);
+    let v = wait_for(&c, &s.url, &format!("/v1/jobs/{id}"), None, &["queued", "running"]).await;
+    assert_eq!(v["status"], "succeeded", "{v}");
+    let req = tokio::task::spawn_blocking(move || got.join().unwrap()).await.unwrap();
+    let (head, body) = req.split_once("\r\n\r\n").unwrap();
+    assert!(head.starts_with("POST /hook HTTP/1.1"), "{head}");
+    let sig = head.lines().find_map(|l| l.strip_prefix("X-Bridgeseg-Signature: sha256=")).expect("signature header");
+    let mut mac = hmac::Hmac::<sha2::Sha256>::new_from_slice(b"s3cret").unwrap();
+    mac.update(body.as_bytes());
+    assert_eq!(sig, hex::encode(mac.finalize().into_bytes()));
+    let v: Value = serde_json::from_str(body).unwrap();
+    assert_eq!((v["id"].as_str(), v["status"].as_str()), (Some(id.as_str()), Some("succeeded")));
+}

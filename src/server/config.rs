@@ -28,19 +28,22 @@ pub struct Config {
     pub max_points: u64,
     /// Uploads streamed at once; more get 429 (`BRIDGESEG_MAX_CONCURRENT_UPLOADS`).
     pub max_concurrent_uploads: usize,
-    /// Timeout of every request except uploads and downloads, seconds.
+    /// Timeout of every request except uploads and downloads, seconds
+    /// (`BRIDGESEG_REQUEST_TIMEOUT_SECS`).
     pub request_timeout_secs: u64,
     /// A running job's lease, seconds; renewed every third of it (`BRIDGESEG_LEASE_SECS`).
     pub lease_secs: u64,
     /// Attempts before a job whose worker died is failed (`BRIDGESEG_MAX_ATTEMPTS`).
     pub max_attempts: i64,
-    /// Grace period for running jobs on SIGTERM/SIGINT before they are re-queued, seconds.
+    /// Grace period for running jobs on SIGTERM/SIGINT before they are re-queued, seconds
+    /// (`BRIDGESEG_SHUTDOWN_GRACE_SECS`).
     pub shutdown_grace_secs: u64,
     /// Hosts a job's `callback_url` may point at (`BRIDGESEG_WEBHOOK_HOSTS`); none by default.
     pub webhook_hosts: Vec<String>,
     /// Secret of the webhook HMAC-SHA256 signature (`BRIDGESEG_WEBHOOK_SECRET`).
     pub webhook_secret: Option<String>,
-    /// SegGPT ONNX model; jobs may then ask for `"segmenter": "seggpt"`.
+    /// SegGPT ONNX model (`BRIDGESEG_SEGGPT_MODEL`); jobs may then ask for
+    /// `"segmenter": "seggpt"` (ONNX Runtime from `ORT_DYLIB_PATH`).
     pub seggpt_model: Option<PathBuf>,
     /// Serve on a non-loopback address without API keys (`--insecure`).
     #[serde(skip)]
@@ -123,6 +126,15 @@ impl Config {
         }
         if let Some(v) = get("BRIDGESEG_MAX_ATTEMPTS") {
             self.max_attempts = num("BRIDGESEG_MAX_ATTEMPTS", v)?;
+        }
+        if let Some(v) = get("BRIDGESEG_SHUTDOWN_GRACE_SECS") {
+            self.shutdown_grace_secs = num("BRIDGESEG_SHUTDOWN_GRACE_SECS", v)?;
+        }
+        if let Some(v) = get("BRIDGESEG_REQUEST_TIMEOUT_SECS") {
+            self.request_timeout_secs = num("BRIDGESEG_REQUEST_TIMEOUT_SECS", v)?;
+        }
+        if let Some(v) = get("BRIDGESEG_SEGGPT_MODEL") {
+            self.seggpt_model = Some(v.into());
         }
         if let Some(v) = get("BRIDGESEG_WEBHOOK_HOSTS") {
             self.webhook_hosts = list(v);

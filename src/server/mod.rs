@@ -89,7 +89,7 @@ pub fn serve(config: Config) -> Result<()> {
     let threads = if config.threads == 0 { std::thread::available_parallelism().map_or(2, |n| n.get()) } else { config.threads };
     let pool = Arc::new(rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(|i| format!("pipeline-{i}")).build()?);
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-    rt.block_on(async move {
+    let out = rt.block_on(async move {
         let db = open_db(&config.database_path()).await?;
         let mut keys = HashMap::new();
         for k in &config.api_keys {
@@ -131,7 +131,10 @@ pub fn serve(config: Config) -> Result<()> {
             .await?;
         worker::shutdown(&state, workers).await;
         Ok(())
-    })
+    });
+    // A job still computing after the grace period was re-queued; do not wait for it.
+    rt.shutdown_timeout(Duration::from_secs(1));
+    out
 }
 
 async fn shutdown_signal() {

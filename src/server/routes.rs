@@ -371,23 +371,6 @@ async fn view_file(
 // ---------------------------------------------------------------------------------------
 // Jobs
 
-/// Parse our own .npy (int32, C order, 2-D) back into (height, width, data).
-pub fn read_npy_i32(b: &[u8]) -> Option<(u32, u32, Vec<i32>)> {
-    if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
-        return None;
-    }
-    let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
-    let header = std::str::from_utf8(b.get(10..10 + hl)?).ok()?;
-    if !header.contains("'<i4'") {
-        return None;
-    }
-    let shape = header.split("'shape': (").nth(1)?.split(')').next()?;
-    let dims: Vec<u32> = shape.split(',').filter_map(|s| s.trim().parse().ok()).collect();
-    let [h, w] = dims[..] else { return None };
-    let data: Vec<i32> = b.get(10 + hl..)?.chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-    (data.len() == (h * w) as usize).then_some((h, w, data))
-}
-
 async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, headers: HeaderMap, mut mp: Multipart) -> ApiResult<Response> {
     let idem = headers.get("idempotency-key").and_then(|v| v.to_str().ok()).map(str::to_string);
     if let Some(key) = &idem {
@@ -442,7 +425,7 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     let v0 = &views["views"][0];
     let (w, h) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);
     let npy = tokio::fs::read(st.path(&format!("scans/{scan_id}/views/view_000_index.npy"))).await.map_err(ApiError::internal)?;
-    let (_, _, index) = read_npy_i32(&npy).ok_or_else(|| ApiError::internal("view 0 index map unreadable"))?;
+    let (_, _, index) = crate::imageio::decode_npy_i32(&npy).ok_or_else(|| ApiError::internal("view 0 index map unreadable"))?;
     pipeline::run::validate_prompt_against(&mask, w, h, &index, allowed.as_deref()).map_err(|e| ApiError::bad("invalid_prompt", e.to_string()))?;
     let id = uuid::Uuid::new_v4().to_string();
     let now = now_ms();
@@ -624,12 +607,5 @@ mod tests {
         let mut in_code: Vec<(String, String)> = ROUTES.iter().map(|(m, p)| (m.to_string(), p.to_string())).collect();
         in_code.sort();
         assert_eq!(in_doc, in_code);
-    }
-
-    #[test]
-    fn npy_round_trip() {
-        let b = crate::imageio::encode_npy_i32(2, 3, &[1, -1, 2, 3, 4, 5]);
-        assert_eq!(read_npy_i32(&b), Some((2, 3, vec![1, -1, 2, 3, 4, 5])));
-        assert_eq!(read_npy_i32(b"nope"), None);
     }
 }
