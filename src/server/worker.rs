@@ -163,9 +163,6 @@ async fn with_heartbeat<T: Send + 'static>(
                 } else {
                     sqlx::query("UPDATE scans SET lease_until = ? WHERE id = ?").bind(lease).bind(id).execute(&st.db).await?;
                 }
-                if st.stopping.load(Ordering::SeqCst) && table == "jobs" {
-                    // The shutdown grace period is counted by `shutdown`; keep working.
-                }
             }
         }
     }
