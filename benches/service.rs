@@ -55,7 +55,8 @@ fn main() {
             assert_eq!(v["status"], "preparing", "{v}");
             tokio::time::sleep(Duration::from_millis(200)).await;
         }
-        println!("preparation (parse + view selection + rendering): {:.1} s", t.elapsed().as_secs_f64());
+        let prep_s = t.elapsed().as_secs_f64();
+        println!("preparation of the 3 uploads, one after another (parse + view selection + rendering): {prep_s:.1} s");
         let npy = c.get(format!("{url}/v1/scans/{scan_id}/views/0/index.npy")).send().await.unwrap().bytes().await.unwrap();
         let npy_path = dir.path().join("v0.npy");
         std::fs::write(&npy_path, &npy).unwrap();
@@ -90,6 +91,12 @@ fn main() {
             q(0.5),
             q(0.99),
             lat[lat.len() - 1]
+        );
+        // One machine-readable line for bench/run.
+        println!(
+            "{}",
+            serde_json::json!({"op": "service", "points": points, "upload_mb": mb, "upload_mb_s": rates, "upload_mb_s_median": rates[1],
+                "preparation_s": prep_s, "job_status": status, "job_s": job_s, "polls": lat.len(), "poll_p50_ms": q(0.5), "poll_p99_ms": q(0.99)})
         );
     });
     let _ = child.kill();

@@ -29,6 +29,7 @@ pub mod math;
 pub mod metrics;
 pub mod params;
 pub mod progress;
+pub mod ransac;
 pub mod refine;
 pub mod render;
 pub mod run;

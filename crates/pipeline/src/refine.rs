@@ -565,20 +565,21 @@ fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &Refin
                 (a, b, c)
             })
             .collect();
-        let mut hyp: Vec<(usize, usize, Vec3, f32)> = samples
-            .into_par_iter()
-            .enumerate()
-            .filter_map(|(k, (a, b, c))| {
+        let planes: Vec<(Vec3, f32)> = samples
+            .iter()
+            .map(|&(a, b, c)| {
                 let n = (b - a).cross(c - a);
                 let len = n.length();
                 if len < 1e-9 {
-                    return None;
+                    return (Vec3::ZERO, f32::INFINITY);
                 }
                 let n = n / len;
-                let d = n.dot(a);
-                Some((rest.iter().filter(|q| (n.dot(**q) - d).abs() <= inlier).count(), k, n, d))
+                (n, n.dot(a))
             })
             .collect();
+        let counts = crate::ransac::count_inliers(&rest, &planes, inlier);
+        let mut hyp: Vec<(usize, usize, Vec3, f32)> =
+            planes.iter().zip(&counts).enumerate().filter(|(_, (p, _))| p.1.is_finite()).map(|(k, (&(n, d), &c))| (c as usize, k, n, d)).collect();
         hyp.sort_unstable_by(|x, y| y.0.cmp(&x.0).then(x.1.cmp(&y.1)));
         let best = hyp
             .iter()

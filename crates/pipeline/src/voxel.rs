@@ -143,6 +143,86 @@ impl VoxelGrid {
     }
 }
 
+/// A cloud reduced to one point per occupied voxel: [`voxel_down_sample`]'s result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Downsampled {
+    /// Centroid of the points of each occupied voxel, in increasing (x, y, z) voxel order.
+    pub points: Vec<Vec3>,
+    /// Mean colour of those points, rounded, when the input has colours.
+    pub colors: Option<Vec<[u8; 3]>>,
+    /// Points that fell in each voxel.
+    pub counts: Vec<u32>,
+}
+
+/// Voxel downsampling (the operation Open3D calls `voxel_down_sample`): every occupied cube
+/// of edge `size` becomes the centroid of its points, with their mean colour.
+///
+/// The grid starts at the cloud's minimum corner (Open3D starts half a voxel below it, so
+/// the two differ by a shift of the cell boundaries and their counts differ by a little).
+/// Sums run in f64, so a voxel of millions of points keeps its centroid to f32 precision.
+/// `None` when `size` is not positive or the grid would have more than 2^21 cells along an
+/// axis (a voxel far too small for the cloud).
+pub fn voxel_down_sample(points: &[Vec3], colors: Option<&[[u8; 3]]>, size: f32) -> Option<Downsampled> {
+    const AXIS: u64 = 1 << 21;
+    if !(size > 0.0 && size.is_finite()) {
+        return None;
+    }
+    if points.is_empty() {
+        return Some(Downsampled { points: Vec::new(), colors: colors.map(|_| Vec::new()), counts: Vec::new() });
+    }
+    let b = Aabb::of_points(points);
+    if (0..3).any(|a| (b.size()[a] / size) as u64 >= AXIS) {
+        return None;
+    }
+    let inv = 1.0 / size;
+    let mut pairs: Vec<(u64, u32)> = points
+        .par_iter()
+        .enumerate()
+        .map(|(i, &p)| {
+            let c = ((p - b.min) * inv).floor();
+            let k = (c.z as u64).min(AXIS - 1) << 42 | (c.y as u64).min(AXIS - 1) << 21 | (c.x as u64).min(AXIS - 1);
+            (k, i as u32)
+        })
+        .collect();
+    pairs.par_sort_unstable_by_key(|&(k, _)| k);
+    // Runs of one key, then one centroid per run in parallel.
+    let mut starts: Vec<usize> = Vec::new();
+    for (j, w) in pairs.windows(2).enumerate() {
+        if j == 0 {
+            starts.push(0);
+        }
+        if w[0].0 != w[1].0 {
+            starts.push(j + 1);
+        }
+    }
+    if pairs.len() == 1 {
+        starts.push(0);
+    }
+    starts.push(pairs.len());
+    let runs: Vec<(Vec3, [u8; 3], u32)> = starts
+        .par_windows(2)
+        .map(|w| {
+            let run = &pairs[w[0]..w[1]];
+            let (mut s, mut c) = (glam::DVec3::ZERO, [0u64; 3]);
+            for &(_, i) in run {
+                s += points[i as usize].as_dvec3();
+                if let Some(col) = colors {
+                    for (a, v) in c.iter_mut().zip(col[i as usize]) {
+                        *a += v as u64;
+                    }
+                }
+            }
+            let n = run.len() as u64;
+            ((s / n as f64).as_vec3(), c.map(|v| ((v + n / 2) / n) as u8), n as u32)
+        })
+        .collect();
+    Some(Downsampled {
+        points: runs.iter().map(|r| r.0).collect(),
+        colors: colors.map(|_| runs.iter().map(|r| r.1).collect()),
+        counts: runs.iter().map(|r| r.2).collect(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -176,5 +256,20 @@ mod tests {
         let l = auto_voxel_size(&huge, 0.001, &ViewParams { voxel_size: Some(0.01), ..p });
         let d = (huge.size() / l).floor() + Vec3::ONE;
         assert!((d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64);
+    }
+    #[test]
+    fn downsampling_keeps_one_centroid_per_voxel() {
+        let pts = vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(0.2, 0.4, 0.0), Vec3::new(2.1, 0.0, 0.0), Vec3::new(0.4, 0.2, 0.6), Vec3::new(1.0, 0.0, 0.9)];
+        let col = vec![[10, 0, 0], [20, 0, 0], [0, 255, 0], [31, 0, 0], [0, 0, 7]];
+        let d = voxel_down_sample(&pts, Some(&col), 1.0).unwrap();
+        // Voxels (0,0,0): points 0, 1, 3; (1,0,0): 4; (2,0,0): 2. Increasing x within one z-y row.
+        assert_eq!(d.counts, vec![3, 1, 1]);
+        assert!((d.points[0] - Vec3::new(0.2, 0.2, 0.2)).length() < 1e-6);
+        assert_eq!(d.points[1], pts[4]);
+        assert_eq!(d.points[2], pts[2]);
+        assert_eq!(d.colors.unwrap(), vec![[20, 0, 0], [0, 0, 7], [0, 255, 0]]);
+        assert_eq!(voxel_down_sample(&pts[..1], None, 0.5).unwrap().points, vec![pts[0]]);
+        assert!(voxel_down_sample(&pts, None, 0.0).is_none());
+        assert!(voxel_down_sample(&pts, None, 1e-7).is_none());
     }
 }
