@@ -29,8 +29,9 @@ pub struct KdTree {
     idx: Vec<u32>,
 }
 
-/// Build the subtree over `pts[start..end]` (with `idx` permuted alike) into `nodes`.
-fn build_rec(pts: &mut [Vec3], idx: &mut [u32], offset: usize) -> Vec<Node> {
+/// Build the subtree over `pts` (each point with its original index) into nodes; `offset`
+/// is the position of `pts[0]` in the whole tree's point array.
+fn build_rec(pts: &mut [(Vec3, u32)], offset: usize) -> Vec<Node> {
     let n = pts.len();
     if n <= LEAF {
         return vec![Node { split: 0.0, axis: 3, a: offset as u32, b: (offset + n) as u32 }];
@@ -38,8 +39,8 @@ fn build_rec(pts: &mut [Vec3], idx: &mut [u32], offset: usize) -> Vec<Node> {
     let mut lo = Vec3::splat(f32::INFINITY);
     let mut hi = Vec3::splat(f32::NEG_INFINITY);
     for p in pts.iter() {
-        lo = lo.min(*p);
-        hi = hi.max(*p);
+        lo = lo.min(p.0);
+        hi = hi.max(p.0);
     }
     let e = hi - lo;
     let axis = if e.x >= e.y && e.x >= e.z {
@@ -50,21 +51,12 @@ fn build_rec(pts: &mut [Vec3], idx: &mut [u32], offset: usize) -> Vec<Node> {
         2
     };
     let mid = n / 2;
-    // Permute points and indices together: sort a key array, then apply.
-    let mut order: Vec<u32> = (0..n as u32).collect();
-    order.select_nth_unstable_by(mid, |&i, &j| pts[i as usize][axis].total_cmp(&pts[j as usize][axis]).then(idx[i as usize].cmp(&idx[j as usize])));
-    let np: Vec<Vec3> = order.iter().map(|&o| pts[o as usize]).collect();
-    let ni: Vec<u32> = order.iter().map(|&o| idx[o as usize]).collect();
-    pts.copy_from_slice(&np);
-    idx.copy_from_slice(&ni);
-    let split = pts[mid][axis];
+    // Ties on the split coordinate by original index, so the tree is deterministic.
+    pts.select_nth_unstable_by(mid, |a, b| a.0[axis].total_cmp(&b.0[axis]).then(a.1.cmp(&b.1)));
+    let split = pts[mid].0[axis];
     let (lp, rp) = pts.split_at_mut(mid);
-    let (li, ri) = idx.split_at_mut(mid);
-    let (left, right) = if n > 50_000 {
-        rayon::join(|| build_rec(lp, li, offset), || build_rec(rp, ri, offset + mid))
-    } else {
-        (build_rec(lp, li, offset), build_rec(rp, ri, offset + mid))
-    };
+    let (left, right) =
+        if n > 50_000 { rayon::join(|| build_rec(lp, offset), || build_rec(rp, offset + mid)) } else { (build_rec(lp, offset), build_rec(rp, offset + mid)) };
     // Layout: [this, left subtree..., right subtree...]; child indices are relative to this.
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
     nodes.push(Node { split, axis: axis as u8, a: 1, b: 1 + left.len() as u32 });
@@ -86,9 +78,9 @@ fn build_rec(pts: &mut [Vec3], idx: &mut [u32], offset: usize) -> Vec<Node> {
 impl KdTree {
     /// Build over `points` (indices in queries refer to this slice).
     pub fn build(points: &[Vec3]) -> KdTree {
-        let mut pts = points.to_vec();
-        let mut idx: Vec<u32> = (0..points.len() as u32).collect();
-        let nodes = if points.is_empty() { vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }] } else { build_rec(&mut pts, &mut idx, 0) };
+        let mut both: Vec<(Vec3, u32)> = points.iter().enumerate().map(|(i, &p)| (p, i as u32)).collect();
+        let nodes = if points.is_empty() { vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }] } else { build_rec(&mut both, 0) };
+        let (pts, idx) = both.into_iter().unzip();
         KdTree { nodes, pts, idx }
     }
 
@@ -111,6 +103,13 @@ impl KdTree {
     /// The `k` nearest points to `q` within squared distance `max_d2`, nearest first. Much
     /// faster than [`KdTree::knn`] for queries far from every point.
     pub fn knn_within(&self, q: Vec3, k: usize, max_d2: f32, out: &mut Vec<(f32, u32)>) {
+        self.knn_filtered(q, k, max_d2, |_| true, out)
+    }
+
+    /// [`KdTree::knn_within`] over only the points whose index passes `keep`: the same
+    /// answer as a tree built over those points, without building one (a query near many
+    /// rejected points visits more leaves).
+    pub fn knn_filtered(&self, q: Vec3, k: usize, max_d2: f32, keep: impl Fn(u32) -> bool, out: &mut Vec<(f32, u32)>) {
         out.clear();
         if k == 0 || self.pts.is_empty() {
             return;
@@ -131,7 +130,7 @@ impl KdTree {
             if nd.axis == 3 {
                 for i in nd.a as usize..nd.b as usize {
                     let d2 = (self.pts[i] - q).length_squared();
-                    if (out.len() < k && d2 <= max_d2) || d2 < worst {
+                    if ((out.len() < k && d2 <= max_d2) || d2 < worst) && keep(self.idx[i]) {
                         let pos = out.partition_point(|e| e.0 <= d2);
                         out.insert(pos, (d2, self.idx[i]));
                         if out.len() > k {
@@ -156,6 +155,21 @@ impl KdTree {
             }
             stack[sp] = (near, d2min, off);
             sp += 1;
+        }
+    }
+
+    /// [`KdTree::knn_filtered`] with the cap widened in steps from `first_d2` up to `max_d2`
+    /// (radius x4 per step): the same answer, much faster when most queries have their `k`
+    /// neighbours close by and some are far from everything (a search starts pruning at
+    /// the cap, so a tight first cap keeps it from wandering through distant leaves).
+    pub fn knn_expanding(&self, q: Vec3, k: usize, first_d2: f32, max_d2: f32, keep: impl Fn(u32) -> bool + Copy, out: &mut Vec<(f32, u32)>) {
+        let mut cap = first_d2.min(max_d2);
+        loop {
+            self.knn_filtered(q, k, cap, keep, out);
+            if out.len() >= k || cap >= max_d2 {
+                return;
+            }
+            cap = (cap * 16.0).min(max_d2);
         }
     }
 
@@ -197,6 +211,31 @@ impl KdTree {
         self.knn(q, 1, &mut out);
         out.first().map(|&(d2, i)| (d2.sqrt(), i))
     }
+}
+
+/// Sort `idx` (indices into `points`) along a Morton (Z-order) curve over their bounding
+/// box, so that a batch of queries made in this order walks the tree's memory coherently.
+pub fn spatial_order(points: &[Vec3], idx: &mut [u32]) {
+    use rayon::prelude::*;
+    if idx.len() < 2 {
+        return;
+    }
+    let (lo, hi) =
+        idx.iter().fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), &i| (lo.min(points[i as usize]), hi.max(points[i as usize])));
+    let scale = ((1u32 << 21) - 1) as f32 / (hi - lo).max_element().max(1e-9);
+    // Spread the low 21 bits of v to every third bit.
+    fn spread(v: u64) -> u64 {
+        let mut x = v & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        (x | x << 2) & 0x1249249249249249
+    }
+    idx.par_sort_unstable_by_key(|&i| {
+        let c = (points[i as usize] - lo) * scale;
+        (spread(c.x as u64) | spread(c.y as u64) << 1 | spread(c.z as u64) << 2, i)
+    });
 }
 
 /// Median point spacing (nearest-neighbour distance) of `points`, estimated on a
@@ -266,6 +305,26 @@ mod tests {
             rad.sort_unstable();
             want.sort_unstable();
             assert_eq!(rad, want, "case {case}: radius {radius}");
+        }
+    }
+
+    #[test]
+    fn filtered_knn_equals_a_tree_over_the_kept_points() {
+        let pts = cloud(4000, 3);
+        let tree = KdTree::build(&pts);
+        let kept: Vec<u32> = (0..pts.len() as u32).filter(|i| i % 7 == 0 || i % 5 == 1).collect();
+        let sub = KdTree::build(&kept.iter().map(|&i| pts[i as usize]).collect::<Vec<_>>());
+        let mut r = Rng::new(4);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for case in 0..200 {
+            let q = Vec3::new(r.range(-11.0, 11.0) as f32, r.range(-6.0, 6.0) as f32, r.range(-1.0, 3.0) as f32);
+            let (k, cap) = (1 + case % 13, if case % 3 == 0 { 0.5f32 } else { f32::INFINITY });
+            tree.knn_filtered(q, k, cap, |i| i % 7 == 0 || i % 5 == 1, &mut a);
+            sub.knn_within(q, k, cap, &mut b);
+            let b: Vec<(f32, u32)> = b.iter().map(|&(d, j)| (d, kept[j as usize])).collect();
+            assert_eq!(a, b, "case {case}");
+            tree.knn_expanding(q, k, 0.001, cap, |i| i % 7 == 0 || i % 5 == 1, &mut a);
+            assert_eq!(a, b, "case {case}, expanding");
         }
     }
 

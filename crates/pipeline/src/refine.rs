@@ -255,18 +255,28 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     // 1. Outliers.
     let all = KdTree::build(points);
     let mut verdict = vec![Verdict::Keep; points.len()];
-    let mean_knn = |tree: &KdTree, q: Vec3, buf: &mut Vec<(f32, u32)>| {
-        tree.knn(q, p.outlier_k + 1, buf);
-        buf.iter().skip(1).map(|e| e.0.sqrt()).sum::<f32>() / p.outlier_k as f32
-    };
+    let mean_dist = |buf: &[(f32, u32)]| buf.iter().skip(1).map(|e| e.0.sqrt()).sum::<f32>() / p.outlier_k as f32;
     for c in 1..NUM_CLASSES as u8 {
         let idx = class_points(labels, c);
         if idx.len() <= p.outlier_k + 1 {
             continue;
         }
-        let pts: Vec<Vec3> = idx.iter().map(|&i| points[i as usize]).collect();
-        let tree = KdTree::build(&pts);
-        let ratio: Vec<f32> = pts.par_iter().map_init(Vec::new, |buf, &q| mean_knn(&tree, q, buf) / mean_knn(&all, q, buf).max(1e-6)).collect();
+        // Own-class neighbours by a filtered query of the one tree; a point whose nearest
+        // points are all of its class has the same neighbours in both, ratio 1.
+        let labels_now: &[u8] = labels;
+        let ratio: Vec<f32> = idx
+            .par_iter()
+            .map_init(Vec::new, |buf, &i| {
+                let q = points[i as usize];
+                all.knn(q, p.outlier_k + 1, buf);
+                if buf.iter().all(|e| labels_now[e.1 as usize] == c) {
+                    return 1.0;
+                }
+                let d_all = mean_dist(buf).max(1e-6);
+                all.knn_filtered(q, p.outlier_k + 1, f32::INFINITY, |j| labels_now[j as usize] == c, buf);
+                mean_dist(buf) / d_all
+            })
+            .collect();
         let mu = ratio.iter().map(|&m| m as f64).sum::<f64>() / ratio.len() as f64;
         let var = ratio.iter().map(|&m| (m as f64 - mu).powi(2)).sum::<f64>() / ratio.len() as f64;
         let limit = (mu + p.outlier_alpha as f64 * var.sqrt()).max(p.outlier_min_ratio as f64) as f32;
@@ -277,7 +287,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             }
         }
     }
-    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+    rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
 
     // 2. Planes.
     let inlier = p.plane_inlier_dist.unwrap_or((0.5 * voxel).max(0.02));
@@ -414,15 +424,14 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             rep.pier_horizontal += 1;
         }
     }
-    drop(all);
     if !road_level.is_empty() {
-        let near: Vec<u32> = (0..labels.len() as u32).filter(|&i| labels[i as usize] == deck || labels[i as usize] == Class::Parapet as u8).collect();
-        let tree = KdTree::build(&near.iter().map(|&i| points[i as usize]).collect::<Vec<_>>());
+        let labels_now: &[u8] = labels;
+        let near = |j: u32| labels_now[j as usize] == deck || labels_now[j as usize] == Class::Parapet as u8;
         let flat: Vec<bool> = road_level
             .par_iter()
             .map_init(Vec::new, |buf, &i| {
-                tree.knn(points[i as usize], p.reexamine_k, buf);
-                fit_plane(&buf.iter().map(|e| points[near[e.1 as usize] as usize]).collect::<Vec<_>>()).is_some_and(|(n, _)| n.dot(up).abs() >= cos_h)
+                all.knn_filtered(points[i as usize], p.reexamine_k, f32::INFINITY, near, buf);
+                fit_plane(&buf.iter().map(|e| points[e.1 as usize]).collect::<Vec<_>>()).is_some_and(|(n, _)| n.dot(up).abs() >= cos_h)
             })
             .collect();
         for (&i, f) in road_level.iter().zip(flat) {
@@ -432,7 +441,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             }
         }
     }
-    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+    rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
 
     // 3. Lines.
     let line_cell = p.line_cell.unwrap_or(2.0 * voxel);
@@ -447,7 +456,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             rep.short_lines += 1;
         }
     }
-    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+    rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
 
     // 4. Components and their relations.
     let adj = p.adjacency.unwrap_or(2.0 * voxel);
@@ -468,7 +477,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             }
         }
     }
-    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+    rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
     let present: Vec<bool> = {
         let mut v = vec![false; NUM_CLASSES];
         for &l in labels.iter() {
@@ -511,7 +520,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             rep.changed += 1;
         }
     }
-    rep.changed += resolve(points, labels, &verdict, p.reexamine_k, cap);
+    rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
     rep
 }
 
@@ -781,22 +790,21 @@ fn short_line_points(points: &[Vec3], idx: &[u32], cell: f32, p: &RefineParams) 
 
 /// Label each re-examined point from its nearest points that are not re-examined; returns
 /// the number of labels changed.
-fn resolve(points: &[Vec3], labels: &mut [u8], verdict: &[Verdict], k: usize, cap: f32) -> usize {
-    let keep: Vec<u32> = (0..points.len() as u32).filter(|&i| verdict[i as usize] == Verdict::Keep).collect();
-    if keep.len() == points.len() {
+fn resolve(all: &KdTree, points: &[Vec3], labels: &mut [u8], verdict: &[Verdict], k: usize, cap: f32) -> usize {
+    if verdict.iter().all(|&v| v == Verdict::Keep) {
         return 0;
     }
-    let tree = KdTree::build(&keep.iter().map(|&i| points[i as usize]).collect::<Vec<_>>());
     let cap2 = cap * cap;
     let todo: Vec<u32> = (0..points.len() as u32).filter(|&i| verdict[i as usize] != Verdict::Keep).collect();
+    let labels_now: &[u8] = labels;
     let new: Vec<u8> = todo
         .par_iter()
         .map_init(Vec::new, |buf, &i| {
-            let own = labels[i as usize];
-            tree.knn_within(points[i as usize], k, cap2, buf);
+            let own = labels_now[i as usize];
+            all.knn_expanding(points[i as usize], k, cap2 / 16.0, cap2, |j| verdict[j as usize] == Verdict::Keep, buf);
             let mut hist = [0u32; NUM_CLASSES];
             for &(d2, j) in buf.iter() {
-                let l = labels[keep[j as usize] as usize];
+                let l = labels_now[j as usize];
                 if d2 <= cap2 && (l as usize) < NUM_CLASSES && (l != own || verdict[i as usize] == Verdict::Neighbours) {
                     hist[l as usize] += 1;
                 }

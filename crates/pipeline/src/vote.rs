@@ -148,13 +148,12 @@ pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32
     }
     let tree = KdTree::build(&decided.iter().map(|&i| points[i]).collect::<Vec<_>>());
     let d2max = max_dist * max_dist;
-    let out: Vec<(u8, u8)> = (0..points.len())
-        .into_par_iter()
-        .map_init(Vec::new, |buf, i| {
-            if let Some(l) = labels[i] {
-                return (l, 0);
-            }
-            tree.knn_within(points[i], k.max(1), d2max, buf);
+    let mut todo: Vec<u32> = (0..points.len() as u32).filter(|&i| labels[i as usize].is_none()).collect();
+    crate::kdtree::spatial_order(points, &mut todo);
+    let found: Vec<(u8, u8)> = todo
+        .par_iter()
+        .map_init(Vec::new, |buf, &i| {
+            tree.knn_expanding(points[i as usize], k.max(1), d2max / 100.0, d2max, |_| true, buf);
             let mut hist = [0u32; NUM_CLASSES];
             let mut any = false;
             for &(d2, j) in buf.iter() {
@@ -170,9 +169,13 @@ pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32
             (best as u8, 1)
         })
         .collect();
-    let from_neighbours = out.iter().filter(|o| o.1 == 1).count();
-    let beyond_cap = out.iter().filter(|o| o.1 == 2).count();
-    (out.into_iter().map(|o| o.0).collect(), Propagation { undecided, from_neighbours, beyond_cap })
+    let mut out: Vec<u8> = labels.iter().map(|l| l.unwrap_or(OTHER)).collect();
+    for (&i, &(l, _)) in todo.iter().zip(&found) {
+        out[i as usize] = l;
+    }
+    let from_neighbours = found.iter().filter(|o| o.1 == 1).count();
+    let beyond_cap = found.iter().filter(|o| o.1 == 2).count();
+    (out, Propagation { undecided, from_neighbours, beyond_cap })
 }
 
 #[cfg(test)]
