@@ -2,10 +2,10 @@
 //!
 //! Entry point: [`render`]. A perspective pinhole camera ([`Camera`]); every point is a
 //! z-buffered square splat whose radius in pixels is `splat_scale * spacing * f / depth`
-//! (clamped to [0.5, max_splat_px]). The z-buffer and the front-most point per pixel come
-//! from one parallel pass of atomic minima over `(depth bits << 32) | point index`, which is
-//! independent of thread scheduling (ties go to the lower point index), so renders are
-//! deterministic.
+//! (clamped to [0.5, max_splat_px]). The z-buffer and the front-most point per pixel are
+//! the minimum of `(depth bits << 32) | point index` per pixel, from one parallel pass
+//! (slices of the points into private buffers, merged by minimum): independent of thread
+//! scheduling (ties go to the lower point index), so renders are deterministic.
 //!
 //! Outputs, per view ([`View`]): RGB (the point's colour when the scan has colour, otherwise
 //! a height colour map shaded by the surface normal, on a uniform background), depth, the
@@ -13,8 +13,6 @@
 //! the neighbouring pixels' points, and the point -> pixel map of the points that are
 //! visible: a point is visible at its centre pixel when its depth is within the tolerance
 //! of the z-buffer there, so points hidden behind a surface are never labelled from it.
-
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use rayon::prelude::*;
 
@@ -82,7 +80,6 @@ pub fn render_with(
     let id_of = |k: usize| ids.map_or(k, |ids| ids[k] as usize);
     let (w, h) = (camera.width as i64, camera.height as i64);
     let npx = (w * h) as usize;
-    let zbuf: Vec<AtomicU64> = (0..npx).map(|_| AtomicU64::new(EMPTY)).collect();
     let [r, d, fw] = camera.basis();
     let f = camera.focal();
     let (cx, cy) = (camera.width as f32 * 0.5, camera.height as f32 * 0.5);
@@ -96,39 +93,65 @@ pub fn render_with(
         Some((f * v.dot(r) / z + cx, f * v.dot(d) / z + cy, z))
     };
     let world_r = p.splat_scale * spacing.max(1e-4) * f;
-    // Project once; both the splat pass and the visibility pass read it.
     // One pass: project, splat, and remember each point's centre pixel and depth for the
-    // visibility pass (u32::MAX: not in the image).
+    // visibility pass (u32::MAX: not in the image). The points are cut into a few slices per
+    // thread, each splatted into its own z-buffer without atomics; the buffers are merged by
+    // minimum, which does not depend on the order.
     proj.resize(pts.len(), (u32::MAX, 0.0));
-    proj.par_iter_mut().zip(pts.par_iter()).enumerate().with_min_len(4096).for_each(|(i, (o, &q))| {
-        *o = (u32::MAX, 0.0);
-        let Some((u, v, z)) = project(q) else { return };
-        // Pixels whose centres lie within `rad` of (u, v) (Chebyshev), at least the pixel
-        // that holds (u, v) itself.
-        let rad = (world_r / z).clamp(0.5, p.max_splat_px);
-        let (cxp, cyp) = (ifloor(u), ifloor(v));
-        let x0 = iceil(u - rad - 0.5).min(cxp);
-        let x1 = ifloor(u + rad - 0.5).max(cxp);
-        let y0 = iceil(v - rad - 0.5).min(cyp);
-        let y1 = ifloor(v + rad - 0.5).max(cyp);
-        if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
-            return;
-        }
-        if cxp >= 0 && cyp >= 0 && cxp < w && cyp < h {
-            *o = ((cyp * w + cxp) as u32, z);
-        }
-        let key = ((z.to_bits() as u64) << 32) | id_of(i) as u64;
-        for y in y0.max(0)..=y1.min(h - 1) {
-            for x in x0.max(0)..=x1.min(w - 1) {
-                let cell = &zbuf[(y * w + x) as usize];
-                // A plain load first: most points of dense pixels lose, and skip the atomic write.
-                if key < cell.load(Ordering::Relaxed) {
-                    cell.fetch_min(key, Ordering::Relaxed);
+    let slices = (2 * rayon::current_num_threads()).clamp(1, pts.len().div_ceil(1 << 16).max(1));
+    let per = pts.len().div_ceil(slices).max(1);
+    let buffers: Vec<Vec<u64>> = proj
+        .par_chunks_mut(per)
+        .zip(pts.par_chunks(per))
+        .enumerate()
+        .map(|(s, (proj, pts))| {
+            let mut zbuf = vec![EMPTY; npx];
+            for (j, (o, &q)) in proj.iter_mut().zip(pts).enumerate() {
+                *o = (u32::MAX, 0.0);
+                let Some((u, v, z)) = project(q) else { continue };
+                let key = ((z.to_bits() as u64) << 32) | id_of(s * per + j) as u64;
+                let (cxp, cyp) = (ifloor(u), ifloor(v));
+                let inside = cxp >= 0 && cyp >= 0 && cxp < w && cyp < h;
+                let rad = world_r / z;
+                if rad <= 0.5 && u != cxp as f32 && v != cyp as f32 {
+                    // The common case of a dense scan: the splat is the centre pixel alone
+                    // (a half-pixel splat at an integer coordinate also touches the pixel
+                    // before it, below).
+                    if inside {
+                        let px = (cyp * w + cxp) as usize;
+                        *o = (px as u32, z);
+                        zbuf[px] = zbuf[px].min(key);
+                    }
+                    continue;
+                }
+                // Pixels whose centres lie within `rad` of (u, v) (Chebyshev), at least the
+                // pixel that holds (u, v) itself.
+                let rad = rad.clamp(0.5, p.max_splat_px);
+                let x0 = iceil(u - rad - 0.5).min(cxp);
+                let x1 = ifloor(u + rad - 0.5).max(cxp);
+                let y0 = iceil(v - rad - 0.5).min(cyp);
+                let y1 = ifloor(v + rad - 0.5).max(cyp);
+                if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
+                    continue;
+                }
+                if inside {
+                    *o = ((cyp * w + cxp) as u32, z);
+                }
+                for y in y0.max(0)..=y1.min(h - 1) {
+                    let row = &mut zbuf[(y * w) as usize..((y + 1) * w) as usize];
+                    for cell in &mut row[x0.max(0) as usize..=x1.min(w - 1) as usize] {
+                        *cell = (*cell).min(key);
+                    }
                 }
             }
-        }
+            zbuf
+        })
+        .collect();
+    let mut keys = buffers.into_iter().reduce(|mut a, b| {
+        a.par_iter_mut().zip(&b).for_each(|(x, &y)| *x = (*x).min(y));
+        a
     });
-    let keys: Vec<u64> = zbuf.into_iter().map(|a| a.into_inner()).collect();
+    let keys = keys.take().unwrap_or_else(|| vec![EMPTY; npx]);
     let index: Vec<i32> = keys.iter().map(|&k| if k == EMPTY { -1 } else { (k & 0xFFFF_FFFF) as i32 }).collect();
     let depth: Vec<f32> = keys.iter().map(|&k| if k == EMPTY { f32::INFINITY } else { f32::from_bits((k >> 32) as u32) }).collect();
 
@@ -209,14 +232,21 @@ pub fn render_with(
     // Point -> pixel for visible points.
     let tol_abs = p.depth_tolerance;
     let tol_rel = p.depth_tolerance_rel;
-    // Sequential on purpose: a parallel filter-collect of millions of pairs goes through
-    // rayon's linked list of chunks and was up to 0.3 s per view; one pass is ~0.03 s.
-    let mut visible: Vec<(u32, u32)> = Vec::with_capacity(proj.len() / 2);
-    visible.extend(
-        proj.iter()
-            .enumerate()
-            .filter_map(|(i, &(px, z))| (px != u32::MAX && z <= depth[px as usize] + tol_abs + tol_rel * z).then_some((id_of(i) as u32, px))),
-    );
+    // In a few large slices, concatenated in order (a plain parallel filter-collect of
+    // millions of pairs goes through rayon's linked list of small chunks and was slower
+    // than one sequential pass).
+    let per = proj.len().div_ceil(2 * rayon::current_num_threads()).max(1 << 16);
+    let parts: Vec<Vec<(u32, u32)>> = proj
+        .par_chunks(per)
+        .enumerate()
+        .map(|(s, part)| {
+            part.iter()
+                .enumerate()
+                .filter_map(|(j, &(px, z))| (px != u32::MAX && z <= depth[px as usize] + tol_abs + tol_rel * z).then_some((id_of(s * per + j) as u32, px)))
+                .collect()
+        })
+        .collect();
+    let visible = parts.concat();
 
     View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, normal, visible }
 }

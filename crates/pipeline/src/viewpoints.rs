@@ -424,18 +424,35 @@ pub fn visibility_rate_chunks(chunks: &[&[Vec3]], eye: Vec3, frame: &BridgeFrame
         }
         (((th / da) as usize).min(n_seg - 1), (x * x + y * y).sqrt(), z)
     };
+    // Every point placed once, into a flat buffer in chunk order (the prototypes and the
+    // cues both read it).
+    let mut placed: Vec<(u32, f32, f32)> = vec![(0, 0.0, 0.0); n];
+    {
+        let mut parts: Vec<(&[Vec3], &mut [(u32, f32, f32)])> = Vec::with_capacity(chunks.len());
+        let mut rest = placed.as_mut_slice();
+        for ch in chunks {
+            let (a, b) = rest.split_at_mut(ch.len());
+            parts.push((ch, a));
+            rest = b;
+        }
+        parts.into_par_iter().with_min_len(64).for_each(|(ch, out)| {
+            for (o, &p) in out.iter_mut().zip(ch.iter()) {
+                let (s, h, z) = place(p);
+                *o = (s as u32, h, z);
+            }
+        });
+    }
     // Prototypes: lowest point per (segment, bin); per-thread tables merged (min is
     // order-independent, ties broken by the smaller distance, so the result is deterministic).
     let lower = |a: (f32, f32), b: (f32, f32)| if b.1 < a.1 || (b.1 == a.1 && b.0 < a.0) { b } else { a };
-    let protos = chunks
-        .par_iter()
+    let protos = placed
+        .par_chunks(1 << 15)
         .fold(
             || vec![(0f32, f32::INFINITY); n_seg * n_bins],
             |mut t, ch| {
-                for &p in ch.iter() {
-                    let (s, h, z) = place(p);
+                for &(s, h, z) in ch {
                     let b = ((h / bw) as usize).min(n_bins - 1);
-                    let e = &mut t[s * n_bins + b];
+                    let e = &mut t[s as usize * n_bins + b];
                     *e = lower(*e, (h, z));
                 }
                 t
@@ -479,14 +496,14 @@ pub fn visibility_rate_chunks(chunks: &[&[Vec3]], eye: Vec3, frame: &BridgeFrame
         });
     }
     let dt = d_threshold as f64;
-    let cues: usize = chunks
-        .par_iter()
+    let norm: Vec<f64> = lines.iter().map(|l| l.map_or(1.0, |(a, _)| (a * a + 1.0).sqrt())).collect();
+    let cues: usize = placed
+        .par_chunks(1 << 15)
         .map(|ch| {
             ch.iter()
-                .filter(|&&p| {
-                    let (s, h, z) = place(p);
-                    let (a, b) = lines[s].expect("every occupied segment has a line");
-                    (a * h as f64 - z as f64 + b).abs() / (a * a + 1.0).sqrt() <= dt
+                .filter(|&&(s, h, z)| {
+                    let (a, b) = lines[s as usize].expect("every occupied segment has a line");
+                    (a * h as f64 - z as f64 + b).abs() / norm[s as usize] <= dt
                 })
                 .count()
         })

@@ -20,43 +20,164 @@ use crate::voxel::VoxelGrid;
 /// or corner exactly, the tied axes advance together (no cell that only touches the
 /// segment at a point is visited).
 pub fn traverse(a: Vec3, b: Vec3, dims: [u32; 3], mut visit: impl FnMut([i64; 3], f32) -> bool) {
-    let d = b - a;
-    let mut cell = [a.x.floor() as i64, a.y.floor() as i64, a.z.floor() as i64];
-    let mut step = [0i64; 3];
-    let mut t_max = [f32::INFINITY; 3];
-    let mut t_delta = [f32::INFINITY; 3];
-    // Leaving the grid box ends the walk; so does reaching b.
-    let mut t_end = 1.0f32;
-    for i in 0..3 {
-        if d[i] > 0.0 {
-            step[i] = 1;
-            t_delta[i] = 1.0 / d[i];
-            t_max[i] = ((cell[i] + 1) as f32 - a[i]) / d[i];
-            t_end = t_end.min((dims[i] as f32 - a[i]) / d[i]);
-        } else if d[i] < 0.0 {
-            step[i] = -1;
-            t_delta[i] = -1.0 / d[i];
-            t_max[i] = (cell[i] as f32 - a[i]) / d[i];
-            t_end = t_end.min(-a[i] / d[i]);
+    let mut w = Walk::start(a, b, dims);
+    loop {
+        let t = w.t_max[0].min(w.t_max[1]).min(w.t_max[2]);
+        if t >= w.t_end {
+            return;
+        }
+        w.advance_to(t);
+        // Accumulated t_max can fall a rounding error short of t_end at the far face.
+        if (0..3).any(|i| w.cell[i] < 0 || w.cell[i] >= dims[i] as i64) {
+            return;
+        }
+        if !visit(w.cell, t) {
+            return;
         }
     }
-    loop {
-        let t = t_max[0].min(t_max[1]).min(t_max[2]);
-        if t >= t_end {
-            return;
-        }
+}
+
+/// The state of one Amanatides-Woo walk.
+struct Walk {
+    cell: [i64; 3],
+    step: [i64; 3],
+    t_max: [f32; 3],
+    t_delta: [f32; 3],
+    t_end: f32,
+}
+
+impl Walk {
+    fn start(a: Vec3, b: Vec3, dims: [u32; 3]) -> Walk {
+        let d = b - a;
+        let mut w = Walk {
+            cell: [a.x.floor() as i64, a.y.floor() as i64, a.z.floor() as i64],
+            step: [0; 3],
+            t_max: [f32::INFINITY; 3],
+            t_delta: [f32::INFINITY; 3],
+            t_end: 1.0,
+        };
+        // Leaving the grid box ends the walk; so does reaching b.
         for i in 0..3 {
-            if t_max[i] == t {
-                cell[i] += step[i];
-                t_max[i] += t_delta[i];
+            if d[i] > 0.0 {
+                w.step[i] = 1;
+                w.t_delta[i] = 1.0 / d[i];
+                w.t_max[i] = ((w.cell[i] + 1) as f32 - a[i]) / d[i];
+                w.t_end = w.t_end.min((dims[i] as f32 - a[i]) / d[i]);
+            } else if d[i] < 0.0 {
+                w.step[i] = -1;
+                w.t_delta[i] = -1.0 / d[i];
+                w.t_max[i] = (w.cell[i] as f32 - a[i]) / d[i];
+                w.t_end = w.t_end.min(-a[i] / d[i]);
             }
         }
-        // Accumulated t_max can fall a rounding error short of t_end at the far face.
-        if (0..3).any(|i| cell[i] < 0 || cell[i] >= dims[i] as i64) {
-            return;
+        w
+    }
+
+    /// The step at parameter `t` (the smallest t_max): the tied axes advance together.
+    #[inline(always)]
+    fn advance_to(&mut self, t: f32) {
+        for i in 0..3 {
+            if self.t_max[i] == t {
+                self.cell[i] += self.step[i];
+                self.t_max[i] += self.t_delta[i];
+            }
         }
-        if !visit(cell, t) {
-            return;
+    }
+
+    /// Every step strictly before parameter `t`, without visiting: each axis's t_max
+    /// advances by the same repeated addition as in the walk, so the state afterwards is
+    /// exactly the one the walk reaches (which cells lie in between does not matter here).
+    #[inline(always)]
+    fn skip_before(&mut self, t: f32) {
+        for i in 0..3 {
+            while self.t_max[i] < t {
+                self.cell[i] += self.step[i];
+                self.t_max[i] += self.t_delta[i];
+            }
+        }
+    }
+
+    /// The parameter of the step that takes axis `i` out of `[lo, hi]`, by the walk's own
+    /// accumulation.
+    #[inline(always)]
+    fn exit_time(&self, i: usize, lo: i64, hi: i64) -> f32 {
+        let k = match self.step[i] {
+            1 => hi - self.cell[i],
+            -1 => self.cell[i] - lo,
+            _ => return f32::INFINITY,
+        };
+        let mut t = self.t_max[i];
+        for _ in 0..k {
+            t += self.t_delta[i];
+        }
+        t
+    }
+}
+
+/// Side of the square column blocks of [`visible_voxels`]' empty-space skipping.
+const BLOCK: i64 = 8;
+
+/// Lowest and highest occupied layer of every BLOCK x BLOCK column block of a grid.
+struct ColumnBlocks {
+    nbx: i64,
+    lo: Vec<i32>,
+    hi: Vec<i32>,
+}
+
+impl ColumnBlocks {
+    fn new(grid: &VoxelGrid) -> ColumnBlocks {
+        let nbx = (grid.dims[0] as i64 + BLOCK - 1) / BLOCK;
+        let nby = (grid.dims[1] as i64 + BLOCK - 1) / BLOCK;
+        let mut lo = vec![i32::MAX; (nbx * nby) as usize];
+        let mut hi = vec![-1i32; (nbx * nby) as usize];
+        for &k in &grid.keys {
+            let c = grid.coords(k);
+            let b = (c[0] as i64 / BLOCK + nbx * (c[1] as i64 / BLOCK)) as usize;
+            lo[b] = lo[b].min(c[2] as i32);
+            hi[b] = hi[b].max(c[2] as i32);
+        }
+        ColumnBlocks { nbx, lo, hi }
+    }
+}
+
+/// Whether the walk from `a` toward `u` (voxel units) meets no occupied voxel at or beyond
+/// parameter `t_skip`. The DDA of [`traverse`], with one exact shortcut: in a column block
+/// whose occupied layers all lie below the walk's layer while it climbs (or above it while it
+/// descends, or that is empty), every remaining cell of the block is empty, so the walk
+/// jumps to the step that leaves the block ([`Walk::skip_before`]: the same state the
+/// step-by-step walk reaches, so the answer is the same). Rays toward cameras above a deck
+/// spend most of their steps in such blocks.
+fn clear_path(grid: &VoxelGrid, blocks: &ColumnBlocks, a: Vec3, u: Vec3, t_skip: f32) -> bool {
+    let dims = grid.dims;
+    let mut w = Walk::start(a, u, dims);
+    loop {
+        let t = w.t_max[0].min(w.t_max[1]).min(w.t_max[2]);
+        if t >= w.t_end {
+            return true;
+        }
+        w.advance_to(t);
+        if (0..3).any(|i| w.cell[i] < 0 || w.cell[i] >= dims[i] as i64) {
+            return true;
+        }
+        let (bx, by) = (w.cell[0] / BLOCK, w.cell[1] / BLOCK);
+        let b = (bx + blocks.nbx * by) as usize;
+        let z = w.cell[2] as i32;
+        let (lo, hi) = (blocks.lo[b], blocks.hi[b]);
+        if hi < 0 || (w.step[2] >= 0 && z > hi) || (w.step[2] <= 0 && z < lo) {
+            let tx = w.exit_time(0, bx * BLOCK, bx * BLOCK + BLOCK - 1);
+            let ty = w.exit_time(1, by * BLOCK, by * BLOCK + BLOCK - 1);
+            let t_exit = tx.min(ty);
+            if t_exit >= w.t_end {
+                return true;
+            }
+            w.skip_before(t_exit);
+            if (0..3).any(|i| w.cell[i] < 0 || w.cell[i] >= dims[i] as i64) {
+                return true;
+            }
+            continue;
+        }
+        if t >= t_skip && grid.occupied_key(grid.key([w.cell[0] as u32, w.cell[1] as u32, w.cell[2] as u32])) {
+            return false;
         }
     }
 }
@@ -65,7 +186,7 @@ pub fn traverse(a: Vec3, b: Vec3, dims: [u32; 3], mut visit: impl FnMut([i64; 3]
 /// grid): `out[v]` is true when voxel v is visible.
 pub fn visible_voxels(grid: &VoxelGrid, viewpoint: Vec3, skip_voxels: f32) -> Vec<bool> {
     let u = (viewpoint - grid.origin) / grid.size;
-    let dims = grid.dims;
+    let blocks = ColumnBlocks::new(grid);
     (0..grid.len())
         .into_par_iter()
         .with_min_len(512)
@@ -73,17 +194,7 @@ pub fn visible_voxels(grid: &VoxelGrid, viewpoint: Vec3, skip_voxels: f32) -> Ve
             let c = grid.coords(grid.keys[v]);
             let a = Vec3::new(c[0] as f32 + 0.5, c[1] as f32 + 0.5, c[2] as f32 + 0.5);
             let len = (u - a).length().max(1e-6);
-            let t_skip = skip_voxels / len;
-            let mut visible = true;
-            traverse(a, u, dims, |cell, t| {
-                // traverse never leaves the grid, so the cell is inside.
-                if t >= t_skip && grid.occupied_key(grid.key([cell[0] as u32, cell[1] as u32, cell[2] as u32])) {
-                    visible = false;
-                    return false;
-                }
-                true
-            });
-            visible
+            clear_path(grid, &blocks, a, u, skip_voxels / len)
         })
         .collect()
 }
@@ -216,5 +327,51 @@ mod tests {
         let seen = visible_points(&g, &vis);
         assert!(seen.iter().filter(|&&i| tag[i as usize] == 1).count() >= 25);
         assert_eq!(seen.iter().filter(|&&i| tag[i as usize] == 2).count(), 0, "post hidden behind the wall");
+    }
+    #[test]
+    fn block_skipping_gives_the_step_by_step_answer() {
+        // Scenes with empty space, thin slabs, posts and scattered voxels, seen from
+        // viewpoints above, below, level with and inside the grid.
+        let mut rng = Rng::new(11);
+        for scene in 0..6 {
+            let mut pts = Vec::new();
+            for _ in 0..3000 {
+                pts.push(Vec3::new(rng.range(0.0, 60.0) as f32, rng.range(0.0, 20.0) as f32, 4.0 + rng.range(0.0, 0.6) as f32));
+            }
+            for _ in 0..(200 * scene) {
+                let (x, y) = (rng.range(0.0, 60.0) as f32, rng.range(0.0, 20.0) as f32);
+                pts.push(Vec3::new(x, y, rng.range(0.0, 9.0) as f32));
+            }
+            for post in 0..8 {
+                for k in 0..40 {
+                    pts.push(Vec3::new(5.0 + 7.0 * post as f32, 10.0, k as f32 * 0.1));
+                }
+            }
+            let g = VoxelGrid::build(&pts, 0.3);
+            let eyes = [
+                Vec3::new(30.0, -60.0, 25.0),
+                Vec3::new(-40.0, 10.0, -15.0),
+                Vec3::new(90.0, 25.0, 4.3),
+                Vec3::new(30.0, 10.0, 2.0),
+                Vec3::new(30.0, 10.0, 60.0),
+            ];
+            for eye in eyes {
+                let fast = visible_voxels(&g, eye, 2.0);
+                let u = (eye - g.origin) / g.size;
+                for v in 0..g.len() {
+                    let c = g.coords(g.keys[v]);
+                    let a = Vec3::new(c[0] as f32 + 0.5, c[1] as f32 + 0.5, c[2] as f32 + 0.5);
+                    let t_skip = 2.0 / (u - a).length().max(1e-6);
+                    let mut vis = true;
+                    traverse(a, u, g.dims, |cell, t| {
+                        if t >= t_skip && g.occupied([cell[0], cell[1], cell[2]]) {
+                            vis = false;
+                        }
+                        vis
+                    });
+                    assert_eq!(fast[v], vis, "scene {scene}, eye {eye}, voxel {c:?}");
+                }
+            }
+        }
     }
 }
