@@ -426,9 +426,11 @@ pub fn visibility_rate_chunks(chunks: &[&[Vec3]], eye: Vec3, frame: &BridgeFrame
     };
     // Every point placed once, into a flat buffer in chunk order (the prototypes and the
     // cues both read it).
-    let mut placed: Vec<(u32, f32, f32)> = vec![(0, 0.0, 0.0); n];
+    // (segment, horizontal distance, height) per point.
+    type Placed = (u32, f32, f32);
+    let mut placed: Vec<Placed> = vec![(0, 0.0, 0.0); n];
     {
-        let mut parts: Vec<(&[Vec3], &mut [(u32, f32, f32)])> = Vec::with_capacity(chunks.len());
+        let mut parts: Vec<(&[Vec3], &mut [Placed])> = Vec::with_capacity(chunks.len());
         let mut rest = placed.as_mut_slice();
         for ch in chunks {
             let (a, b) = rest.split_at_mut(ch.len());
