@@ -53,6 +53,34 @@ impl AppState {
 }
 
 /// Milliseconds since the Unix epoch.
+/// A job's `params` JSON split into its parts: the pipeline's [`pipeline::params::Params`],
+/// plus the two service-level keys `segmenter` (default "builtin") and `callback_url`.
+/// The route validates a job's params with it and the worker reads the stored ones back
+/// with it, so both see the same keys.
+pub(crate) struct JobSettings {
+    pub params: pipeline::params::Params,
+    pub segmenter: String,
+    pub callback_url: Option<String>,
+}
+
+impl JobSettings {
+    pub fn from_value(mut v: serde_json::Value) -> std::result::Result<JobSettings, String> {
+        let obj = v.as_object_mut().ok_or("params must be a JSON object")?;
+        let callback_url = match obj.remove("callback_url") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(serde_json::Value::String(s)) => Some(s),
+            Some(_) => return Err("callback_url must be a string".into()),
+        };
+        let segmenter = match obj.remove("segmenter") {
+            None => "builtin".to_string(),
+            Some(serde_json::Value::String(s)) => s,
+            Some(_) => return Err("segmenter must be a string".into()),
+        };
+        let params = pipeline::params::Params::from_json(&v.to_string())?;
+        Ok(JobSettings { params, segmenter, callback_url })
+    }
+}
+
 pub fn now_ms() -> i64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as i64)
 }

@@ -397,27 +397,22 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     let scan_id = scan_id.ok_or_else(|| ApiError::bad("missing_field", "multipart field scan_id is required"))?;
     let prompt_png = prompt.ok_or_else(|| ApiError::bad("missing_field", "multipart field prompt (the view-0 mask PNG) is required"))?;
     let (scan_id, views) = ready_views(&st, &owner, &scan_id).await?;
-    // Params: the pipeline's, plus "segmenter" and "callback_url".
-    let mut pv: Value = match &params_text {
+    let pv: Value = match &params_text {
         Some(t) if !t.trim().is_empty() => serde_json::from_str(t).map_err(|e| ApiError::bad("invalid_params", format!("params is not JSON: {e}")))?,
         _ => json!({}),
     };
-    let obj = pv.as_object_mut().ok_or_else(|| ApiError::bad("invalid_params", "params must be a JSON object"))?;
-    let callback = obj.remove("callback_url");
-    let segmenter = obj.remove("segmenter").and_then(|v| v.as_str().map(String::from)).unwrap_or_else(|| "builtin".into());
+    let super::JobSettings { params, segmenter, callback_url: callback } = super::JobSettings::from_value(pv).map_err(|e| ApiError::bad("invalid_params", e))?;
     if segmenter != "builtin" && !(segmenter == "seggpt" && st.config.seggpt_model.is_some()) {
         return Err(ApiError::bad(
             "invalid_params",
             format!("segmenter {segmenter:?} is not available here (builtin{})", if st.config.seggpt_model.is_some() { ", seggpt" } else { "" }),
         ));
     }
-    let params = pipeline::params::Params::from_json(&pv.to_string()).map_err(|e| ApiError::bad("invalid_params", e))?;
     let defaults = pipeline::params::Params::default();
     if params.views != defaults.views || params.render != defaults.render {
         return Err(ApiError::bad("invalid_params", "views and render parameters are fixed per scan (its views are rendered at upload); leave them out"));
     }
-    if let Some(cb) = &callback {
-        let url = cb.as_str().ok_or_else(|| ApiError::bad("invalid_params", "callback_url must be a string"))?;
+    if let Some(url) = &callback {
         super::worker::check_callback(&st.config, url).map_err(|e| ApiError::bad("callback_not_allowed", e))?;
     }
     let allowed = crate::segment::parse_classes(classes.as_deref()).map_err(|e| ApiError::bad("unknown_class", format!("{e:#}")))?;
@@ -431,8 +426,8 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     let now = now_ms();
     let mut stored = serde_json::to_value(&params).map_err(ApiError::internal)?;
     stored["segmenter"] = json!(segmenter);
-    if let Some(cb) = callback {
-        stored["callback_url"] = cb;
+    if let Some(url) = callback {
+        stored["callback_url"] = json!(url);
     }
     let res = sqlx::query(
         "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?)",

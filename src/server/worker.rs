@@ -293,11 +293,7 @@ async fn run_job(st: &Arc<AppState>, r: sqlx::sqlite::SqliteRow) -> Result<()> {
     let (st2, id2, pr) = (st.clone(), id.clone(), progress.clone());
     let t0 = Instant::now();
     let out = with_heartbeat(st, "jobs", &id, progress.clone(), move || -> Result<JobOutput> {
-        let mut pv: Value = serde_json::from_str(&params_text)?;
-        let obj = pv.as_object_mut().context("params")?;
-        let segmenter = obj.remove("segmenter").and_then(|v| v.as_str().map(String::from)).unwrap_or_else(|| "builtin".into());
-        obj.remove("callback_url");
-        let params = Params::from_json(&pv.to_string()).map_err(|e| anyhow!(e))?;
+        let super::JobSettings { params, segmenter, .. } = super::JobSettings::from_value(serde_json::from_str(&params_text)?).map_err(|e| anyhow!(e))?;
         let allowed: Option<Vec<u8>> = classes.map(|c| serde_json::from_str(&c)).transpose()?;
         let mask = crate::segment::prompt_from_png(&prompt)?;
         pr.start("reading", 1);
