@@ -401,7 +401,8 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
         Some(t) if !t.trim().is_empty() => serde_json::from_str(t).map_err(|e| ApiError::bad("invalid_params", format!("params is not JSON: {e}")))?,
         _ => json!({}),
     };
-    let super::JobSettings { params, segmenter, callback_url: callback } = super::JobSettings::from_value(pv).map_err(|e| ApiError::bad("invalid_params", e))?;
+    let super::JobSettings { params, segmenter, callback_url: callback } =
+        super::JobSettings::from_value(pv).map_err(|e| ApiError::bad("invalid_params", e))?;
     if segmenter != "builtin" && !(segmenter == "seggpt" && st.config.seggpt_model.is_some()) {
         return Err(ApiError::bad(
             "invalid_params",
