@@ -358,7 +358,7 @@ mod tests {
             for eye in eyes {
                 let fast = visible_voxels(&g, eye, 2.0);
                 let u = (eye - g.origin) / g.size;
-                for v in 0..g.len() {
+                for (v, &seen) in fast.iter().enumerate() {
                     let c = g.coords(g.keys[v]);
                     let a = Vec3::new(c[0] as f32 + 0.5, c[1] as f32 + 0.5, c[2] as f32 + 0.5);
                     let t_skip = 2.0 / (u - a).length().max(1e-6);
@@ -369,7 +369,7 @@ mod tests {
                         }
                         vis
                     });
-                    assert_eq!(fast[v], vis, "scene {scene}, eye {eye}, voxel {c:?}");
+                    assert_eq!(seen, vis, "scene {scene}, eye {eye}, voxel {c:?}");
                 }
             }
         }

@@ -186,18 +186,8 @@ pub fn voxel_down_sample(points: &[Vec3], colors: Option<&[[u8; 3]]>, size: f32)
         .collect();
     pairs.par_sort_unstable_by_key(|&(k, _)| k);
     // Runs of one key, then one centroid per run in parallel.
-    let mut starts: Vec<usize> = Vec::new();
-    for (j, w) in pairs.windows(2).enumerate() {
-        if j == 0 {
-            starts.push(0);
-        }
-        if w[0].0 != w[1].0 {
-            starts.push(j + 1);
-        }
-    }
-    if pairs.len() == 1 {
-        starts.push(0);
-    }
+    let mut starts: Vec<usize> = vec![0];
+    starts.extend((1..pairs.len()).filter(|&j| pairs[j].0 != pairs[j - 1].0));
     starts.push(pairs.len());
     let runs: Vec<(Vec3, [u8; 3], u32)> = starts
         .par_windows(2)
