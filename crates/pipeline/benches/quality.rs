@@ -81,7 +81,7 @@ fn main() {
             lowest.name,
             lowest.iou * 100.0
         );
-        let votes = vote::count(cloud.len(), &mv.views, &masks);
+        let votes = vote::count(&cloud.points, &mv.views, &masks);
         for (r, (_, rule)) in rules.iter().enumerate() {
             let labels = relabel(&cloud, &mv, &votes, *rule, &params);
             ablation[r].push(evaluate(&labels, &truth).mean_iou);

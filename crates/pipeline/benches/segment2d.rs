@@ -46,7 +46,7 @@ fn main() {
             }
             // Coarse 3D: the class most of a point's views gave it (hard voting with no
             // threshold: Eq. 10 with k = 0).
-            let pred = vote::decide(&vote::count(cloud.len(), &mv.views, &masks), vote::VoteRule::FixedK { k: 0 });
+            let pred = vote::decide(&vote::count(&cloud.points, &mv.views, &masks), vote::VoteRule::FixedK { k: 0 });
             let voted = pred.iter().filter(|p| p.is_some()).count();
             let mut ious = Vec::new();
             let mut f1s = Vec::new();

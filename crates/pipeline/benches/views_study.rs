@@ -106,8 +106,9 @@ fn main() {
         }
         random.sort();
         let name = format!("{kind:?} seed {seed}{}", if clutter { " clutter" } else { "" }).to_lowercase();
+        let visible: Vec<Vec<u32>> = mv.visible.iter().map(|v| pipeline::visibility::visible_points(&mv.grid, v)).collect();
         for (sel, set) in [("all", &all), ("random", &random), ("uniform", &uniform), ("ours", &ours)] {
-            let r = study(&mv.visible, set, &labels);
+            let r = study(&visible, set, &labels);
             println!(
                 "| {name} | {sel} | {} | {:.2} | {:.2} | {:.2} | {:.2} |",
                 r.count,
@@ -118,7 +119,7 @@ fn main() {
             );
         }
         if per_candidate {
-            for (c, vis) in mv.candidates.iter().zip(&mv.visible) {
+            for (c, vis) in mv.candidates.iter().zip(&visible) {
                 let comp = vis.iter().filter(|&&p| labels[p as usize] > 0).count();
                 let classes: Vec<usize> = (1..9).map(|k| vis.iter().filter(|&&p| labels[p as usize] == k).count()).collect();
                 println!(

@@ -19,7 +19,7 @@ use rayon::prelude::*;
 use crate::cloud::PointCloud;
 use crate::math::Vec3;
 use crate::params::RenderParams;
-use crate::viewpoints::{BridgeFrame, Camera};
+use crate::viewpoints::{ifloor, BridgeFrame, Camera};
 
 /// A rendered view and its G-buffer.
 #[derive(Clone, Debug)]
@@ -38,14 +38,80 @@ pub struct View {
     pub index: Vec<i32>,
     /// Unit world-frame normal per pixel (zero where empty or unknown), facing the camera.
     pub normal: Vec<Vec3>,
-    /// (point, pixel) for every point visible in this view (in processing order).
-    pub visible: Vec<(u32, u32)>,
+    /// The points visible in this view (see [`View::visible_pixels`]).
+    pub visible: Visible,
 }
 
 impl View {
     /// Pixel count.
     pub fn pixels(&self) -> usize {
         (self.width * self.height) as usize
+    }
+
+    /// (point, pixel) for every point visible in this view, in point order, for the cloud
+    /// the view was rendered from (`points` = its local coordinates). The pixel is the
+    /// point's centre pixel, recomputed with the renderer's own projection.
+    pub fn visible_pixels<'a>(&'a self, points: &'a [Vec3], range: std::ops::Range<usize>) -> impl Iterator<Item = (u32, u32)> + 'a {
+        let proj = self.camera.projector();
+        self.visible.iter_range(range).filter_map(move |i| proj.pixel_of(points[i as usize]).map(|px| (i, px)))
+    }
+}
+
+/// A set of point indices as a bitset over the cloud: 1 bit per point and view where a list
+/// of (point, pixel) pairs took 64 (18 views of a 5M-point scan: 11 MB instead of 390 MB,
+/// and the time the kernel took to hand out those pages was most of the rendering time).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Visible {
+    words: Vec<u64>,
+    count: usize,
+}
+
+impl Visible {
+    /// Number of points in the set.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// Whether point `i` is in the set.
+    pub fn contains(&self, i: usize) -> bool {
+        self.words.get(i / 64).is_some_and(|w| w >> (i % 64) & 1 == 1)
+    }
+
+    /// The points in increasing order.
+    pub fn iter(&self) -> impl Iterator<Item = u32> + '_ {
+        self.iter_range(0..self.words.len() * 64)
+    }
+
+    /// The points of `range` in increasing order (`range.start` a multiple of 64).
+    pub fn iter_range(&self, range: std::ops::Range<usize>) -> impl Iterator<Item = u32> + '_ {
+        debug_assert_eq!(range.start % 64, 0);
+        let end = range.end.div_ceil(64).min(self.words.len());
+        let start = (range.start / 64).min(end);
+        self.words[start..end].iter().enumerate().flat_map(move |(k, &w)| {
+            let base = ((start + k) * 64) as u32;
+            BitIter(w).map(move |b| base + b).filter(move |&i| (i as usize) < range.end)
+        })
+    }
+}
+
+/// The set bits of a word, lowest first.
+struct BitIter(u64);
+
+impl Iterator for BitIter {
+    type Item = u32;
+    #[inline]
+    fn next(&mut self) -> Option<u32> {
+        if self.0 == 0 {
+            return None;
+        }
+        let b = self.0.trailing_zeros();
+        self.0 &= self.0 - 1;
+        Some(b)
     }
 }
 
@@ -54,7 +120,24 @@ const EMPTY: u64 = u64::MAX;
 /// Render `cloud` through `camera`. `spacing` is the cloud's point spacing (metres), `frame`
 /// gives the height axis for the pseudo-colour.
 pub fn render(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &BridgeFrame, p: &RenderParams) -> View {
-    render_with(cloud, camera, spacing, frame, p, None, &mut Vec::new())
+    render_with(cloud, camera, spacing, frame, p, None, &mut Scratch::default())
+}
+
+/// Working buffers of [`render_with`], kept between the views of one cloud.
+///
+/// A view's working set (one z-buffer per slice of points, per-pixel positions, each point's
+/// centre pixel and depth) is tens of megabytes; allocating it afresh for every view had the
+/// kernel zero new pages for a third of the rendering time.
+#[derive(Default)]
+pub struct Scratch {
+    /// Per point (in processing order): centre pixel (u32::MAX: not in the image) and depth.
+    proj: Vec<(u32, f32)>,
+    /// One z-buffer of `(depth bits << 32) | point` keys per slice of points.
+    zbufs: Vec<Vec<u64>>,
+    /// World position of each pixel's front-most point (NaN where empty).
+    position: Vec<Vec3>,
+    /// One visible-point bitset per slice of points.
+    bits: Vec<Vec<u64>>,
 }
 
 /// [`render`] with a processing order and a caller-owned projection buffer.
@@ -62,8 +145,8 @@ pub fn render(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &BridgeF
 /// `order` = (points, their indices in the cloud): the points in a spatially coherent order,
 /// such as the voxel grid's members. Splatting a scan in acquisition order writes pixels all
 /// over the z-buffer; in voxel order neighbouring points hit neighbouring pixels and stay in
-/// cache. The result does not depend on the order (ties break on the cloud index). The
-/// projection buffer has one entry per point and is reused across views.
+/// cache. The result does not depend on the order (ties break on the cloud index). `scratch`
+/// is reused across views.
 pub fn render_with(
     cloud: &PointCloud,
     camera: &Camera,
@@ -71,8 +154,9 @@ pub fn render_with(
     frame: &BridgeFrame,
     p: &RenderParams,
     order: Option<(&[Vec3], &[u32])>,
-    proj: &mut Vec<(u32, f32)>,
+    scratch: &mut Scratch,
 ) -> View {
+    let Scratch { proj, zbufs, position, bits } = scratch;
     let (pts, ids): (&[Vec3], Option<&[u32]>) = match order {
         Some((pts, ids)) => (pts, Some(ids)),
         None => (&cloud.points, None),
@@ -80,18 +164,11 @@ pub fn render_with(
     let id_of = |k: usize| ids.map_or(k, |ids| ids[k] as usize);
     let (w, h) = (camera.width as i64, camera.height as i64);
     let npx = (w * h) as usize;
-    let [r, d, fw] = camera.basis();
+    let [_, _, fw] = camera.basis();
     let f = camera.focal();
-    let (cx, cy) = (camera.width as f32 * 0.5, camera.height as f32 * 0.5);
     let pos = camera.position;
-    let project = |q: Vec3| -> Option<(f32, f32, f32)> {
-        let v = q - pos;
-        let z = v.dot(fw);
-        if z <= 1e-3 {
-            return None;
-        }
-        Some((f * v.dot(r) / z + cx, f * v.dot(d) / z + cy, z))
-    };
+    let projector = camera.projector();
+    let project = |q: Vec3| projector.project(q);
     let world_r = p.splat_scale * spacing.max(1e-4) * f;
     // One pass: project, splat, and remember each point's centre pixel and depth for the
     // visibility pass (u32::MAX: not in the image). The points are cut into a few slices per
@@ -100,65 +177,78 @@ pub fn render_with(
     proj.resize(pts.len(), (u32::MAX, 0.0));
     let slices = (2 * rayon::current_num_threads()).clamp(1, pts.len().div_ceil(1 << 16).max(1));
     let per = pts.len().div_ceil(slices).max(1);
-    let buffers: Vec<Vec<u64>> = proj
-        .par_chunks_mut(per)
-        .zip(pts.par_chunks(per))
-        .enumerate()
-        .map(|(s, (proj, pts))| {
-            let mut zbuf = vec![EMPTY; npx];
-            for (j, (o, &q)) in proj.iter_mut().zip(pts).enumerate() {
-                *o = (u32::MAX, 0.0);
-                let Some((u, v, z)) = project(q) else { continue };
-                let key = ((z.to_bits() as u64) << 32) | id_of(s * per + j) as u64;
-                let (cxp, cyp) = (ifloor(u), ifloor(v));
-                let inside = cxp >= 0 && cyp >= 0 && cxp < w && cyp < h;
-                let rad = world_r / z;
-                if rad <= 0.5 && u != cxp as f32 && v != cyp as f32 {
-                    // The common case of a dense scan: the splat is the centre pixel alone
-                    // (a half-pixel splat at an integer coordinate also touches the pixel
-                    // before it, below).
-                    if inside {
-                        let px = (cyp * w + cxp) as usize;
-                        *o = (px as u32, z);
-                        zbuf[px] = zbuf[px].min(key);
-                    }
-                    continue;
-                }
-                // Pixels whose centres lie within `rad` of (u, v) (Chebyshev), at least the
-                // pixel that holds (u, v) itself.
-                let rad = rad.clamp(0.5, p.max_splat_px);
-                let x0 = iceil(u - rad - 0.5).min(cxp);
-                let x1 = ifloor(u + rad - 0.5).max(cxp);
-                let y0 = iceil(v - rad - 0.5).min(cyp);
-                let y1 = ifloor(v + rad - 0.5).max(cyp);
-                if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
-                    continue;
-                }
+    let used = pts.len().div_ceil(per).max(1);
+    zbufs.resize_with(used, Vec::new);
+    for z in zbufs.iter_mut() {
+        z.clear();
+        z.resize(npx, EMPTY);
+    }
+    proj.par_chunks_mut(per).zip(pts.par_chunks(per)).zip(zbufs.par_iter_mut()).enumerate().for_each(|(s, ((proj, pts), zbuf))| {
+        for (j, (o, &q)) in proj.iter_mut().zip(pts).enumerate() {
+            *o = (u32::MAX, 0.0);
+            let Some((u, v, z)) = project(q) else { continue };
+            let key = ((z.to_bits() as u64) << 32) | id_of(s * per + j) as u64;
+            let (cxp, cyp) = (ifloor(u), ifloor(v));
+            let inside = cxp >= 0 && cyp >= 0 && cxp < w && cyp < h;
+            let rad = world_r / z;
+            if rad <= 0.5 && u != cxp as f32 && v != cyp as f32 {
+                // The common case of a dense scan: the splat is the centre pixel alone
+                // (a half-pixel splat at an integer coordinate also touches the pixel
+                // before it, below).
                 if inside {
-                    *o = ((cyp * w + cxp) as u32, z);
+                    let px = (cyp * w + cxp) as usize;
+                    *o = (px as u32, z);
+                    zbuf[px] = zbuf[px].min(key);
                 }
-                for y in y0.max(0)..=y1.min(h - 1) {
-                    let row = &mut zbuf[(y * w) as usize..((y + 1) * w) as usize];
-                    for cell in &mut row[x0.max(0) as usize..=x1.min(w - 1) as usize] {
-                        *cell = (*cell).min(key);
-                    }
+                continue;
+            }
+            // Pixels whose centres lie within `rad` of (u, v) (Chebyshev), at least the
+            // pixel that holds (u, v) itself.
+            let rad = rad.clamp(0.5, p.max_splat_px);
+            let x0 = iceil(u - rad - 0.5).min(cxp);
+            let x1 = ifloor(u + rad - 0.5).max(cxp);
+            let y0 = iceil(v - rad - 0.5).min(cyp);
+            let y1 = ifloor(v + rad - 0.5).max(cyp);
+            if x1 < 0 || y1 < 0 || x0 >= w || y0 >= h {
+                continue;
+            }
+            if inside {
+                *o = ((cyp * w + cxp) as u32, z);
+            }
+            for y in y0.max(0)..=y1.min(h - 1) {
+                let row = &mut zbuf[(y * w) as usize..((y + 1) * w) as usize];
+                for cell in &mut row[x0.max(0) as usize..=x1.min(w - 1) as usize] {
+                    *cell = (*cell).min(key);
                 }
             }
-            zbuf
-        })
-        .collect();
-    let mut keys = buffers.into_iter().reduce(|mut a, b| {
-        a.par_iter_mut().zip(&b).for_each(|(x, &y)| *x = (*x).min(y));
-        a
+        }
     });
-    let keys = keys.take().unwrap_or_else(|| vec![EMPTY; npx]);
-    let index: Vec<i32> = keys.iter().map(|&k| if k == EMPTY { -1 } else { (k & 0xFFFF_FFFF) as i32 }).collect();
-    let depth: Vec<f32> = keys.iter().map(|&k| if k == EMPTY { f32::INFINITY } else { f32::from_bits((k >> 32) as u32) }).collect();
+    // Merge into the first buffer, by pixel blocks.
+    let (keys, rest) = zbufs.split_first_mut().expect("at least one slice");
+    keys.par_chunks_mut(1 << 14).enumerate().for_each(|(b, out)| {
+        let at = b << 14;
+        let len = out.len();
+        for other in rest.iter() {
+            for (x, &y) in out.iter_mut().zip(&other[at..at + len]) {
+                *x = (*x).min(y);
+            }
+        }
+    });
+    let keys: &[u64] = keys;
+    let index: Vec<i32> = keys.par_iter().map(|&k| if k == EMPTY { -1 } else { (k & 0xFFFF_FFFF) as i32 }).collect();
+    let depth: Vec<f32> = keys.par_iter().map(|&k| if k == EMPTY { f32::INFINITY } else { f32::from_bits((k >> 32) as u32) }).collect();
 
     // Normals from neighbouring pixels' points (central differences where available).
     // Per-pixel positions first: neighbour lookups then stay in a cache-friendly buffer
     // instead of jumping around the cloud.
-    let position: Vec<Vec3> = index.par_iter().map(|&i| if i >= 0 { cloud.points[i as usize] } else { Vec3::NAN }).collect();
+    position.clear();
+    position.resize(npx, Vec3::NAN);
+    position.par_iter_mut().zip(&index).for_each(|(q, &i)| {
+        if i >= 0 {
+            *q = cloud.points[i as usize];
+        }
+    });
+    let position: &[Vec3] = position;
     let at = |x: i64, y: i64| -> Option<Vec3> {
         if x < 0 || y < 0 || x >= w || y >= h {
             return None;
@@ -232,38 +322,40 @@ pub fn render_with(
     // Point -> pixel for visible points.
     let tol_abs = p.depth_tolerance;
     let tol_rel = p.depth_tolerance_rel;
-    // In a few large slices, concatenated in order (a plain parallel filter-collect of
-    // millions of pairs goes through rayon's linked list of small chunks and was slower
-    // than one sequential pass).
+    // Each slice of points marks its visible points in its own bitset over the cloud (the
+    // slices' cloud indices interleave), and the bitsets are merged by OR.
+    let nwords = cloud.len().div_ceil(64);
     let per = proj.len().div_ceil(2 * rayon::current_num_threads()).max(1 << 16);
-    let parts: Vec<Vec<(u32, u32)>> = proj
-        .par_chunks(per)
-        .enumerate()
-        .map(|(s, part)| {
-            part.iter()
-                .enumerate()
-                .filter_map(|(j, &(px, z))| (px != u32::MAX && z <= depth[px as usize] + tol_abs + tol_rel * z).then_some((id_of(s * per + j) as u32, px)))
-                .collect()
-        })
-        .collect();
-    let visible = parts.concat();
+    bits.resize_with(proj.len().div_ceil(per).max(1), Vec::new);
+    bits.par_iter_mut().for_each(|b| {
+        b.clear();
+        b.resize(nwords, 0);
+    });
+    proj.par_chunks(per).zip(bits.par_iter_mut()).enumerate().for_each(|(s, (part, b))| {
+        for (j, &(px, z)) in part.iter().enumerate() {
+            if px != u32::MAX && z <= depth[px as usize] + tol_abs + tol_rel * z {
+                let i = id_of(s * per + j);
+                b[i / 64] |= 1 << (i % 64);
+            }
+        }
+    });
+    let mut words = vec![0u64; nwords];
+    words.par_chunks_mut(1 << 12).enumerate().for_each(|(c, out)| {
+        let at = c << 12;
+        let len = out.len();
+        for b in bits.iter() {
+            for (x, &y) in out.iter_mut().zip(&b[at..at + len]) {
+                *x |= y;
+            }
+        }
+    });
+    let count = words.par_iter().map(|w| w.count_ones() as usize).sum();
+    let visible = Visible { words, count };
 
     View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, normal, visible }
 }
 
-/// floor(x) as an integer without a libm call (baseline x86-64 has no SSE4.1 `roundss`, so
-/// `f32::floor` is a function call; it was 7 % of a 5M-point render). Exact for |x| < 2^31.
-#[inline(always)]
-fn ifloor(x: f32) -> i64 {
-    let i = x as i64;
-    if (i as f32) > x {
-        i - 1
-    } else {
-        i
-    }
-}
-
-/// ceil(x) as an integer, see [`ifloor`].
+/// ceil(x) as an integer, see [`ifloor`](crate::viewpoints::ifloor).
 #[inline(always)]
 fn iceil(x: f32) -> i64 {
     let i = x as i64;
@@ -341,7 +433,8 @@ mod tests {
             assert!((v.depth[px] - z).abs() < 1e-4);
         }
         // Visible points sit in their own pixel.
-        for &(i, px) in v.visible.iter().step_by(97) {
+        assert!(v.visible.len() > 5000);
+        for (i, px) in v.visible_pixels(&c.points, 0..c.len()).step_by(97) {
             let (u, vv, _) = cam.project(c.points[i as usize]).unwrap();
             assert_eq!((vv.floor() as u32) * 320 + u.floor() as u32, px);
         }
@@ -354,14 +447,33 @@ mod tests {
         let n_wall = 120 * 120;
         let front = Camera { position: Vec3::new(-10.0, 0.0, 3.0), target: Vec3::new(6.0, 0.0, 3.0), up: Vec3::Z, fov_deg: 60.0, width: 320, height: 240 };
         let v = render(&c, &front, 0.05, &frame(), &p);
-        let pier_seen = v.visible.iter().filter(|&&(i, _)| i as usize >= n_wall).count();
-        let wall_seen = v.visible.iter().filter(|&&(i, _)| (i as usize) < n_wall).count();
+        let pier_seen = v.visible.iter().filter(|&i| i as usize >= n_wall).count();
+        let wall_seen = v.visible.iter().filter(|&i| (i as usize) < n_wall).count();
         assert_eq!(pier_seen, 0, "pier behind the wall labelled from the wall's pixels");
         assert!(wall_seen > 5000, "wall visible: {wall_seen}");
         assert!(v.index.iter().all(|&i| i < 0 || (i as usize) < n_wall), "pier in front-most index map");
         let back = Camera { position: Vec3::new(25.0, 0.0, 3.0), ..front };
         let v = render(&c, &back, 0.05, &frame(), &p);
-        assert!(v.visible.iter().filter(|&&(i, _)| i as usize >= n_wall).count() > 200, "pier visible from behind");
+        assert!(v.visible.iter().filter(|&i| i as usize >= n_wall).count() > 200, "pier visible from behind");
+    }
+
+    #[test]
+    fn visible_sets_list_their_points_by_range() {
+        let mut rng = Rng::new(9);
+        let n = 1000;
+        let members: Vec<u32> = (0..n).filter(|_| rng.chance(0.3)).collect();
+        let mut words = vec![0u64; (n as usize).div_ceil(64)];
+        for &i in &members {
+            words[i as usize / 64] |= 1 << (i % 64);
+        }
+        let set = Visible { words, count: members.len() };
+        assert_eq!(set.iter().collect::<Vec<_>>(), members);
+        for (a, b) in [(0, 0), (0, 1), (64, 65), (128, 999), (192, 1000), (960, 5000)] {
+            let want: Vec<u32> = members.iter().copied().filter(|&i| i as usize >= a && (i as usize) < b).collect();
+            assert_eq!(set.iter_range(a..b).collect::<Vec<_>>(), want, "{a}..{b}");
+        }
+        assert!(members.iter().all(|&i| set.contains(i as usize)));
+        assert!(!set.contains(5000));
     }
 
     #[test]

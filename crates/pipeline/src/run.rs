@@ -14,7 +14,7 @@ use crate::params::Params;
 use crate::progress::Progress;
 use crate::render::{render_with, View};
 use crate::viewpoints::{candidates, select, visibility_rate, visibility_rate_chunks, BridgeFrame, Candidate, Selection};
-use crate::visibility::{visible_points, visible_voxels};
+use crate::visibility::visible_voxels;
 use crate::voxel::{auto_voxel_size, VoxelGrid};
 
 /// Fewest points the pipeline accepts.
@@ -48,8 +48,10 @@ pub struct Multiview {
     pub candidates: Vec<Candidate>,
     /// The selection (view order).
     pub selection: Selection,
-    /// Visible point indices per candidate (in voxel order), for studies and coverage.
-    pub visible: Vec<Vec<u32>>,
+    /// Per candidate, the DDA-visible flag of every voxel (the points of a voxel are
+    /// `grid.members(v)`; [`crate::visibility::visible_points`] lists them), for studies and
+    /// coverage.
+    pub visible: Vec<Vec<bool>>,
     /// Rendered selected views, in view order.
     pub views: Vec<View>,
     /// The voxel grid (the segmenter's features and the voting use it).
@@ -89,12 +91,10 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
         let vis = visible_voxels(&grid, c.camera.position, vp.visibility_skip_voxels);
         c.visible_voxels = vis.iter().filter(|&&v| v).count();
         c.structure_voxels = vis.iter().zip(&structure).filter(|(&v, &s)| v && s).count();
-        let pts = visible_points(&grid, &vis);
-        c.visible_points = pts.len();
-        visible.push(pts);
+        let chunks: Vec<&[glam::Vec3]> = vis.iter().enumerate().filter(|(_, &v)| v).map(|(v, _)| grid.member_points(v)).collect();
+        c.visible_points = chunks.iter().map(|c| c.len()).sum();
         let tr = Instant::now();
         let n_vis = c.visible_points;
-        let chunks: Vec<&[glam::Vec3]> = vis.iter().enumerate().filter(|(_, &v)| v).map(|(v, _)| grid.member_points(v)).collect();
         c.rate = if vp.rate_sample_points > 0 && n_vis > vp.rate_sample_points {
             let stride = n_vis.div_ceil(vp.rate_sample_points);
             let sample: Vec<glam::Vec3> = chunks.iter().flat_map(|c| c.iter().copied()).step_by(stride).collect();
@@ -102,6 +102,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
         } else {
             visibility_rate_chunks(&chunks, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)
         };
+        visible.push(vis);
         t_rate += tr.elapsed().as_secs_f64();
         progress.advance(1);
     }
@@ -114,7 +115,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let t3 = Instant::now();
     progress.start("rendering", selection.order.len() as u64);
     let mut views = Vec::with_capacity(selection.order.len());
-    let mut scratch = Vec::new();
+    let mut scratch = crate::render::Scratch::default();
     for &ci in &selection.order {
         views.push(render_with(cloud, &cands[ci].camera, spacing, &frame, &params.render, Some(grid.ordered()), &mut scratch));
         progress.advance(1);
@@ -221,7 +222,7 @@ pub fn segment(
     }
     let t1 = Instant::now();
     progress.start("voting", 1);
-    let votes = crate::vote::count(cloud.len(), &mv.views, &masks);
+    let votes = crate::vote::count(&cloud.points, &mv.views, &masks);
     let decided = crate::vote::decide(&votes, params.vote.rule);
     let n_decided = decided.iter().filter(|d| d.is_some()).count();
     let cap = params.vote.cap(mv.voxel_size);

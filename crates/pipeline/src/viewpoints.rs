@@ -210,6 +210,60 @@ impl BridgeFrame {
     }
 }
 
+/// [`Camera::project`] prepared for many points. The renderer and everything that looks a
+/// point's pixel up again (the voting) go through this one function, so they agree to the bit.
+#[derive(Clone, Copy, Debug)]
+pub struct Projector {
+    position: Vec3,
+    right: Vec3,
+    down: Vec3,
+    forward: Vec3,
+    focal: f32,
+    cx: f32,
+    cy: f32,
+    width: i64,
+    height: i64,
+}
+
+impl Projector {
+    /// Pixel coordinates (u, v) and depth of a local point, when in front of the camera
+    /// (depth > 1 mm).
+    #[inline(always)]
+    pub fn project(&self, q: Vec3) -> Option<(f32, f32, f32)> {
+        let v = q - self.position;
+        let z = v.dot(self.forward);
+        if z <= 1e-3 {
+            return None;
+        }
+        Some((self.focal * v.dot(self.right) / z + self.cx, self.focal * v.dot(self.down) / z + self.cy, z))
+    }
+
+    /// The pixel (row-major index) that holds (u, v), when inside the image.
+    #[inline(always)]
+    pub fn pixel(&self, u: f32, v: f32) -> Option<u32> {
+        let (x, y) = (ifloor(u), ifloor(v));
+        (x >= 0 && y >= 0 && x < self.width && y < self.height).then_some((y * self.width + x) as u32)
+    }
+
+    /// The pixel that holds a local point's projection, when in front and inside.
+    #[inline(always)]
+    pub fn pixel_of(&self, q: Vec3) -> Option<u32> {
+        self.project(q).and_then(|(u, v, _)| self.pixel(u, v))
+    }
+}
+
+/// floor(x) as an integer without a libm call (baseline x86-64 has no SSE4.1 `roundss`, so
+/// `f32::floor` is a function call; it was 7 % of a 5M-point render). Exact for |x| < 2^31.
+#[inline(always)]
+pub(crate) fn ifloor(x: f32) -> i64 {
+    let i = x as i64;
+    if (i as f32) > x {
+        i - 1
+    } else {
+        i
+    }
+}
+
 /// A pinhole camera (OpenCV convention: x right, y down, z forward), local frame.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Camera {
@@ -260,12 +314,23 @@ impl Camera {
 
     /// Pixel coordinates (u, v) and depth of a local point, when in front of the camera.
     pub fn project(&self, p: Vec3) -> Option<(f32, f32, f32)> {
-        let c = self.to_camera(p);
-        if c.z <= 1e-3 {
-            return None;
+        self.projector().project(p)
+    }
+
+    /// The projection with its basis and focal length worked out once, for many points.
+    pub fn projector(&self) -> Projector {
+        let [right, down, forward] = self.basis();
+        Projector {
+            position: self.position,
+            right,
+            down,
+            forward,
+            focal: self.focal(),
+            cx: self.width as f32 * 0.5,
+            cy: self.height as f32 * 0.5,
+            width: self.width as i64,
+            height: self.height as i64,
         }
-        let f = self.focal();
-        Some((f * c.x / c.z + self.width as f32 * 0.5, f * c.y / c.z + self.height as f32 * 0.5, c.z))
     }
 
     /// World -> camera 4x4 (row-major) in the scan's world coordinates, given the cloud origin.

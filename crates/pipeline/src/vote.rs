@@ -81,20 +81,27 @@ pub struct Votes {
     pub visible: Vec<u16>,
 }
 
-/// Count votes of `masks[i]` over `views[i]` for a cloud of `n` points.
-pub fn count(n: usize, views: &[View], masks: &[Mask]) -> Votes {
+/// Count votes of `masks[i]` over `views[i]` for a cloud with local coordinates `points`
+/// (the cloud the views were rendered from).
+pub fn count(points: &[Vec3], views: &[View], masks: &[Mask]) -> Votes {
+    let n = points.len();
     let mut counts = vec![[0u16; NUM_CLASSES]; n];
     let mut visible = vec![0u16; n];
-    for (v, m) in views.iter().zip(masks) {
-        for &(p, px) in &v.visible {
-            let p = p as usize;
-            visible[p] = visible[p].saturating_add(1);
-            let c = m.data[px as usize] as usize;
-            if c < NUM_CLASSES {
-                counts[p][c] = counts[p][c].saturating_add(1);
+    // By blocks of points (a multiple of 64, the bitsets' word), each block through all views.
+    const BLOCK: usize = 1 << 14;
+    counts.par_chunks_mut(BLOCK).zip(visible.par_chunks_mut(BLOCK)).enumerate().for_each(|(b, (counts, visible))| {
+        let at = b * BLOCK;
+        for (v, m) in views.iter().zip(masks) {
+            for (p, px) in v.visible_pixels(points, at..at + counts.len()) {
+                let p = p as usize - at;
+                visible[p] = visible[p].saturating_add(1);
+                let c = m.data[px as usize] as usize;
+                if c < NUM_CLASSES {
+                    counts[p][c] = counts[p][c].saturating_add(1);
+                }
             }
         }
-    }
+    });
     Votes { counts, visible }
 }
 

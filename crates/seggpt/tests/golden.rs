@@ -184,7 +184,7 @@ fn segmenter_trait_maps_classes_through_the_palette() {
         depth: vec![1.0; n],
         index: (0..n as i32).map(|i| if i % 7 == 0 { -1 } else { i }).collect(),
         normal: vec![pipeline::math::Vec3::Z; n],
-        visible: vec![],
+        visible: Default::default(),
     };
     let mask = Mask { width: w, height: h, data: (0..n).map(|i| if i % 5 == 0 { 255 } else { (i % 9) as u8 }).collect() };
     let out = model.segment(&view, &[Prompt { view: &view, mask: &mask }]).unwrap();
