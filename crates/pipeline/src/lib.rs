@@ -19,6 +19,7 @@
 #![deny(missing_docs)]
 
 pub mod cloud;
+pub mod columns;
 pub mod error;
 pub mod features;
 pub mod fusion;

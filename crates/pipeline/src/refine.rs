@@ -55,6 +55,7 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
+use crate::columns::ColumnSettings;
 use crate::features::symmetric_eigen;
 use crate::kdtree::KdTree;
 use crate::labels::{Class, NUM_CLASSES, OTHER};
@@ -89,6 +90,11 @@ pub struct RefineParams {
     pub deck_top_share: f32,
     /// Tolerance around the deck top and bottom, metres (`None`: 1 voxel length).
     pub deck_top_tol: Option<f32>,
+    /// Tolerance around the deck's bottom (girder undersides or slab soffit), metres: a
+    /// noise bound, since a plane fitted to thousands of points is exact to millimetres.
+    pub deck_bottom_tol: f32,
+    /// A deck bottom is parallel to the deck top within this angle, degrees.
+    pub deck_bottom_deg: f32,
     /// Footprint cell for the deck-top and parapet rules, metres.
     pub footprint_cell: f32,
     /// Points farther than this many inlier distances from every plane are re-examined.
@@ -113,6 +119,35 @@ pub struct RefineParams {
     /// Component stage: a pier component spanning less height than this, metres, is
     /// re-examined.
     pub pier_min_height: f32,
+    /// Component stage: the pier-column rule ([`crate::columns`]): footprints of the pier
+    /// columns and the pier/cap boundary found from them.
+    pub columns: bool,
+    /// Column rule: tolerance around a footprint, metres. A column's points lie on its
+    /// footprint's boundary within the scan's noise, whatever the point spacing, so this is
+    /// a noise bound; it must stay under a cap's overhang (10 cm and more on the bridges we
+    /// know).
+    pub column_margin: f32,
+    /// Column rule: slice thickness of the boundary search, metres (`None`: half a voxel).
+    pub column_slice: Option<f32>,
+    /// Column rule: horizontal reach of the boundary search around a footprint, metres.
+    pub column_reach: f32,
+    /// Column rule: larger footprints are not columns, square metres.
+    pub column_max_area: f32,
+    /// Column rule: a footprint with more than this share of its points well inside it
+    /// (rather than on its boundary) is not one column.
+    pub column_max_interior: f32,
+    /// Column rule: a narrower footprint (one face of a wall) is not a column, metres.
+    pub column_min_width: f32,
+    /// Column rule: a column stands free of other surfaces within this distance of its
+    /// footprint at its core's heights, metres.
+    pub column_clearance: f32,
+    /// Component stage: a parapet component at least this wide across its horizontal
+    /// principal axis, metres, ...
+    pub parapet_max_width: f32,
+    /// ... and at most this many times as long as wide is not a parapet but something
+    /// standing on the deck (a vehicle), and becomes other. Parapets are long and thin: a
+    /// curved one is wide across its chord but many times longer.
+    pub parapet_min_elongation: f32,
     /// Neighbours consulted by a re-examined point.
     pub reexamine_k: usize,
     /// Farthest such neighbour, metres (`None`: 5 voxel lengths).
@@ -136,6 +171,8 @@ impl Default for RefineParams {
             horizontal_deg: 15.0,
             deck_top_share: 0.05,
             deck_top_tol: None,
+            deck_bottom_tol: 0.04,
+            deck_bottom_deg: 3.0,
             footprint_cell: 1.0,
             far_factor: 4.0,
             line_cell: None,
@@ -147,6 +184,16 @@ impl Default for RefineParams {
             min_component_points: 5,
             pier_min_height: 1.5,
             support_reach: 2,
+            columns: true,
+            column_margin: 0.04,
+            column_slice: None,
+            column_reach: 1.0,
+            column_max_area: 60.0,
+            column_max_interior: 0.1,
+            column_min_width: 0.2,
+            column_clearance: 0.5,
+            parapet_max_width: 1.2,
+            parapet_min_elongation: 4.0,
             reexamine_k: 12,
             reexamine_max_dist: None,
             seed: 7,
@@ -165,6 +212,16 @@ impl RefineParams {
         pos("line_radius", self.line_radius)?;
         pos("pier_min_height", self.pier_min_height)?;
         pos("min_line_length", self.min_line_length)?;
+        pos("column_reach", self.column_reach)?;
+        pos("column_margin", self.column_margin)?;
+        pos("deck_bottom_tol", self.deck_bottom_tol)?;
+        pos("deck_bottom_deg", self.deck_bottom_deg)?;
+        pos("parapet_max_width", self.parapet_max_width)?;
+        pos("parapet_min_elongation", self.parapet_min_elongation)?;
+        pos("column_max_area", self.column_max_area)?;
+        pos("column_max_interior", self.column_max_interior)?;
+        pos("column_min_width", self.column_min_width)?;
+        pos("column_clearance", self.column_clearance)?;
         pos("horizontal_deg", self.horizontal_deg)?;
         pos("line_angle_deg", self.line_angle_deg)?;
         for (name, v) in [
@@ -173,6 +230,7 @@ impl RefineParams {
             ("line_cell", self.line_cell),
             ("adjacency", self.adjacency),
             ("reexamine_max_dist", self.reexamine_max_dist),
+            ("column_slice", self.column_slice),
         ] {
             if let Some(x) = v {
                 pos(name, x)?;
@@ -197,6 +255,8 @@ pub struct RefineReport {
     pub deck_top: usize,
     /// Pier points above a pier cap's bottom face, pier-cap points below it.
     pub cap_bottom: usize,
+    /// Deck points below the deck's bottom, pier-cap points above it.
+    pub deck_bottom: usize,
     /// Parapet points off the deck's footprint.
     pub off_deck: usize,
     /// Pier points on horizontal surfaces.
@@ -209,8 +269,17 @@ pub struct RefineReport {
     pub small_components: usize,
     /// Points of pier components lower than `pier_min_height`.
     pub low_piers: usize,
-    /// Points of components that touch no carrying class (set to other).
+    /// Points of components that touch no carrying class, or of compact parapet components
+    /// (set to other).
     pub unsupported: usize,
+    /// Of those, points of compact parapet components (a vehicle on the deck, a kiosk).
+    pub compact_parapets: usize,
+    /// Points set to pier by the column rule (inside a column's footprint, below its cap).
+    pub column_to_pier: usize,
+    /// Pier points set to pier cap by the column rule (at or above the cap's bottom).
+    pub column_to_cap: usize,
+    /// Pier points outside every column footprint of their component, re-examined.
+    pub column_outside: usize,
     /// Of all re-examined points, those whose label changed.
     pub changed: usize,
     /// Planes found per class id.
@@ -352,6 +421,51 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             above > 4 * below
         })
         .collect();
+    // The deck's bottom: horizontal deck planes with more than 10 times as many of the deck's
+    // points over their footprint above them as below and no such plane lower beside them: the girders'
+    // undersides (one plane per girder), or a slab's soffit. The deck ends there and whatever
+    // carries it begins.
+    // Heights of a bottom plane as a plane parallel to the deck top through the bottom's
+    // mean height: a girder's underside is a narrow strip, and its own fit's tilt across the
+    // strip, extrapolated a metre aside, is off by centimetres. (Bottoms need a deck top.)
+    let parallel_at = |b: &Plane, q: Vec3| top.map_or(b.height, |t| height_at(t, q) - (t.height - b.height));
+    let bottom_candidates: Vec<&Plane> = deck_planes
+        .iter()
+        .filter(|pl| {
+            // Parallel to the road (girders and soffits follow the deck's grade), within a
+            // few degrees: a plane fitted through a girder's bottom edge and a cap's top is
+            // tilted.
+            // Below the road by more than the deck-top tolerance: not the road itself.
+            let Some(t) = top else { return false };
+            if pl.n.dot(t.n).abs() < p.deck_bottom_deg.to_radians().cos() || pl.height > t.height - tol {
+                return false;
+            }
+            let (mut above, mut below) = (0usize, 0usize);
+            for (i, &l) in labels.iter().enumerate().step_by(7) {
+                if l == deck && near_cells(&pl.cells, cell_of(points[i])) {
+                    let dh = points[i].dot(up) - parallel_at(pl, points[i]);
+                    if dh > p.deck_bottom_tol {
+                        above += 1;
+                    } else if dh < -p.deck_bottom_tol {
+                        below += 1;
+                    }
+                }
+            }
+            above > 10 * below
+        })
+        .collect();
+    let deck_bottoms: Vec<&Plane> = bottom_candidates
+        .iter()
+        .copied()
+        .filter(|pl| {
+            !deck_planes
+                .iter()
+                .any(|o| o.n.dot(up).abs() >= cos_h && o.height < pl.height - p.deck_bottom_tol && o.cells.iter().any(|&c| near_cells(&pl.cells, c)))
+        })
+        .collect();
+    // The lowest deck bottom over a point's footprint cell.
+    let bottom_at =
+        |q: Vec3| -> Option<f32> { deck_bottoms.iter().filter(|b| near_cells(&b.cells, cell_of(q))).map(|b| parallel_at(b, q)).min_by(|a, b| a.total_cmp(b)) };
     let mut road_level = Vec::new();
     for (i, l) in labels.iter().enumerate() {
         let (q, l) = (points[i], *l);
@@ -368,6 +482,14 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
                     rep.deck_top += 1;
                     continue;
                 }
+            }
+        }
+        if let Some(b) = (l == deck || l == cap_id).then(|| bottom_at(q)).flatten() {
+            let dh = q.dot(up) - b;
+            if (l == deck && dh < -p.deck_bottom_tol) || (l == cap_id && dh > p.deck_bottom_tol) {
+                verdict[i] = Verdict::NotOwn;
+                rep.deck_bottom += 1;
+                continue;
             }
         }
         if l == Class::Pier as u8 || l == cap_id {
@@ -478,6 +600,33 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         }
     }
     rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
+    if p.columns {
+        let cells = CellIndex::new(points, labels, adj);
+        let comps: Vec<Vec<u32>> =
+            cells.components(Class::Pier as u8).iter().map(|comp| comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect()).collect();
+        let settings = ColumnSettings {
+            up,
+            adjacency: adj,
+            margin: p.column_margin,
+            slice: p.column_slice.unwrap_or(0.5 * voxel),
+            reach: p.column_reach,
+            max_area: p.column_max_area,
+            max_interior: p.column_max_interior,
+            min_width: p.column_min_width,
+            clearance: p.column_clearance,
+            min_height: p.pier_min_height,
+        };
+        let (r, outside) = crate::columns::apply(points, labels, &comps, &settings);
+        rep.column_to_pier = r.to_pier;
+        rep.column_to_cap = r.to_cap;
+        rep.column_outside = outside.len();
+        rep.changed += r.to_pier + r.to_cap;
+        let mut verdict = vec![Verdict::Keep; points.len()];
+        for i in outside {
+            verdict[i as usize] = Verdict::NotOwn;
+        }
+        rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
+    }
     let present: Vec<bool> = {
         let mut v = vec![false; NUM_CLASSES];
         for &l in labels.iter() {
@@ -503,6 +652,15 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
                 rep.small_components += n;
                 continue;
             }
+            if c == Class::Parapet as u8 {
+                let members: Vec<u32> = comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect();
+                let (length, width) = horizontal_extents(points, &members, up);
+                if width >= p.parapet_max_width && length <= p.parapet_min_elongation * width {
+                    rep.compact_parapets += members.len();
+                    unsupported.extend(members);
+                    continue;
+                }
+            }
             if carriers.is_empty() {
                 continue;
             }
@@ -522,6 +680,34 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     }
     rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
     rep
+}
+
+/// Extents of `idx` in the horizontal plane along its principal axis and across it, metres
+/// (2nd to 98th percentile of the projections, so a stray point does not widen a parapet).
+fn horizontal_extents(points: &[Vec3], idx: &[u32], up: Vec3) -> (f32, f32) {
+    if idx.len() < 3 {
+        return (0.0, 0.0);
+    }
+    let (e1, e2) = basis(up);
+    let stride = idx.len().div_ceil(20_000);
+    let xy: Vec<(f32, f32)> = idx.iter().step_by(stride).map(|&i| (points[i as usize].dot(e1), points[i as usize].dot(e2))).collect();
+    let n = xy.len() as f32;
+    let (mx, my) = xy.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
+    let (mut sxx, mut sxy, mut syy) = (0.0f32, 0.0f32, 0.0f32);
+    for &(x, y) in &xy {
+        sxx += (x - mx) * (x - mx);
+        sxy += (x - mx) * (y - my);
+        syy += (y - my) * (y - my);
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let (c, s) = (angle.cos(), angle.sin());
+    let spread = |f: &dyn Fn(f32, f32) -> f32| {
+        let mut v: Vec<f32> = xy.iter().map(|&(x, y)| f(x - mx, y - my)).collect();
+        v.sort_by(f32::total_cmp);
+        let at = |q: f32| v[((v.len() - 1) as f32 * q).round() as usize];
+        at(0.98) - at(0.02)
+    };
+    (spread(&|x, y| x * c + y * s), spread(&|x, y| -x * s + y * c))
 }
 
 /// The classes one of which a component of `c` must touch.

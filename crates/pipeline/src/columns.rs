@@ -1,0 +1,467 @@
+//! Pier columns as vertical prisms: each column's footprint and the height at which the
+//! pier ends and its cap begins. A rule of the refinement ([`crate::refine`], stage 4).
+//!
+//! The 2D segmenter sees voxel-scale features, and a pier cap overhangs its column by as
+//! little as 10 cm, under the voxel length of a 400k-point scan (17 cm): the cap's lower band
+//! is voted pier, or the column's top is voted cap, and a column face that few views saw can
+//! be voted `other`. Geometry settles all three:
+//!
+//! 1. Per connected pier component (cells of `adjacency`) of height H from `lo` to `hi`, its
+//!    *core* is the points between `lo + 0.1 H` and `hi − 0.25 H` (away from the foot and
+//!    from the disputed top). The core is split into columns by 2D connectivity (cells of
+//!    `adjacency`, 8-neighbourhood), and each column's footprint is the convex hull of its
+//!    core in the horizontal plane. A scan samples a column's surface, so its points lie on
+//!    that hull's boundary (within noise) whatever the column's shape (wall, round or
+//!    rectangular), and a face that is missing from the labels is still a hull edge.
+//! 2. The pier/cap boundary is found, not voted: above the core, in slices of `slice`
+//!    metres, the pier- and cap-labelled points within `reach` of the footprint are counted;
+//!    the first slice where at least half of them lie more than `margin` outside the
+//!    footprint holds the cap's bottom `z_b`, the height of its lowest point outside (a cap
+//!    is wider than its column). It is only
+//!    accepted when at least a quarter of the pier/cap points above it are labelled cap, so a
+//!    pier with no cap is left alone.
+//! 3. Relabelling: every point within `margin` of the footprint at heights from the core's
+//!    bottom up to `z_b` (or `hi` when there is no cap) is pier, whatever it was voted; pier
+//!    points near the column at or above `z_b` are cap. Pier points of the component that
+//!    lie outside every footprint (ground at the foot, a patch of something else) are
+//!    returned for the refinement to re-examine, pier excluded.
+//!
+//! Limits, by construction: a cap face flush with its column face (no overhang) still gets a
+//! boundary from the cap's other sides, but the flush face's points above `z_b` become cap
+//! only if they were voted pier, which is right; a column whose footprint is not convex (an
+//! L-shaped wall) has its hull fill the re-entrant corner, so a point of another class
+//! standing in that corner within the column's height would become pier. A pier component is
+//! left alone when one of its footprints is larger than `max_area`, narrower than
+//! `min_width` (one face of a wall voted pier: its footprint is a sliver), not free (more
+//! than `max_interior` as many points as its core within `clearance` outside it at the
+//! core's heights: two faces of an abutment voted pier make a triangle with the rest of
+//! the abutment beside it), or has more than
+//! `max_interior` of its core points well inside it rather than on its boundary (a column
+//! with a patch of an abutment wall beside it voted pier, two columns merged, an L-shaped
+//! wall).
+
+use std::collections::HashMap;
+
+use rayon::prelude::*;
+
+use crate::labels::Class;
+use crate::math::Vec3;
+
+/// Settings of the column rule (fields of [`crate::refine::RefineParams`]).
+#[derive(Clone, Copy, Debug)]
+pub struct ColumnSettings {
+    /// Up, unit.
+    pub up: Vec3,
+    /// Cell size for connectivity, metres.
+    pub adjacency: f32,
+    /// Tolerance around a footprint, metres.
+    pub margin: f32,
+    /// Slice thickness for the boundary search, metres.
+    pub slice: f32,
+    /// Horizontal reach of the boundary search around a footprint, metres.
+    pub reach: f32,
+    /// Largest footprint treated as a column, square metres.
+    pub max_area: f32,
+    /// Largest share of a column's core points deeper than 2 margins inside its footprint.
+    pub max_interior: f32,
+    /// Narrowest footprint treated as a column, metres.
+    pub min_width: f32,
+    /// Free space around a column, metres: at the core's heights, at most `max_interior`
+    /// as many points as the core has may lie between `margin` and this outside it.
+    pub clearance: f32,
+    /// Shortest pier component considered, metres.
+    pub min_height: f32,
+}
+
+/// What the rule found and changed.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ColumnReport {
+    /// Columns analysed.
+    pub columns: usize,
+    /// Of those, with a cap bottom found.
+    pub with_cap: usize,
+    /// Points set to pier.
+    pub to_pier: usize,
+    /// Points set to pier cap.
+    pub to_cap: usize,
+}
+
+/// A convex polygon in the horizontal plane, counter-clockwise.
+#[derive(Clone, Debug)]
+pub struct Hull {
+    pts: Vec<[f32; 2]>,
+}
+
+impl Hull {
+    /// Convex hull of `pts` (Andrew's monotone chain); None for fewer than 3 non-collinear
+    /// points.
+    pub fn of(pts: &[[f32; 2]]) -> Option<Hull> {
+        let mut p: Vec<[f32; 2]> = pts.to_vec();
+        p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+        p.dedup();
+        if p.len() < 3 {
+            return None;
+        }
+        let cross = |o: [f32; 2], a: [f32; 2], b: [f32; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+        let mut h: Vec<[f32; 2]> = Vec::with_capacity(2 * p.len());
+        for pass in 0..2 {
+            let start = h.len();
+            let iter: Box<dyn Iterator<Item = &[f32; 2]>> = if pass == 0 { Box::new(p.iter()) } else { Box::new(p.iter().rev()) };
+            for &q in iter {
+                while h.len() >= start + 2 && cross(h[h.len() - 2], h[h.len() - 1], q) <= 0.0 {
+                    h.pop();
+                }
+                h.push(q);
+            }
+            h.pop();
+        }
+        (h.len() >= 3).then_some(Hull { pts: h })
+    }
+
+    /// Signed distance to the boundary's edge lines: negative inside. Outside it is at most
+    /// the true distance (exact beside an edge, smaller near a vertex), so "within m" is the
+    /// polygon grown by m with mitred corners.
+    pub fn distance(&self, q: [f32; 2]) -> f32 {
+        let n = self.pts.len();
+        let mut worst = f32::NEG_INFINITY;
+        for k in 0..n {
+            let (a, b) = (self.pts[k], self.pts[(k + 1) % n]);
+            let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+            let len = (ex * ex + ey * ey).sqrt().max(1e-12);
+            // Outward normal of a counter-clockwise edge: (ey, -ex).
+            let d = ((q[0] - a[0]) * ey - (q[1] - a[1]) * ex) / len;
+            worst = worst.max(d);
+        }
+        worst
+    }
+
+    /// Smallest width over all directions (the polygon's narrowest caliper).
+    pub fn width(&self) -> f32 {
+        let n = self.pts.len();
+        (0..n)
+            .map(|k| {
+                let (a, b) = (self.pts[k], self.pts[(k + 1) % n]);
+                let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+                let len = (ex * ex + ey * ey).sqrt().max(1e-12);
+                self.pts.iter().map(|q| ((a[0] - q[0]) * ey - (a[1] - q[1]) * ex).abs() / len).fold(0.0, f32::max)
+            })
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// Area (shoelace).
+    pub fn area(&self) -> f32 {
+        let n = self.pts.len();
+        (0..n).map(|k| self.pts[k][0] * self.pts[(k + 1) % n][1] - self.pts[(k + 1) % n][0] * self.pts[k][1]).sum::<f32>() * 0.5
+    }
+}
+
+/// Apply the column rule to `labels` in place; `components` are the pier components (point
+/// indices), as the refinement's component stage finds them. Returns what changed, and the
+/// pier points of analysed components that lie outside every footprint of their component
+/// (ground at a column's foot, a patch of something else), for the caller to re-examine.
+pub fn apply(points: &[Vec3], labels: &mut [u8], components: &[Vec<u32>], s: &ColumnSettings) -> (ColumnReport, Vec<u32>) {
+    let (pier, cap) = (Class::Pier as u8, Class::PierCap as u8);
+    let a = if s.up.x.abs() < 0.9 { Vec3::X } else { Vec3::Y };
+    let e1 = (a - a.dot(s.up) * s.up).normalize();
+    let e2 = s.up.cross(e1);
+    let flat = |q: Vec3| [q.dot(e1), q.dot(e2)];
+    let mut rep = ColumnReport::default();
+    let mut outside = Vec::new();
+    for comp in components {
+        let (lo, hi) = comp.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &i| {
+            let h = points[i as usize].dot(s.up);
+            (lo.min(h), hi.max(h))
+        });
+        let height = hi - lo;
+        if height < s.min_height {
+            continue;
+        }
+        let (core_lo, core_hi) = (lo + 0.1 * height, hi - 0.25 * height);
+        let core: Vec<[f32; 2]> = comp
+            .iter()
+            .map(|&i| points[i as usize])
+            .filter(|q| {
+                let h = q.dot(s.up);
+                h >= core_lo && h <= core_hi
+            })
+            .map(flat)
+            .collect();
+        let clusters = clusters_2d(&core, s.adjacency);
+        let hulls: Vec<(Hull, usize)> = clusters.iter().filter_map(|c| Hull::of(c).map(|h| (h, c.len()))).collect();
+        // Not a column: too large, too thin (a patch of a wall voted pier: its hull is a
+        // sliver along the wall, and the rest of the wall would follow), or points inside the
+        // footprint rather than on its boundary (a column and a patch of a wall beside it,
+        // two columns merged, a concave shape).
+        let clean = |(h, c): (&Hull, &Vec<[f32; 2]>)| {
+            h.area() <= s.max_area
+                && h.width() >= s.min_width
+                && c.iter().filter(|&&q| h.distance(q) < -2.0 * s.margin).count() as f32 <= s.max_interior * c.len() as f32
+        };
+        if hulls.is_empty() || hulls.len() != clusters.len() || !hulls.iter().map(|h| &h.0).zip(&clusters).all(clean) {
+            continue;
+        }
+        // Every point near each column's prism, with its height and distance outside the
+        // footprint.
+        let top = hi + 2.0 * height.min(3.0);
+        let nears: Vec<Vec<(u32, f32, f32)>> = hulls
+            .iter()
+            .map(|(hull, _)| {
+                points
+                    .par_iter()
+                    .enumerate()
+                    .filter_map(|(i, &q)| {
+                        let h = q.dot(s.up);
+                        if h < core_lo || h > top {
+                            return None;
+                        }
+                        let d = hull.distance(flat(q));
+                        (d <= s.reach).then_some((i as u32, h, d))
+                    })
+                    .collect()
+            })
+            .collect();
+        // A column stands free: at the core's heights, little lies just outside its footprint.
+        // A patch of a wall voted pier has the rest of the wall there.
+        let free = nears.iter().zip(&hulls).all(|(near, (_, n))| {
+            let beside = near.iter().filter(|&&(_, h, d)| h <= core_hi && d > s.margin && d <= s.clearance).count();
+            beside as f32 <= s.max_interior * *n as f32
+        });
+        if !free {
+            continue;
+        }
+        for ((_, n), near) in hulls.iter().zip(&nears) {
+            if *n < 20 {
+                continue;
+            }
+            rep.columns += 1;
+            let z_b = cap_bottom(near, labels, core_hi, s);
+            if z_b.is_some() {
+                rep.with_cap += 1;
+            }
+            let upper = z_b.unwrap_or(hi);
+            for &(i, h, d) in near {
+                let l = &mut labels[i as usize];
+                if h < upper && d <= s.margin {
+                    if *l != pier {
+                        *l = pier;
+                        rep.to_pier += 1;
+                    }
+                } else if z_b.is_some() && h >= upper && *l == pier {
+                    *l = cap;
+                    rep.to_cap += 1;
+                }
+            }
+        }
+        if rep.columns > 0 {
+            outside.extend(
+                comp.iter().copied().filter(|&i| labels[i as usize] == pier && hulls.iter().all(|h| h.0.distance(flat(points[i as usize])) > s.margin)),
+            );
+        }
+    }
+    (rep, outside)
+}
+
+/// The height where the cap begins above a column: see the module documentation.
+fn cap_bottom(near: &[(u32, f32, f32)], labels: &[u8], from: f32, s: &ColumnSettings) -> Option<f32> {
+    let (pier, cap) = (Class::Pier as u8, Class::PierCap as u8);
+    let mut slices: HashMap<i64, (usize, usize)> = HashMap::new();
+    for &(i, h, d) in near {
+        let l = labels[i as usize];
+        if h >= from && (l == pier || l == cap) {
+            let e = slices.entry(((h - from) / s.slice).floor() as i64).or_default();
+            e.0 += 1;
+            e.1 += (d > s.margin) as usize;
+        }
+    }
+    let mut keys: Vec<i64> = slices.keys().copied().collect();
+    keys.sort_unstable();
+    let k = keys.into_iter().find(|k| {
+        let (n, out) = slices[k];
+        n >= 8 && 2 * out >= n
+    })?;
+    // The lowest point outside the footprint in that slice, so the boundary is not rounded
+    // down to the slice grid.
+    let z_b = near
+        .iter()
+        .filter(|&&(i, h, d)| {
+            let l = labels[i as usize];
+            h >= from && (l == pier || l == cap) && d > s.margin && ((h - from) / s.slice).floor() as i64 == k
+        })
+        .map(|e| e.1)
+        .fold(f32::INFINITY, f32::min);
+    let (mut n, mut caps) = (0usize, 0usize);
+    for &(i, h, _) in near {
+        let l = labels[i as usize];
+        if h >= z_b && (l == pier || l == cap) {
+            n += 1;
+            caps += (l == cap) as usize;
+        }
+    }
+    (4 * caps >= n).then_some(z_b)
+}
+
+/// Connected groups of 2D points over cells of `cell` (8-neighbourhood), in a deterministic
+/// order.
+fn clusters_2d(pts: &[[f32; 2]], cell: f32) -> Vec<Vec<[f32; 2]>> {
+    let key = |p: [f32; 2]| ((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64);
+    let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    for (i, &p) in pts.iter().enumerate() {
+        cells.entry(key(p)).or_default().push(i);
+    }
+    let mut keys: Vec<(i64, i64)> = cells.keys().copied().collect();
+    keys.sort_unstable();
+    let mut seen: HashMap<(i64, i64), ()> = HashMap::new();
+    let mut out = Vec::new();
+    for start in keys {
+        if seen.insert(start, ()).is_some() {
+            continue;
+        }
+        let mut group = Vec::new();
+        let mut stack = vec![start];
+        while let Some((x, y)) = stack.pop() {
+            group.extend(cells[&(x, y)].iter().map(|&i| pts[i]));
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    let k = (x + dx, y + dy);
+                    if cells.contains_key(&k) && seen.insert(k, ()).is_none() {
+                        stack.push(k);
+                    }
+                }
+            }
+        }
+        out.push(group);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hull_of_a_square_with_inner_points() {
+        let mut pts = vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]];
+        pts.extend([[1.0, 1.0], [0.5, 1.5], [1.0, 0.0]]);
+        let h = Hull::of(&pts).unwrap();
+        assert_eq!(h.pts.len(), 4);
+        assert!((h.area() - 4.0).abs() < 1e-6);
+        assert!((h.distance([1.0, 1.0]) + 1.0).abs() < 1e-6);
+        assert!((h.distance([3.0, 1.0]) - 1.0).abs() < 1e-6);
+        assert!(h.distance([2.0, 1.0]).abs() < 1e-6);
+        assert!((h.width() - 2.0).abs() < 1e-6);
+        assert!(Hull::of(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]).is_none());
+        let sliver = Hull::of(&[[0.0, 0.0], [3.0, 0.0], [3.0, 0.01], [0.0, 0.01]]).unwrap();
+        assert!((sliver.width() - 0.01).abs() < 1e-5);
+    }
+
+    /// A wall pier (2 x 0.8 m, 5 m tall) under a cap (3 x 1.0 m, 1 m tall) as surface
+    /// samples; returns points and ground truth.
+    fn pier_and_cap() -> (Vec<Vec3>, Vec<u8>) {
+        let mut pts = Vec::new();
+        let mut lab = Vec::new();
+        let mut boxes = |hx: f32, hy: f32, z0: f32, z1: f32, class: Class, bottom: bool| {
+            let step = 0.04;
+            let mut z = z0;
+            while z <= z1 {
+                let mut t = -hx;
+                while t <= hx {
+                    for y in [-hy, hy] {
+                        pts.push(Vec3::new(t, y, z));
+                        lab.push(class as u8);
+                    }
+                    t += step;
+                }
+                let mut t = -hy;
+                while t <= hy {
+                    for x in [-hx, hx] {
+                        pts.push(Vec3::new(x, t, z));
+                        lab.push(class as u8);
+                    }
+                    t += step;
+                }
+                z += step;
+            }
+            if bottom {
+                let mut x = -hx;
+                while x <= hx {
+                    let mut y = -hy;
+                    while y <= hy {
+                        if x.abs() > 1.0 + 0.02 || y.abs() > 0.4 + 0.02 {
+                            pts.push(Vec3::new(x, y, z0));
+                            lab.push(class as u8);
+                        }
+                        y += step;
+                    }
+                    x += step;
+                }
+            }
+        };
+        boxes(1.0, 0.4, 0.0, 5.0, Class::Pier, false);
+        boxes(1.5, 0.5, 5.0, 6.0, Class::PierCap, true);
+        (pts, lab)
+    }
+
+    fn settings() -> ColumnSettings {
+        ColumnSettings {
+            up: Vec3::Z,
+            adjacency: 0.3,
+            margin: 0.05,
+            slice: 0.1,
+            reach: 1.0,
+            max_area: 60.0,
+            max_interior: 0.1,
+            min_width: 0.2,
+            clearance: 0.5,
+            min_height: 1.5,
+        }
+    }
+
+    fn pier_components(labels: &[u8]) -> Vec<Vec<u32>> {
+        vec![(0..labels.len() as u32).filter(|&i| labels[i as usize] == Class::Pier as u8).collect()]
+    }
+
+    #[test]
+    fn a_cap_band_voted_pier_goes_back_to_the_cap() {
+        let (pts, truth) = pier_and_cap();
+        // Votes: the lower 0.4 m of the cap is pier.
+        let mut lab: Vec<u8> = truth.iter().zip(&pts).map(|(&l, q)| if l == Class::PierCap as u8 && q.z < 5.4 { Class::Pier as u8 } else { l }).collect();
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(wrong > 300);
+        let comps = pier_components(&lab);
+        let (rep, _) = apply(&pts, &mut lab, &comps, &settings());
+        assert_eq!((rep.columns, rep.with_cap), (1, 1), "{rep:?}");
+        let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(left * 20 < wrong, "{left} of {wrong} still wrong: {rep:?}");
+    }
+
+    #[test]
+    fn a_column_top_voted_cap_and_a_face_voted_other_go_back_to_the_pier() {
+        let (pts, truth) = pier_and_cap();
+        let mut lab: Vec<u8> = truth
+            .iter()
+            .zip(&pts)
+            .map(|(&l, q)| match l {
+                l if l == Class::Pier as u8 && q.z > 4.6 => Class::PierCap as u8,
+                l if l == Class::Pier as u8 && q.y < -0.39 && q.z > 1.0 && q.z < 4.0 => 0,
+                l => l,
+            })
+            .collect();
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let comps = pier_components(&lab);
+        let (rep, _) = apply(&pts, &mut lab, &comps, &settings());
+        let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(left * 20 < wrong, "{left} of {wrong} still wrong: {rep:?}");
+    }
+
+    #[test]
+    fn a_pier_without_a_cap_keeps_its_top() {
+        let (pts, truth) = pier_and_cap();
+        let keep: Vec<usize> = (0..pts.len()).filter(|&i| truth[i] == Class::Pier as u8).collect();
+        let pts: Vec<Vec3> = keep.iter().map(|&i| pts[i]).collect();
+        let mut lab: Vec<u8> = keep.iter().map(|&i| truth[i]).collect();
+        let comps = pier_components(&lab);
+        let (rep, _) = apply(&pts, &mut lab, &comps, &settings());
+        assert_eq!(rep.with_cap, 0);
+        assert!(lab.iter().all(|&l| l == Class::Pier as u8), "{rep:?}");
+    }
+}
