@@ -20,8 +20,9 @@
 //!    is wider than its column). It is only
 //!    accepted when at least a quarter of the pier/cap points above it are labelled cap, so a
 //!    pier with no cap is left alone.
-//! 3. Relabelling: every point within `margin` of the footprint at heights from the core's
-//!    bottom up to `z_b` (or `hi` when there is no cap) is pier, whatever it was voted; pier
+//! 3. Relabelling: every point within `margin` of the footprint's boundary at heights from
+//!    the core's bottom up to `z_b` (or `hi` when there is no cap) is pier, whatever it was
+//!    voted (deep inside the footprint is not the column's surface: a soffit over it); pier
 //!    points near the column at or above `z_b` are cap. Pier points of the component that
 //!    lie outside every footprint (ground at the foot, a patch of something else) are
 //!    returned for the refinement to re-examine, pier excluded.
@@ -241,7 +242,7 @@ pub fn apply(points: &[Vec3], labels: &mut [u8], components: &[Vec<u32>], s: &Co
             let upper = z_b.unwrap_or(hi);
             for &(i, h, d) in near {
                 let l = &mut labels[i as usize];
-                if h < upper && d <= s.margin {
+                if h < upper && d.abs() <= s.margin {
                     if *l != pier {
                         *l = pier;
                         rep.to_pier += 1;

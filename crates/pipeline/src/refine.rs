@@ -93,8 +93,6 @@ pub struct RefineParams {
     /// Tolerance around the deck's bottom (girder undersides or slab soffit), metres: a
     /// noise bound, since a plane fitted to thousands of points is exact to millimetres.
     pub deck_bottom_tol: f32,
-    /// A deck bottom is parallel to the deck top within this angle, degrees.
-    pub deck_bottom_deg: f32,
     /// Footprint cell for the deck-top and parapet rules, metres.
     pub footprint_cell: f32,
     /// Points farther than this many inlier distances from every plane are re-examined.
@@ -172,7 +170,6 @@ impl Default for RefineParams {
             deck_top_share: 0.05,
             deck_top_tol: None,
             deck_bottom_tol: 0.04,
-            deck_bottom_deg: 3.0,
             footprint_cell: 1.0,
             far_factor: 4.0,
             line_cell: None,
@@ -215,7 +212,6 @@ impl RefineParams {
         pos("column_reach", self.column_reach)?;
         pos("column_margin", self.column_margin)?;
         pos("deck_bottom_tol", self.deck_bottom_tol)?;
-        pos("deck_bottom_deg", self.deck_bottom_deg)?;
         pos("parapet_max_width", self.parapet_max_width)?;
         pos("parapet_min_elongation", self.parapet_min_elongation)?;
         pos("column_max_area", self.column_max_area)?;
@@ -257,6 +253,8 @@ pub struct RefineReport {
     pub cap_bottom: usize,
     /// Deck points below the deck's bottom, pier-cap points above it.
     pub deck_bottom: usize,
+    /// Deck points on upright surfaces just above the road (a parapet's foot).
+    pub seam: usize,
     /// Parapet points off the deck's footprint.
     pub off_deck: usize,
     /// Pier points on horizontal surfaces.
@@ -432,12 +430,10 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     let bottom_candidates: Vec<&Plane> = deck_planes
         .iter()
         .filter(|pl| {
-            // Parallel to the road (girders and soffits follow the deck's grade), within a
-            // few degrees: a plane fitted through a girder's bottom edge and a cap's top is
-            // tilted.
-            // Below the road by more than the deck-top tolerance: not the road itself.
+            // Horizontal, and below the road by more than the deck-top tolerance (not the
+            // road itself). Its own tilt is not used (see `parallel_at`).
             let Some(t) = top else { return false };
-            if pl.n.dot(t.n).abs() < p.deck_bottom_deg.to_radians().cos() || pl.height > t.height - tol {
+            if pl.n.dot(up).abs() < cos_h || pl.height > t.height - tol {
                 return false;
             }
             let (mut above, mut below) = (0usize, 0usize);
@@ -467,11 +463,13 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     let bottom_at =
         |q: Vec3| -> Option<f32> { deck_bottoms.iter().filter(|b| near_cells(&b.cells, cell_of(q))).map(|b| parallel_at(b, q)).min_by(|a, b| a.total_cmp(b)) };
     let mut road_level = Vec::new();
+    let mut seam = Vec::new();
     for (i, l) in labels.iter().enumerate() {
         let (q, l) = (points[i], *l);
         if !PLANAR.contains(&l) && l != Class::Light as u8 {
             continue;
         }
+        let mut at_road = false;
         if let Some(t) = top {
             if on_deck(q) {
                 let h = q.dot(up);
@@ -481,6 +479,14 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
                     verdict[i] = Verdict::NotOwn;
                     rep.deck_top += 1;
                     continue;
+                }
+                // The seam: parapet points at road level (flat ones are road, below), deck
+                // points just above it (vertical ones are a parapet's foot, below).
+                if l == Class::Parapet as u8 && (h - ht).abs() <= p.deck_bottom_tol {
+                    road_level.push(i as u32);
+                    at_road = true;
+                } else if l == deck && h > ht + p.deck_bottom_tol {
+                    seam.push(i as u32);
                 }
             }
         }
@@ -519,6 +525,9 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         let near = pl.iter().map(|pl| ((pl.n.dot(q) - pl.d).abs(), pl)).min_by(|a, b| a.0.total_cmp(&b.0)).expect("non-empty");
         let horizontal = near.0 <= inlier && near.1.n.dot(up).abs() >= cos_h;
         if l == Class::Parapet as u8 && horizontal && top.is_some_and(|t| (near.1.height - t.height).abs() <= 2.0 * inlier) {
+            if at_road {
+                continue;
+            }
             // A parapet's horizontal faces are its top, never at road level; the local normal
             // tells the road from the foot of a kerb face that touches the plane's band.
             road_level.push(i as u32);
@@ -560,6 +569,22 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             if f {
                 verdict[i as usize] = Verdict::NotOwn;
                 rep.deck_top += 1;
+            }
+        }
+    }
+    if !seam.is_empty() {
+        let sin_h = p.horizontal_deg.to_radians().sin();
+        let upright: Vec<bool> = seam
+            .par_iter()
+            .map_init(Vec::new, |buf, &i| {
+                all.knn(points[i as usize], p.reexamine_k, buf);
+                fit_plane(&buf.iter().map(|e| points[e.1 as usize]).collect::<Vec<_>>()).is_some_and(|(n, _)| n.dot(up).abs() <= sin_h)
+            })
+            .collect();
+        for (&i, u) in seam.iter().zip(upright) {
+            if u && verdict[i as usize] == Verdict::Keep {
+                verdict[i as usize] = Verdict::NotOwn;
+                rep.seam += 1;
             }
         }
     }
@@ -1148,6 +1173,100 @@ mod tests {
         let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
         let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
         assert!(wrong > 200 && left * 5 < wrong, "wrong {wrong} -> {left}: {rep:?}");
+    }
+
+    /// Road (deck) at z 0 with a parapet wall rising from y = 4.
+    fn road_and_wall() -> (Vec<Vec3>, Vec<u8>) {
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::new(0.0, 0.0, 0.0), Vec3::X * 0.1, Vec3::Y * 0.1, 200, 40);
+        let n_road = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 4.0, 0.1), Vec3::X * 0.1, Vec3::Z * 0.1, 200, 10);
+        let lab = (0..pts.len()).map(|i| if i < n_road { Class::Deck as u8 } else { Class::Parapet as u8 }).collect();
+        (pts, lab)
+    }
+
+    #[test]
+    fn a_parapet_foot_voted_deck_just_above_the_road_goes_back_to_the_parapet() {
+        let (pts, truth) = road_and_wall();
+        // The wall's lowest 0.3 m: within the deck-top tolerance of one voxel (30 cm), so only
+        // the seam rule (an upright surface above the road) sees it. The first row, in the
+        // corner with the road, has no clear local orientation and may stay.
+        let mut lab = truth.clone();
+        for (i, q) in pts.iter().enumerate() {
+            if truth[i] == Class::Parapet as u8 && q.z < 0.35 && q.x > 3.0 && q.x < 15.0 {
+                lab[i] = Class::Deck as u8;
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.3, &RefineParams::default());
+        let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(wrong > 300 && left * 2 < wrong && rep.seam > 0, "wrong {wrong} -> {left}: {rep:?}");
+    }
+
+    #[test]
+    fn a_vehicle_voted_parapet_becomes_other_and_the_parapet_stays() {
+        let (mut pts, mut truth) = road_and_wall();
+        // A 4.5 x 1.8 x 1.5 m box standing in the lane, 0.2 m above the road.
+        let n0 = pts.len();
+        let (lo, hi) = (Vec3::new(8.0, 1.0, 0.2), Vec3::new(12.5, 2.8, 1.7));
+        patch(&mut pts, lo, Vec3::X * 0.1, Vec3::Z * 0.1, 45, 15);
+        patch(&mut pts, Vec3::new(lo.x, hi.y, lo.z), Vec3::X * 0.1, Vec3::Z * 0.1, 45, 15);
+        patch(&mut pts, lo, Vec3::Y * 0.1, Vec3::Z * 0.1, 18, 15);
+        patch(&mut pts, Vec3::new(hi.x, lo.y, lo.z), Vec3::Y * 0.1, Vec3::Z * 0.1, 18, 15);
+        patch(&mut pts, Vec3::new(lo.x, lo.y, hi.z), Vec3::X * 0.1, Vec3::Y * 0.1, 45, 18);
+        truth.resize(pts.len(), OTHER);
+        let mut lab = truth.clone();
+        lab[n0..].fill(Class::Parapet as u8);
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let vehicle_parapet = lab[n0..].iter().filter(|&&l| l == Class::Parapet as u8).count();
+        let wall_kept = (0..n0).filter(|&i| truth[i] == Class::Parapet as u8 && lab[i] == Class::Parapet as u8).count();
+        let wall = truth[..n0].iter().filter(|&&l| l == Class::Parapet as u8).count();
+        assert!(vehicle_parapet * 20 < pts.len() - n0 && rep.compact_parapets > 0, "{vehicle_parapet} vehicle points still parapet: {rep:?}");
+        assert!(wall_kept * 100 >= 99 * wall, "{wall_kept} of {wall} wall points kept");
+    }
+
+    #[test]
+    fn a_cap_top_voted_deck_below_the_girder_goes_back_to_the_cap() {
+        // Road at z 2 (20 x 8 m), one girder under it (bottom z 1, y in [-0.3, 0.3]), a cap
+        // under the girder (z 0.2..1, x 9..11, y -3..3) on a pier column (x 9.5..10.5,
+        // y -0.5..0.5, down to z -3). The cap's upper 0.4 m is voted deck.
+        let mut pts = Vec::new();
+        let mut truth = Vec::new();
+        let mut add = |pts: &mut Vec<Vec3>, lo: Vec3, du: Vec3, dv: Vec3, nu: usize, nv: usize, c: Class| {
+            let n = pts.len();
+            patch(pts, lo, du, dv, nu, nv);
+            truth.resize(truth.len() + pts.len() - n, c as u8);
+        };
+        let s = 0.1;
+        add(&mut pts, Vec3::new(0.0, -4.0, 2.0), Vec3::X * s, Vec3::Y * s, 200, 80, Class::Deck);
+        add(&mut pts, Vec3::new(0.0, -0.3, 1.0), Vec3::X * s, Vec3::Y * s, 200, 7, Class::Deck);
+        for y in [-0.3, 0.3] {
+            add(&mut pts, Vec3::new(0.0, y, 1.0 + s), Vec3::X * s, Vec3::Z * s, 200, 9, Class::Deck);
+        }
+        for x in [9.0, 11.0] {
+            add(&mut pts, Vec3::new(x, -3.0, 0.2), Vec3::Y * s, Vec3::Z * s, 61, 8, Class::PierCap);
+        }
+        for y in [-3.0, 3.0] {
+            add(&mut pts, Vec3::new(9.0 + s, y, 0.2), Vec3::X * s, Vec3::Z * s, 19, 8, Class::PierCap);
+        }
+        for x in [9.5, 10.5] {
+            add(&mut pts, Vec3::new(x, -0.5, -3.0), Vec3::Y * s, Vec3::Z * s, 11, 32, Class::Pier);
+        }
+        for y in [-0.5, 0.5] {
+            add(&mut pts, Vec3::new(9.5 + s, y, -3.0), Vec3::X * s, Vec3::Z * s, 9, 32, Class::Pier);
+        }
+        let mut lab = truth.clone();
+        for (i, q) in pts.iter().enumerate() {
+            if truth[i] == Class::PierCap as u8 && q.z > 0.6 {
+                lab[i] = Class::Deck as u8;
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(wrong > 200 && left * 5 < wrong && rep.deck_bottom > 0, "wrong {wrong} -> {left}: {rep:?}");
+        let girder_bottom_kept = (0..pts.len()).filter(|&i| truth[i] == Class::Deck as u8 && pts[i].z < 1.01).all(|i| lab[i] == Class::Deck as u8);
+        assert!(girder_bottom_kept, "{rep:?}");
     }
 
     #[test]
