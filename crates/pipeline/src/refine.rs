@@ -22,6 +22,15 @@
 //!    - a horizontal pier-cap plane with most of the cap's points above it (within its
 //!      footprint) is a cap bottom: pier points more than `deck_top_tol` above it and cap
 //!      points more than that below it are re-examined (a pier ends under its cap);
+//!    - the road/parapet seam, at `deck_bottom_tol` (a noise bound) instead of a voxel:
+//!      parapet points that close to the road's height on a flat local surface, and deck points
+//!      between that and `deck_top_tol` above the road on an upright one, are re-examined,
+//!      own class excluded (road voted parapet; a parapet's foot voted deck);
+//!    - deck bottoms: horizontal deck planes more than `deck_top_tol` below the road with over
+//!      10x as many deck points above as below them and no such plane lower beside them (the
+//!      girders' undersides, a slab's soffit), each taken parallel to the road through its
+//!      mean height; deck points more than `deck_bottom_tol` below the lowest bottom over their
+//!      cell and pier-cap points more than that above it are re-examined, own class excluded;
 //!    - parapet points with no deck point within one footprint cell are re-examined (a
 //!      parapet stands on a deck; wing walls beside the approaches do not);
 //!    - pier points whose local surface (PCA of their `reexamine_k` nearest points) is
@@ -38,13 +47,18 @@
 //! 4. **Components** (every component class): connected components over cells of
 //!    `adjacency` metres (26-neighbourhood). Pier components spanning less than
 //!    `pier_min_height` are re-examined first (a pier rises from the ground to its cap; a low
-//!    patch is ground at its foot). Components of fewer than `min_component_points` are
+//!    patch is ground at its foot). Then the pier-column rule ([`crate::columns`]): column
+//!    footprints from the pier cores, the cap's bottom found from its overhang, points on a
+//!    footprint below it set to pier and pier points above it to pier cap. Components of
+//!    fewer than `min_component_points` are
 //!    re-examined, except for the linear classes (a sparsely sampled suspender is a string of
 //!    tiny pieces; the line stage judges those). A component must touch a class that carries it when that class is in
 //!    the result (pier cap: pier; parapet: deck; pier: pier cap, deck or tower; light: deck,
 //!    parapet or tower; suspender: cable or deck); one that does not is set to `other` (a pier
 //!    cap with no pier under it is an abutment). Cables have no such rule: a backstay broken by
-//!    a scan gap has a piece that touches only its anchorage.
+//!    a scan gap has a piece that touches only its anchorage. A parapet component at least
+//!    `parapet_max_width` wide and at most `parapet_min_elongation` times as long becomes
+//!    `other` (a vehicle on the deck).
 //!
 //! A re-examined point takes the majority label of its `reexamine_k` nearest points that are
 //! not re-examined, within `reexamine_max_dist`, excluding the class that rejected it (unless
