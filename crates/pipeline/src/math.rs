@@ -121,8 +121,37 @@ impl Aabb {
     }
 }
 
+/// Mean and principal direction (angle from the first axis, radians, in (-π/2, π/2]) of 2D
+/// points, from their 2x2 covariance. Empty input: mean (0, 0), angle 0.
+pub fn principal_axis_2d(pts: &[(f64, f64)]) -> ((f64, f64), f64) {
+    let n = pts.len().max(1) as f64;
+    let (mut sx, mut sy) = (0f64, 0f64);
+    for &(x, y) in pts {
+        sx += x;
+        sy += y;
+    }
+    let (mx, my) = (sx / n, sy / n);
+    let (mut cxx, mut cxy, mut cyy) = (0f64, 0f64, 0f64);
+    for &(x, y) in pts {
+        cxx += (x - mx) * (x - mx);
+        cxy += (x - mx) * (y - my);
+        cyy += (y - my) * (y - my);
+    }
+    ((mx, my), 0.5 * (2.0 * cxy).atan2(cxx - cyy))
+}
+
 #[cfg(test)]
 mod tests {
+    use super::principal_axis_2d;
+
+    #[test]
+    fn principal_axis_of_a_tilted_line_of_points() {
+        let pts: Vec<(f64, f64)> = (0..50).map(|k| (3.0 + k as f64 * 0.6, -1.0 + k as f64 * 0.8 + if k % 2 == 0 { 0.01 } else { -0.01 })).collect();
+        let ((mx, my), angle) = principal_axis_2d(&pts);
+        assert!((mx - (3.0 + 24.5 * 0.6)).abs() < 1e-9 && (my - (-1.0 + 24.5 * 0.8)).abs() < 1e-9);
+        assert!((angle - (0.8f64).atan2(0.6)).abs() < 1e-3, "{angle}");
+        assert_eq!(principal_axis_2d(&[]), ((0.0, 0.0), 0.0));
+    }
     use super::*;
 
     #[test]

@@ -729,22 +729,14 @@ fn horizontal_extents(points: &[Vec3], idx: &[u32], up: Vec3) -> (f32, f32) {
     }
     let (e1, e2) = basis(up);
     let stride = idx.len().div_ceil(20_000);
-    let xy: Vec<(f32, f32)> = idx.iter().step_by(stride).map(|&i| (points[i as usize].dot(e1), points[i as usize].dot(e2))).collect();
-    let n = xy.len() as f32;
-    let (mx, my) = xy.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
-    let (mut sxx, mut sxy, mut syy) = (0.0f32, 0.0f32, 0.0f32);
-    for &(x, y) in &xy {
-        sxx += (x - mx) * (x - mx);
-        sxy += (x - mx) * (y - my);
-        syy += (y - my) * (y - my);
-    }
-    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let xy: Vec<(f64, f64)> = idx.iter().step_by(stride).map(|&i| (points[i as usize].dot(e1) as f64, points[i as usize].dot(e2) as f64)).collect();
+    let ((mx, my), angle) = crate::math::principal_axis_2d(&xy);
     let (c, s) = (angle.cos(), angle.sin());
-    let spread = |f: &dyn Fn(f32, f32) -> f32| {
-        let mut v: Vec<f32> = xy.iter().map(|&(x, y)| f(x - mx, y - my)).collect();
-        v.sort_by(f32::total_cmp);
-        let at = |q: f32| v[((v.len() - 1) as f32 * q).round() as usize];
-        at(0.98) - at(0.02)
+    let spread = |f: &dyn Fn(f64, f64) -> f64| {
+        let mut v: Vec<f64> = xy.iter().map(|&(x, y)| f(x - mx, y - my)).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        (at(0.98) - at(0.02)) as f32
     };
     (spread(&|x, y| x * c + y * s), spread(&|x, y| -x * s + y * c))
 }

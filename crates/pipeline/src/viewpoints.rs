@@ -122,27 +122,14 @@ impl BridgeFrame {
         let helper = if up.z.abs() < 0.9 { Vec3::Z } else { Vec3::X };
         let e1 = up.cross(helper).normalize();
         let e2 = up.cross(e1).normalize();
-        let n = grid.len().max(1);
-        let (mut sx, mut sy) = (0f64, 0f64);
         let pts: Vec<(f64, f64)> = (0..grid.len())
             .map(|v| {
                 let p = grid.center(v) - center;
                 (p.dot(e1) as f64, p.dot(e2) as f64)
             })
             .collect();
-        for &(x, y) in &pts {
-            sx += x;
-            sy += y;
-        }
-        let (mx, my) = (sx / n as f64, sy / n as f64);
-        let (mut cxx, mut cxy, mut cyy) = (0f64, 0f64, 0f64);
-        for &(x, y) in &pts {
-            cxx += (x - mx) * (x - mx);
-            cxy += (x - mx) * (y - my);
-            cyy += (y - my) * (y - my);
-        }
         // Principal direction of the 2x2 covariance.
-        let theta = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+        let (_, theta) = crate::math::principal_axis_2d(&pts);
         let mut axis = (e1 * theta.cos() as f32 + e2 * theta.sin() as f32).normalize();
         // Deterministic sign: the axis points to positive x (or y) of the scan.
         if axis.x < -1e-6 || (axis.x.abs() <= 1e-6 && axis.y < 0.0) {
