@@ -121,6 +121,12 @@ pub struct RefineParams {
     pub line_angle_deg: f32,
     /// Line stage: shortest kept linear region, metres.
     pub min_line_length: f32,
+    /// Line stage: a light component's lowest this many metres are fitted as its pole.
+    pub pole_fit_height: f32,
+    /// Line stage: points this close to a pole's axis, below it down to the road, are
+    /// light, metres (a pole's radius plus noise; under the 0.6 m between a kerb-side pole
+    /// and its railing).
+    pub pole_radius: f32,
     /// Component stage: cell size, metres (`None`: 2 voxel lengths).
     pub adjacency: Option<f32>,
     /// Component stage: smaller components are re-examined.
@@ -191,6 +197,8 @@ impl Default for RefineParams {
             min_linearity: 0.6,
             line_angle_deg: 20.0,
             min_line_length: 2.0,
+            pole_fit_height: 2.0,
+            pole_radius: 0.25,
             adjacency: None,
             min_component_points: 5,
             pier_min_height: 1.5,
@@ -223,6 +231,8 @@ impl RefineParams {
         pos("line_radius", self.line_radius)?;
         pos("pier_min_height", self.pier_min_height)?;
         pos("min_line_length", self.min_line_length)?;
+        pos("pole_fit_height", self.pole_fit_height)?;
+        pos("pole_radius", self.pole_radius)?;
         pos("column_reach", self.column_reach)?;
         pos("column_margin", self.column_margin)?;
         pos("deck_bottom_tol", self.deck_bottom_tol)?;
@@ -286,6 +296,8 @@ pub struct RefineReport {
     pub unsupported: usize,
     /// Of those, points of compact parapet components (a vehicle on the deck, a kiosk).
     pub compact_parapets: usize,
+    /// Points set to light by growing light poles down to the road.
+    pub pole_extended: usize,
     /// Points set to pier by the column rule (inside a column's footprint, below its cap).
     pub column_to_pier: usize,
     /// Pier points set to pier cap by the column rule (at or above the cap's bottom).
@@ -618,9 +630,15 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         }
     }
     rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
+    let adj = p.adjacency.unwrap_or(2.0 * voxel);
+    if let Some(t) = top {
+        let road = |q: Vec3| height_at(t, q);
+        let changed = extend_poles(points, &all, labels, up, adj, &road, p);
+        rep.pole_extended = changed;
+        rep.changed += changed;
+    }
 
     // 4. Components and their relations.
-    let adj = p.adjacency.unwrap_or(2.0 * voxel);
     // Piers rise from the ground to their cap: a pier component lower than
     // `pier_min_height` is a patch of something else (ground at a pier's foot, an abutment).
     let cells = CellIndex::new(points, labels, adj);
@@ -719,6 +737,61 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     }
     rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
     rep
+}
+
+/// Light poles grown down to the road: a light component whose lowest `pole_fit_height`
+/// metres are a near-vertical line (linearity ≥ `min_linearity`, within `line_angle_deg` of
+/// up) is a pole, and every point within `pole_radius` of that line between the road (plus
+/// `deck_bottom_tol`) and the component's lowest point becomes light. The 2D segmenter sees a
+/// pole's foot beside the railing and votes it parapet or deck (suspension suite: 207 of 1577
+/// light points of seed 1). Returns the points changed.
+fn extend_poles(points: &[Vec3], all: &KdTree, labels: &mut [u8], up: Vec3, adj: f32, road: &dyn Fn(Vec3) -> f32, p: &RefineParams) -> usize {
+    let light = Class::Light as u8;
+    let cells = CellIndex::new(points, labels, adj);
+    let cos_a = p.line_angle_deg.to_radians().cos();
+    let mut grow: Vec<u32> = Vec::new();
+    let mut buf = Vec::new();
+    for comp in cells.components(light) {
+        let members: Vec<u32> = comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect();
+        let lo = members.iter().map(|&i| points[i as usize].dot(up)).fold(f32::INFINITY, f32::min);
+        let base: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).filter(|q| q.dot(up) <= lo + p.pole_fit_height).collect();
+        if base.len() < 10 {
+            continue;
+        }
+        let (c, cov) = moments(base.iter().copied());
+        let (vals, vecs) = symmetric_eigen(cov);
+        let d = vecs[0];
+        if vals[0] <= 0.0 || (vals[0] - vals[1]) / vals[0] < p.min_linearity || d.dot(up).abs() < cos_a {
+            continue;
+        }
+        let d = if d.dot(up) < 0.0 { -d } else { d };
+        let bottom = road(c) + p.deck_bottom_tol;
+        if bottom >= lo {
+            continue;
+        }
+        // Walk down the axis from the component's lowest point to the road.
+        let mut h = lo;
+        while h > bottom - p.pole_radius {
+            let a = c + d * ((h - c.dot(up)) / d.dot(up));
+            all.radius(a, 2.0 * p.pole_radius, &mut buf);
+            for &j in &buf {
+                let q = points[j as usize];
+                let off = q - c;
+                let radial = off - d * off.dot(d);
+                let qh = q.dot(up);
+                if labels[j as usize] != light && radial.length() <= p.pole_radius && qh > bottom && qh < lo {
+                    grow.push(j);
+                }
+            }
+            h -= p.pole_radius;
+        }
+    }
+    grow.sort_unstable();
+    grow.dedup();
+    for &j in &grow {
+        labels[j as usize] = light;
+    }
+    grow.len()
 }
 
 /// Extents of `idx` in the horizontal plane along its principal axis and across it, metres
@@ -1273,6 +1346,33 @@ mod tests {
         assert!(wrong > 200 && left * 5 < wrong && rep.deck_bottom > 0, "wrong {wrong} -> {left}: {rep:?}");
         let girder_bottom_kept = (0..pts.len()).filter(|&i| truth[i] == Class::Deck as u8 && pts[i].z < 1.01).all(|i| lab[i] == Class::Deck as u8);
         assert!(girder_bottom_kept, "{rep:?}");
+    }
+
+    #[test]
+    fn a_light_pole_foot_voted_parapet_grows_back_to_the_light() {
+        let (mut pts, mut truth) = road_and_wall();
+        // A pole of radius 0.1 at (10, 3.4), 0.6 m in front of the wall, 8 m tall; its lowest
+        // 1.5 m voted parapet.
+        let n0 = pts.len();
+        for k in 1..160 {
+            for a in 0..8 {
+                let t = a as f32 / 8.0 * std::f32::consts::TAU;
+                pts.push(Vec3::new(10.0 + 0.1 * t.cos(), 3.4 + 0.1 * t.sin(), k as f32 * 0.05));
+            }
+        }
+        truth.resize(pts.len(), Class::Light as u8);
+        let mut lab = truth.clone();
+        for i in n0..pts.len() {
+            if pts[i].z < 1.5 {
+                lab[i] = Class::Parapet as u8;
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let left = (n0..pts.len()).filter(|&i| lab[i] != truth[i]).count();
+        assert!(wrong > 200 && left * 10 < wrong && rep.pole_extended > 0, "wrong {wrong} -> {left}: {rep:?}");
+        let wall_kept = (0..n0).filter(|&i| truth[i] == Class::Parapet as u8).all(|i| lab[i] == Class::Parapet as u8);
+        assert!(wall_kept, "{rep:?}");
     }
 
     #[test]
