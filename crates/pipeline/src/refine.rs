@@ -43,7 +43,9 @@
 //!    metres; per cell, PCA of the cell centres within `radius` gives a linearity
 //!    (λ1 − λ2) / λ1 and a direction; region growing joins adjacent linear cells whose
 //!    directions differ by less than `angle_deg`; regions shorter than `min_length` along
-//!    their direction (and not attached to a longer region) are re-examined.
+//!    their direction (and not attached to a longer region) are re-examined. Light poles then
+//!    grow down to the road along the line fitted to their lowest `pole_fit_height` metres
+//!    (points within `pole_radius` of it become light).
 //! 4. **Components** (every component class): connected components over cells of
 //!    `adjacency` metres (26-neighbourhood). Pier components spanning less than
 //!    `pier_min_height` are re-examined first (a pier rises from the ground to its cap; a low
@@ -166,6 +168,8 @@ pub struct RefineParams {
     /// standing on the deck (a vehicle), and becomes other. Parapets are long and thin: a
     /// curved one is wide across its chord but many times longer.
     pub parapet_min_elongation: f32,
+    /// Component stage: cell size of the connectivity for that parapet test, metres.
+    pub parapet_cell: f32,
     /// Neighbours consulted by a re-examined point.
     pub reexamine_k: usize,
     /// Farthest such neighbour, metres (`None`: 5 voxel lengths).
@@ -213,6 +217,7 @@ impl Default for RefineParams {
             column_clearance: 0.5,
             parapet_max_width: 1.2,
             parapet_min_elongation: 4.0,
+            parapet_cell: 0.4,
             reexamine_k: 12,
             reexamine_max_dist: None,
             seed: 7,
@@ -238,6 +243,7 @@ impl RefineParams {
         pos("deck_bottom_tol", self.deck_bottom_tol)?;
         pos("parapet_max_width", self.parapet_max_width)?;
         pos("parapet_min_elongation", self.parapet_min_elongation)?;
+        pos("parapet_cell", self.parapet_cell)?;
         pos("column_max_area", self.column_max_area)?;
         pos("column_max_interior", self.column_max_interior)?;
         pos("column_min_width", self.column_min_width)?;
@@ -291,10 +297,9 @@ pub struct RefineReport {
     pub small_components: usize,
     /// Points of pier components lower than `pier_min_height`.
     pub low_piers: usize,
-    /// Points of components that touch no carrying class, or of compact parapet components
-    /// (set to other).
+    /// Points of components that touch no carrying class (set to other).
     pub unsupported: usize,
-    /// Of those, points of compact parapet components (a vehicle on the deck, a kiosk).
+    /// Points of compact parapet components (a vehicle on the deck, a kiosk), set to other.
     pub compact_parapets: usize,
     /// Points set to light by growing light poles down to the road.
     pub pole_extended: usize,
@@ -684,6 +689,23 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         }
         rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
     }
+    // Compact parapet components become other, over cells of `parapet_cell` (finer than
+    // `adjacency`, which at 400k points on a 250 m bridge is 1.3 m and joins a vehicle in the
+    // lane to the railing 2 m away).
+    {
+        let cells = CellIndex::new(points, labels, p.parapet_cell);
+        for comp in cells.components(Class::Parapet as u8) {
+            let members: Vec<u32> = comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect();
+            let (length, width) = horizontal_extents(points, &members, up);
+            if width >= p.parapet_max_width && length <= p.parapet_min_elongation * width {
+                rep.compact_parapets += members.len();
+                rep.changed += members.len();
+                for i in members {
+                    labels[i as usize] = OTHER;
+                }
+            }
+        }
+    }
     let present: Vec<bool> = {
         let mut v = vec![false; NUM_CLASSES];
         for &l in labels.iter() {
@@ -708,15 +730,6 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
                 }
                 rep.small_components += n;
                 continue;
-            }
-            if c == Class::Parapet as u8 {
-                let members: Vec<u32> = comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect();
-                let (length, width) = horizontal_extents(points, &members, up);
-                if width >= p.parapet_max_width && length <= p.parapet_min_elongation * width {
-                    rep.compact_parapets += members.len();
-                    unsupported.extend(members);
-                    continue;
-                }
             }
             if carriers.is_empty() {
                 continue;
