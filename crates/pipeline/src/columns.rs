@@ -149,6 +149,13 @@ impl Hull {
             .fold(f32::INFINITY, f32::min)
     }
 
+    /// Axis-aligned bounds (min, max).
+    pub fn bounds(&self) -> ([f32; 2], [f32; 2]) {
+        self.pts
+            .iter()
+            .fold(([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]), |(lo, hi), q| ([lo[0].min(q[0]), lo[1].min(q[1])], [hi[0].max(q[0]), hi[1].max(q[1])]))
+    }
+
     /// Area (shoelace).
     pub fn area(&self) -> f32 {
         let n = self.pts.len();
@@ -207,6 +214,9 @@ pub fn apply(points: &[Vec3], labels: &mut [u8], components: &[Vec<u32>], s: &Co
         let nears: Vec<Vec<(u32, f32, f32)>> = hulls
             .iter()
             .map(|(hull, _)| {
+                // The footprint's box grown by the reach rejects most points cheaply.
+                let (lo2, hi2) = hull.bounds();
+                let (lo2, hi2) = ([lo2[0] - s.reach, lo2[1] - s.reach], [hi2[0] + s.reach, hi2[1] + s.reach]);
                 points
                     .par_iter()
                     .enumerate()
@@ -215,7 +225,11 @@ pub fn apply(points: &[Vec3], labels: &mut [u8], components: &[Vec<u32>], s: &Co
                         if h < core_lo || h > top {
                             return None;
                         }
-                        let d = hull.distance(flat(q));
+                        let f = flat(q);
+                        if f[0] < lo2[0] || f[1] < lo2[1] || f[0] > hi2[0] || f[1] > hi2[1] {
+                            return None;
+                        }
+                        let d = hull.distance(f);
                         (d <= s.reach).then_some((i as u32, h, d))
                     })
                     .collect()
