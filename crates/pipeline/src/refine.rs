@@ -467,9 +467,10 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             if pl.n.dot(up).abs() < cos_h || pl.height > t.height - tol {
                 return false;
             }
+            let near = dilated(&pl.cells);
             let (mut above, mut below) = (0usize, 0usize);
             for (i, &l) in labels.iter().enumerate().step_by(7) {
-                if l == deck && near_cells(&pl.cells, cell_of(points[i])) {
+                if l == deck && near.contains(&cell_of(points[i])) {
                     let dh = points[i].dot(up) - parallel_at(pl, points[i]);
                     if dh > p.deck_bottom_tol {
                         above += 1;
@@ -491,8 +492,15 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         })
         .collect();
     // The lowest deck bottom over a point's footprint cell.
-    let bottom_at =
-        |q: Vec3| -> Option<f32> { deck_bottoms.iter().filter(|b| near_cells(&b.cells, cell_of(q))).map(|b| parallel_at(b, q)).min_by(|a, b| a.total_cmp(b)) };
+    // Footprint cell -> the bottoms whose cells are within one cell of it (one lookup per
+    // point instead of nine per point and bottom).
+    let mut bottoms_near: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    for (k, b) in deck_bottoms.iter().enumerate() {
+        for c in dilated(&b.cells) {
+            bottoms_near.entry(c).or_default().push(k);
+        }
+    }
+    let bottom_at = |q: Vec3| -> Option<f32> { bottoms_near.get(&cell_of(q))?.iter().map(|&k| parallel_at(deck_bottoms[k], q)).min_by(|a, b| a.total_cmp(b)) };
     let mut road_level = Vec::new();
     let mut seam = Vec::new();
     for (i, l) in labels.iter().enumerate() {
@@ -646,7 +654,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     // 4. Components and their relations.
     // Piers rise from the ground to their cap: a pier component lower than
     // `pier_min_height` is a patch of something else (ground at a pier's foot, an abutment).
-    let cells = CellIndex::new(points, labels, adj);
+    let cells = CellIndex::of_class(points, labels, adj, Class::Pier as u8);
     let mut verdict = vec![Verdict::Keep; points.len()];
     for comp in cells.components(Class::Pier as u8) {
         let members = || comp.iter().flat_map(|cell| cells.members[cell].iter().copied());
@@ -663,7 +671,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     }
     rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
     if p.columns {
-        let cells = CellIndex::new(points, labels, adj);
+        let cells = CellIndex::of_class(points, labels, adj, Class::Pier as u8);
         let comps: Vec<Vec<u32>> =
             cells.components(Class::Pier as u8).iter().map(|comp| comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect()).collect();
         let settings = ColumnSettings {
@@ -693,7 +701,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     // `adjacency`, which at 400k points on a 250 m bridge is 1.3 m and joins a vehicle in the
     // lane to the railing 2 m away).
     {
-        let cells = CellIndex::new(points, labels, p.parapet_cell);
+        let cells = CellIndex::of_class(points, labels, p.parapet_cell, Class::Parapet as u8);
         for comp in cells.components(Class::Parapet as u8) {
             let members: Vec<u32> = comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect();
             let (length, width) = horizontal_extents(points, &members, up);
@@ -760,7 +768,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
 /// light points of seed 1). Returns the points changed.
 fn extend_poles(points: &[Vec3], all: &KdTree, labels: &mut [u8], up: Vec3, adj: f32, road: &dyn Fn(Vec3) -> f32, p: &RefineParams) -> usize {
     let light = Class::Light as u8;
-    let cells = CellIndex::new(points, labels, adj);
+    let cells = CellIndex::of_class(points, labels, adj, light);
     let cos_a = p.line_angle_deg.to_radians().cos();
     let mut grow: Vec<u32> = Vec::new();
     let mut buf = Vec::new();
@@ -930,6 +938,12 @@ fn footprint_key(q: Vec3, e1: Vec3, e2: Vec3, cell: f32) -> (i64, i64) {
 }
 
 /// Whether `key` or one of its 8 neighbours is in `cells`.
+/// The cells within one cell (Chebyshev) of `cells`: `near_cells(cells, k)` is
+/// `dilated(cells).contains(&k)`.
+fn dilated(cells: &std::collections::HashSet<(i64, i64)>) -> std::collections::HashSet<(i64, i64)> {
+    cells.iter().flat_map(|&(a, b)| (-1..=1).flat_map(move |da| (-1..=1).map(move |db| (a + da, b + db)))).collect()
+}
+
 fn near_cells(cells: &std::collections::HashSet<(i64, i64)>, key: (i64, i64)) -> bool {
     (-1..=1).any(|a| (-1..=1).any(|b| cells.contains(&(key.0 + a, key.1 + b))))
 }
@@ -1138,8 +1152,20 @@ struct CellIndex {
 
 impl CellIndex {
     fn new(points: &[Vec3], labels: &[u8], size: f32) -> CellIndex {
+        Self::build(points, labels, size, |_| true)
+    }
+
+    /// The index of class `c`'s points only (enough for [`CellIndex::components`] of `c`).
+    fn of_class(points: &[Vec3], labels: &[u8], size: f32, c: u8) -> CellIndex {
+        Self::build(points, labels, size, |l| l == c)
+    }
+
+    fn build(points: &[Vec3], labels: &[u8], size: f32, keep: impl Fn(u8) -> bool) -> CellIndex {
         let mut members: HashMap<(u8, i64, i64, i64), Vec<u32>> = HashMap::new();
         for (i, (&q, &l)) in points.iter().zip(labels).enumerate() {
+            if !keep(l) {
+                continue;
+            }
             let g = q / size;
             members.entry((l, g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)).or_default().push(i as u32);
         }
