@@ -223,17 +223,9 @@ pub fn render_with(
             }
         }
     });
-    // Merge into the first buffer, by pixel blocks.
+    // Merge into the first buffer.
     let (keys, rest) = zbufs.split_first_mut().expect("at least one slice");
-    keys.par_chunks_mut(1 << 14).enumerate().for_each(|(b, out)| {
-        let at = b << 14;
-        let len = out.len();
-        for other in rest.iter() {
-            for (x, &y) in out.iter_mut().zip(&other[at..at + len]) {
-                *x = (*x).min(y);
-            }
-        }
-    });
+    merge_into(keys, rest, |x, y| x.min(y));
     let keys: &[u64] = keys;
     let index: Vec<i32> = keys.par_iter().map(|&k| if k == EMPTY { -1 } else { (k & 0xFFFF_FFFF) as i32 }).collect();
     let depth: Vec<f32> = keys.par_iter().map(|&k| if k == EMPTY { f32::INFINITY } else { f32::from_bits((k >> 32) as u32) }).collect();
@@ -340,19 +332,25 @@ pub fn render_with(
         }
     });
     let mut words = vec![0u64; nwords];
-    words.par_chunks_mut(1 << 12).enumerate().for_each(|(c, out)| {
-        let at = c << 12;
-        let len = out.len();
-        for b in bits.iter() {
-            for (x, &y) in out.iter_mut().zip(&b[at..at + len]) {
-                *x |= y;
-            }
-        }
-    });
+    merge_into(&mut words, bits, |x, y| x | y);
     let count = words.par_iter().map(|w| w.count_ones() as usize).sum();
     let visible = Visible { words, count };
 
     View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, normal, visible }
+}
+
+/// `out[i] = f(out[i], other[i])` for every buffer in `others` (each at least as long as
+/// `out`), in parallel blocks: the merge of the per-slice z-buffers and visibility bitsets.
+fn merge_into(out: &mut [u64], others: &[Vec<u64>], f: impl Fn(u64, u64) -> u64 + Sync) {
+    const BLOCK: usize = 1 << 14;
+    out.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
+        let (at, len) = (b * BLOCK, out.len());
+        for other in others {
+            for (x, &y) in out.iter_mut().zip(&other[at..at + len]) {
+                *x = f(*x, y);
+            }
+        }
+    });
 }
 
 /// ceil(x) as an integer, see [`ifloor`](crate::viewpoints::ifloor).
