@@ -245,11 +245,14 @@ struct Limits {
     /// Refuse files with more points than this.
     #[arg(long, default_value_t = ReadOptions::default().max_points)]
     max_points: u64,
+    /// Refuse clouds longer than this along any axis, metres (a stray point far away).
+    #[arg(long, default_value_t = ReadOptions::default().max_extent)]
+    max_extent: f64,
 }
 
 impl Limits {
     fn read_options(&self) -> ReadOptions {
-        ReadOptions { max_points: self.max_points }
+        ReadOptions { max_points: self.max_points, max_extent: self.max_extent }
     }
 }
 

@@ -9,7 +9,7 @@ fuzz_target!(|data: &[u8]| {
     // escapes the reader still fails the target.
     static HOOK: std::sync::Once = std::sync::Once::new();
     HOOK.call_once(|| std::panic::set_hook(Box::new(|_| {})));
-    let opts = ReadOptions { max_points: 100_000 };
+    let opts = ReadOptions { max_points: 100_000, ..Default::default() };
     let mut bytes = b"LASF".to_vec();
     bytes.extend_from_slice(data);
     let r = std::panic::catch_unwind(|| pipeline::io::las::read(std::io::Cursor::new(bytes), &opts));

@@ -5,7 +5,7 @@ use libfuzzer_sys::fuzz_target;
 use pipeline::io::ReadOptions;
 
 fuzz_target!(|data: &[u8]| {
-    let opts = ReadOptions { max_points: 1_000_000 };
+    let opts = ReadOptions { max_points: 1_000_000, ..Default::default() };
     // Force the PLY path: prefix the magic so the fuzzer explores headers and bodies.
     let mut bytes = b"ply\n".to_vec();
     bytes.extend_from_slice(data);

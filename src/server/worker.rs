@@ -209,7 +209,7 @@ fn read_scan(st: &AppState, file: &str, format: Option<&str>) -> Result<pipeline
     let path = st.path(file);
     let f = std::fs::File::open(&path).with_context(|| format!("cannot open {}", path.display()))?;
     let name = format.map(|f| format!("scan.{f}"));
-    Ok(pipeline::io::read_file(f, name.as_deref(), &ReadOptions { max_points: st.config.max_points })?)
+    Ok(pipeline::io::read_file(f, name.as_deref(), &ReadOptions { max_points: st.config.max_points, ..Default::default() })?)
 }
 
 fn error_json(code: &str, e: &anyhow::Error) -> String {

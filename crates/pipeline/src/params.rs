@@ -153,6 +153,33 @@ impl Default for RenderParams {
     }
 }
 
+/// `Ok` when `x` is finite and within `lo..=hi`; the message names the field and the range.
+///
+/// Every numeric parameter has such a range (see each `validate`). The bounds are far beyond
+/// any useful value; they exist so that no parameter can ask for unbounded work or memory
+/// (a service takes parameters from clients): the largest values are chosen so that one
+/// stage stays within minutes and gigabytes on the largest scan a server accepts.
+pub fn check_range(name: &str, x: f32, lo: f32, hi: f32) -> Result<(), String> {
+    if x.is_finite() && (lo..=hi).contains(&x) {
+        Ok(())
+    } else {
+        Err(format!("{name} must be in {lo}..={hi}, got {x}"))
+    }
+}
+
+/// [`check_range`] for counts.
+pub fn check_count(name: &str, x: usize, lo: usize, hi: usize) -> Result<(), String> {
+    if (lo..=hi).contains(&x) {
+        Ok(())
+    } else {
+        Err(format!("{name} must be in {lo}..={hi}, got {x}"))
+    }
+}
+
+/// Largest length parameter, metres: far beyond any component of a bridge, small enough that
+/// no neighbourhood or cell count derived from it overflows.
+pub const MAX_LENGTH_M: f32 = 1000.0;
+
 impl Params {
     /// Parse a JSON params file (any subset of fields) and validate it.
     pub fn from_json(text: &str) -> Result<Params, String> {
@@ -161,57 +188,46 @@ impl Params {
         Ok(p)
     }
 
-    /// Check ranges; the message names the field.
+    /// Check ranges; the message names the field. Every numeric field has a range.
     pub fn validate(&self) -> Result<(), String> {
         let v = &self.views;
-        let pos = |name: &str, x: f32| {
-            if x.is_finite() && x > 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{name} must be a positive number, got {x}"))
-            }
-        };
         let up = glam::Vec3::from_array(v.up);
         if !up.is_finite() || up.length() < 1e-6 {
             return Err("views.up must be a non-zero vector".into());
         }
         if let Some(l) = v.voxel_size {
-            pos("views.voxel_size", l)?;
+            check_range("views.voxel_size", l, 1e-3, 100.0)?;
         }
-        pos("views.voxel_spacing_factor", v.voxel_spacing_factor)?;
-        pos("views.voxel_max_divisions", v.voxel_max_divisions)?;
-        if v.candidates < 3 || v.candidates > 360 {
-            return Err(format!("views.candidates must be in 3..=360, got {}", v.candidates));
+        check_range("views.voxel_spacing_factor", v.voxel_spacing_factor, 0.1, 100.0)?;
+        check_range("views.voxel_max_divisions", v.voxel_max_divisions, 10.0, 10_000.0)?;
+        check_count("views.candidates", v.candidates, 3, 360)?;
+        check_count("views.elevations_deg (count)", v.elevations_deg.len(), 1, 16)?;
+        for &e in &v.elevations_deg {
+            check_range("views.elevations_deg", e, -80.0, 85.0)?;
         }
-        if v.elevations_deg.is_empty() || v.elevations_deg.iter().any(|e| !(-80.0..=85.0).contains(e)) {
-            return Err("views.elevations_deg needs at least one angle in -80..=85".into());
-        }
-        pos("views.distance_factor", v.distance_factor)?;
-        if !(10.0..=150.0).contains(&v.fov_deg) {
-            return Err(format!("views.fov_deg must be in 10..=150, got {}", v.fov_deg));
-        }
+        check_range("views.distance_factor", v.distance_factor, 0.1, 100.0)?;
+        check_range("views.fov_deg", v.fov_deg, 10.0, 150.0)?;
         if !(64..=8192).contains(&v.width) || !(64..=8192).contains(&v.height) {
             return Err(format!("views.width and views.height must be in 64..=8192, got {}x{}", v.width, v.height));
         }
-        if !(v.visibility_skip_voxels >= 0.0 && v.visibility_skip_voxels.is_finite()) {
-            return Err("views.visibility_skip_voxels must be >= 0".into());
-        }
-        pos("views.delta_alpha_deg", v.delta_alpha_deg)?;
+        check_range("views.visibility_skip_voxels", v.visibility_skip_voxels, 0.0, 100.0)?;
+        check_range("views.delta_alpha_deg", v.delta_alpha_deg, 0.1, 90.0)?;
         if let Some(b) = v.bin_width {
-            pos("views.bin_width", b)?;
+            check_range("views.bin_width", b, 1e-3, MAX_LENGTH_M)?;
         }
         if let Some(d) = v.d_threshold {
-            pos("views.d_threshold", d)?;
+            check_range("views.d_threshold", d, 1e-3, MAX_LENGTH_M)?;
         }
+        check_count("views.rate_sample_points", v.rate_sample_points, 0, 1_000_000_000)?;
         if !(0.0..1.0).contains(&v.r_threshold) {
             return Err("views.r_threshold must be in [0, 1)".into());
         }
-        if !(v.consensus_min > 0.0 && v.consensus_min <= v.consensus_max) {
-            return Err("views.consensus_min must be positive and at most consensus_max".into());
+        check_range("views.consensus_min", v.consensus_min, 1e-6, 1e6)?;
+        check_range("views.consensus_max", v.consensus_max, 1e-6, 1e6)?;
+        if v.consensus_min > v.consensus_max {
+            return Err("views.consensus_min must be at most consensus_max".into());
         }
-        if !(v.similar_cv.is_finite() && v.similar_cv >= 0.0) {
-            return Err("views.similar_cv must be >= 0".into());
-        }
+        check_range("views.similar_cv", v.similar_cv, 0.0, 100.0)?;
         if v.min_views < 1 || v.min_views > v.candidates * v.elevations_deg.len() {
             return Err("views.min_views must be between 1 and the number of candidates".into());
         }
@@ -219,23 +235,27 @@ impl Params {
             crate::vote::VoteRule::Ratio { tau } if !(tau > 0.0 && tau <= 1.0) => return Err(format!("vote.rule tau must be in (0, 1], got {tau}")),
             _ => {}
         }
-        if self.vote.propagate_k == 0 {
-            return Err("vote.propagate_k must be at least 1".into());
-        }
+        check_count("vote.propagate_k", self.vote.propagate_k, 1, 64)?;
         if let Some(d) = self.vote.propagate_max_dist {
-            pos("vote.propagate_max_dist", d)?;
+            check_range("vote.propagate_max_dist", d, 1e-3, MAX_LENGTH_M)?;
         }
         let b = &self.builtin;
-        if b.trees == 0 || b.max_depth == 0 || b.samples_per_class == 0 || b.features_per_split == 0 {
-            return Err("builtin.trees, max_depth, samples_per_class and features_per_split must be positive".into());
-        }
+        check_count("builtin.trees", b.trees, 1, 256)?;
+        check_count("builtin.max_depth", b.max_depth, 1, 32)?;
+        check_count("builtin.min_leaf", b.min_leaf, 1, 100_000)?;
+        check_count("builtin.samples_per_class", b.samples_per_class, 1, 100_000)?;
+        check_range("builtin.secondary_weight", b.secondary_weight, 0.0, 10.0)?;
+        // More random features than the segmenter has would only repeat the same ones.
+        check_count("builtin.features_per_split", b.features_per_split, 1, crate::features::N_GEOM + 3)?;
+        check_count("builtin.smooth_radius", b.smooth_radius, 0, 16)?;
+        check_range("builtin.smooth_depth_rel", b.smooth_depth_rel, 0.0, 10.0)?;
+        check_range("builtin.smooth_normal_dot", b.smooth_normal_dot, -1.0, 1.0)?;
         self.refine.validate()?;
         let r = &self.render;
-        pos("render.splat_scale", r.splat_scale)?;
-        pos("render.max_splat_px", r.max_splat_px)?;
-        if !(r.depth_tolerance >= 0.0 && r.depth_tolerance_rel >= 0.0) {
-            return Err("render.depth_tolerance and depth_tolerance_rel must be >= 0".into());
-        }
+        check_range("render.splat_scale", r.splat_scale, 0.01, 100.0)?;
+        check_range("render.max_splat_px", r.max_splat_px, 0.5, 64.0)?;
+        check_range("render.depth_tolerance", r.depth_tolerance, 0.0, MAX_LENGTH_M)?;
+        check_range("render.depth_tolerance_rel", r.depth_tolerance_rel, 0.0, 1.0)?;
         Ok(())
     }
 }
@@ -253,5 +273,21 @@ mod tests {
         assert!(Params::from_json(r#"{"views": {"candidates": 1}}"#).unwrap_err().contains("candidates"));
         assert!(Params::from_json(r#"{"views": {"candidatez": 12}}"#).unwrap_err().contains("unknown field"));
         assert!(Params::from_json(r#"{"render": {"splat_scale": -1}}"#).unwrap_err().contains("splat_scale"));
+    }
+
+    #[test]
+    fn absurd_values_are_refused_with_their_range() {
+        for (json, field) in [
+            (r#"{"refine": {"plane_iterations": 1000000000000}}"#, "refine.plane_iterations"),
+            (r#"{"builtin": {"trees": 1000000}}"#, "builtin.trees"),
+            (r#"{"builtin": {"smooth_radius": 100000}}"#, "builtin.smooth_radius"),
+            (r#"{"builtin": {"features_per_split": 1000000000}}"#, "builtin.features_per_split"),
+            (r#"{"vote": {"propagate_k": 100000}}"#, "vote.propagate_k"),
+            (r#"{"refine": {"line_radius": 1e30}}"#, "refine.line_radius"),
+            (r#"{"refine": {"footprint_cell": 1e-9}}"#, "refine.footprint_cell"),
+        ] {
+            let e = Params::from_json(json).expect_err(json);
+            assert!(e.contains(field) && e.contains(".."), "{json}: {e}");
+        }
     }
 }

@@ -226,47 +226,61 @@ impl Default for RefineParams {
 }
 
 impl RefineParams {
-    /// Check ranges; the message names the field.
+    /// Check ranges; the message names the field. Every numeric field has a range (see
+    /// [`crate::params::check_range`] for why the upper bounds exist).
     pub fn validate(&self) -> Result<(), String> {
-        let pos = |name: &str, x: f32| if x.is_finite() && x > 0.0 { Ok(()) } else { Err(format!("refine.{name} must be a positive number, got {x}")) };
-        pos("outlier_alpha", self.outlier_alpha)?;
-        pos("outlier_min_ratio", self.outlier_min_ratio)?;
-        pos("footprint_cell", self.footprint_cell)?;
-        pos("far_factor", self.far_factor)?;
-        pos("line_radius", self.line_radius)?;
-        pos("pier_min_height", self.pier_min_height)?;
-        pos("min_line_length", self.min_line_length)?;
-        pos("pole_fit_height", self.pole_fit_height)?;
-        pos("pole_radius", self.pole_radius)?;
-        pos("column_reach", self.column_reach)?;
-        pos("column_margin", self.column_margin)?;
-        pos("deck_bottom_tol", self.deck_bottom_tol)?;
-        pos("parapet_max_width", self.parapet_max_width)?;
-        pos("parapet_min_elongation", self.parapet_min_elongation)?;
-        pos("parapet_cell", self.parapet_cell)?;
-        pos("column_max_area", self.column_max_area)?;
-        pos("column_max_interior", self.column_max_interior)?;
-        pos("column_min_width", self.column_min_width)?;
-        pos("column_clearance", self.column_clearance)?;
-        pos("horizontal_deg", self.horizontal_deg)?;
-        pos("line_angle_deg", self.line_angle_deg)?;
-        for (name, v) in [
-            ("plane_inlier_dist", self.plane_inlier_dist),
-            ("deck_top_tol", self.deck_top_tol),
-            ("line_cell", self.line_cell),
-            ("adjacency", self.adjacency),
-            ("reexamine_max_dist", self.reexamine_max_dist),
-            ("column_slice", self.column_slice),
+        use crate::params::{check_count, check_range, MAX_LENGTH_M};
+        let len = |name: &str, x: f32, lo: f32, hi: f32| check_range(&format!("refine.{name}"), x, lo, hi);
+        let count = |name: &str, x: usize, lo: usize, hi: usize| check_count(&format!("refine.{name}"), x, lo, hi);
+        len("outlier_alpha", self.outlier_alpha, 1e-3, 100.0)?;
+        len("outlier_min_ratio", self.outlier_min_ratio, 1e-3, 100.0)?;
+        // Cells: under 1 cm a cell holds at most one point and the cell tables grow with
+        // the cloud's volume; over 100 m one cell holds a whole span.
+        len("footprint_cell", self.footprint_cell, 0.01, 100.0)?;
+        len("parapet_cell", self.parapet_cell, 0.01, 100.0)?;
+        len("far_factor", self.far_factor, 1e-3, 1000.0)?;
+        // Neighbourhood radii: work grows with the square of the radius.
+        len("line_radius", self.line_radius, 0.01, 10.0)?;
+        len("column_reach", self.column_reach, 0.01, 20.0)?;
+        len("pier_min_height", self.pier_min_height, 1e-3, MAX_LENGTH_M)?;
+        len("min_line_length", self.min_line_length, 1e-3, MAX_LENGTH_M)?;
+        len("pole_fit_height", self.pole_fit_height, 1e-3, 100.0)?;
+        len("pole_radius", self.pole_radius, 1e-3, 10.0)?;
+        len("column_margin", self.column_margin, 1e-4, 10.0)?;
+        len("deck_bottom_tol", self.deck_bottom_tol, 1e-4, 10.0)?;
+        len("parapet_max_width", self.parapet_max_width, 1e-3, 100.0)?;
+        len("parapet_min_elongation", self.parapet_min_elongation, 1e-3, 1000.0)?;
+        len("column_max_area", self.column_max_area, 1e-3, 1e6)?;
+        len("column_max_interior", self.column_max_interior, 1e-6, 1.0)?;
+        len("column_min_width", self.column_min_width, 1e-3, 100.0)?;
+        len("column_clearance", self.column_clearance, 1e-3, 100.0)?;
+        len("horizontal_deg", self.horizontal_deg, 1e-3, 90.0)?;
+        len("line_angle_deg", self.line_angle_deg, 1e-3, 180.0)?;
+        for (name, v, lo, hi) in [
+            ("plane_inlier_dist", self.plane_inlier_dist, 1e-4, 10.0),
+            ("deck_top_tol", self.deck_top_tol, 1e-4, 10.0),
+            ("line_cell", self.line_cell, 0.01, 100.0),
+            ("adjacency", self.adjacency, 0.01, 100.0),
+            ("reexamine_max_dist", self.reexamine_max_dist, 1e-3, MAX_LENGTH_M),
+            ("column_slice", self.column_slice, 1e-3, 10.0),
         ] {
             if let Some(x) = v {
-                pos(name, x)?;
+                len(name, x, lo, hi)?;
             }
         }
         if !(0.0..1.0).contains(&self.plane_min_share) || !(0.0..1.0).contains(&self.deck_top_share) || !(0.0..1.0).contains(&self.min_linearity) {
             return Err("refine.plane_min_share, deck_top_share and min_linearity must be in [0, 1)".into());
         }
-        if self.outlier_k == 0 || self.reexamine_k == 0 || self.plane_iterations == 0 || self.plane_sample_points < 3 {
-            return Err("refine.outlier_k, reexamine_k, plane_iterations must be positive and plane_sample_points at least 3".into());
+        count("outlier_k", self.outlier_k, 1, 64)?;
+        count("reexamine_k", self.reexamine_k, 1, 64)?;
+        // RANSAC: 10^5 iterations find a plane of 0.1 % inliers with 3-point samples at
+        // p = 1 - 1e-4; beyond that the work, not the answer, grows.
+        count("plane_iterations", self.plane_iterations, 1, 100_000)?;
+        count("max_planes", self.max_planes, 0, 256)?;
+        count("plane_sample_points", self.plane_sample_points, 3, 10_000_000)?;
+        count("min_component_points", self.min_component_points, 0, 1_000_000_000)?;
+        if self.support_reach > 64 {
+            return Err(format!("refine.support_reach must be in 0..=64, got {}", self.support_reach));
         }
         Ok(())
     }

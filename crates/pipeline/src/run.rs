@@ -70,6 +70,9 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let t0 = Instant::now();
     progress.start("voxelising", 1);
     let bounds = cloud.bounds();
+    if !bounds.size().is_finite() {
+        return Err(Error::Degenerate("the points' extent is not finite".into()));
+    }
     if bounds.size().max_element() <= 0.0 {
         return Err(Error::Degenerate("all points coincide".into()));
     }

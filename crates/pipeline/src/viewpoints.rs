@@ -555,9 +555,10 @@ pub fn visibility_rate_chunks(chunks: &[&[Vec3]], eye: Vec3, frame: &BridgeFrame
         .par_chunks(1 << 15)
         .map(|ch| {
             ch.iter()
+                // A segment without a line had no finite prototype (only possible for
+                // non-finite heights, which the readers refuse): its points are no cues.
                 .filter(|&&(s, h, z)| {
-                    let (a, b) = lines[s as usize].expect("every occupied segment has a line");
-                    (a * h as f64 - z as f64 + b).abs() / norm[s as usize] <= dt
+                    lines[s as usize].is_some_and(|(a, b)| (a * h as f64 - z as f64 + b).abs() / norm[s as usize] <= dt)
                 })
                 .count()
         })

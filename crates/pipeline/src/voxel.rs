@@ -39,6 +39,8 @@ pub struct VoxelGrid {
 pub fn auto_voxel_size(bounds: &Aabb, spacing: f32, p: &ViewParams) -> f32 {
     let diag = bounds.size().length().max(1e-3);
     let mut l = p.voxel_size.unwrap_or_else(|| (p.voxel_spacing_factor * spacing).max(diag / p.voxel_max_divisions));
+    // A non-finite extent would never fit (the readers refuse one; see io::ReadOptions).
+    assert!(bounds.size().is_finite() && l.is_finite() && l > 0.0, "auto_voxel_size needs a finite extent and a positive size");
     loop {
         let d = (bounds.size() / l).floor() + Vec3::ONE;
         if (d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64 {

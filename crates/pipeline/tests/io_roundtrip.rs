@@ -141,7 +141,7 @@ fn unsupported_and_empty_inputs_have_their_own_errors() {
 #[test]
 fn max_points_limit_applies_to_every_reader() {
     let c = georef_cloud();
-    let opts = ReadOptions { max_points: 2 };
+    let opts = ReadOptions { max_points: 2, ..Default::default() };
     for (format, name) in [(Format::Ply, "a.ply"), (Format::Las, "a.las"), (Format::Xyz, "a.xyz")] {
         let e = io::read_file(Cursor::new(write_mem(&c, format, None)), Some(name), &opts).unwrap_err();
         assert!(matches!(e, IoError::TooManyPoints { max: 2, .. }), "{name}: {e}");

@@ -103,6 +103,18 @@ pub enum IoError {
     /// The file holds no points.
     #[error("the file holds no points")]
     Empty,
+    /// The points spread over more than [`ReadOptions::max_extent`] (or so far that their
+    /// offsets from the origin overflow f32): almost always a stray point with a wrong
+    /// coordinate, which would make every voxel of the rest collapse into one.
+    #[error("the points span {extent:.3e} m along {axis}, more than the limit of {max} m (a stray point far from the rest? remove it, or raise max_extent)")]
+    ExtentTooLarge {
+        /// "x", "y" or "z".
+        axis: &'static str,
+        /// The span, metres (may be infinite).
+        extent: f64,
+        /// The limit, metres.
+        max: f64,
+    },
     /// The LAS/LAZ library reported an error.
     #[error("LAS/LAZ: {0}")]
     Las(String),
@@ -124,14 +136,45 @@ pub type Result<T> = std::result::Result<T, IoError>;
 pub struct ReadOptions {
     /// Refuse files that declare (or deliver) more points than this.
     pub max_points: u64,
+    /// Refuse clouds whose bounding box is longer than this along any axis, metres.
+    pub max_extent: f64,
 }
+
+/// Default [`ReadOptions::max_extent`], metres. Local coordinates are f32 offsets from the
+/// origin (see [`crate::cloud`]): up to 2^15 m their unit in the last place is 3.9 mm, so a
+/// 20 km box keeps every point within 2 mm of its input position. 20 km also holds the
+/// longest bridge scans made as one cloud; a larger span is a stray point.
+pub const DEFAULT_MAX_EXTENT: f64 = 20_000.0;
 
 impl Default for ReadOptions {
     fn default() -> Self {
         // 200M points is ~10 GB of working memory through the pipeline: beyond what a
         // 24 GiB machine should accept from one upload.
-        ReadOptions { max_points: 200_000_000 }
+        ReadOptions { max_points: 200_000_000, max_extent: DEFAULT_MAX_EXTENT }
     }
+}
+
+/// Refuse a cloud whose local coordinates are not finite or whose extent exceeds
+/// `max_extent`. Each reader already refuses NaN and infinite inputs; this catches finite
+/// inputs whose offsets overflow f32 (x = 1e308) and stray points kilometres away, both of
+/// which would otherwise reach the voxel grid.
+fn check_extent(cloud: &PointCloud, max_extent: f64) -> Result<()> {
+    // Finite inputs whose offset from the origin overflows f32 (x = ±1e308).
+    if let Some(p) = cloud.points.iter().find(|p| !p.is_finite()) {
+        let axis = if !p.x.is_finite() { "x" } else if !p.y.is_finite() { "y" } else { "z" };
+        return Err(IoError::ExtentTooLarge { axis, extent: f64::INFINITY, max: max_extent });
+    }
+    let b = crate::math::Aabb::of_points(&cloud.points);
+    if b.is_empty() {
+        return Ok(());
+    }
+    let size = (b.max - b.min).as_dvec3();
+    for (axis, extent) in [("x", size.x), ("y", size.y), ("z", size.z)] {
+        if !(extent <= max_extent) {
+            return Err(IoError::ExtentTooLarge { axis, extent, max: max_extent });
+        }
+    }
+    Ok(())
 }
 
 /// Options for writers.
@@ -201,6 +244,12 @@ impl Utf8Prefix for std::result::Result<&str, std::str::Utf8Error> {
 /// LAS/LAZ need random access; from a plain stream their bytes are buffered in memory
 /// (bounded by what the stream holds). Use [`read_file`] for files on disk.
 pub fn read(r: impl Read, name: Option<&str>, opts: &ReadOptions) -> Result<PointCloud> {
+    let cloud = read_unchecked(r, name, opts)?;
+    check_extent(&cloud, opts.max_extent)?;
+    Ok(cloud)
+}
+
+fn read_unchecked(r: impl Read, name: Option<&str>, opts: &ReadOptions) -> Result<PointCloud> {
     let mut br = BufReader::with_capacity(1 << 16, r);
     let head = fill_head(&mut br)?;
     match sniff(&head, name)? {
@@ -222,7 +271,9 @@ pub fn read_file<R: Read + Seek + Send + Sync + 'static>(r: R, name: Option<&str
     match sniff(&head, name)? {
         Format::Las | Format::Laz => {
             br.rewind()?;
-            las::read(br, opts)
+            let cloud = las::read(br, opts)?;
+            check_extent(&cloud, opts.max_extent)?;
+            Ok(cloud)
         }
         _ => read(br, name, opts),
     }
