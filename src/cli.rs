@@ -49,6 +49,12 @@ enum Command {
     /// Paint view 0's prompt from a labelled scan, as a careful annotator would (for trying
     /// the service and the CLI on synthetic scans).
     Prompt(PromptArgs),
+    /// Run one task of the service in this process (the server starts it; not for users).
+    #[command(hide = true)]
+    RunTask {
+        /// The task's spec.json.
+        spec: PathBuf,
+    },
 }
 
 #[derive(Args, Debug)]
@@ -269,6 +275,7 @@ pub fn run() -> Result<()> {
         Command::Segment(a) => segment_cmd(a, quiet),
         Command::Demo(a) => demo(a, quiet),
         Command::Prompt(a) => prompt_cmd(a, quiet),
+        Command::RunTask { spec } => crate::server::task::main(&spec),
         Command::Serve(a) => {
             let mut config = crate::server::Config::load(a.config.as_deref())?;
             if let Some(b) = a.bind {

@@ -347,7 +347,10 @@ async fn a_job_survives_kill_9_of_the_server() {
 #[tokio::test(flavor = "multi_thread")]
 async fn parallel_uploads_and_polls_while_a_job_runs() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[("BRIDGESEG_MAX_CONCURRENT_UPLOADS", "32")]);
+    let s = start(
+        &dir.path().join("data"),
+        &[("BRIDGESEG_MAX_CONCURRENT_UPLOADS", "32"), ("BRIDGESEG_TENANT_MAX_UPLOADS", "32"), ("BRIDGESEG_TENANT_MAX_PREPARING", "32")],
+    );
     let c = client();
     let scan = synth(dir.path(), 200_000);
     let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;
@@ -394,7 +397,13 @@ async fn webhooks_are_signed_and_sigterm_requeues_a_running_job() {
         s.write_all(b"HTTP/1.1 204 No Content\r\nContent-Length: 0\r\n\r\n").unwrap();
         String::from_utf8(buf).unwrap()
     });
-    let env = [("BRIDGESEG_WEBHOOK_HOSTS", "127.0.0.1"), ("BRIDGESEG_WEBHOOK_SECRET", "s3cret"), ("BRIDGESEG_SHUTDOWN_GRACE_SECS", "0")];
+    let port_text = port.to_string();
+    let env = [
+        ("BRIDGESEG_WEBHOOK_HOSTS", "127.0.0.1"),
+        ("BRIDGESEG_WEBHOOK_PORTS", port_text.as_str()),
+        ("BRIDGESEG_WEBHOOK_SECRET", "s3cret"),
+        ("BRIDGESEG_SHUTDOWN_GRACE_SECS", "0"),
+    ];
     let c = client();
     let scan = synth(dir.path(), 400_000);
     let mut s = start(&data, &env);
@@ -423,9 +432,12 @@ async fn webhooks_are_signed_and_sigterm_requeues_a_running_job() {
     let req = tokio::task::spawn_blocking(move || got.join().unwrap()).await.unwrap();
     let (head, body) = req.split_once("\r\n\r\n").unwrap();
     assert!(head.starts_with("POST /hook HTTP/1.1"), "{head}");
-    let sig = head.lines().find_map(|l| l.strip_prefix("X-Bridgeseg-Signature: sha256=")).expect("signature header");
+    let header = |name: &str| head.lines().find_map(|l| l.split_once(": ").filter(|(k, _)| k.eq_ignore_ascii_case(name)).map(|(_, v)| v.to_string()));
+    let sig = header("x-bridgeseg-signature").expect("signature header");
+    let ts = header("x-bridgeseg-timestamp").expect("timestamp header");
     let mut mac = hmac::Hmac::<sha2::Sha256>::new_from_slice(b"s3cret").unwrap();
-    mac.update(body.as_bytes());
+    mac.update(format!("{ts}.{body}").as_bytes());
+    let sig = sig.strip_prefix("sha256=").expect("sha256= prefix");
     assert_eq!(sig, hex::encode(mac.finalize().into_bytes()));
     let v: Value = serde_json::from_str(body).unwrap();
     assert_eq!((v["id"].as_str(), v["status"].as_str()), (Some(id.as_str()), Some("succeeded")));

@@ -26,6 +26,28 @@ pub struct Config {
     pub max_upload_bytes: u64,
     /// Most points a scan may have (`BRIDGESEG_MAX_POINTS`).
     pub max_points: u64,
+    /// Longest extent a scan may have along any axis, metres (`BRIDGESEG_MAX_EXTENT_M`);
+    /// a larger one is a stray point and the scan fails `invalid_scan`.
+    pub max_extent_m: f64,
+    /// Address-space limit of each task process (scan preparation, job), bytes
+    /// (`BRIDGESEG_JOB_MEMORY_LIMIT_BYTES`; 0: none). A job whose parameters are estimated
+    /// to need more is refused with 400 before it is queued; one that needs more at run time
+    /// fails `out_of_memory`. Default: three quarters of the machine's memory.
+    pub job_memory_limit_bytes: u64,
+    /// Wall-clock limit of a job, seconds (`BRIDGESEG_JOB_TIMEOUT_SECS`); a job estimated to
+    /// take longer is refused with 400, one that does fails `timeout`.
+    pub job_timeout_secs: u64,
+    /// Wall-clock limit of a scan's preparation, seconds (`BRIDGESEG_PREPARE_TIMEOUT_SECS`).
+    pub prepare_timeout_secs: u64,
+    /// Uploads one tenant may stream at once (`BRIDGESEG_TENANT_MAX_UPLOADS`); 429.
+    pub tenant_max_uploads: usize,
+    /// Scans of one tenant waiting for or in preparation (`BRIDGESEG_TENANT_MAX_PREPARING`); 429.
+    pub tenant_max_preparing: i64,
+    /// Jobs of one tenant queued or running (`BRIDGESEG_TENANT_MAX_QUEUED_JOBS`); 429.
+    pub tenant_max_queued_jobs: i64,
+    /// Bytes one tenant may store: uploads, rendered views, results
+    /// (`BRIDGESEG_TENANT_MAX_STORED_BYTES`); 507 `quota_exceeded`.
+    pub tenant_max_stored_bytes: u64,
     /// Uploads streamed at once; more get 429 (`BRIDGESEG_MAX_CONCURRENT_UPLOADS`).
     pub max_concurrent_uploads: usize,
     /// Timeout of every request except uploads and downloads, seconds
@@ -33,14 +55,19 @@ pub struct Config {
     pub request_timeout_secs: u64,
     /// A running job's lease, seconds; renewed every third of it (`BRIDGESEG_LEASE_SECS`).
     pub lease_secs: u64,
-    /// Attempts before a job whose worker died is failed (`BRIDGESEG_MAX_ATTEMPTS`).
+    /// Attempts a job or scan may lose to a server that stopped (killed, crashed, shut down
+    /// past its grace) before it fails `worker_lost` (`BRIDGESEG_MAX_ATTEMPTS`). A task that
+    /// itself crashes is counted apart: retried once, then quarantined.
     pub max_attempts: i64,
     /// Grace period for running jobs on SIGTERM/SIGINT before they are re-queued, seconds
     /// (`BRIDGESEG_SHUTDOWN_GRACE_SECS`).
     pub shutdown_grace_secs: u64,
     /// Hosts a job's `callback_url` may point at (`BRIDGESEG_WEBHOOK_HOSTS`); none by default.
     pub webhook_hosts: Vec<String>,
-    /// Secret of the webhook HMAC-SHA256 signature (`BRIDGESEG_WEBHOOK_SECRET`).
+    /// Ports a `callback_url` may use (`BRIDGESEG_WEBHOOK_PORTS`; default 80 and 443).
+    pub webhook_ports: Vec<u16>,
+    /// Secret of the webhook HMAC-SHA256 signature (`BRIDGESEG_WEBHOOK_SECRET`); required
+    /// when `webhook_hosts` is set.
     pub webhook_secret: Option<String>,
     /// SegGPT ONNX model (`BRIDGESEG_SEGGPT_MODEL`); jobs may then ask for
     /// `"segmenter": "seggpt"` (ONNX Runtime from `ORT_DYLIB_PATH`).
@@ -61,12 +88,21 @@ impl Default for Config {
             api_keys: Vec::new(),
             max_upload_bytes: 4 << 30,
             max_points: 100_000_000,
+            max_extent_m: pipeline::io::DEFAULT_MAX_EXTENT,
+            job_memory_limit_bytes: default_memory_limit(),
+            job_timeout_secs: 3600,
+            prepare_timeout_secs: 900,
+            tenant_max_uploads: 2,
+            tenant_max_preparing: 8,
+            tenant_max_queued_jobs: 16,
+            tenant_max_stored_bytes: 50 << 30,
             max_concurrent_uploads: 4,
             request_timeout_secs: 30,
             lease_secs: 30,
-            max_attempts: 3,
+            max_attempts: 10,
             shutdown_grace_secs: 30,
             webhook_hosts: Vec::new(),
+            webhook_ports: vec![80, 443],
             webhook_secret: None,
             seggpt_model: None,
             insecure: false,
@@ -139,6 +175,30 @@ impl Config {
         if let Some(v) = get("BRIDGESEG_WEBHOOK_HOSTS") {
             self.webhook_hosts = list(v);
         }
+        for (name, slot) in [
+            ("BRIDGESEG_JOB_MEMORY_LIMIT_BYTES", &mut self.job_memory_limit_bytes),
+            ("BRIDGESEG_TENANT_MAX_STORED_BYTES", &mut self.tenant_max_stored_bytes),
+            ("BRIDGESEG_JOB_TIMEOUT_SECS", &mut self.job_timeout_secs),
+            ("BRIDGESEG_PREPARE_TIMEOUT_SECS", &mut self.prepare_timeout_secs),
+        ] {
+            if let Some(v) = get(name) {
+                *slot = num(name, v)?;
+            }
+        }
+        for (name, slot) in [("BRIDGESEG_TENANT_MAX_PREPARING", &mut self.tenant_max_preparing), ("BRIDGESEG_TENANT_MAX_QUEUED_JOBS", &mut self.tenant_max_queued_jobs)] {
+            if let Some(v) = get(name) {
+                *slot = num(name, v)?;
+            }
+        }
+        if let Some(v) = get("BRIDGESEG_TENANT_MAX_UPLOADS") {
+            self.tenant_max_uploads = num("BRIDGESEG_TENANT_MAX_UPLOADS", v)?;
+        }
+        if let Some(v) = get("BRIDGESEG_MAX_EXTENT_M") {
+            self.max_extent_m = num("BRIDGESEG_MAX_EXTENT_M", v)?;
+        }
+        if let Some(v) = get("BRIDGESEG_WEBHOOK_PORTS") {
+            self.webhook_ports = list(v).iter().map(|p| num("BRIDGESEG_WEBHOOK_PORTS", p.clone())).collect::<Result<_>>()?;
+        }
         if let Some(v) = get("BRIDGESEG_WEBHOOK_SECRET") {
             self.webhook_secret = Some(v);
         }
@@ -149,6 +209,15 @@ impl Config {
         if self.workers == 0 || self.max_concurrent_uploads == 0 || self.lease_secs == 0 || self.max_attempts < 1 {
             bail!("workers, max_concurrent_uploads, lease_secs and max_attempts must be at least 1");
         }
+        if self.tenant_max_uploads == 0 || self.tenant_max_preparing < 1 || self.tenant_max_queued_jobs < 1 || self.job_timeout_secs == 0 || self.prepare_timeout_secs == 0 {
+            bail!("tenant_max_uploads, tenant_max_preparing, tenant_max_queued_jobs, job_timeout_secs and prepare_timeout_secs must be at least 1");
+        }
+        if !(self.max_extent_m > 0.0 && self.max_extent_m.is_finite()) {
+            bail!("max_extent_m must be a positive number of metres");
+        }
+        if !self.webhook_hosts.is_empty() && self.webhook_secret.as_deref().is_none_or(str::is_empty) {
+            bail!("webhook_hosts is set but webhook_secret is not: callbacks would be unsigned; set webhook_secret (BRIDGESEG_WEBHOOK_SECRET)");
+        }
         Ok(())
     }
 
@@ -156,6 +225,14 @@ impl Config {
     pub fn database_path(&self) -> PathBuf {
         self.database.clone().unwrap_or_else(|| self.data_dir.join("bridgeseg.db"))
     }
+}
+
+/// Three quarters of the machine's memory (from /proc/meminfo), else 8 GiB.
+fn default_memory_limit() -> u64 {
+    let total_kib = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|n| n.parse::<u64>().ok()));
+    total_kib.map_or(8 << 30, |k| k * 1024 / 4 * 3)
 }
 
 #[cfg(test)]

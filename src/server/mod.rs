@@ -10,6 +10,8 @@ pub mod config;
 mod error;
 mod inventory;
 mod routes;
+pub mod task;
+mod webhook;
 mod worker;
 
 use std::collections::HashMap;
@@ -35,10 +37,18 @@ pub struct AppState {
     pub keys: HashMap<String, String>,
     /// Uploads in flight.
     pub uploads: tokio::sync::Semaphore,
-    /// The pipeline's thread pool.
-    pub pool: Arc<rayon::ThreadPool>,
+    /// Uploads in flight per tenant.
+    pub tenant_uploads: std::sync::Mutex<HashMap<String, usize>>,
+    /// Running tasks, to cancel them.
+    pub running: worker::Running,
+    /// The executable started for each task (`bridgeseg run-task`): this binary.
+    pub task_exe: PathBuf,
+    /// The webhook client.
+    pub http: reqwest::Client,
     /// Set on SIGTERM/SIGINT: workers take no new work.
     pub stopping: AtomicBool,
+    /// When the shutdown's grace period ends (set with `stopping`).
+    pub shutdown_at: std::sync::Mutex<Option<tokio::time::Instant>>,
     /// Workers alive (for /readyz).
     pub workers_alive: AtomicU64,
     /// Stage durations of finished jobs, for /metrics: (stage, seconds sum, count).
@@ -50,16 +60,41 @@ impl AppState {
     pub fn path(&self, rel: &str) -> PathBuf {
         self.config.data_dir.join(rel)
     }
+    /// The end of the shutdown's grace period, once a shutdown began.
+    pub fn shutdown_deadline(&self) -> Option<tokio::time::Instant> {
+        *self.shutdown_at.lock().expect("shutdown lock")
+    }
 }
 
-/// Milliseconds since the Unix epoch.
+/// The segmenter a job asked for (`"segmenter"` in its params; default builtin).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum SegmenterChoice {
+    Builtin,
+    Seggpt,
+}
+
+impl SegmenterChoice {
+    pub fn name(self) -> &'static str {
+        match self {
+            SegmenterChoice::Builtin => "builtin",
+            SegmenterChoice::Seggpt => "seggpt",
+        }
+    }
+    pub fn kind(self) -> crate::segment::SegmenterKind {
+        match self {
+            SegmenterChoice::Builtin => crate::segment::SegmenterKind::Builtin,
+            SegmenterChoice::Seggpt => crate::segment::SegmenterKind::Seggpt,
+        }
+    }
+}
+
 /// A job's `params` JSON split into its parts: the pipeline's [`pipeline::params::Params`],
 /// plus the two service-level keys `segmenter` (default "builtin") and `callback_url`.
-/// The route validates a job's params with it and the worker reads the stored ones back
+/// The route validates a job's params with it and the task reads the stored ones back
 /// with it, so both see the same keys.
 pub(crate) struct JobSettings {
     pub params: pipeline::params::Params,
-    pub segmenter: String,
+    pub segmenter: SegmenterChoice,
     pub callback_url: Option<String>,
 }
 
@@ -72,15 +107,17 @@ impl JobSettings {
             Some(_) => return Err("callback_url must be a string".into()),
         };
         let segmenter = match obj.remove("segmenter") {
-            None => "builtin".to_string(),
-            Some(serde_json::Value::String(s)) => s,
-            Some(_) => return Err("segmenter must be a string".into()),
+            None => SegmenterChoice::Builtin,
+            Some(serde_json::Value::String(s)) if s == "builtin" => SegmenterChoice::Builtin,
+            Some(serde_json::Value::String(s)) if s == "seggpt" => SegmenterChoice::Seggpt,
+            Some(other) => return Err(format!("segmenter must be \"builtin\" or \"seggpt\", got {other}")),
         };
         let params = pipeline::params::Params::from_json(&v.to_string())?;
         Ok(JobSettings { params, segmenter, callback_url })
     }
 }
 
+/// Milliseconds since the Unix epoch.
 pub fn now_ms() -> i64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as i64)
 }
@@ -114,8 +151,7 @@ pub fn serve(config: Config) -> Result<()> {
     for d in ["uploads", "scans", "jobs"] {
         std::fs::create_dir_all(config.data_dir.join(d))?;
     }
-    let threads = if config.threads == 0 { std::thread::available_parallelism().map_or(2, |n| n.get()) } else { config.threads };
-    let pool = Arc::new(rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(|i| format!("pipeline-{i}")).build()?);
+    let task_exe = std::env::current_exe().context("cannot find this executable (it runs each task)")?;
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let out = rt.block_on(async move {
         let db = open_db(&config.database_path()).await?;
@@ -128,11 +164,15 @@ pub fn serve(config: Config) -> Result<()> {
         }
         let state = Arc::new(AppState {
             uploads: tokio::sync::Semaphore::new(config.max_concurrent_uploads),
+            tenant_uploads: Default::default(),
+            running: Default::default(),
+            task_exe,
+            http: webhook::client(),
             config,
             db,
             keys,
-            pool,
             stopping: AtomicBool::new(false),
+            shutdown_at: Default::default(),
             workers_alive: AtomicU64::new(0),
             stage_seconds: Default::default(),
         });
@@ -150,14 +190,32 @@ pub fn serve(config: Config) -> Result<()> {
         let workers = worker::spawn(state.clone());
         let app = routes::router(state.clone());
         let st = state.clone();
-        axum::serve(listener, app)
-            .with_graceful_shutdown(async move {
-                shutdown_signal().await;
-                eprintln!("shutting down: no new work; running jobs get {} s", st.config.shutdown_grace_secs);
-                st.stopping.store(true, Ordering::SeqCst);
-            })
-            .await?;
-        worker::shutdown(&state, workers).await;
+        let stopped = Arc::new(tokio::sync::Notify::new());
+        let stopped2 = stopped.clone();
+        let server = axum::serve(listener, app).with_graceful_shutdown(async move {
+            shutdown_signal().await;
+            eprintln!("shutting down: no new work; running jobs and uploads get {} s", st.config.shutdown_grace_secs);
+            *st.shutdown_at.lock().expect("shutdown lock") = Some(tokio::time::Instant::now() + Duration::from_secs(st.config.shutdown_grace_secs));
+            st.stopping.store(true, Ordering::SeqCst);
+            stopped2.notify_one();
+        });
+        // Requests still in flight at the end of the grace period (a slow upload) are cut:
+        // the server future is dropped, and the runtime's shutdown drops their handlers,
+        // whose guards remove partial uploads.
+        let st = state.clone();
+        let cut = async move {
+            stopped.notified().await;
+            if let Some(d) = st.shutdown_deadline() {
+                tokio::time::sleep_until(d).await;
+            }
+            eprintln!("grace period over: requests still in flight are cut");
+        };
+        tokio::select! {
+            r = server => r?,
+            _ = cut => {}
+        }
+        let deadline = state.shutdown_deadline().unwrap_or_else(tokio::time::Instant::now);
+        worker::shutdown(&state, workers, deadline).await;
         Ok(())
     });
     // A job still computing after the grace period was re-queued; do not wait for it.

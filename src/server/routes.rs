@@ -82,7 +82,11 @@ pub fn router(state: Arc<AppState>) -> Router {
     let v1 = streaming.merge(api).layer(axum::middleware::from_fn_with_state(state.clone(), auth));
     let open =
         timed(Router::new().route("/healthz", get(healthz)).route("/readyz", get(readyz)).route("/metrics", get(metrics)).route("/openapi.json", get(openapi)));
-    v1.merge(open).fallback(|| async { ApiError::not_found("route") }).with_state(state)
+    v1.merge(open)
+        .fallback(|| async { ApiError::not_found("route") })
+        .method_not_allowed_fallback(|| async { ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", "this route does not take that method") })
+        .layer(axum::middleware::from_fn(super::error::envelope))
+        .with_state(state)
 }
 
 async fn auth(State(st): State<Arc<AppState>>, mut req: Request, next: Next) -> Response {
@@ -144,9 +148,11 @@ async fn metrics(State(st): State<Arc<AppState>>) -> ApiResult<Response> {
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response())
 }
 
-async fn openapi() -> ApiResult<Json<Value>> {
-    let v: Value = serde_yaml::from_str(OPENAPI_YAML).map_err(ApiError::internal)?;
-    Ok(Json(v))
+async fn openapi() -> Response {
+    // Parsed once: the document is embedded and does not change.
+    static DOC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    let doc = DOC.get_or_init(|| serde_json::to_string(&serde_yaml::from_str::<Value>(OPENAPI_YAML).expect("the embedded OpenAPI document parses")).expect("JSON"));
+    ([(header::CONTENT_TYPE, "application/json")], doc.clone()).into_response()
 }
 
 // ---------------------------------------------------------------------------------------
@@ -177,6 +183,43 @@ fn format_hint(q: &UploadQuery, headers: &HeaderMap) -> ApiResult<Option<String>
     })
 }
 
+/// Removes a partial upload unless it was moved into place (also when the handler is
+/// dropped: a client that went away, or a shutdown that cut the request).
+struct PartFile(Option<std::path::PathBuf>);
+
+impl Drop for PartFile {
+    fn drop(&mut self) {
+        if let Some(p) = self.0.take() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// One tenant's upload slot; released on drop.
+struct TenantUpload<'a>(&'a AppState, String);
+
+impl Drop for TenantUpload<'_> {
+    fn drop(&mut self) {
+        let mut m = self.0.tenant_uploads.lock().expect("tenant uploads lock");
+        if let Some(n) = m.get_mut(&self.1) {
+            *n -= 1;
+            if *n == 0 {
+                m.remove(&self.1);
+            }
+        }
+    }
+}
+
+/// Bytes a tenant stores: uploads, rendered views, results.
+async fn stored_bytes(st: &AppState, owner: &str) -> ApiResult<u64> {
+    let scans: i64 = sqlx::query_scalar("SELECT COALESCE(SUM(bytes + views_bytes), 0) FROM scans WHERE owner = ?").bind(owner).fetch_one(&st.db).await?;
+    let results: i64 = sqlx::query_scalar("SELECT COALESCE(SUM(r.bytes), 0) FROM results r JOIN jobs j ON j.id = r.job_id WHERE j.owner = ?")
+        .bind(owner)
+        .fetch_one(&st.db)
+        .await?;
+    Ok((scans + results).max(0) as u64)
+}
+
 async fn upload_scan(
     State(st): State<Arc<AppState>>,
     Extension(Owner(owner)): Extension<Owner>,
@@ -184,20 +227,45 @@ async fn upload_scan(
     headers: HeaderMap,
     body: Body,
 ) -> ApiResult<Response> {
-    let format = format_hint(&q, &headers)?;
+    // Every refusal before the body is read says Connection: close (see ApiError::close).
+    let format = format_hint(&q, &headers).map_err(ApiError::closing)?;
     let max = st.config.max_upload_bytes;
-    let too_big = || ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "upload_too_large", format!("the upload exceeds the limit of {max} bytes"));
-    if let Some(len) = headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<u64>().ok()) {
-        if len > max {
-            return Err(too_big());
-        }
+    let too_big = || ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "upload_too_large", format!("the upload exceeds the limit of {max} bytes")).closing();
+    let declared_len = headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<u64>().ok());
+    if declared_len.is_some_and(|len| len > max) {
+        return Err(too_big());
     }
-    let _permit =
-        st.uploads.try_acquire().map_err(|_| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "too_many_uploads", "too many uploads in progress; retry later"))?;
+    let _permit = st.uploads.try_acquire().map_err(|_| ApiError::busy("too_many_uploads", "too many uploads in progress; retry later", 5).closing())?;
+    let _slot = {
+        let mut m = st.tenant_uploads.lock().expect("tenant uploads lock");
+        let n = m.entry(owner.clone()).or_insert(0);
+        if *n >= st.config.tenant_max_uploads {
+            return Err(ApiError::busy("too_many_uploads", format!("this API key already streams {} uploads; retry when one is done", *n), 5).closing());
+        }
+        *n += 1;
+        TenantUpload(&st, owner.clone())
+    };
+    let preparing: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM scans WHERE owner = ? AND status = 'preparing'").bind(&owner).fetch_one(&st.db).await?;
+    if preparing >= st.config.tenant_max_preparing {
+        return Err(ApiError::busy("too_many_scans_preparing", format!("{preparing} scans of this API key are waiting for preparation; retry when some are ready"), 10).closing());
+    }
+    let quota = st.config.tenant_max_stored_bytes;
+    let used = stored_bytes(&st, &owner).await?;
+    let over_quota = || {
+        ApiError {
+            retry_after: None,
+            ..ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "quota_exceeded", format!("this API key stores {used} bytes; its quota is {quota} bytes: delete scans or jobs"))
+        }
+        .closing()
+    };
+    if used.saturating_add(declared_len.unwrap_or(0)) > quota {
+        return Err(over_quota());
+    }
     let id = uuid::Uuid::new_v4().to_string();
-    let part = st.path(&format!("uploads/{id}.part"));
+    let mut part = PartFile(Some(st.path(&format!("uploads/{id}.part"))));
+    let part_path = part.0.clone().expect("set");
     let result: ApiResult<(u64, String)> = async {
-        let mut file = tokio::fs::File::create(&part).await.map_err(ApiError::internal)?;
+        let mut file = tokio::fs::File::create(&part_path).await.map_err(ApiError::io)?;
         let mut hasher = Sha256::new();
         let mut n = 0u64;
         let mut stream = body.into_data_stream();
@@ -207,26 +275,22 @@ async fn upload_scan(
             if n > max {
                 return Err(too_big());
             }
+            if used + n > quota {
+                return Err(over_quota());
+            }
             hasher.update(&chunk);
-            file.write_all(&chunk).await.map_err(ApiError::internal)?;
+            file.write_all(&chunk).await.map_err(|e| ApiError::io(e).closing())?;
         }
         if n == 0 {
             return Err(ApiError::bad("empty_upload", "the request body is empty; send the scan file as the body"));
         }
-        file.sync_all().await.map_err(ApiError::internal)?;
+        file.sync_all().await.map_err(ApiError::io)?;
         Ok((n, hex::encode(hasher.finalize())))
     }
     .await;
-    let (bytes, sha) = match result {
-        Ok(v) => v,
-        Err(e) => {
-            let _ = tokio::fs::remove_file(&part).await;
-            return Err(e);
-        }
-    };
-    if let Some(declared) = declared_points(&part).await {
+    let (bytes, sha) = result?;
+    if let Some(declared) = declared_points(&part_path).await {
         if declared > st.config.max_points {
-            let _ = tokio::fs::remove_file(&part).await;
             return Err(ApiError::new(
                 StatusCode::PAYLOAD_TOO_LARGE,
                 "too_many_points",
@@ -236,10 +300,11 @@ async fn upload_scan(
     }
     let rel = format!("scans/{id}/scan.{}", format.as_deref().unwrap_or("bin"));
     let dest = st.path(&rel);
-    tokio::fs::create_dir_all(dest.parent().expect("has parent")).await.map_err(ApiError::internal)?;
-    tokio::fs::rename(&part, &dest).await.map_err(ApiError::internal)?;
+    tokio::fs::create_dir_all(dest.parent().expect("has parent")).await.map_err(ApiError::io)?;
+    tokio::fs::rename(&part_path, &dest).await.map_err(ApiError::io)?;
+    part.0 = None;
     let now = now_ms();
-    sqlx::query("INSERT INTO scans (id, owner, status, format, file, bytes, sha256, created_at, updated_at) VALUES (?, ?, 'preparing', ?, ?, ?, ?, ?, ?)")
+    let inserted = sqlx::query("INSERT INTO scans (id, owner, status, format, file, bytes, sha256, created_at, updated_at) VALUES (?, ?, 'preparing', ?, ?, ?, ?, ?, ?)")
         .bind(&id)
         .bind(&owner)
         .bind(&format)
@@ -249,7 +314,11 @@ async fn upload_scan(
         .bind(now)
         .bind(now)
         .execute(&st.db)
-        .await?;
+        .await;
+    if let Err(e) = inserted {
+        let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
+        return Err(e.into());
+    }
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/scans/{id}"))], Json(json!({"id": id, "status": "preparing", "bytes": bytes, "sha256": sha})))
         .into_response())
 }
@@ -333,6 +402,12 @@ async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): E
     }
     let jobs: Vec<String> = sqlx::query_scalar("SELECT id FROM jobs WHERE scan_id = ?").bind(&id).fetch_all(&st.db).await?;
     sqlx::query("DELETE FROM scans WHERE id = ?").bind(&id).execute(&st.db).await?;
+    // A scan still being prepared: stop its task and let the worker clean up first, so
+    // that nothing recreates its files after they are removed.
+    if let Some(task) = st.running.get(&id) {
+        task.cancel();
+        task.wait_done(Duration::from_secs(10)).await;
+    }
     let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
     for j in jobs {
         let _ = tokio::fs::remove_dir_all(st.path(&format!("jobs/{j}"))).await;
@@ -371,20 +446,33 @@ async fn view_file(
 // ---------------------------------------------------------------------------------------
 // Jobs
 
-async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, headers: HeaderMap, mut mp: Multipart) -> ApiResult<Response> {
+/// Width and height a PNG declares in its IHDR chunk, read without decoding any pixel.
+fn png_size(bytes: &[u8]) -> Option<(u32, u32)> {
+    if bytes.len() < 24 || &bytes[..8] != b"\x89PNG\r\n\x1a\n" || &bytes[12..16] != b"IHDR" {
+        return None;
+    }
+    Some((u32::from_be_bytes(bytes[16..20].try_into().ok()?), u32::from_be_bytes(bytes[20..24].try_into().ok()?)))
+}
+
+async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, headers: HeaderMap, mp: Result<Multipart, axum::extract::multipart::MultipartRejection>) -> ApiResult<Response> {
+    let mut mp = mp.map_err(|e| ApiError::bad("invalid_multipart", format!("{e}; send multipart/form-data with scan_id, prompt, params, classes")).closing())?;
     let idem = headers.get("idempotency-key").and_then(|v| v.to_str().ok()).map(str::to_string);
     if let Some(key) = &idem {
         if key.is_empty() || key.len() > 200 {
-            return Err(ApiError::bad("invalid_idempotency_key", "Idempotency-Key must be 1 to 200 characters"));
-        }
-        if let Some(r) = sqlx::query("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?").bind(&owner).bind(key).fetch_optional(&st.db).await? {
-            return Ok((StatusCode::OK, Json(job_json(&r))).into_response());
+            return Err(ApiError::bad("invalid_idempotency_key", "Idempotency-Key must be 1 to 200 characters").closing());
         }
     }
+    let multipart_error = |e: axum::extract::multipart::MultipartError| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large", format!("the job request exceeds {JOB_BODY_LIMIT} bytes")).closing()
+        } else {
+            ApiError::bad("invalid_multipart", e.body_text())
+        }
+    };
     let (mut scan_id, mut prompt, mut params_text, mut classes) = (None, None, None, None);
-    while let Some(field) = mp.next_field().await.map_err(|e| ApiError::bad("invalid_multipart", e.to_string()))? {
+    while let Some(field) = mp.next_field().await.map_err(multipart_error)? {
         let name = field.name().unwrap_or("").to_string();
-        let data = field.bytes().await.map_err(|e| ApiError::bad("invalid_multipart", e.to_string()))?;
+        let data = field.bytes().await.map_err(multipart_error)?;
         let text = || String::from_utf8(data.to_vec()).map_err(|_| ApiError::bad("invalid_multipart", format!("field {name} is not UTF-8")));
         match name.as_str() {
             "scan_id" => scan_id = Some(text()?.trim().to_string()),
@@ -396,6 +484,20 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     }
     let scan_id = scan_id.ok_or_else(|| ApiError::bad("missing_field", "multipart field scan_id is required"))?;
     let prompt_png = prompt.ok_or_else(|| ApiError::bad("missing_field", "multipart field prompt (the view-0 mask PNG) is required"))?;
+    // What the request asks for: the same Idempotency-Key must come with the same request.
+    let request_sha = {
+        let mut h = Sha256::new();
+        for part in [scan_id.as_bytes(), params_text.as_deref().unwrap_or("").as_bytes(), classes.as_deref().unwrap_or("").as_bytes(), &prompt_png] {
+            h.update((part.len() as u64).to_le_bytes());
+            h.update(part);
+        }
+        hex::encode(h.finalize())
+    };
+    if let Some(key) = &idem {
+        if let Some(r) = sqlx::query("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?").bind(&owner).bind(key).fetch_optional(&st.db).await? {
+            return same_request(&r, &request_sha);
+        }
+    }
     let (scan_id, views) = ready_views(&st, &owner, &scan_id).await?;
     let pv: Value = match &params_text {
         Some(t) if !t.trim().is_empty() => serde_json::from_str(t).map_err(|e| ApiError::bad("invalid_params", format!("params is not JSON: {e}")))?,
@@ -403,35 +505,68 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     };
     let super::JobSettings { params, segmenter, callback_url: callback } =
         super::JobSettings::from_value(pv).map_err(|e| ApiError::bad("invalid_params", e))?;
-    if segmenter != "builtin" && !(segmenter == "seggpt" && st.config.seggpt_model.is_some()) {
-        return Err(ApiError::bad(
-            "invalid_params",
-            format!("segmenter {segmenter:?} is not available here (builtin{})", if st.config.seggpt_model.is_some() { ", seggpt" } else { "" }),
-        ));
+    if segmenter == super::SegmenterChoice::Seggpt && st.config.seggpt_model.is_none() {
+        return Err(ApiError::bad("invalid_params", "segmenter \"seggpt\" is not available here (builtin only: the server has no seggpt_model)"));
     }
     let defaults = pipeline::params::Params::default();
     if params.views != defaults.views || params.render != defaults.render {
         return Err(ApiError::bad("invalid_params", "views and render parameters are fixed per scan (its views are rendered at upload); leave them out"));
     }
     if let Some(url) = &callback {
-        super::worker::check_callback(&st.config, url).map_err(|e| ApiError::bad("callback_not_allowed", e))?;
+        super::webhook::check_callback(&st.config, url).map_err(|e| ApiError::bad("callback_not_allowed", e))?;
     }
     let allowed = crate::segment::parse_classes(classes.as_deref()).map_err(|e| ApiError::bad("unknown_class", format!("{e:#}")))?;
-    let mask = crate::segment::prompt_from_png(&prompt_png).map_err(|e| ApiError::bad("invalid_prompt", format!("{e:#}")))?;
     let v0 = &views["views"][0];
     let (w, h) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);
-    let npy = tokio::fs::read(st.path(&format!("scans/{scan_id}/views/view_000_index.npy"))).await.map_err(ApiError::internal)?;
-    let (_, _, index) = crate::imageio::decode_npy_i32(&npy).ok_or_else(|| ApiError::internal("view 0 index map unreadable"))?;
-    pipeline::run::validate_prompt_against(&mask, w, h, &index, allowed.as_deref()).map_err(|e| ApiError::bad("invalid_prompt", e.to_string()))?;
+    // The declared size first: a 10000 x 10000 prompt is refused before any pixel is decoded.
+    match png_size(&prompt_png) {
+        None => return Err(ApiError::bad("invalid_prompt", "the prompt is not a PNG image")),
+        Some(size) if size != (w, h) => {
+            return Err(ApiError::bad("invalid_prompt", format!("the mask is {}x{} but view 0 is {w}x{h} (render it with the same parameters)", size.0, size.1)));
+        }
+        Some(_) => {}
+    }
+    let points: i64 = sqlx::query_scalar("SELECT COALESCE(points, 0) FROM scans WHERE id = ?").bind(&scan_id).fetch_one(&st.db).await?;
+    let n_views = views["views"].as_array().map_or(1, |a| a.len());
+    let cost = pipeline::budget::estimate(points as u64, Some(n_views), &params);
+    let mem_limit = st.config.job_memory_limit_bytes;
+    if mem_limit > 0 && cost.bytes > mem_limit as f64 {
+        return Err(ApiError::bad(
+            "over_budget",
+            format!("these parameters need about {:.1} GB on this scan, more than this server's job limit of {:.1} GB", cost.bytes / 1e9, mem_limit as f64 / 1e9),
+        ));
+    }
+    if cost.seconds > st.config.job_timeout_secs as f64 {
+        return Err(ApiError::bad(
+            "over_budget",
+            format!("these parameters take about {:.0} s on this scan, more than this server's job limit of {} s", cost.seconds, st.config.job_timeout_secs),
+        ));
+    }
+    let active: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = ? AND status IN ('queued', 'running')").bind(&owner).fetch_one(&st.db).await?;
+    if active >= st.config.tenant_max_queued_jobs {
+        return Err(ApiError::busy("too_many_jobs", format!("this API key has {active} jobs queued or running; retry when some are done"), 10));
+    }
+    // Decoding and checking the prompt is CPU work: off the async threads.
+    let index_path = st.path(&format!("scans/{scan_id}/views/view_000_index.npy"));
+    let png = prompt_png.clone();
+    let allowed2 = allowed.clone();
+    tokio::task::spawn_blocking(move || -> ApiResult<()> {
+        let mask = crate::segment::prompt_from_png(&png).map_err(|e| ApiError::bad("invalid_prompt", format!("{e:#}")))?;
+        let npy = std::fs::read(&index_path).map_err(ApiError::io)?;
+        let (_, _, index) = crate::imageio::decode_npy_i32(&npy).ok_or_else(|| ApiError::internal("view 0 index map unreadable"))?;
+        pipeline::run::validate_prompt_against(&mask, w, h, &index, allowed2.as_deref()).map_err(|e| ApiError::bad("invalid_prompt", e.to_string()))
+    })
+    .await
+    .map_err(ApiError::internal)??;
     let id = uuid::Uuid::new_v4().to_string();
     let now = now_ms();
     let mut stored = serde_json::to_value(&params).map_err(ApiError::internal)?;
-    stored["segmenter"] = json!(segmenter);
+    stored["segmenter"] = json!(segmenter.name());
     if let Some(url) = callback {
         stored["callback_url"] = json!(url);
     }
     let res = sqlx::query(
-        "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?)",
+        "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, request_sha256, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
     )
     .bind(&id)
     .bind(&owner)
@@ -440,6 +575,7 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     .bind(stored.to_string())
     .bind(allowed.map(|a| json!(a).to_string()))
     .bind(&prompt_png)
+    .bind(&request_sha)
     .bind(now)
     .bind(now)
     .execute(&st.db)
@@ -448,14 +584,27 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
         if e.is_unique_violation() {
             // A concurrent retry with the same key won the race: answer with its job.
             let r = sqlx::query("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?").bind(&owner).bind(&idem).fetch_one(&st.db).await?;
-            return Ok((StatusCode::OK, Json(job_json(&r))).into_response());
+            return same_request(&r, &request_sha);
         }
     }
     res?;
     Ok((StatusCode::ACCEPTED, [(header::LOCATION, format!("/v1/jobs/{id}"))], Json(json!({"id": id, "status": "queued"}))).into_response())
 }
 
-fn job_json(r: &sqlx::sqlite::SqliteRow) -> Value {
+/// The job an Idempotency-Key already made: 200 with it when `request_sha` is the same
+/// request, else 422.
+fn same_request(r: &sqlx::sqlite::SqliteRow, request_sha: &str) -> ApiResult<Response> {
+    if r.get::<Option<String>, _>("request_sha256").as_deref() != Some(request_sha) {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "idempotency_key_reused",
+            "this Idempotency-Key was used for a different request (scan, prompt, params or classes); use a new key",
+        ));
+    }
+    Ok((StatusCode::OK, Json(job_json(r))).into_response())
+}
+
+pub(super) fn job_json(r: &sqlx::sqlite::SqliteRow) -> Value {
     let parse = |c: &str| r.get::<Option<String>, _>(c).and_then(|s| serde_json::from_str::<Value>(&s).ok());
     json!({
         "id": r.get::<String, _>("id"),
@@ -464,6 +613,7 @@ fn job_json(r: &sqlx::sqlite::SqliteRow) -> Value {
         "stage": r.get::<Option<String>, _>("stage"),
         "progress": r.get::<f64, _>("progress"),
         "attempts": r.get::<i64, _>("attempts"),
+        "crashes": r.get::<i64, _>("crashes"),
         "created_at": r.get::<i64, _>("created_at"),
         "started_at": r.get::<Option<i64>, _>("started_at"),
         "finished_at": r.get::<Option<i64>, _>("finished_at"),
@@ -520,6 +670,10 @@ async fn cancel_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
         if r.rows_affected() == 0 {
             let status: String = row.get("status");
             return Err(ApiError::conflict("job_finished", format!("the job is already {status}")));
+        }
+        // The worker also reads the flag every second; this stops the task at once.
+        if let Some(task) = st.running.get(&id) {
+            task.cancel();
         }
     }
     let row = fetch_job(&st, &owner, &id).await?;

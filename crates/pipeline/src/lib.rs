@@ -18,6 +18,7 @@
 //! Conventions: metres; +z is up; label ids are those of [`labels`].
 #![deny(missing_docs)]
 
+pub mod budget;
 pub mod cloud;
 pub mod columns;
 pub mod error;

@@ -1,0 +1,289 @@
+//! One unit of the service's CPU work — preparing a scan's views, or running a job — as a
+//! process of its own (`bridgeseg run-task SPEC.json`, hidden from `--help`).
+//!
+//! Why a process and not a thread: a request must never stop the service. In its own process
+//! a job that aborts (an allocation failure), panics, loops or is cancelled takes nothing else
+//! down: the server kills it within a tick on cancel or at its wall-clock limit, caps its
+//! address space (`RLIMIT_AS`), and reads how it ended from its exit status. The task watches
+//! its parent and exits when the server dies (`kill -9` of the server leaves no orphan).
+//!
+//! Protocol: the server writes [`TaskSpec`] as JSON into the task's output directory and
+//! starts the task; the task prints progress lines `progress STAGE TOTAL DONE` on stdout
+//! (throttled to ~10 per second), writes its outputs into `out_dir`, and ends with
+//! `outcome.json` (`{"ok": …}` or `{"error": {code, message}}`) and exit code 0 or
+//! [`EXIT_ERROR`]. Any other ending (exit 101 for a panic, a signal) is read by the server.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context, Result};
+use pipeline::io::{ReadOptions, WriteOptions};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+/// Exit code of a task that failed with a classified error in `outcome.json`.
+pub const EXIT_ERROR: i32 = 2;
+/// Exit code of a task whose server died (its parent process changed).
+pub const EXIT_ORPHANED: i32 = 3;
+
+/// What a task does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskKind {
+    /// Parse the upload and render its views into `out_dir`.
+    Prepare,
+    /// Segment the scan from the prompt; results into `out_dir`.
+    Job,
+}
+
+/// Everything a task needs, written by the server as `spec.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskSpec {
+    /// Prepare or job.
+    pub kind: TaskKind,
+    /// The uploaded scan.
+    pub scan_file: PathBuf,
+    /// Its format hint.
+    pub format: Option<String>,
+    /// Where outputs go (created by the server; removed by it unless the task succeeded).
+    pub out_dir: PathBuf,
+    /// Reader limits.
+    pub max_points: u64,
+    /// Reader limit, metres.
+    pub max_extent: f64,
+    /// Threads of the task's rayon pool (0: all cores).
+    pub threads: usize,
+    /// Address-space limit of the task, bytes (0: none).
+    pub memory_limit: u64,
+    /// Job: the stored params JSON (pipeline params plus `segmenter`, `callback_url`).
+    pub params: Option<Value>,
+    /// Job: allowed class ids.
+    pub classes: Option<Vec<u8>>,
+    /// Job: the prompt PNG.
+    pub prompt_file: Option<PathBuf>,
+    /// Job: the SegGPT model, when the server has one.
+    pub seggpt_model: Option<PathBuf>,
+}
+
+/// A classified failure: the code the client sees and a message without server paths.
+#[derive(Debug)]
+struct Failure {
+    code: &'static str,
+    message: String,
+}
+
+/// Entry point of `bridgeseg run-task SPEC`.
+pub fn main(spec_path: &Path) -> Result<()> {
+    let spec: TaskSpec = serde_json::from_slice(&std::fs::read(spec_path).context("cannot read the task spec")?).context("invalid task spec")?;
+    watch_parent();
+    if spec.memory_limit > 0 {
+        rlimit::setrlimit(rlimit::Resource::AS, spec.memory_limit, spec.memory_limit).context("cannot set the memory limit")?;
+    }
+    let threads = if spec.threads == 0 { std::thread::available_parallelism().map_or(2, |n| n.get()) } else { spec.threads };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(|i| format!("task-{i}")).build()?;
+    let progress = LineProgress::default();
+    let result = pool.install(|| match spec.kind {
+        TaskKind::Prepare => prepare(&spec, &progress),
+        TaskKind::Job => job(&spec, &progress),
+    });
+    let (outcome, code) = match result {
+        Ok(v) => (json!({"ok": v}), 0),
+        Err(e) => {
+            let f = classify(spec.kind, &e);
+            (json!({"error": {"code": f.code, "message": f.message}}), EXIT_ERROR)
+        }
+    };
+    crate::files::write_bytes(&spec.out_dir.join("outcome.json"), outcome.to_string().as_bytes())?;
+    std::io::stdout().flush()?;
+    std::process::exit(code);
+}
+
+/// Exit when the parent (the server) is gone: its children are re-parented, so the parent
+/// id changes. Polled every 250 ms.
+fn watch_parent() {
+    let parent = std::os::unix::process::parent_id();
+    std::thread::spawn(move || loop {
+        std::thread::sleep(Duration::from_millis(250));
+        if std::os::unix::process::parent_id() != parent {
+            std::process::exit(EXIT_ORPHANED);
+        }
+    });
+}
+
+/// Progress as stdout lines, at most one per 100 ms within a stage.
+#[derive(Default)]
+struct LineProgress {
+    state: Mutex<(String, u64, u64, Option<Instant>)>,
+}
+
+impl LineProgress {
+    fn emit(stage: &str, total: u64, done: u64) {
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "progress {} {total} {done}", stage.replace(' ', "_"));
+        let _ = out.flush();
+    }
+}
+
+impl pipeline::progress::Progress for LineProgress {
+    fn start(&self, stage: &str, total: u64) {
+        let mut s = self.state.lock().expect("progress lock");
+        *s = (stage.to_string(), total, 0, Some(Instant::now()));
+        LineProgress::emit(stage, total, 0);
+    }
+    fn advance(&self, n: u64) {
+        let mut s = self.state.lock().expect("progress lock");
+        s.2 += n;
+        if s.3.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) || s.2 >= s.1 {
+            s.3 = Some(Instant::now());
+            LineProgress::emit(&s.0, s.1, s.2);
+        }
+    }
+}
+
+fn read_scan(spec: &TaskSpec) -> Result<pipeline::cloud::PointCloud> {
+    let f = std::fs::File::open(&spec.scan_file).context("cannot open the uploaded scan")?;
+    let name = spec.format.as_ref().map(|f| format!("scan.{f}"));
+    Ok(pipeline::io::read_file(f, name.as_deref(), &ReadOptions { max_points: spec.max_points, max_extent: spec.max_extent })?)
+}
+
+/// Parse and render: `out_dir/views/` plus `{points, info, views}`.
+fn prepare(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
+    use pipeline::progress::Progress;
+    progress.start("reading", 1);
+    let cloud = read_scan(spec)?;
+    progress.advance(1);
+    let params = pipeline::params::Params::default();
+    let mv = pipeline::run::multiview(&cloud, &params, progress)?;
+    progress.start("writing views", 1);
+    crate::views::write_views(&spec.out_dir.join("views"), &cloud, &mv, &params)?;
+    progress.advance(1);
+    let (lo, hi) = cloud.world_bounds();
+    let info = json!({
+        "format": cloud.source.format.name(),
+        "detail": cloud.source.detail,
+        "bounds": {"min": lo.to_array(), "max": hi.to_array()},
+        "properties": cloud.attributes.iter().map(|a| a.name.clone()).collect::<Vec<_>>(),
+        "has_color": cloud.color.is_some(),
+        "warnings": cloud.source.warnings,
+    });
+    Ok(json!({"points": cloud.len(), "info": info, "views": crate::views::views_json(&cloud, &mv, &params)}))
+}
+
+/// Segment: `out_dir/result.{ply,las,laz}`, `mask_NNN.png`, `labels.deflate`, plus
+/// `{summary, timings, inventory, points, files}`.
+fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
+    use pipeline::progress::Progress;
+    let settings = super::JobSettings::from_value(spec.params.clone().unwrap_or_else(|| json!({}))).map_err(|e| anyhow!(e))?;
+    let prompt = std::fs::read(spec.prompt_file.as_ref().context("a job needs a prompt")?).context("cannot read the prompt")?;
+    let mask = crate::segment::prompt_from_png(&prompt)?;
+    progress.start("reading", 1);
+    let t_read = Instant::now();
+    let cloud = read_scan(spec)?;
+    let t_read = t_read.elapsed().as_secs_f64();
+    progress.advance(1);
+    let t_all = Instant::now();
+    let params = &settings.params;
+    let mv = pipeline::run::multiview(&cloud, params, progress)?;
+    pipeline::run::validate_prompt(&mask, &mv.views[0], spec.classes.as_deref())?;
+    let threads = rayon::current_num_threads();
+    let seg = crate::segment::make_segmenter(settings.segmenter.kind(), spec.seggpt_model.as_deref(), None, threads, &cloud, &mv, params)?;
+    let result = pipeline::run::segment(&cloud, &mv, seg.as_ref(), &mask, params, &|| false, progress)?;
+    let summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64());
+    progress.start("writing", 3);
+    let mut files = json!({});
+    for ext in ["ply", "las", "laz"] {
+        let path = spec.out_dir.join(format!("result.{ext}"));
+        crate::files::write_cloud(&path, &cloud, Some(&result.labels), &WriteOptions::default())?;
+        let (bytes, sha) = crate::files::size_and_sha256(&path)?;
+        files[ext] = json!({"bytes": bytes, "sha256": sha});
+        progress.advance(1);
+    }
+    for (k, m) in result.masks.iter().enumerate() {
+        crate::files::write_bytes(&spec.out_dir.join(format!("mask_{k:03}.png")), &crate::imageio::encode_png(m.width, m.height, 1, &m.data)?)?;
+    }
+    let mut enc = flate2::write::DeflateEncoder::new(Vec::new(), flate2::Compression::fast());
+    enc.write_all(&result.labels)?;
+    crate::files::write_bytes(&spec.out_dir.join("labels.deflate"), &enc.finish()?)?;
+    let mut timings = summary["timings"].clone();
+    timings["reading"] = json!(t_read);
+    Ok(json!({
+        "summary": summary,
+        "timings": timings,
+        "inventory": super::inventory::inventory(&cloud, &result.labels),
+        "points": cloud.len(),
+        "masks": result.masks.len(),
+        "files": files,
+    }))
+}
+
+/// The client-facing code of a task's error.
+fn classify(kind: TaskKind, e: &anyhow::Error) -> Failure {
+    use pipeline::error::Error as P;
+    use pipeline::io::IoError;
+    let message = scrub_paths(&format!("{e:#}"));
+    let storage_full = e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(is_storage_full))
+        || e.chain().any(|c| c.downcast_ref::<IoError>().is_some_and(|io| matches!(io, IoError::Io(x) if is_storage_full(x))));
+    let code = if storage_full {
+        "insufficient_storage"
+    } else if let Some(io) = e.downcast_ref::<IoError>() {
+        match io {
+            IoError::TooManyPoints { .. } => "too_many_points",
+            _ => "invalid_scan",
+        }
+    } else if let Some(p) = e.downcast_ref::<P>() {
+        match (p, kind) {
+            (P::Prompt(_), _) => "invalid_prompt",
+            (P::InvalidParams(_), _) => "invalid_params",
+            (P::TooFewPoints { .. } | P::Degenerate(_), TaskKind::Prepare) => "invalid_scan",
+            (P::TooFewPoints { .. } | P::Degenerate(_) | P::Segmenter { .. } | P::Cancelled, _) => "pipeline_failed",
+        }
+    } else if kind == TaskKind::Prepare {
+        "invalid_scan"
+    } else {
+        "pipeline_failed"
+    };
+    Failure { code, message }
+}
+
+/// Whether an I/O error means the disk is full (ENOSPC, or EDQUOT for a quota).
+pub fn is_storage_full(e: &std::io::Error) -> bool {
+    matches!(e.kind(), std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded) || matches!(e.raw_os_error(), Some(28 | 122))
+}
+
+/// `msg` with every absolute path cut to its file name, so that no client sees where the
+/// server keeps its files (`cannot write /srv/data/jobs/…/result.ply` → `cannot write result.ply`).
+pub fn scrub_paths(msg: &str) -> String {
+    let mut out = String::with_capacity(msg.len());
+    let mut rest = msg;
+    while let Some(i) = rest.find('/') {
+        let starts_token = i == 0 || rest[..i].ends_with(|c: char| c.is_whitespace() || "\"'`([{=:,".contains(c));
+        let end = rest[i..].find(|c: char| c.is_whitespace() || "\"'`)]},;".contains(c)).map_or(rest.len(), |e| i + e);
+        let token = &rest[i..end];
+        out.push_str(&rest[..i]);
+        if starts_token && token.len() > 1 && token[1..].contains('/') {
+            out.push_str(token.trim_end_matches(['.', ':']).rsplit('/').next().unwrap_or(""));
+            out.push_str(&token[token.trim_end_matches(['.', ':']).len()..]);
+        } else {
+            out.push_str(token);
+        }
+        rest = &rest[end..];
+    }
+    out.push_str(rest);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn absolute_paths_are_cut_to_their_file_names() {
+        assert_eq!(scrub_paths("cannot write /srv/data/jobs/ab/result.ply: No space left"), "cannot write result.ply: No space left");
+        assert_eq!(scrub_paths("cannot open \"/tmp/x/scan.bin\""), "cannot open \"scan.bin\"");
+        assert_eq!(scrub_paths("ratio 1/2 and and/or stay"), "ratio 1/2 and and/or stay");
+        assert_eq!(scrub_paths("at /root."), "at /root.");
+        assert_eq!(scrub_paths("read /a/b."), "read b.");
+    }
+}
