@@ -185,7 +185,9 @@ impl Config {
                 *slot = num(name, v)?;
             }
         }
-        for (name, slot) in [("BRIDGESEG_TENANT_MAX_PREPARING", &mut self.tenant_max_preparing), ("BRIDGESEG_TENANT_MAX_QUEUED_JOBS", &mut self.tenant_max_queued_jobs)] {
+        for (name, slot) in
+            [("BRIDGESEG_TENANT_MAX_PREPARING", &mut self.tenant_max_preparing), ("BRIDGESEG_TENANT_MAX_QUEUED_JOBS", &mut self.tenant_max_queued_jobs)]
+        {
             if let Some(v) = get(name) {
                 *slot = num(name, v)?;
             }
@@ -209,7 +211,12 @@ impl Config {
         if self.workers == 0 || self.max_concurrent_uploads == 0 || self.lease_secs == 0 || self.max_attempts < 1 {
             bail!("workers, max_concurrent_uploads, lease_secs and max_attempts must be at least 1");
         }
-        if self.tenant_max_uploads == 0 || self.tenant_max_preparing < 1 || self.tenant_max_queued_jobs < 1 || self.job_timeout_secs == 0 || self.prepare_timeout_secs == 0 {
+        if self.tenant_max_uploads == 0
+            || self.tenant_max_preparing < 1
+            || self.tenant_max_queued_jobs < 1
+            || self.job_timeout_secs == 0
+            || self.prepare_timeout_secs == 0
+        {
             bail!("tenant_max_uploads, tenant_max_preparing, tenant_max_queued_jobs, job_timeout_secs and prepare_timeout_secs must be at least 1");
         }
         if !(self.max_extent_m > 0.0 && self.max_extent_m.is_finite()) {

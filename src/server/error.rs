@@ -50,10 +50,7 @@ impl ApiError {
     }
     /// 507: the server's disk is full.
     pub fn storage_full() -> ApiError {
-        ApiError {
-            retry_after: Some(60),
-            ..ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "insufficient_storage", "the server's disk is full; retry later")
-        }
+        ApiError { retry_after: Some(60), ..ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "insufficient_storage", "the server's disk is full; retry later") }
     }
     /// 500; the detail goes to the log, not to the client.
     pub fn internal(e: impl std::fmt::Display) -> ApiError {

@@ -151,7 +151,8 @@ async fn metrics(State(st): State<Arc<AppState>>) -> ApiResult<Response> {
 async fn openapi() -> Response {
     // Parsed once: the document is embedded and does not change.
     static DOC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-    let doc = DOC.get_or_init(|| serde_json::to_string(&serde_yaml::from_str::<Value>(OPENAPI_YAML).expect("the embedded OpenAPI document parses")).expect("JSON"));
+    let doc =
+        DOC.get_or_init(|| serde_json::to_string(&serde_yaml::from_str::<Value>(OPENAPI_YAML).expect("the embedded OpenAPI document parses")).expect("JSON"));
     ([(header::CONTENT_TYPE, "application/json")], doc.clone()).into_response()
 }
 
@@ -247,14 +248,23 @@ async fn upload_scan(
     };
     let preparing: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM scans WHERE owner = ? AND status = 'preparing'").bind(&owner).fetch_one(&st.db).await?;
     if preparing >= st.config.tenant_max_preparing {
-        return Err(ApiError::busy("too_many_scans_preparing", format!("{preparing} scans of this API key are waiting for preparation; retry when some are ready"), 10).closing());
+        return Err(ApiError::busy(
+            "too_many_scans_preparing",
+            format!("{preparing} scans of this API key are waiting for preparation; retry when some are ready"),
+            10,
+        )
+        .closing());
     }
     let quota = st.config.tenant_max_stored_bytes;
     let used = stored_bytes(&st, &owner).await?;
     let over_quota = || {
         ApiError {
             retry_after: None,
-            ..ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "quota_exceeded", format!("this API key stores {used} bytes; its quota is {quota} bytes: delete scans or jobs"))
+            ..ApiError::new(
+                StatusCode::INSUFFICIENT_STORAGE,
+                "quota_exceeded",
+                format!("this API key stores {used} bytes; its quota is {quota} bytes: delete scans or jobs"),
+            )
         }
         .closing()
     };
@@ -304,17 +314,18 @@ async fn upload_scan(
     tokio::fs::rename(&part_path, &dest).await.map_err(ApiError::io)?;
     part.0 = None;
     let now = now_ms();
-    let inserted = sqlx::query("INSERT INTO scans (id, owner, status, format, file, bytes, sha256, created_at, updated_at) VALUES (?, ?, 'preparing', ?, ?, ?, ?, ?, ?)")
-        .bind(&id)
-        .bind(&owner)
-        .bind(&format)
-        .bind(&rel)
-        .bind(bytes as i64)
-        .bind(&sha)
-        .bind(now)
-        .bind(now)
-        .execute(&st.db)
-        .await;
+    let inserted =
+        sqlx::query("INSERT INTO scans (id, owner, status, format, file, bytes, sha256, created_at, updated_at) VALUES (?, ?, 'preparing', ?, ?, ?, ?, ?, ?)")
+            .bind(&id)
+            .bind(&owner)
+            .bind(&format)
+            .bind(&rel)
+            .bind(bytes as i64)
+            .bind(&sha)
+            .bind(now)
+            .bind(now)
+            .execute(&st.db)
+            .await;
     if let Err(e) = inserted {
         let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
         return Err(e.into());
@@ -454,8 +465,14 @@ fn png_size(bytes: &[u8]) -> Option<(u32, u32)> {
     Some((u32::from_be_bytes(bytes[16..20].try_into().ok()?), u32::from_be_bytes(bytes[20..24].try_into().ok()?)))
 }
 
-async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, headers: HeaderMap, mp: Result<Multipart, axum::extract::multipart::MultipartRejection>) -> ApiResult<Response> {
-    let mut mp = mp.map_err(|e| ApiError::bad("invalid_multipart", format!("{e}; send multipart/form-data with scan_id, prompt, params, classes")).closing())?;
+async fn create_job(
+    State(st): State<Arc<AppState>>,
+    Extension(Owner(owner)): Extension<Owner>,
+    headers: HeaderMap,
+    mp: Result<Multipart, axum::extract::multipart::MultipartRejection>,
+) -> ApiResult<Response> {
+    let mut mp =
+        mp.map_err(|e| ApiError::bad("invalid_multipart", format!("{e}; send multipart/form-data with scan_id, prompt, params, classes")).closing())?;
     let idem = headers.get("idempotency-key").and_then(|v| v.to_str().ok()).map(str::to_string);
     if let Some(key) = &idem {
         if key.is_empty() || key.len() > 200 {
@@ -522,7 +539,10 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     match png_size(&prompt_png) {
         None => return Err(ApiError::bad("invalid_prompt", "the prompt is not a PNG image")),
         Some(size) if size != (w, h) => {
-            return Err(ApiError::bad("invalid_prompt", format!("the mask is {}x{} but view 0 is {w}x{h} (render it with the same parameters)", size.0, size.1)));
+            return Err(ApiError::bad(
+                "invalid_prompt",
+                format!("the mask is {}x{} but view 0 is {w}x{h} (render it with the same parameters)", size.0, size.1),
+            ));
         }
         Some(_) => {}
     }
@@ -533,7 +553,11 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     if mem_limit > 0 && cost.bytes > mem_limit as f64 {
         return Err(ApiError::bad(
             "over_budget",
-            format!("these parameters need about {:.1} GB on this scan, more than this server's job limit of {:.1} GB", cost.bytes / 1e9, mem_limit as f64 / 1e9),
+            format!(
+                "these parameters need about {:.1} GB on this scan, more than this server's job limit of {:.1} GB",
+                cost.bytes / 1e9,
+                mem_limit as f64 / 1e9
+            ),
         ));
     }
     if cost.seconds > st.config.job_timeout_secs as f64 {
@@ -542,7 +566,8 @@ async fn create_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
             format!("these parameters take about {:.0} s on this scan, more than this server's job limit of {} s", cost.seconds, st.config.job_timeout_secs),
         ));
     }
-    let active: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = ? AND status IN ('queued', 'running')").bind(&owner).fetch_one(&st.db).await?;
+    let active: i64 =
+        sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = ? AND status IN ('queued', 'running')").bind(&owner).fetch_one(&st.db).await?;
     if active >= st.config.tenant_max_queued_jobs {
         return Err(ApiError::busy("too_many_jobs", format!("this API key has {active} jobs queued or running; retry when some are done"), 10));
     }

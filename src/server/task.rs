@@ -84,6 +84,7 @@ pub fn main(spec_path: &Path) -> Result<()> {
     let threads = if spec.threads == 0 { std::thread::available_parallelism().map_or(2, |n| n.get()) } else { spec.threads };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(|i| format!("task-{i}")).build()?;
     let progress = LineProgress::default();
+    failpoint(spec.kind);
     let result = pool.install(|| match spec.kind {
         TaskKind::Prepare => prepare(&spec, &progress),
         TaskKind::Job => job(&spec, &progress),
@@ -98,6 +99,26 @@ pub fn main(spec_path: &Path) -> Result<()> {
     crate::files::write_bytes(&spec.out_dir.join("outcome.json"), outcome.to_string().as_bytes())?;
     std::io::stdout().flush()?;
     std::process::exit(code);
+}
+
+/// Fault injection for the service's crash tests (tests/abuse.rs): with
+/// `BRIDGESEG_TASK_FAULT=KIND:FAULT` in the server's environment (KIND `prepare` or `job`,
+/// FAULT `panic`, `abort` or `spin`), every task of that kind panics, aborts as an allocation
+/// failure does, or spins forever. Unset in production: the variable is read here only.
+fn failpoint(kind: TaskKind) {
+    let Ok(v) = std::env::var("BRIDGESEG_TASK_FAULT") else { return };
+    let Some((k, fault)) = v.split_once(':') else { return };
+    if (k == "job") != (kind == TaskKind::Job) || !matches!(k, "job" | "prepare") {
+        return;
+    }
+    match fault {
+        "panic" => panic!("injected fault (BRIDGESEG_TASK_FAULT)"),
+        "abort" => std::process::abort(),
+        "spin" => loop {
+            std::hint::spin_loop();
+        },
+        _ => {}
+    }
 }
 
 /// Exit when the parent (the server) is gone: its children are re-parented, so the parent

@@ -104,7 +104,8 @@ impl Running {
 /// whose preparation was interrupted are retried the same way.
 pub async fn recover(st: &AppState) -> Result<()> {
     let now = now_ms();
-    let failed = json!({"code": "worker_lost", "message": format!("the server running this job stopped {} times while it ran", st.config.max_attempts)}).to_string();
+    let failed =
+        json!({"code": "worker_lost", "message": format!("the server running this job stopped {} times while it ran", st.config.max_attempts)}).to_string();
     sqlx::query("UPDATE jobs SET status = 'failed', error = ?, finished_at = ?, updated_at = ? WHERE status = 'running' AND lease_until < ? AND attempts >= ?")
         .bind(&failed)
         .bind(now)
@@ -319,7 +320,15 @@ impl Ended {
 /// Run `spec` as a task process while renewing the lease of `table`/`id` every [`TICK`]
 /// (with the progress, for jobs), until it exits, is cancelled, times out or the server
 /// stops.
-async fn run_task(st: &Arc<AppState>, table: &'static str, id: &str, spec: &TaskSpec, control: &TaskControl, limit: Duration, progress: &JobProgress) -> Result<Ended> {
+async fn run_task(
+    st: &Arc<AppState>,
+    table: &'static str,
+    id: &str,
+    spec: &TaskSpec,
+    control: &TaskControl,
+    limit: Duration,
+    progress: &JobProgress,
+) -> Result<Ended> {
     let spec_path = spec.out_dir.join("spec.json");
     tokio::fs::write(&spec_path, serde_json::to_vec(spec)?).await.context("cannot write the task spec")?;
     let mut child = tokio::process::Command::new(&st.task_exe)
@@ -482,9 +491,7 @@ async fn verdict(ended: &Ended, out_dir: &Path, crashes_before: i64, what: &str,
 }
 
 fn dir_size(dir: &Path) -> u64 {
-    std::fs::read_dir(dir).map_or(0, |rd| {
-        rd.flatten().map(|e| e.metadata().map_or(0, |m| if m.is_dir() { dir_size(&e.path()) } else { m.len() })).sum()
-    })
+    std::fs::read_dir(dir).map_or(0, |rd| rd.flatten().map(|e| e.metadata().map_or(0, |m| if m.is_dir() { dir_size(&e.path()) } else { m.len() })).sum())
 }
 
 async fn prepare_scan(st: &Arc<AppState>, id: String, file: String, format: Option<String>) -> Result<()> {
@@ -537,13 +544,15 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
                 .await?
                 .rows_affected()
         }
-        Verdict::Failed(code, message) => sqlx::query("UPDATE scans SET status = 'failed', error = ?, lease_until = NULL, updated_at = ? WHERE id = ? AND status = 'preparing'")
-            .bind(error_json(&code, &message))
-            .bind(now)
-            .bind(id)
-            .execute(&st.db)
-            .await?
-            .rows_affected(),
+        Verdict::Failed(code, message) => {
+            sqlx::query("UPDATE scans SET status = 'failed', error = ?, lease_until = NULL, updated_at = ? WHERE id = ? AND status = 'preparing'")
+                .bind(error_json(&code, &message))
+                .bind(now)
+                .bind(id)
+                .execute(&st.db)
+                .await?
+                .rows_affected()
+        }
         Verdict::Retry { delay_ms, crashed, reason } => {
             tracing_log(&format!("scan {id}: {reason}; retried"));
             sqlx::query(
@@ -637,13 +646,15 @@ async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str
             "cancelled"
         }
         Verdict::Failed(code, message) => {
-            sqlx::query("UPDATE jobs SET status = 'failed', error = ?, lease_until = NULL, finished_at = ?, updated_at = ? WHERE id = ? AND status = 'running'")
-                .bind(error_json(&code, &message))
-                .bind(now)
-                .bind(now)
-                .bind(id)
-                .execute(&st.db)
-                .await?;
+            sqlx::query(
+                "UPDATE jobs SET status = 'failed', error = ?, lease_until = NULL, finished_at = ?, updated_at = ? WHERE id = ? AND status = 'running'",
+            )
+            .bind(error_json(&code, &message))
+            .bind(now)
+            .bind(now)
+            .bind(id)
+            .execute(&st.db)
+            .await?;
             "failed"
         }
         Verdict::Retry { delay_ms, crashed, reason } => {

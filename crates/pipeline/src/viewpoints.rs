@@ -557,9 +557,7 @@ pub fn visibility_rate_chunks(chunks: &[&[Vec3]], eye: Vec3, frame: &BridgeFrame
             ch.iter()
                 // A segment without a line had no finite prototype (only possible for
                 // non-finite heights, which the readers refuse): its points are no cues.
-                .filter(|&&(s, h, z)| {
-                    lines[s as usize].is_some_and(|(a, b)| (a * h as f64 - z as f64 + b).abs() / norm[s as usize] <= dt)
-                })
+                .filter(|&&(s, h, z)| lines[s as usize].is_some_and(|(a, b)| (a * h as f64 - z as f64 + b).abs() / norm[s as usize] <= dt))
                 .count()
         })
         .sum();

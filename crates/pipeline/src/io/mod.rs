@@ -161,7 +161,13 @@ impl Default for ReadOptions {
 fn check_extent(cloud: &PointCloud, max_extent: f64) -> Result<()> {
     // Finite inputs whose offset from the origin overflows f32 (x = ±1e308).
     if let Some(p) = cloud.points.iter().find(|p| !p.is_finite()) {
-        let axis = if !p.x.is_finite() { "x" } else if !p.y.is_finite() { "y" } else { "z" };
+        let axis = if !p.x.is_finite() {
+            "x"
+        } else if !p.y.is_finite() {
+            "y"
+        } else {
+            "z"
+        };
         return Err(IoError::ExtentTooLarge { axis, extent: f64::INFINITY, max: max_extent });
     }
     let b = crate::math::Aabb::of_points(&cloud.points);

@@ -1,0 +1,132 @@
+//! Shared by the service's integration tests: the real binary on 127.0.0.1:0, a real HTTP
+//! client, synthetic scans and oracle prompts.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+pub const BIN: &str = env!("CARGO_BIN_EXE_bridgeseg");
+
+/// A running server; killed on drop.
+pub struct Server {
+    pub child: Child,
+    pub url: String,
+    pub data: PathBuf,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Start `bridgeseg serve` on a free port with `data` as its data directory.
+pub fn start(data: &Path, env: &[(&str, &str)]) -> Server {
+    let mut cmd = Command::new(BIN);
+    cmd.args(["serve", "--bind", "127.0.0.1:0", "--data-dir"]).arg(data).env("BRIDGESEG_LEASE_SECS", "2").stdout(Stdio::piped()).stderr(Stdio::null());
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().expect("spawn bridgeseg serve");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let url = line.trim().strip_prefix("listening on ").unwrap_or_else(|| panic!("unexpected first line {line:?}")).to_string();
+    Server { child, url, data: data.to_path_buf() }
+}
+
+pub fn client() -> reqwest::Client {
+    reqwest::Client::builder().timeout(Duration::from_secs(60)).build().unwrap()
+}
+
+/// Synthesise a labelled beam scan with `points` points.
+pub fn synth(dir: &Path, points: u64) -> PathBuf {
+    let out = dir.join(format!("scan_{points}.ply"));
+    let st =
+        Command::new(BIN).args(["--quiet", "synth", "--kind", "beam", "--seed", "1", "--points", &points.to_string(), "--out"]).arg(&out).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    out
+}
+
+pub async fn json(r: reqwest::Response) -> (u16, Value) {
+    let s = r.status().as_u16();
+    (s, r.json().await.unwrap_or(Value::Null))
+}
+
+pub async fn upload(c: &reqwest::Client, url: &str, key: Option<&str>, body: Vec<u8>) -> (u16, Value) {
+    let mut rq = c.post(format!("{url}/v1/scans?format=ply")).body(body);
+    if let Some(k) = key {
+        rq = rq.bearer_auth(k);
+    }
+    json(rq.send().await.unwrap()).await
+}
+
+/// Poll `path` until its status is not one of `pending`.
+pub async fn wait_for(c: &reqwest::Client, url: &str, path: &str, key: Option<&str>, pending: &[&str]) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let mut rq = c.get(format!("{url}{path}"));
+        if let Some(k) = key {
+            rq = rq.bearer_auth(k);
+        }
+        let (code, v) = json(rq.send().await.unwrap()).await;
+        assert_eq!(code, 200, "{v}");
+        if !pending.contains(&v["status"].as_str().unwrap_or("")) {
+            return v;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(240), "still {} after 4 min: {v}", v["status"]);
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+}
+
+/// The view-0 prompt a careful annotator paints: each pixel's point's true label.
+pub fn oracle_prompt(scan: &Path, npy: &[u8]) -> Vec<u8> {
+    let cloud = pipeline::io::read_file(std::fs::File::open(scan).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
+    let labels = cloud.labels_from("label").unwrap();
+    let hl = u16::from_le_bytes([npy[8], npy[9]]) as usize;
+    let header = std::str::from_utf8(&npy[10..10 + hl]).unwrap();
+    let shape = header.split("'shape': (").nth(1).unwrap().split(')').next().unwrap();
+    let dims: Vec<u32> = shape.split(',').filter_map(|s| s.trim().parse().ok()).collect();
+    let mask: Vec<u8> =
+        npy[10 + hl..].chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]])).map(|i| if i < 0 { 255 } else { labels[i as usize] }).collect();
+    png_gray(dims[1], dims[0], &mask)
+}
+
+pub fn png_gray(w: u32, h: u32, data: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header().unwrap().write_image_data(data).unwrap();
+    }
+    out
+}
+
+pub fn job_form(scan_id: &str, prompt: Vec<u8>) -> reqwest::multipart::Form {
+    reqwest::multipart::Form::new().text("scan_id", scan_id.to_string()).part("prompt", reqwest::multipart::Part::bytes(prompt).file_name("prompt.png"))
+}
+
+/// Upload `scan`, wait until ready, return (scan id, oracle prompt PNG).
+pub async fn ready_scan(c: &reqwest::Client, s: &Server, scan: &Path, key: Option<&str>) -> (String, Vec<u8>) {
+    let (code, v) = upload(c, &s.url, key, std::fs::read(scan).unwrap()).await;
+    assert_eq!(code, 201, "{v}");
+    let id = v["id"].as_str().unwrap().to_string();
+    let v = wait_for(c, &s.url, &format!("/v1/scans/{id}"), key, &["preparing"]).await;
+    assert_eq!(v["status"], "ready", "{v}");
+    let mut rq = c.get(format!("{}/v1/scans/{id}/views/0/index.npy", s.url));
+    if let Some(k) = key {
+        rq = rq.bearer_auth(k);
+    }
+    let npy = rq.send().await.unwrap().bytes().await.unwrap();
+    (id.clone(), oracle_prompt(scan, &npy))
+}
+
+pub fn labels_of(bytes: &[u8]) -> Vec<u8> {
+    let cloud = pipeline::io::read_file(std::io::Cursor::new(bytes.to_vec()), Some("x.ply"), &Default::default()).unwrap();
+    cloud.labels_from("label").unwrap()
+}
