@@ -38,11 +38,17 @@ components:
               type: string
               description: |
                 stable: unauthorized, not_found, invalid_id, unknown_format, upload_too_large,
-                too_many_uploads, empty_upload, upload_interrupted, scan_not_ready, scan_busy,
-                invalid_multipart, unknown_field, missing_field, invalid_params, unknown_class,
-                invalid_prompt, callback_not_allowed, invalid_idempotency_key, invalid_status,
+                too_many_uploads, too_many_scans_preparing, too_many_jobs, quota_exceeded,
+                insufficient_storage, empty_upload, upload_interrupted, scan_not_ready,
+                scan_busy, invalid_multipart, payload_too_large, unknown_field, missing_field,
+                invalid_params, over_budget, unknown_class, invalid_prompt,
+                callback_not_allowed, invalid_idempotency_key, idempotency_key_reused,
+                invalid_status, invalid_request, method_not_allowed, request_timeout,
                 job_finished, job_not_done, internal; in a failed scan or job also
-                invalid_scan, too_many_points, pipeline_failed, worker_lost
+                invalid_scan, too_many_points, invalid_params, pipeline_failed,
+                pipeline_panicked, out_of_memory, timeout, quarantined, worker_lost.
+                429 and 507 answers carry Retry-After where waiting helps; answers given
+                before the request body was read carry Connection: close.
             message: {type: string}
     Scan:
       type: object
@@ -66,7 +72,8 @@ components:
         status: {type: string, enum: [queued, running, succeeded, failed, cancelled]}
         stage: {type: [string, "null"]}
         progress: {type: number, minimum: 0, maximum: 1}
-        attempts: {type: integer}
+        attempts: {type: integer, description: "claims of this job by a worker (a server stop gives the attempt back only on a clean shutdown)"}
+        crashes: {type: integer, description: "times the job's task process crashed; the second crash quarantines it"}
         created_at: {type: integer}
         started_at: {type: [integer, "null"]}
         finished_at: {type: [integer, "null"]}
@@ -129,6 +136,7 @@ paths:
         "401": {$ref: "#/components/responses/Error"}
         "413": {$ref: "#/components/responses/Error"}
         "429": {$ref: "#/components/responses/Error"}
+        "507": {$ref: "#/components/responses/Error"}
     get:
       summary: list scans (newest first)
       parameters:
@@ -181,7 +189,7 @@ paths:
         - name: Idempotency-Key
           in: header
           schema: {type: string, maxLength: 200}
-          description: a retry with the same key returns the same job
+          description: a retry with the same key and the same request returns the same job; the same key with another request is 422
       requestBody:
         required: true
         content:
@@ -204,6 +212,10 @@ paths:
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
+        "413": {$ref: "#/components/responses/Error"}
+        "422": {$ref: "#/components/responses/Error"}
+        "429": {$ref: "#/components/responses/Error"}
+        "507": {$ref: "#/components/responses/Error"}
     get:
       summary: list jobs (newest first)
       parameters:

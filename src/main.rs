@@ -2,12 +2,7 @@
 
 use std::process::ExitCode;
 
-mod cli;
-mod files;
-mod imageio;
-mod segment;
-mod server;
-mod views;
+use bridgeseg::cli;
 
 fn main() -> ExitCode {
     // `bridgeseg info scan.ply | head` closes stdout early; println! then panics with

@@ -53,7 +53,8 @@ pub struct Config {
     /// Timeout of every request except uploads and downloads, seconds
     /// (`BRIDGESEG_REQUEST_TIMEOUT_SECS`).
     pub request_timeout_secs: u64,
-    /// A running job's lease, seconds; renewed every third of it (`BRIDGESEG_LEASE_SECS`).
+    /// A running task's lease, seconds; renewed every second, so a job of a server that died
+    /// goes back to the queue this long after its last renewal (`BRIDGESEG_LEASE_SECS`).
     pub lease_secs: u64,
     /// Attempts a job or scan may lose to a server that stopped (killed, crashed, shut down
     /// past its grace) before it fails `worker_lost` (`BRIDGESEG_MAX_ATTEMPTS`). A task that
@@ -98,7 +99,7 @@ impl Default for Config {
             tenant_max_stored_bytes: 50 << 30,
             max_concurrent_uploads: 4,
             request_timeout_secs: 30,
-            lease_secs: 30,
+            lease_secs: 10,
             max_attempts: 10,
             shutdown_grace_secs: 30,
             webhook_hosts: Vec::new(),
@@ -208,8 +209,11 @@ impl Config {
     }
 
     fn validate(&self) -> Result<()> {
-        if self.workers == 0 || self.max_concurrent_uploads == 0 || self.lease_secs == 0 || self.max_attempts < 1 {
-            bail!("workers, max_concurrent_uploads, lease_secs and max_attempts must be at least 1");
+        if self.workers == 0 || self.max_concurrent_uploads == 0 || self.max_attempts < 1 {
+            bail!("workers, max_concurrent_uploads and max_attempts must be at least 1");
+        }
+        if self.lease_secs < 2 {
+            bail!("lease_secs must be at least 2 (a lease is renewed every second)");
         }
         if self.tenant_max_uploads == 0
             || self.tenant_max_preparing < 1
@@ -249,7 +253,7 @@ mod tests {
     #[test]
     fn file_then_environment_override_the_defaults() {
         let mut c: Config = toml::from_str("bind = \"0.0.0.0:9000\"\nworkers = 2\n").unwrap();
-        assert_eq!((c.bind.as_str(), c.workers, c.lease_secs), ("0.0.0.0:9000", 2, 30));
+        assert_eq!((c.bind.as_str(), c.workers, c.lease_secs), ("0.0.0.0:9000", 2, 10));
         c.apply_env(|k| (k == "BRIDGESEG_WORKERS").then(|| "3".to_string())).unwrap();
         assert_eq!(c.workers, 3);
         assert!(c.apply_env(|k| (k == "BRIDGESEG_MAX_POINTS").then(|| "many".to_string())).unwrap_err().to_string().contains("BRIDGESEG_MAX_POINTS"));

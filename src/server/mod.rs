@@ -7,8 +7,9 @@
 //! goes back to the queue (see [`worker`]).
 
 pub mod config;
-mod error;
+pub mod error;
 mod inventory;
+pub mod jobreq;
 mod routes;
 pub mod task;
 mod webhook;
@@ -68,7 +69,7 @@ impl AppState {
 
 /// The segmenter a job asked for (`"segmenter"` in its params; default builtin).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum SegmenterChoice {
+pub enum SegmenterChoice {
     Builtin,
     Seggpt,
 }
@@ -92,7 +93,7 @@ impl SegmenterChoice {
 /// plus the two service-level keys `segmenter` (default "builtin") and `callback_url`.
 /// The route validates a job's params with it and the task reads the stored ones back
 /// with it, so both see the same keys.
-pub(crate) struct JobSettings {
+pub struct JobSettings {
     pub params: pipeline::params::Params,
     pub segmenter: SegmenterChoice,
     pub callback_url: Option<String>,

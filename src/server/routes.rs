@@ -457,14 +457,6 @@ async fn view_file(
 // ---------------------------------------------------------------------------------------
 // Jobs
 
-/// Width and height a PNG declares in its IHDR chunk, read without decoding any pixel.
-fn png_size(bytes: &[u8]) -> Option<(u32, u32)> {
-    if bytes.len() < 24 || &bytes[..8] != b"\x89PNG\r\n\x1a\n" || &bytes[12..16] != b"IHDR" {
-        return None;
-    }
-    Some((u32::from_be_bytes(bytes[16..20].try_into().ok()?), u32::from_be_bytes(bytes[20..24].try_into().ok()?)))
-}
-
 async fn create_job(
     State(st): State<Arc<AppState>>,
     Extension(Owner(owner)): Extension<Owner>,
@@ -516,36 +508,23 @@ async fn create_job(
         }
     }
     let (scan_id, views) = ready_views(&st, &owner, &scan_id).await?;
-    let pv: Value = match &params_text {
-        Some(t) if !t.trim().is_empty() => serde_json::from_str(t).map_err(|e| ApiError::bad("invalid_params", format!("params is not JSON: {e}")))?,
-        _ => json!({}),
-    };
-    let super::JobSettings { params, segmenter, callback_url: callback } =
-        super::JobSettings::from_value(pv).map_err(|e| ApiError::bad("invalid_params", e))?;
-    if segmenter == super::SegmenterChoice::Seggpt && st.config.seggpt_model.is_none() {
-        return Err(ApiError::bad("invalid_params", "segmenter \"seggpt\" is not available here (builtin only: the server has no seggpt_model)"));
-    }
-    let defaults = pipeline::params::Params::default();
-    if params.views != defaults.views || params.render != defaults.render {
-        return Err(ApiError::bad("invalid_params", "views and render parameters are fixed per scan (its views are rendered at upload); leave them out"));
-    }
-    if let Some(url) = &callback {
-        super::webhook::check_callback(&st.config, url).map_err(|e| ApiError::bad("callback_not_allowed", e))?;
-    }
-    let allowed = crate::segment::parse_classes(classes.as_deref()).map_err(|e| ApiError::bad("unknown_class", format!("{e:#}")))?;
     let v0 = &views["views"][0];
-    let (w, h) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);
-    // The declared size first: a 10000 x 10000 prompt is refused before any pixel is decoded.
-    match png_size(&prompt_png) {
-        None => return Err(ApiError::bad("invalid_prompt", "the prompt is not a PNG image")),
-        Some(size) if size != (w, h) => {
-            return Err(ApiError::bad(
-                "invalid_prompt",
-                format!("the mask is {}x{} but view 0 is {w}x{h} (render it with the same parameters)", size.0, size.1),
-            ));
-        }
-        Some(_) => {}
-    }
+    let (width, height) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);
+    // Parsing and checking the request (the prompt's decoding included) is CPU work: off
+    // the async threads. The prompt's declared size is checked before any pixel is decoded.
+    let index_path = st.path(&format!("scans/{scan_id}/views/view_000_index.npy"));
+    let (st2, png) = (st.clone(), prompt_png.clone());
+    let (pt, ct) = (params_text.clone(), classes.clone());
+    let checked = tokio::task::spawn_blocking(move || {
+        let index = || {
+            let npy = std::fs::read(&index_path).map_err(ApiError::io)?;
+            crate::imageio::decode_npy_i32(&npy).map(|(_, _, index)| index).ok_or_else(|| ApiError::internal("view 0 index map unreadable"))
+        };
+        super::jobreq::check_job_request(&st2.config, pt.as_deref(), ct.as_deref(), &png, width, height, index)
+    })
+    .await
+    .map_err(ApiError::internal)??;
+    let super::jobreq::CheckedJob { settings: super::JobSettings { params, segmenter, callback_url: callback }, allowed } = checked;
     let points: i64 = sqlx::query_scalar("SELECT COALESCE(points, 0) FROM scans WHERE id = ?").bind(&scan_id).fetch_one(&st.db).await?;
     let n_views = views["views"].as_array().map_or(1, |a| a.len());
     let cost = pipeline::budget::estimate(points as u64, Some(n_views), &params);
@@ -571,18 +550,6 @@ async fn create_job(
     if active >= st.config.tenant_max_queued_jobs {
         return Err(ApiError::busy("too_many_jobs", format!("this API key has {active} jobs queued or running; retry when some are done"), 10));
     }
-    // Decoding and checking the prompt is CPU work: off the async threads.
-    let index_path = st.path(&format!("scans/{scan_id}/views/view_000_index.npy"));
-    let png = prompt_png.clone();
-    let allowed2 = allowed.clone();
-    tokio::task::spawn_blocking(move || -> ApiResult<()> {
-        let mask = crate::segment::prompt_from_png(&png).map_err(|e| ApiError::bad("invalid_prompt", format!("{e:#}")))?;
-        let npy = std::fs::read(&index_path).map_err(ApiError::io)?;
-        let (_, _, index) = crate::imageio::decode_npy_i32(&npy).ok_or_else(|| ApiError::internal("view 0 index map unreadable"))?;
-        pipeline::run::validate_prompt_against(&mask, w, h, &index, allowed2.as_deref()).map_err(|e| ApiError::bad("invalid_prompt", e.to_string()))
-    })
-    .await
-    .map_err(ApiError::internal)??;
     let id = uuid::Uuid::new_v4().to_string();
     let now = now_ms();
     let mut stored = serde_json::to_value(&params).map_err(ApiError::internal)?;

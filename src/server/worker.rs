@@ -567,8 +567,14 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
             .await?
             .rows_affected()
         }
-        // Deleted while preparing (the route cancelled it) or the server is stopping.
-        Verdict::Cancelled | Verdict::Shutdown => 1,
+        // Its attempt is given back: the scan did nothing wrong.
+        Verdict::Shutdown => sqlx::query("UPDATE scans SET lease_until = NULL, attempts = MAX(attempts - 1, 0) WHERE id = ? AND status = 'preparing'")
+            .bind(id)
+            .execute(&st.db)
+            .await?
+            .rows_affected(),
+        // Deleted while preparing: the route cancelled it.
+        Verdict::Cancelled => 1,
     };
     let _ = tokio::fs::remove_dir_all(&out_dir).await;
     if updated == 0 || control.cancel.load(Ordering::SeqCst) {
@@ -661,7 +667,11 @@ async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str
             requeue(st, id, delay_ms, crashed, &reason).await?;
             "re-queued"
         }
-        Verdict::Shutdown => "stopped by the shutdown",
+        Verdict::Shutdown => {
+            // Its attempt is given back: the job did nothing wrong.
+            requeue(st, id, 0, false, "the server is shutting down").await?;
+            "re-queued by the shutdown"
+        }
     };
     let _ = tokio::fs::remove_dir_all(&out_dir).await;
     tracing_log(&format!("job {id}: {outcome} after {:.1} s", t0.elapsed().as_secs_f64()));

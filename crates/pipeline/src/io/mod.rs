@@ -176,7 +176,7 @@ fn check_extent(cloud: &PointCloud, max_extent: f64) -> Result<()> {
     }
     let size = (b.max - b.min).as_dvec3();
     for (axis, extent) in [("x", size.x), ("y", size.y), ("z", size.z)] {
-        if !(extent <= max_extent) {
+        if extent.is_nan() || extent > max_extent {
             return Err(IoError::ExtentTooLarge { axis, extent, max: max_extent });
         }
     }

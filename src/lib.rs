@@ -1,0 +1,15 @@
+//! bridgeseg's service and command line as a library; `main.rs` only calls [`cli::run`].
+//!
+//! - [`cli`]: the subcommands (`synth`, `views`, `segment`, `eval`, `demo`, `serve`, …).
+//! - [`server`]: the HTTP service: routes, workers, the task processes they start.
+//! - [`segment`], [`views`]: the pipeline's outputs as the CLI and the service write them.
+//! - [`files`], [`imageio`]: atomic file writes, PNG and .npy.
+//!
+//! The segmentation method itself lives in the `bridgeseg-pipeline` crate.
+
+pub mod cli;
+pub mod files;
+pub mod imageio;
+pub mod segment;
+pub mod server;
+pub mod views;
