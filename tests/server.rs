@@ -266,7 +266,17 @@ async fn webhooks_are_signed_and_sigterm_requeues_a_running_job() {
         let (mut s, _) = listener.accept().unwrap();
         let mut buf = Vec::new();
         let mut chunk = [0u8; 4096];
-        while !String::from_utf8_lossy(&buf).contains("\"status\"") {
+        // The head, then Content-Length bytes of body.
+        let complete = |buf: &[u8]| {
+            let text = String::from_utf8_lossy(buf);
+            text.split_once("\r\n\r\n").is_some_and(|(head, body)| {
+                let len = head
+                    .lines()
+                    .find_map(|l| l.split_once(": ").filter(|(k, _)| k.eq_ignore_ascii_case("content-length")).and_then(|(_, v)| v.trim().parse().ok()));
+                len.is_some_and(|n: usize| body.len() >= n)
+            })
+        };
+        while !complete(&buf) {
             let n = s.read(&mut chunk).unwrap();
             if n == 0 {
                 break;

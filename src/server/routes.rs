@@ -48,6 +48,10 @@ pub const ROUTES: &[(&str, &str)] = &[
 /// The OpenAPI document, embedded.
 pub const OPENAPI_YAML: &str = include_str!("../../openapi/openapi.yaml");
 
+/// Most bytes of an upload read and discarded after it was refused mid-body, so that the
+/// client reads the refusal; beyond this the connection is closed.
+const DRAIN_LIMIT: u64 = 64 << 20;
+
 /// Largest multipart body of POST /v1/jobs (a view-0 mask PNG and parameters).
 const JOB_BODY_LIMIT: usize = 64 << 20;
 
@@ -274,11 +278,11 @@ async fn upload_scan(
     let id = uuid::Uuid::new_v4().to_string();
     let mut part = PartFile(Some(st.path(&format!("uploads/{id}.part"))));
     let part_path = part.0.clone().expect("set");
+    let mut stream = body.into_data_stream();
     let result: ApiResult<(u64, String)> = async {
-        let mut file = tokio::fs::File::create(&part_path).await.map_err(ApiError::io)?;
+        let mut file = tokio::fs::File::create(&part_path).await.map_err(|e| ApiError::io(e).closing())?;
         let mut hasher = Sha256::new();
         let mut n = 0u64;
-        let mut stream = body.into_data_stream();
         while let Some(chunk) = stream.next().await {
             let chunk = chunk.map_err(|e| ApiError::bad("upload_interrupted", format!("the upload broke off: {e}")))?;
             n += chunk.len() as u64;
@@ -298,6 +302,20 @@ async fn upload_scan(
         Ok((n, hex::encode(hasher.finalize())))
     }
     .await;
+    if let Err(e) = &result {
+        // Refused mid-body (disk full, quota, size): read and discard the rest, up to
+        // DRAIN_LIMIT more bytes, so that the client can read the answer instead of finding
+        // its connection reset while it still sends.
+        if e.close {
+            let mut drained = 0u64;
+            while drained < DRAIN_LIMIT {
+                match stream.next().await {
+                    Some(Ok(chunk)) => drained += chunk.len() as u64,
+                    _ => break,
+                }
+            }
+        }
+    }
     let (bytes, sha) = result?;
     if let Some(declared) = declared_points(&part_path).await {
         if declared > st.config.max_points {

@@ -124,7 +124,7 @@ mod tests {
         assert!(check_callback(&c, "https://hooks.example/x?y=1").is_ok());
         for (bad, why) in [
             ("http://127.0.0.1:9000/a\r\nHost: evil", "control"),
-            ("http://127.0.0.1:1@evil.example/", "host"),
+            ("http://127.0.0.1:1@evil.example/", "user"),
             ("http://user:pw@127.0.0.1:9000/", "user"),
             ("http://127.0.0.1:22/", "port"),
             ("ftp://127.0.0.1/", "http"),
