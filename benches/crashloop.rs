@@ -85,6 +85,7 @@ fn main() {
 
     // Rounds: submit two jobs (keys k{round}-{i}), kill -9 after a random 0.2-6 s.
     let mut keys: Vec<String> = Vec::new();
+    let mut refused = 0usize;
     let t_all = Instant::now();
     for round in 0..rounds {
         let (mut server, url) = start(&bin, &data);
@@ -98,6 +99,8 @@ fn main() {
                     .part("prompt", reqwest::multipart::Part::bytes(prompt.clone()).file_name("p.png"));
                 match c.post(format!("{url}/v1/jobs")).header("Idempotency-Key", &key).multipart(form).send().await {
                     Ok(r) if r.status().is_success() => keys.push(key),
+                    // The tenant's queue is full (tenant_max_queued_jobs): a client waits.
+                    Ok(r) if r.status() == reqwest::StatusCode::TOO_MANY_REQUESTS => refused += 1,
                     Ok(r) => panic!("submission refused: {} {}", r.status(), r.text().await.unwrap_or_default()),
                     Err(e) => eprintln!("round {round}: submission {key} interrupted: {e}"),
                 }
@@ -149,7 +152,7 @@ fn main() {
     let failed = report.len() - succeeded;
     let lost = keys.len().saturating_sub(succeeded) + failed;
     println!("rounds: {rounds} kill -9 at random moments (0.2-6 s after start), {points} points per job, default settings");
-    println!("jobs accepted: {}, jobs in the store: {}, by status: {by_status:?}", keys.len(), report.len());
+    println!("jobs accepted: {}, refused with 429 (queue full): {refused}, jobs in the store: {}, by status: {by_status:?}", keys.len(), report.len());
     println!("attempts per job: {attempts:?}");
     println!("lost (accepted but not succeeded, or failed): {lost}; corrupt results: {corrupt}");
     println!("wall time: {:.0} s", t_all.elapsed().as_secs_f64());

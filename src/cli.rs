@@ -601,7 +601,7 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     let truth = cloud.labels_from("label").expect("synthetic scans are labelled");
     let mv = pipeline::run::multiview(&cloud, &params, &bar)?;
     // The prompt a careful annotator would paint on view 0: every pixel with a point.
-    let prompt = pipeline::segmenter::oracle_mask(&mv.views[0], &truth);
+    let prompt = pipeline::infer::oracle_mask(&mv.views[0], &truth);
     let prompt_path = a.out.join("prompt.png");
     files::write_bytes(&prompt_path, &crate::imageio::encode_png(prompt.width, prompt.height, 1, &prompt.data)?)?;
     crate::views::write_views(&a.out.join("views"), &cloud, &mv, &params)?;

@@ -5,13 +5,13 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use pipeline::cloud::PointCloud;
-use pipeline::features::voxel_features;
+use pipeline::infer::builtin::features::voxel_features;
+use pipeline::infer::{BuiltinSegmenter, Mask, Segmenter};
 use pipeline::io::WriteOptions;
 use pipeline::labels::{histogram, Class, CLASS_NAMES, PALETTE, UNANNOTATED, UNANNOTATED_COLOR};
 use pipeline::params::Params;
 use pipeline::progress::Progress;
 use pipeline::run::{Multiview, Segmentation};
-use pipeline::segmenter::{BuiltinSegmenter, Mask, Segmenter};
 use serde_json::json;
 
 use crate::files;

@@ -10,7 +10,7 @@ use anyhow::Result;
 use pipeline::cloud::PointCloud;
 use pipeline::params::Params;
 use pipeline::run::Multiview;
-use pipeline::viewpoints::{Camera, Candidate};
+use pipeline::views::{Camera, Candidate};
 use serde_json::{json, Value};
 
 use crate::files;

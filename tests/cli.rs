@@ -152,7 +152,7 @@ fn views_are_deterministic_and_index_maps_match_the_cameras() {
     assert_eq!(cands.as_array().unwrap().iter().filter(|c| c["selected"] == true).count(), vs.len());
 
     let cloud = pipeline::io::read_file(std::fs::File::open(d.join("scan.ply")).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
-    let mut rng = pipeline::math::Rng::new(7);
+    let mut rng = pipeline::geometry::Rng::new(7);
     for v in vs {
         let (h, w, idx) = read_npy_i32(&std::fs::read(d.join("a").join(v["index_map"].as_str().unwrap())).unwrap());
         assert_eq!((w as u64, h as u64), (v["width"].as_u64().unwrap(), v["height"].as_u64().unwrap()));

@@ -68,7 +68,7 @@ pub fn inventory(cloud: &PointCloud, labels: &[u8]) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pipeline::math::{DVec3, Vec3};
+    use pipeline::geometry::{DVec3, Vec3};
 
     #[test]
     fn a_rotated_slab_has_its_true_length_width_and_height() {

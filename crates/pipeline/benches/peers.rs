@@ -16,11 +16,12 @@
 use std::time::Instant;
 
 use pipeline::cloud::PointCloud;
-use pipeline::kdtree::estimate_spacing;
-use pipeline::params::ViewParams;
-use pipeline::ransac::{segment_plane, RansacParams};
-use pipeline::visibility::{visible_points, visible_voxels};
-use pipeline::voxel::{auto_voxel_size, voxel_down_sample, VoxelGrid};
+use pipeline::geometry::ransac::{segment_plane, RansacParams};
+use pipeline::geometry::spatial::kdtree::estimate_spacing;
+use pipeline::geometry::spatial::voxel::{voxel_down_sample, VoxelGrid};
+use pipeline::views::auto_voxel_size;
+use pipeline::views::visibility::{visible_points, visible_voxels};
+use pipeline::views::ViewParams;
 
 fn read(path: &str) -> PointCloud {
     pipeline::io::read_file(std::fs::File::open(path).expect("open the scan"), Some(path), &Default::default()).expect("read the scan")

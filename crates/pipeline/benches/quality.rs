@@ -10,14 +10,14 @@
 //!
 //! `cargo bench -p bridgeseg-pipeline --bench quality -- [points] [--no-stress] [--params FILE]`
 
-use pipeline::features::voxel_features;
+use pipeline::infer::builtin::features::voxel_features;
+use pipeline::infer::{oracle_mask, BuiltinSegmenter, Mask};
 use pipeline::metrics::{evaluate, Report};
 use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::{multiview, segment};
-use pipeline::segmenter::{oracle_mask, BuiltinSegmenter, Mask};
+use pipeline::segment3d::vote::{self, VoteRule};
 use pipeline::synth::{generate, BridgeKind, SynthParams};
-use pipeline::vote::{self, VoteRule};
 
 struct Case {
     kind: BridgeKind,
@@ -177,6 +177,6 @@ fn relabel(cloud: &pipeline::cloud::PointCloud, mv: &pipeline::run::Multiview, v
     let decided = vote::decide(votes, rule);
     let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, _) = vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
-    pipeline::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    pipeline::segment3d::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
     labels
 }

@@ -16,7 +16,7 @@ fn data_file(n: usize) -> PathBuf {
         let tmp = path.with_extension("tmp");
         let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).unwrap());
         write!(w, "ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n").unwrap();
-        let mut rng = pipeline::math::Rng::new(1);
+        let mut rng = pipeline::geometry::Rng::new(1);
         for _ in 0..n {
             for _ in 0..3 {
                 w.write_all(&(rng.range(-100.0, 100.0) as f32).to_le_bytes()).unwrap();

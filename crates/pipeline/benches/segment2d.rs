@@ -10,14 +10,14 @@
 
 use std::time::Instant;
 
-use pipeline::features::voxel_features;
-use pipeline::fusion::{propagate, PromptStrategy};
+use pipeline::infer::builtin::features::voxel_features;
+use pipeline::infer::fusion::{propagate, PromptStrategy};
+use pipeline::infer::{oracle_mask, pixel_accuracy, BuiltinParams, BuiltinSegmenter};
 use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::multiview;
-use pipeline::segmenter::{oracle_mask, pixel_accuracy, BuiltinParams, BuiltinSegmenter};
+use pipeline::segment3d::vote;
 use pipeline::synth::{generate, BridgeKind, SynthParams};
-use pipeline::vote;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();

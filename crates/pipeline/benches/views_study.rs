@@ -6,7 +6,7 @@
 //!
 //! `cargo bench -p bridgeseg-pipeline --bench views_study -- [points] [--candidates]`
 
-use pipeline::math::Rng;
+use pipeline::geometry::Rng;
 use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::multiview;
@@ -60,13 +60,13 @@ fn main() {
             let cloud = generate(&SynthParams { kind, seed, points, ..Default::default() }, &Silent);
             let full = multiview(
                 &cloud,
-                &Params { views: pipeline::params::ViewParams { rate_sample_points: 0, ..Default::default() }, ..Default::default() },
+                &Params { views: pipeline::views::ViewParams { rate_sample_points: 0, ..Default::default() }, ..Default::default() },
                 &Silent,
             )
             .unwrap();
             let sampled = multiview(
                 &cloud,
-                &Params { views: pipeline::params::ViewParams { rate_sample_points: 300_000, ..Default::default() }, ..Default::default() },
+                &Params { views: pipeline::views::ViewParams { rate_sample_points: 300_000, ..Default::default() }, ..Default::default() },
                 &Silent,
             )
             .unwrap();
@@ -106,7 +106,7 @@ fn main() {
         }
         random.sort();
         let name = format!("{kind:?} seed {seed}{}", if clutter { " clutter" } else { "" }).to_lowercase();
-        let visible: Vec<Vec<u32>> = mv.visible.iter().map(|v| pipeline::visibility::visible_points(&mv.grid, v)).collect();
+        let visible: Vec<Vec<u32>> = mv.visible.iter().map(|v| pipeline::views::visibility::visible_points(&mv.grid, v)).collect();
         for (sel, set) in [("all", &all), ("random", &random), ("uniform", &uniform), ("ours", &ours)] {
             let r = study(&visible, set, &labels);
             println!(

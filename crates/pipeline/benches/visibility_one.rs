@@ -6,10 +6,11 @@
 
 use std::time::Instant;
 
-use pipeline::kdtree::estimate_spacing;
-use pipeline::params::ViewParams;
-use pipeline::visibility::{visible_points, visible_voxels};
-use pipeline::voxel::{auto_voxel_size, VoxelGrid};
+use pipeline::geometry::spatial::kdtree::estimate_spacing;
+use pipeline::geometry::spatial::voxel::VoxelGrid;
+use pipeline::views::auto_voxel_size;
+use pipeline::views::visibility::{visible_points, visible_voxels};
+use pipeline::views::ViewParams;
 
 fn main() {
     let a: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();

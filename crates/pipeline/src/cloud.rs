@@ -20,7 +20,7 @@
 //!
 //! Invariant: every per-point vector has `len()` entries, in input order.
 
-use crate::math::{Aabb, DVec3, Vec3};
+use crate::geometry::{Aabb, DVec3, Vec3};
 
 /// Scalar types of stored properties (the PLY and LAS numeric types).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]

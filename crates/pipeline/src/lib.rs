@@ -3,14 +3,28 @@
 //! This crate is pure: geometry and the segmentation method, no async, no database, no
 //! network. It reads and writes through `impl Read` / `impl Write`.
 //!
-//! # Data flow (paper: Zeng et al., view consensus + cross-view self-prompt fusion)
+//! # The stages in order (paper: Zeng et al., view consensus + cross-view self-prompt fusion)
 //! 1. [`io`] reads PLY / LAS / LAZ / XYZ / PTS into a [`cloud::PointCloud`]: local f32
-//!    coordinates around an f64 origin, every input property kept.
-//! 2. Multi-view projection (§3.2): voxelise, find visible voxels per candidate viewpoint by
-//!    3D DDA, score views by component visibility, keep the views with consensus, render
-//!    them with pixel <-> point index maps. (Later stages land with their issues.)
-//! 3. 2D in-context inference (§3.3) with cross-view self-prompt fusion.
-//! 4. 3D segmentation (§3.4): back-projection, hard voting, refinement.
+//!    coordinates around an f64 origin, every input property kept; coordinates must be
+//!    finite and span at most [`io::ReadOptions::max_extent`].
+//! 2. [`views`], multi-view projection (§3.2): the bridge frame ([`views::frame`]), candidate
+//!    cameras ([`mod@views::candidates`], [`views::camera`]), visible voxels by 3D DDA
+//!    ([`views::visibility`]), visibility rates and view-consensus selection
+//!    ([`views::selection`]), rendering with pixel <-> point index maps ([`views::render`]).
+//! 3. [`infer`], 2D in-context inference (§3.3): the [`infer::Segmenter`] trait, the builtin
+//!    segmenter ([`infer::builtin`], with its per-voxel [`infer::builtin::features`]) and
+//!    cross-view self-prompt fusion ([`infer::fusion`]).
+//! 4. [`segment3d`], 3D segmentation (§3.4): back-projection, hard voting and propagation
+//!    ([`segment3d::vote`]), refinement by class geometry ([`segment3d::refine`]).
+//!
+//! [`run`] puts the stages together ([`run::multiview`], [`run::segment`]); [`params`]
+//! aggregates each stage's parameters (range checks in [`checks`]); [`budget`] estimates a
+//! run's memory and time before it starts; [`metrics`] scores labels (Eqs. 11-14);
+//! [`progress`] reports long work; [`error`] is the pipeline's error type.
+//!
+//! Shared by every stage and owned by none: [`geometry`] (vector types, PRNG, boxes, the
+//! symmetric eigen-solver, RANSAC planes, the k-d tree and the voxel grid) and [`labels`]
+//! (the class table). Dependencies point down: `run` → stages → `geometry` / `labels`.
 //!
 //! [`synth`] builds procedural bridges and scans them by simulated terrestrial laser
 //! scanning; it is the project's own test and benchmark data.
@@ -19,25 +33,17 @@
 #![deny(missing_docs)]
 
 pub mod budget;
+pub mod checks;
 pub mod cloud;
-pub mod columns;
 pub mod error;
-pub mod features;
-pub mod fusion;
+pub mod geometry;
+pub mod infer;
 pub mod io;
-pub mod kdtree;
 pub mod labels;
-pub mod math;
 pub mod metrics;
 pub mod params;
 pub mod progress;
-pub mod ransac;
-pub mod refine;
-pub mod render;
 pub mod run;
-pub mod segmenter;
+pub mod segment3d;
 pub mod synth;
-pub mod viewpoints;
-pub mod visibility;
-pub mod vote;
-pub mod voxel;
+pub mod views;

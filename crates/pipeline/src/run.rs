@@ -9,13 +9,14 @@ use std::time::Instant;
 
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
-use crate::kdtree::estimate_spacing;
+use crate::geometry::spatial::kdtree::estimate_spacing;
+use crate::geometry::spatial::voxel::VoxelGrid;
 use crate::params::Params;
 use crate::progress::Progress;
-use crate::render::{render_with, View};
-use crate::viewpoints::{candidates, select, visibility_rate, visibility_rate_chunks, BridgeFrame, Candidate, Selection};
-use crate::visibility::visible_voxels;
-use crate::voxel::{auto_voxel_size, VoxelGrid};
+use crate::views::auto_voxel_size;
+use crate::views::render::{render_with, View};
+use crate::views::visibility::visible_voxels;
+use crate::views::{candidates, select, visibility_rate, visibility_rate_chunks, BridgeFrame, Candidate, Selection};
 
 /// Fewest points the pipeline accepts.
 pub const MIN_POINTS: usize = 100;
@@ -49,7 +50,7 @@ pub struct Multiview {
     /// The selection (view order).
     pub selection: Selection,
     /// Per candidate, the DDA-visible flag of every voxel (the points of a voxel are
-    /// `grid.members(v)`; [`crate::visibility::visible_points`] lists them), for studies and
+    /// `grid.members(v)`; [`crate::views::visibility::visible_points`] lists them), for studies and
     /// coverage.
     pub visible: Vec<Vec<bool>>,
     /// Rendered selected views, in view order.
@@ -118,7 +119,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let t3 = Instant::now();
     progress.start("rendering", selection.order.len() as u64);
     let mut views = Vec::with_capacity(selection.order.len());
-    let mut scratch = crate::render::Scratch::default();
+    let mut scratch = crate::views::render::Scratch::default();
     for &ci in &selection.order {
         views.push(render_with(cloud, &cands[ci].camera, spacing, &frame, &params.render, Some(grid.ordered()), &mut scratch));
         progress.advance(1);
@@ -141,12 +142,12 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
 /// Check a user's prompt mask against view 0: its size, its values (class ids of the
 /// vocabulary, or `allowed` when given, and 255), and that it annotates at least one pixel
 /// with a point behind it.
-pub fn validate_prompt(mask: &crate::segmenter::Mask, view0: &View, allowed: Option<&[u8]>) -> Result<()> {
+pub fn validate_prompt(mask: &crate::infer::Mask, view0: &View, allowed: Option<&[u8]>) -> Result<()> {
     validate_prompt_against(mask, view0.width, view0.height, &view0.index, allowed)
 }
 
 /// [`validate_prompt`] against view 0's size and pixel -> point index map (-1: no point).
-pub fn validate_prompt_against(mask: &crate::segmenter::Mask, width: u32, height: u32, index: &[i32], allowed: Option<&[u8]>) -> Result<()> {
+pub fn validate_prompt_against(mask: &crate::infer::Mask, width: u32, height: u32, index: &[i32], allowed: Option<&[u8]>) -> Result<()> {
     use crate::labels::{Class, UNANNOTATED};
     if mask.width != width || mask.height != height {
         return Err(Error::Prompt(format!("the mask is {}x{} but view 0 is {width}x{height} (render it with the same parameters)", mask.width, mask.height)));
@@ -185,13 +186,13 @@ pub struct Segmentation {
     /// One label per input point, in input order.
     pub labels: Vec<u8>,
     /// Per-view masks (view 0: the prompt).
-    pub masks: Vec<crate::segmenter::Mask>,
+    pub masks: Vec<crate::infer::Mask>,
     /// Points decided by the votes.
     pub decided: usize,
     /// How the rest were labelled.
-    pub propagation: crate::vote::Propagation,
+    pub propagation: crate::segment3d::vote::Propagation,
     /// What the refinement changed.
-    pub refine: crate::refine::RefineReport,
+    pub refine: crate::segment3d::refine::RefineReport,
     /// The labels after voting and propagation, before refinement (for before/after reports).
     pub voted: Vec<u8>,
     /// Stage timings.
@@ -203,8 +204,8 @@ pub struct Segmentation {
 pub fn segment(
     cloud: &PointCloud,
     mv: &Multiview,
-    seg: &dyn crate::segmenter::Segmenter,
-    prompt: &crate::segmenter::Mask,
+    seg: &dyn crate::infer::Segmenter,
+    prompt: &crate::infer::Mask,
     params: &Params,
     cancelled: &dyn Fn() -> bool,
     progress: &dyn Progress,
@@ -215,9 +216,9 @@ pub fn segment(
     let t0 = Instant::now();
     progress.start("segmenting views", mv.views.len() as u64);
     progress.advance(1);
-    let masks = crate::fusion::propagate(seg, &mv.views, prompt, params.fusion, cancelled, &mut |_| progress.advance(1)).map_err(|e| match e {
-        crate::fusion::FusionError::Segment { view, source } => Error::Segmenter { view, message: source.to_string() },
-        crate::fusion::FusionError::Pipeline(e) => e,
+    let masks = crate::infer::fusion::propagate(seg, &mv.views, prompt, params.fusion, cancelled, &mut |_| progress.advance(1)).map_err(|e| match e {
+        crate::infer::fusion::FusionError::Segment { view, source } => Error::Segmenter { view, message: source.to_string() },
+        crate::infer::fusion::FusionError::Pipeline(e) => e,
     })?;
     let t_inf = t0.elapsed().as_secs_f64();
     if cancelled() {
@@ -225,11 +226,11 @@ pub fn segment(
     }
     let t1 = Instant::now();
     progress.start("voting", 1);
-    let votes = crate::vote::count(&cloud.points, &mv.views, &masks);
-    let decided = crate::vote::decide(&votes, params.vote.rule);
+    let votes = crate::segment3d::vote::count(&cloud.points, &mv.views, &masks);
+    let decided = crate::segment3d::vote::decide(&votes, params.vote.rule);
     let n_decided = decided.iter().filter(|d| d.is_some()).count();
     let cap = params.vote.cap(mv.voxel_size);
-    let (mut labels, propagation) = crate::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
+    let (mut labels, propagation) = crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
     progress.advance(1);
     let t_vote = t1.elapsed().as_secs_f64();
     if cancelled() {
@@ -238,7 +239,7 @@ pub fn segment(
     let t2 = Instant::now();
     progress.start("refining", 1);
     let voted = labels.clone();
-    let refine = crate::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    let refine = crate::segment3d::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
     progress.advance(1);
     let timings = SegmentTimings { inference: t_inf, voting: t_vote, refine: t2.elapsed().as_secs_f64() };
     Ok(Segmentation { labels, masks, decided: n_decided, propagation, refine, voted, timings })

@@ -24,8 +24,8 @@
 use rayon::prelude::*;
 
 use crate::cloud::{AttrData, Attribute, PointCloud, ScalarType, SourceInfo};
+use crate::geometry::{DVec3, Rng, Vec3};
 use crate::labels::Class;
-use crate::math::{DVec3, Rng, Vec3};
 use crate::progress::Progress;
 
 /// Which family of bridge to build.

@@ -7,9 +7,9 @@ use std::io::Cursor;
 use std::path::PathBuf;
 
 use pipeline::cloud::{AttrData, Attribute, Format, PointCloud, ScalarType, SourceInfo};
+use pipeline::geometry::{DVec3, Vec3};
 use pipeline::io::{self, IoError, ReadOptions, WriteOptions};
 use pipeline::labels::LasClassMap;
-use pipeline::math::{DVec3, Vec3};
 use pipeline::progress::Silent;
 use pipeline::synth::{self, SynthParams};
 

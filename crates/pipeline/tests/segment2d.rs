@@ -3,12 +3,12 @@
 //! broken segmenter reaches (one label everywhere scores ~0.8 pixel accuracy but 0.2 mean
 //! class recall, so both are asserted).
 
-use pipeline::features::voxel_features;
-use pipeline::fusion::{propagate, PromptStrategy};
+use pipeline::infer::builtin::features::voxel_features;
+use pipeline::infer::fusion::{propagate, PromptStrategy};
+use pipeline::infer::{oracle_mask, pixel_accuracy, BuiltinParams, BuiltinSegmenter, Segmenter};
 use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::multiview;
-use pipeline::segmenter::{oracle_mask, pixel_accuracy, BuiltinParams, BuiltinSegmenter, Segmenter};
 use pipeline::synth::{generate, SynthParams};
 
 #[test]
@@ -55,10 +55,10 @@ fn builtin_refuses_prompts_without_annotation_or_of_the_wrong_size() {
     params.views.height = 192;
     let mv = multiview(&cloud, &params, &Silent).unwrap();
     let seg = BuiltinSegmenter::new(&cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), BuiltinParams::default());
-    let empty = pipeline::segmenter::Mask::empty(256, 192);
-    let e = seg.segment(&mv.views[1], &[pipeline::segmenter::Prompt { view: &mv.views[0], mask: &empty }]).unwrap_err();
+    let empty = pipeline::infer::Mask::empty(256, 192);
+    let e = seg.segment(&mv.views[1], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &empty }]).unwrap_err();
     assert!(e.to_string().contains("no annotated pixel"), "{e}");
-    let small = pipeline::segmenter::Mask::empty(10, 10);
-    let e = seg.segment(&mv.views[1], &[pipeline::segmenter::Prompt { view: &mv.views[0], mask: &small }]).unwrap_err();
+    let small = pipeline::infer::Mask::empty(10, 10);
+    let e = seg.segment(&mv.views[1], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &small }]).unwrap_err();
     assert!(e.to_string().contains("10x10"), "{e}");
 }

@@ -14,9 +14,9 @@ use std::sync::{Mutex, OnceLock};
 
 use ort::session::Session;
 use ort::value::Tensor;
+use pipeline::infer::{Mask, Prompt, SegmentError, Segmenter};
 use pipeline::labels::UNANNOTATED;
-use pipeline::render::View;
-use pipeline::segmenter::{Mask, Prompt, SegmentError, Segmenter};
+use pipeline::views::render::View;
 
 use crate::preprocess::{decode, image_tensor, mask_tensor, palette, SIDE};
 

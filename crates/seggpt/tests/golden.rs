@@ -169,21 +169,21 @@ fn missing_library_or_model_is_a_clear_error() {
 
 #[test]
 fn segmenter_trait_maps_classes_through_the_palette() {
-    use pipeline::segmenter::{Mask, Prompt, Segmenter};
+    use pipeline::infer::{Mask, Prompt, Segmenter};
     let Some(lib) = library() else { return };
     let model = SegGpt::load(&lib, &fixtures().join("seggpt-tiny.onnx"), 1).unwrap();
     let (w, h) = (64u32, 48u32);
     let cam =
-        pipeline::viewpoints::Camera { position: Default::default(), target: glam_target(), up: pipeline::math::Vec3::Z, fov_deg: 60.0, width: w, height: h };
+        pipeline::views::Camera { position: Default::default(), target: glam_target(), up: pipeline::geometry::Vec3::Z, fov_deg: 60.0, width: w, height: h };
     let n = (w * h) as usize;
-    let view = pipeline::render::View {
+    let view = pipeline::views::render::View {
         camera: cam,
         width: w,
         height: h,
         rgb: (0..n * 3).map(|i| (i * 13 % 251) as u8).collect(),
         depth: vec![1.0; n],
         index: (0..n as i32).map(|i| if i % 7 == 0 { -1 } else { i }).collect(),
-        normal: vec![pipeline::math::Vec3::Z; n],
+        normal: vec![pipeline::geometry::Vec3::Z; n],
         visible: Default::default(),
     };
     let mask = Mask { width: w, height: h, data: (0..n).map(|i| if i % 5 == 0 { 255 } else { (i % 9) as u8 }).collect() };
@@ -200,6 +200,6 @@ fn segmenter_trait_maps_classes_through_the_palette() {
     assert_eq!(model.name(), "seggpt");
 }
 
-fn glam_target() -> pipeline::math::Vec3 {
-    pipeline::math::Vec3::X
+fn glam_target() -> pipeline::geometry::Vec3 {
+    pipeline::geometry::Vec3::X
 }

@@ -20,8 +20,8 @@ use las::point::{Classification, ScanDirection};
 use las::{Builder, Color, Point, PointDataBuilder, Transform, Vector, Vlr};
 
 use crate::cloud::{origin_for, AttrData, Attribute, Format, PointCloud, ScalarType, SourceInfo};
+use crate::geometry::{DVec3, Vec3};
 use crate::io::{IoError, ReadOptions, Result, WriteOptions};
-use crate::math::{DVec3, Vec3};
 
 /// Most points decoded per batch.
 const BATCH: u64 = 1 << 16;

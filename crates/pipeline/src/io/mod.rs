@@ -170,7 +170,7 @@ fn check_extent(cloud: &PointCloud, max_extent: f64) -> Result<()> {
         };
         return Err(IoError::ExtentTooLarge { axis, extent: f64::INFINITY, max: max_extent });
     }
-    let b = crate::math::Aabb::of_points(&cloud.points);
+    let b = crate::geometry::Aabb::of_points(&cloud.points);
     if b.is_empty() {
         return Ok(());
     }

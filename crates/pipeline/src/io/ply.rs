@@ -20,9 +20,9 @@
 use std::io::{BufRead, Read, Write};
 
 use crate::cloud::{origin_for, with_attr, AttrData, Attribute, Format, PointCloud, ScalarType, SourceInfo};
+use crate::geometry::{DVec3, Vec3};
 use crate::io::{IoError, ReadOptions, Result, WriteOptions};
 use crate::labels::CLASS_NAMES;
-use crate::math::{DVec3, Vec3};
 
 /// Records decoded per chunk of a binary body.
 pub const CHUNK: usize = 1 << 16;

@@ -16,8 +16,8 @@
 use std::io::{BufRead, Read, Write};
 
 use crate::cloud::{origin_for, AttrData, Attribute, Format, PointCloud, ScalarType, SourceInfo};
+use crate::geometry::{DVec3, Vec3};
 use crate::io::{IoError, ReadOptions, Result};
-use crate::math::{DVec3, Vec3};
 
 /// Longest line accepted.
 const MAX_LINE: u64 = 1 << 16;

@@ -1,8 +1,14 @@
-//! One place for the scalar type, the vector types and the small numeric helpers.
+//! Shared geometry, used by every stage and owned by none: the scalar and vector types,
+//! the PRNG, boxes, 2D principal axes ([`principal_axis_2d`]), the symmetric eigen-solver
+//! ([`eigen`]), RANSAC planes ([`ransac`]), and the spatial indexes ([`spatial`]).
 //!
 //! Invariant: pipeline geometry is `Real` (f32) in a scan's *local* frame, metres,
 //! relative to the cloud's f64 origin (see [`crate::cloud`]). World coordinates only
 //! appear as f64 (`DVec3`), at the edges (readers, writers, reports).
+
+pub mod eigen;
+pub mod ransac;
+pub mod spatial;
 
 pub use glam::{DVec3, Mat3, Vec2, Vec3};
 

@@ -1,84 +1,23 @@
-//! 2D in-context segmentation (§3.3): the [`Segmenter`] trait and the builtin segmenter.
-//!
-//! A segmenter labels one rendered [`View`] from prompts: views with a class-id [`Mask`]
-//! (255 = not annotated). Masks are multi-class: every class is segmented in one pass.
-//! Segmenters are `Send + Sync` and report errors, never panic.
-//!
-//! [`BuiltinSegmenter`] learns from its prompts at inference time and has nothing
+//! The builtin segmenter: learns from its prompts at inference time and has nothing
 //! bridge-specific in it: it segments whatever classes the prompts annotate. Per pixel it
-//! uses the front-most point's geometric features ([`crate::features`]: normal orientation,
+//! uses the front-most point's geometric features ([`features`]: normal orientation,
 //! linearity / planarity / scattering at two radii, height above the local ground, position
 //! in the bridge frame) and, when the scan has colour, the pixel colour. It fits an
 //! extremely-randomised forest on the annotated prompt pixels (class-balanced subsample),
 //! classifies the target's pixels, then smooths the labels with an edge-aware majority
 //! filter that only mixes pixels of the same surface (similar depth and normal).
 
+pub mod features;
+
 use rayon::prelude::*;
 
 use crate::cloud::PointCloud;
-use crate::features::{VoxelFeatures, N_GEOM};
+use crate::geometry::spatial::voxel::VoxelGrid;
+use crate::geometry::Rng;
+use crate::infer::{Mask, Prompt, SegmentError, Segmenter};
 use crate::labels::UNANNOTATED;
-use crate::math::Rng;
-use crate::render::View;
-use crate::voxel::VoxelGrid;
-
-/// A class-id mask of a view (row-major, `UNANNOTATED` where unknown or empty).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Mask {
-    /// Width.
-    pub width: u32,
-    /// Height.
-    pub height: u32,
-    /// Class id per pixel.
-    pub data: Vec<u8>,
-}
-
-impl Mask {
-    /// A mask of `UNANNOTATED` pixels.
-    pub fn empty(width: u32, height: u32) -> Mask {
-        Mask { width, height, data: vec![UNANNOTATED; (width * height) as usize] }
-    }
-}
-
-/// One prompt: a view and its mask.
-#[derive(Clone, Copy, Debug)]
-pub struct Prompt<'a> {
-    /// The prompt view.
-    pub view: &'a View,
-    /// Its mask.
-    pub mask: &'a Mask,
-}
-
-/// Why segmentation failed.
-#[derive(Debug, thiserror::Error)]
-pub enum SegmentError {
-    /// No prompt pixel is annotated (and has a point behind it).
-    #[error("the prompts have no annotated pixel on a point")]
-    NoAnnotation,
-    /// Mask and view sizes differ.
-    #[error("mask is {mask_w}x{mask_h} but the view is {view_w}x{view_h}")]
-    SizeMismatch {
-        /// Mask width.
-        mask_w: u32,
-        /// Mask height.
-        mask_h: u32,
-        /// View width.
-        view_w: u32,
-        /// View height.
-        view_h: u32,
-    },
-    /// The backend failed (model, runtime).
-    #[error("segmenter backend: {0}")]
-    Backend(String),
-}
-
-/// A 2D in-context segmenter.
-pub trait Segmenter: Send + Sync {
-    /// Short name ("builtin", "seggpt").
-    fn name(&self) -> &str;
-    /// Label every pixel of `target` from `prompts`.
-    fn segment(&self, target: &View, prompts: &[Prompt<'_>]) -> Result<Mask, SegmentError>;
-}
+use crate::views::render::View;
+use features::{VoxelFeatures, N_GEOM};
 
 /// Parameters of the builtin segmenter.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -105,6 +44,25 @@ pub struct BuiltinParams {
     pub smooth_normal_dot: f32,
     /// Seed of the forest.
     pub seed: u64,
+}
+
+impl BuiltinParams {
+    /// Check ranges; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::checks::{check_count, check_range};
+        let b = self;
+        check_count("builtin.trees", b.trees, 1, 256)?;
+        check_count("builtin.max_depth", b.max_depth, 1, 32)?;
+        check_count("builtin.min_leaf", b.min_leaf, 1, 100_000)?;
+        check_count("builtin.samples_per_class", b.samples_per_class, 1, 100_000)?;
+        check_range("builtin.secondary_weight", b.secondary_weight, 0.0, 10.0)?;
+        // More random features than the segmenter has would only repeat the same ones.
+        check_count("builtin.features_per_split", b.features_per_split, 1, N_GEOM + 3)?;
+        check_count("builtin.smooth_radius", b.smooth_radius, 0, 16)?;
+        check_range("builtin.smooth_depth_rel", b.smooth_depth_rel, 0.0, 10.0)?;
+        check_range("builtin.smooth_normal_dot", b.smooth_normal_dot, -1.0, 1.0)?;
+        Ok(())
+    }
 }
 
 impl Default for BuiltinParams {
@@ -393,7 +351,9 @@ impl Segmenter for BuiltinSegmenter {
                     if (target.depth[q] - d0).abs() > self.params.smooth_depth_rel * d0 {
                         continue;
                     }
-                    if n0 != crate::math::Vec3::ZERO && target.normal[q] != crate::math::Vec3::ZERO && n0.dot(target.normal[q]) < self.params.smooth_normal_dot
+                    if n0 != crate::geometry::Vec3::ZERO
+                        && target.normal[q] != crate::geometry::Vec3::ZERO
+                        && n0.dot(target.normal[q]) < self.params.smooth_normal_dot
                     {
                         continue;
                     }
@@ -405,22 +365,4 @@ impl Segmenter for BuiltinSegmenter {
         });
         Ok(out)
     }
-}
-
-/// The mask a careful annotator would paint on `view`: every pixel with a point takes the
-/// point's true label (`labels` per input point); empty pixels stay unannotated.
-pub fn oracle_mask(view: &View, labels: &[u8]) -> Mask {
-    Mask { width: view.width, height: view.height, data: view.index.iter().map(|&i| if i >= 0 { labels[i as usize] } else { UNANNOTATED }).collect() }
-}
-
-/// Share of pixels annotated in `truth` that `pred` labels the same (None when none are).
-pub fn pixel_accuracy(pred: &Mask, truth: &Mask) -> Option<f64> {
-    let (mut n, mut ok) = (0u64, 0u64);
-    for (&p, &t) in pred.data.iter().zip(&truth.data) {
-        if t != UNANNOTATED {
-            n += 1;
-            ok += (p == t) as u64;
-        }
-    }
-    (n > 0).then(|| ok as f64 / n as f64)
 }

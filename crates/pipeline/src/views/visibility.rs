@@ -10,8 +10,8 @@
 
 use rayon::prelude::*;
 
-use crate::math::Vec3;
-use crate::voxel::VoxelGrid;
+use crate::geometry::spatial::voxel::VoxelGrid;
+use crate::geometry::Vec3;
 
 /// Walk the cells crossed by the segment `a -> b`, given in voxel units (cell `c` covers
 /// `[c, c+1)` on each axis), clipped to the grid `[0, dims)`. `visit(cell, t)` is called
@@ -207,7 +207,7 @@ pub fn visible_points(grid: &VoxelGrid, visible: &[bool]) -> Vec<u32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Rng;
+    use crate::geometry::Rng;
     use std::collections::BTreeSet;
 
     fn cells(a: Vec3, b: Vec3, dims: [u32; 3]) -> Vec<[i64; 3]> {

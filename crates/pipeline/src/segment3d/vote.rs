@@ -1,7 +1,7 @@
 //! Back-projection and hard voting (§3.4.1), and labelling of points no view saw.
 //!
 //! Every view's mask goes back to the points through the view's point -> pixel map (visible
-//! points only, see [`crate::render`]). Per point, [`Votes`] counts the votes for each class
+//! points only, see [`crate::views::render`]). Per point, [`Votes`] counts the votes for each class
 //! and the views it was visible in.
 //!
 //! The paper picks its voting parameter k from the ground truth (Eq. 9); a user has none, so
@@ -17,11 +17,11 @@
 
 use rayon::prelude::*;
 
-use crate::kdtree::KdTree;
+use crate::geometry::spatial::kdtree::KdTree;
+use crate::geometry::Vec3;
+use crate::infer::Mask;
 use crate::labels::{NUM_CLASSES, OTHER};
-use crate::math::Vec3;
-use crate::render::View;
-use crate::segmenter::Mask;
+use crate::views::render::View;
 
 /// How votes become a label.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -63,6 +63,22 @@ impl VoteParams {
     /// The propagation cap in metres for voxel length `voxel`.
     pub fn cap(&self, voxel: f32) -> f32 {
         self.propagate_max_dist.unwrap_or(20.0 * voxel)
+    }
+}
+
+impl VoteParams {
+    /// Check ranges; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::checks::{check_count, check_range, MAX_LENGTH_M};
+        match self.rule {
+            VoteRule::Ratio { tau } if !(tau > 0.0 && tau <= 1.0) => return Err(format!("vote.rule tau must be in (0, 1], got {tau}")),
+            _ => {}
+        }
+        check_count("vote.propagate_k", self.propagate_k, 1, 64)?;
+        if let Some(d) = self.propagate_max_dist {
+            check_range("vote.propagate_max_dist", d, 1e-3, MAX_LENGTH_M)?;
+        }
+        Ok(())
     }
 }
 
@@ -156,7 +172,7 @@ pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32
     let tree = KdTree::build(&decided.iter().map(|&i| points[i]).collect::<Vec<_>>());
     let d2max = max_dist * max_dist;
     let mut todo: Vec<u32> = (0..points.len() as u32).filter(|&i| labels[i as usize].is_none()).collect();
-    crate::kdtree::spatial_order(points, &mut todo);
+    crate::geometry::spatial::kdtree::spatial_order(points, &mut todo);
     let found: Vec<(u8, u8)> = todo
         .par_iter()
         .map_init(Vec::new, |buf, &i| {

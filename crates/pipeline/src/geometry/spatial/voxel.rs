@@ -1,14 +1,13 @@
 //! Voxelisation (§3.2.1.1): occupancy bitset over a regular grid and the voxel -> points map.
 //!
-//! Entry points: [`VoxelGrid::build`], [`auto_voxel_size`]. Voxel `(ix, iy, iz)` covers
+//! Entry points: [`VoxelGrid::build`], [`crate::views::auto_voxel_size`] (sizes it from the view parameters). Voxel `(ix, iy, iz)` covers
 //! `origin + l * [ix, ix+1) x ...` in the cloud's local frame; its linear index is
 //! `ix + nx * (iy + ny * iz)`. Occupied voxels are numbered 0..len() in increasing linear
 //! index; `members(v)` are the points inside voxel `v`, in increasing point order.
 
 use rayon::prelude::*;
 
-use crate::math::{Aabb, Vec3};
-use crate::params::ViewParams;
+use crate::geometry::{Aabb, Vec3};
 
 /// Most grid cells allowed (the occupancy bitset is cells / 8 bytes: 64 MiB at this size).
 pub const MAX_CELLS: u64 = 1 << 29;
@@ -32,22 +31,6 @@ pub struct VoxelGrid {
     member_points: Vec<Vec3>,
     /// Occupied-voxel number of every point.
     pub point_voxel: Vec<u32>,
-}
-
-/// Default voxel size: `max(factor * spacing, diagonal / max_divisions)`, then enlarged until
-/// the grid has at most [`MAX_CELLS`] cells.
-pub fn auto_voxel_size(bounds: &Aabb, spacing: f32, p: &ViewParams) -> f32 {
-    let diag = bounds.size().length().max(1e-3);
-    let mut l = p.voxel_size.unwrap_or_else(|| (p.voxel_spacing_factor * spacing).max(diag / p.voxel_max_divisions));
-    // A non-finite extent would never fit (the readers refuse one; see io::ReadOptions).
-    assert!(bounds.size().is_finite() && l.is_finite() && l > 0.0, "auto_voxel_size needs a finite extent and a positive size");
-    loop {
-        let d = (bounds.size() / l).floor() + Vec3::ONE;
-        if (d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64 {
-            return l;
-        }
-        l *= 1.25;
-    }
 }
 
 impl VoxelGrid {
@@ -236,19 +219,6 @@ mod tests {
         assert!(!g.occupied([-1, 0, 0]));
     }
 
-    #[test]
-    fn auto_size_respects_spacing_and_cell_cap() {
-        let b = Aabb { min: Vec3::ZERO, max: Vec3::new(100.0, 30.0, 10.0) };
-        let p = ViewParams::default();
-        let l = auto_voxel_size(&b, 0.1, &p);
-        assert!((l - 0.3).abs() < 1e-6, "{l}");
-        let l = auto_voxel_size(&b, 0.001, &p);
-        assert!((l - b.size().length() / 700.0).abs() < 1e-4, "{l}");
-        let huge = Aabb { min: Vec3::ZERO, max: Vec3::splat(10_000.0) };
-        let l = auto_voxel_size(&huge, 0.001, &ViewParams { voxel_size: Some(0.01), ..p });
-        let d = (huge.size() / l).floor() + Vec3::ONE;
-        assert!((d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64);
-    }
     #[test]
     fn downsampling_keeps_one_centroid_per_voxel() {
         let pts = vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(0.2, 0.4, 0.0), Vec3::new(2.1, 0.0, 0.0), Vec3::new(0.4, 0.2, 0.6), Vec3::new(1.0, 0.0, 0.9)];

@@ -17,9 +17,9 @@
 use rayon::prelude::*;
 
 use crate::cloud::PointCloud;
-use crate::math::Vec3;
-use crate::params::RenderParams;
-use crate::viewpoints::{ifloor, BridgeFrame, Camera};
+use crate::geometry::Vec3;
+use crate::views::camera::ifloor;
+use crate::views::{BridgeFrame, Camera};
 
 /// A rendered view and its G-buffer.
 #[derive(Clone, Debug)]
@@ -353,7 +353,7 @@ fn merge_into(out: &mut [u64], others: &[Vec<u64>], f: impl Fn(u64, u64) -> u64 
     });
 }
 
-/// ceil(x) as an integer, see [`ifloor`](crate::viewpoints::ifloor).
+/// ceil(x) as an integer, see [`ifloor`](crate::views::camera::ifloor).
 #[inline(always)]
 fn iceil(x: f32) -> i64 {
     let i = x as i64;
@@ -377,7 +377,7 @@ fn height_colour(t: f32) -> [f32; 3] {
 mod tests {
     use super::*;
     use crate::cloud::{ScalarType, SourceInfo};
-    use crate::math::Rng;
+    use crate::geometry::Rng;
 
     fn plane_cloud() -> PointCloud {
         let mut pts = Vec::new();
@@ -494,5 +494,41 @@ mod tests {
         let wall_px = (0..a.pixels()).find(|&i| a.index[i] >= 0).unwrap();
         assert!(a.normal[wall_px].x < -0.9, "wall normal faces the camera: {}", a.normal[wall_px]);
         assert_ne!(&a.rgb[wall_px * 3..wall_px * 3 + 3], &[255, 255, 255]);
+    }
+}
+
+/// Rasterisation and index maps.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RenderParams {
+    /// Splat radius in units of the point spacing projected at the point's depth.
+    pub splat_scale: f32,
+    /// Largest splat radius in pixels.
+    pub max_splat_px: f32,
+    /// A point is visible in a pixel when its depth is within this many metres of the
+    /// z-buffer there (plus `depth_tolerance_rel` times the depth).
+    pub depth_tolerance: f32,
+    /// Depth-proportional part of the tolerance (range noise grows with distance).
+    pub depth_tolerance_rel: f32,
+    /// Background colour of empty pixels.
+    pub background: [u8; 3],
+}
+
+impl Default for RenderParams {
+    fn default() -> Self {
+        RenderParams { splat_scale: 1.0, max_splat_px: 6.0, depth_tolerance: 0.08, depth_tolerance_rel: 0.003, background: [255, 255, 255] }
+    }
+}
+
+impl RenderParams {
+    /// Check ranges; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::checks::{check_range, MAX_LENGTH_M};
+        let r = self;
+        check_range("render.splat_scale", r.splat_scale, 0.01, 100.0)?;
+        check_range("render.max_splat_px", r.max_splat_px, 0.5, 64.0)?;
+        check_range("render.depth_tolerance", r.depth_tolerance, 0.0, MAX_LENGTH_M)?;
+        check_range("render.depth_tolerance_rel", r.depth_tolerance_rel, 0.0, 1.0)?;
+        Ok(())
     }
 }

@@ -1,5 +1,5 @@
 //! Pier columns as vertical prisms: each column's footprint and the height at which the
-//! pier ends and its cap begins. A rule of the refinement ([`crate::refine`], stage 4).
+//! pier ends and its cap begins. A rule of the refinement ([`crate::segment3d::refine`], stage 4).
 //!
 //! The 2D segmenter sees voxel-scale features, and a pier cap overhangs its column by as
 //! little as 10 cm, under the voxel length of a 400k-point scan (17 cm): the cap's lower band
@@ -45,10 +45,10 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
+use crate::geometry::Vec3;
 use crate::labels::Class;
-use crate::math::Vec3;
 
-/// Settings of the column rule (fields of [`crate::refine::RefineParams`]).
+/// Settings of the column rule (fields of [`crate::segment3d::refine::RefineParams`]).
 #[derive(Clone, Copy, Debug)]
 pub struct ColumnSettings {
     /// Up, unit.

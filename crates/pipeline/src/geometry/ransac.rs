@@ -1,5 +1,5 @@
 //! One plane by RANSAC over a whole point set, and the blocked inlier counter that
-//! [`crate::refine`]'s multi-plane detection also scores its hypotheses with.
+//! [`crate::segment3d::refine`]'s multi-plane detection also scores its hypotheses with.
 //!
 //! Entry points: [`segment_plane`] (the operation Open3D calls `segment_plane`: sample
 //! `ransac_n` points per iteration, fit a plane, count the points within `distance`, keep the
@@ -17,8 +17,8 @@
 
 use rayon::prelude::*;
 
-use crate::features::symmetric_eigen;
-use crate::math::{Mat3, Rng, Vec3};
+use crate::geometry::eigen::symmetric_eigen;
+use crate::geometry::{Mat3, Rng, Vec3};
 
 /// Points per block of the inlier counter: 3 x 4 KiB of coordinates, in L1 beside the counts.
 pub const BLOCK: usize = 1024;

@@ -5,7 +5,7 @@
 //! indices into the original slice. Build is parallel (rayon::join on large partitions)
 //! and deterministic.
 
-use crate::math::Vec3;
+use crate::geometry::Vec3;
 
 /// Most points in a leaf.
 pub const LEAF: usize = 12;
@@ -275,7 +275,7 @@ pub fn estimate_spacing(points: &[Vec3], sample: usize) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Rng;
+    use crate::geometry::Rng;
 
     fn cloud(n: usize, seed: u64) -> Vec<Vec3> {
         let mut r = Rng::new(seed);

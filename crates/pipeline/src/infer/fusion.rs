@@ -7,8 +7,8 @@
 //! prompted with the prediction of view i-1 only; view 1 with {initial}).
 
 use crate::error::Error;
-use crate::render::View;
-use crate::segmenter::{Mask, Prompt, SegmentError, Segmenter};
+use crate::infer::{Mask, Prompt, SegmentError, Segmenter};
+use crate::views::render::View;
 
 /// Which prompts each view gets.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

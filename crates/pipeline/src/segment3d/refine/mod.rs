@@ -49,7 +49,7 @@
 //! 4. **Components** (every component class): connected components over cells of
 //!    `adjacency` metres (26-neighbourhood). Pier components spanning less than
 //!    `pier_min_height` are re-examined first (a pier rises from the ground to its cap; a low
-//!    patch is ground at its foot). Then the pier-column rule ([`crate::columns`]): column
+//!    patch is ground at its foot). Then the pier-column rule ([`crate::segment3d::refine::columns`]): column
 //!    footprints from the pier cores, the cap's bottom found from its overhang, points on a
 //!    footprint below it set to pier and pier points above it to pier cap. Components of
 //!    fewer than `min_component_points` are
@@ -67,15 +67,17 @@
 //! the rule allows it); with none, it becomes `other`. Stages run in the order above; each
 //! sees the labels the previous one left.
 
+pub mod columns;
+
 use std::collections::HashMap;
 
 use rayon::prelude::*;
 
-use crate::columns::ColumnSettings;
-use crate::features::symmetric_eigen;
-use crate::kdtree::KdTree;
+use crate::geometry::eigen::symmetric_eigen;
+use crate::geometry::spatial::kdtree::KdTree;
+use crate::geometry::{Mat3, Rng, Vec3};
 use crate::labels::{Class, NUM_CLASSES, OTHER};
-use crate::math::{Mat3, Rng, Vec3};
+use crate::segment3d::refine::columns::ColumnSettings;
 
 /// Refinement parameters.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -139,7 +141,7 @@ pub struct RefineParams {
     /// Component stage: a pier component spanning less height than this, metres, is
     /// re-examined.
     pub pier_min_height: f32,
-    /// Component stage: the pier-column rule ([`crate::columns`]): footprints of the pier
+    /// Component stage: the pier-column rule ([`crate::segment3d::refine::columns`]): footprints of the pier
     /// columns and the pier/cap boundary found from them.
     pub columns: bool,
     /// Column rule: tolerance around a footprint, metres. A column's points lie on its
@@ -227,9 +229,9 @@ impl Default for RefineParams {
 
 impl RefineParams {
     /// Check ranges; the message names the field. Every numeric field has a range (see
-    /// [`crate::params::check_range`] for why the upper bounds exist).
+    /// [`crate::checks::check_range`] for why the upper bounds exist).
     pub fn validate(&self) -> Result<(), String> {
-        use crate::params::{check_count, check_range, MAX_LENGTH_M};
+        use crate::checks::{check_count, check_range, MAX_LENGTH_M};
         let len = |name: &str, x: f32, lo: f32, hi: f32| check_range(&format!("refine.{name}"), x, lo, hi);
         let count = |name: &str, x: usize, lo: usize, hi: usize| check_count(&format!("refine.{name}"), x, lo, hi);
         len("outlier_alpha", self.outlier_alpha, 1e-3, 100.0)?;
@@ -700,7 +702,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             clearance: p.column_clearance,
             min_height: p.pier_min_height,
         };
-        let (r, outside) = crate::columns::apply(points, labels, &comps, &settings);
+        let (r, outside) = crate::segment3d::refine::columns::apply(points, labels, &comps, &settings);
         rep.column_to_pier = r.to_pier;
         rep.column_to_cap = r.to_cap;
         rep.column_outside = outside.len();
@@ -838,7 +840,7 @@ fn horizontal_extents(points: &[Vec3], idx: &[u32], up: Vec3) -> (f32, f32) {
     let (e1, e2) = basis(up);
     let stride = idx.len().div_ceil(20_000);
     let xy: Vec<(f64, f64)> = idx.iter().step_by(stride).map(|&i| (points[i as usize].dot(e1) as f64, points[i as usize].dot(e2) as f64)).collect();
-    let ((mx, my), angle) = crate::math::principal_axis_2d(&xy);
+    let ((mx, my), angle) = crate::geometry::principal_axis_2d(&xy);
     let (c, s) = (angle.cos(), angle.sin());
     let spread = |f: &dyn Fn(f64, f64) -> f64| {
         let mut v: Vec<f64> = xy.iter().map(|&(x, y)| f(x - mx, y - my)).collect();
@@ -885,7 +887,7 @@ fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &Refin
     const FINALISTS: usize = 6;
     let stride = idx.len().div_ceil(p.plane_sample_points).max(1);
     let mut rest: Vec<Vec3> = idx.iter().step_by(stride).map(|&i| points[i as usize]).collect();
-    let cell = 3.0 * crate::kdtree::estimate_spacing(&rest, 4000).max(inlier);
+    let cell = 3.0 * crate::geometry::spatial::kdtree::estimate_spacing(&rest, 4000).max(inlier);
     let min_support = ((p.plane_min_share * rest.len() as f32).ceil() as usize).max(10);
     let mut rng = Rng::derive(p.seed, key);
     let mut out = Vec::new();
@@ -911,7 +913,7 @@ fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &Refin
                 (n, n.dot(a))
             })
             .collect();
-        let counts = crate::ransac::count_inliers(&rest, &planes, inlier);
+        let counts = crate::geometry::ransac::count_inliers(&rest, &planes, inlier);
         let mut hyp: Vec<(usize, usize, Vec3, f32)> =
             planes.iter().zip(&counts).enumerate().filter(|(_, (p, _))| p.1.is_finite()).map(|(k, (&(n, d), &c))| (c as usize, k, n, d)).collect();
         hyp.sort_unstable_by(|x, y| y.0.cmp(&x.0).then(x.1.cmp(&y.1)));

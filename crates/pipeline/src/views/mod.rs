@@ -1,0 +1,198 @@
+//! Multi-view projection (§3.2): the bridge frame, candidate cameras, voxel visibility by
+//! 3D DDA, visibility rates, view-consensus selection and rendering with index maps.
+//!
+//! Entry points: [`frame::BridgeFrame::estimate`], [`candidates::candidates`],
+//! [`visibility::visible_voxels`], [`candidates::visibility_rate`] (Eqs. 2-5),
+//! [`selection::select`] (Eq. 6), [`render::render_with`]; [`crate::run::multiview`] runs
+//! them in order.
+
+pub mod camera;
+pub mod candidates;
+pub mod frame;
+pub mod render;
+pub mod selection;
+#[cfg(test)]
+mod tests;
+pub mod visibility;
+
+pub use camera::{Camera, Projector};
+pub use candidates::{candidates, visibility_rate, visibility_rate_chunks, Candidate};
+pub use frame::{BridgeFrame, Ground};
+pub use selection::{consensus, select, Selection, SelectionRule};
+
+use serde::{Deserialize, Serialize};
+
+use crate::checks::{check_count, check_range, MAX_LENGTH_M};
+use crate::geometry::spatial::voxel::MAX_CELLS;
+use crate::geometry::{Aabb, Vec3};
+
+/// Multi-view projection (§3.2, Algorithm 1).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ViewParams {
+    /// Up direction of the scan (default +z).
+    pub up: [f32; 3],
+    /// Voxel edge length l in metres; `None` derives it from the point spacing:
+    /// `max(voxel_spacing_factor * spacing, diagonal / voxel_max_divisions)`.
+    pub voxel_size: Option<f32>,
+    /// Voxel size in units of the median point spacing (so that sampled surfaces are
+    /// watertight at voxel level and rays cannot slip between points).
+    pub voxel_spacing_factor: f32,
+    /// Upper bound on voxels along the bounding-box diagonal (keeps DDA cost bounded).
+    pub voxel_max_divisions: f32,
+    /// Number of candidate viewpoints per elevation ring (paper: 20).
+    pub candidates: usize,
+    /// Elevation angles of the candidate rings, degrees above the horizon.
+    pub elevations_deg: Vec<f32>,
+    /// Multiplier on the smallest camera distance that keeps the whole bridge in view.
+    pub distance_factor: f32,
+    /// Horizontal field of view, degrees.
+    pub fov_deg: f32,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Occupied voxels closer than this many voxel lengths along the path to the viewpoint
+    /// are ignored by the visibility test. The paper's literal rule (any other occupied voxel
+    /// on the path hides the voxel) makes a surface hide itself at grazing angles: a ray from a
+    /// voxel centre runs through its neighbours in the same surface layer for 0.5 l / tan(e)
+    /// before leaving it. Skipping 2 voxel lengths keeps surfaces seen above ~14° visible.
+    pub visibility_skip_voxels: f32,
+    /// Δα of Eq. 2: angular width of the segments, degrees.
+    pub delta_alpha_deg: f32,
+    /// Width of the distance bins of Eq. 4, metres (`None`: 4 voxel lengths).
+    pub bin_width: Option<f32>,
+    /// d_threshold: points within this distance of their segment's line are component
+    /// visibility cues P_kg (Eq. 5), metres (`None`: 2 voxel lengths).
+    pub d_threshold: Option<f32>,
+    /// Compute the rate of Eq. 5 on at most this many visible points (a deterministic stride
+    /// subsample; 0, the default: all of them). Faster on huge scans, but measured on 3M-point
+    /// synthetic scans a 300 000-point sample moves rates by up to 0.025 and can change the
+    /// selection by one view (docs/views.md), so it is off by default.
+    pub rate_sample_points: usize,
+    /// r_threshold of Eq. 6: a view must have visibility rate above this (paper: 0.2).
+    pub r_threshold: f32,
+    /// Lower end of the consensus band of Eq. 6 (paper: 0.2).
+    pub consensus_min: f32,
+    /// Upper end of the consensus band of Eq. 6 (paper: 5).
+    pub consensus_max: f32,
+    /// When the coefficient of variation of the rates is below this, the rates are "similar"
+    /// (§3.2.2) and every other candidate is selected instead of applying Eq. 6.
+    pub similar_cv: f32,
+    /// Which selected view becomes view 0, the one the user annotates (the rest follow
+    /// around the ring).
+    pub first_view: FirstView,
+    /// Never fewer views than this; if the rule leaves fewer, the highest-rate candidates
+    /// spread around the ring are taken (and the fallback is recorded).
+    pub min_views: usize,
+}
+
+impl Default for ViewParams {
+    fn default() -> Self {
+        ViewParams {
+            up: [0.0, 0.0, 1.0],
+            voxel_size: None,
+            voxel_spacing_factor: 3.0,
+            voxel_max_divisions: 700.0,
+            candidates: 20,
+            elevations_deg: vec![20.0],
+            distance_factor: 1.05,
+            fov_deg: 60.0,
+            width: 1024,
+            height: 768,
+            visibility_skip_voxels: 2.0,
+            delta_alpha_deg: 5.0,
+            bin_width: None,
+            d_threshold: None,
+            rate_sample_points: 0,
+            r_threshold: 0.2,
+            consensus_min: 0.2,
+            consensus_max: 5.0,
+            similar_cv: 0.1,
+            min_views: 3,
+            first_view: FirstView::Structure,
+        }
+    }
+}
+
+/// How view 0 (the annotated view) is chosen among the selected views.
+///
+/// `rate`: the highest visibility rate (Eqs. 2-5), as the paper orders its views.
+/// `structure` (default): the view that sees the most occupied voxels standing at least 1 m
+/// above the local ground. Measured on the synthetic suite (docs/views.md), the highest-rate
+/// views are the end-on views, which see the most ground and almost none of the piers
+/// (0-53 pier points of ~180 000 visible); a person annotating such a view cannot mark the
+/// piers, and every later view inherits the gap through the prompts. The structure count
+/// needs no ground truth and picks a side view that shows every component.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FirstView {
+    /// Highest visibility rate.
+    Rate,
+    /// Most visible structure voxels.
+    Structure,
+}
+
+impl ViewParams {
+    /// Check ranges; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let v = self;
+        let up = glam::Vec3::from_array(v.up);
+        if !up.is_finite() || up.length() < 1e-6 {
+            return Err("views.up must be a non-zero vector".into());
+        }
+        if let Some(l) = v.voxel_size {
+            check_range("views.voxel_size", l, 1e-3, 100.0)?;
+        }
+        check_range("views.voxel_spacing_factor", v.voxel_spacing_factor, 0.1, 100.0)?;
+        check_range("views.voxel_max_divisions", v.voxel_max_divisions, 10.0, 10_000.0)?;
+        check_count("views.candidates", v.candidates, 3, 360)?;
+        check_count("views.elevations_deg (count)", v.elevations_deg.len(), 1, 16)?;
+        for &e in &v.elevations_deg {
+            check_range("views.elevations_deg", e, -80.0, 85.0)?;
+        }
+        check_range("views.distance_factor", v.distance_factor, 0.1, 100.0)?;
+        check_range("views.fov_deg", v.fov_deg, 10.0, 150.0)?;
+        if !(64..=8192).contains(&v.width) || !(64..=8192).contains(&v.height) {
+            return Err(format!("views.width and views.height must be in 64..=8192, got {}x{}", v.width, v.height));
+        }
+        check_range("views.visibility_skip_voxels", v.visibility_skip_voxels, 0.0, 100.0)?;
+        check_range("views.delta_alpha_deg", v.delta_alpha_deg, 0.1, 90.0)?;
+        if let Some(b) = v.bin_width {
+            check_range("views.bin_width", b, 1e-3, MAX_LENGTH_M)?;
+        }
+        if let Some(d) = v.d_threshold {
+            check_range("views.d_threshold", d, 1e-3, MAX_LENGTH_M)?;
+        }
+        check_count("views.rate_sample_points", v.rate_sample_points, 0, 1_000_000_000)?;
+        if !(0.0..1.0).contains(&v.r_threshold) {
+            return Err("views.r_threshold must be in [0, 1)".into());
+        }
+        check_range("views.consensus_min", v.consensus_min, 1e-6, 1e6)?;
+        check_range("views.consensus_max", v.consensus_max, 1e-6, 1e6)?;
+        if v.consensus_min > v.consensus_max {
+            return Err("views.consensus_min must be at most consensus_max".into());
+        }
+        check_range("views.similar_cv", v.similar_cv, 0.0, 100.0)?;
+        if v.min_views < 1 || v.min_views > v.candidates * v.elevations_deg.len() {
+            return Err("views.min_views must be between 1 and the number of candidates".into());
+        }
+        Ok(())
+    }
+}
+
+/// Default voxel size: `max(factor * spacing, diagonal / max_divisions)`, then enlarged until
+/// the grid has at most [`MAX_CELLS`] cells.
+pub fn auto_voxel_size(bounds: &Aabb, spacing: f32, p: &ViewParams) -> f32 {
+    let diag = bounds.size().length().max(1e-3);
+    let mut l = p.voxel_size.unwrap_or_else(|| (p.voxel_spacing_factor * spacing).max(diag / p.voxel_max_divisions));
+    // A non-finite extent would never fit (the readers refuse one; see io::ReadOptions).
+    assert!(bounds.size().is_finite() && l.is_finite() && l > 0.0, "auto_voxel_size needs a finite extent and a positive size");
+    loop {
+        let d = (bounds.size() / l).floor() + Vec3::ONE;
+        if (d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64 {
+            return l;
+        }
+        l *= 1.25;
+    }
+}
