@@ -26,13 +26,23 @@ impl Lcg {
     }
 }
 
-fn start(bin: &Path, data: &Path) -> (Child, String) {
+/// A server killed when dropped (also when the bench panics).
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn start(bin: &Path, data: &Path) -> (Killed, String) {
     let mut child =
         Command::new(bin).args(["serve", "--bind", "127.0.0.1:0", "--data-dir"]).arg(data).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
     let mut line = String::new();
     BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
     let url = line.trim().strip_prefix("listening on ").unwrap_or_else(|| panic!("unexpected first line {line:?}")).to_string();
-    (child, url)
+    (Killed(child), url)
 }
 
 fn labels_of(bytes: &[u8]) -> Option<Vec<u8>> {
@@ -58,7 +68,7 @@ fn main() {
     let c = reqwest::Client::builder().timeout(Duration::from_secs(20)).build().unwrap();
 
     // The scan and its prompt, on a server that is not killed.
-    let (mut server, url) = start(&bin, &data);
+    let (server, url) = start(&bin, &data);
     let scan_id = rt.block_on(async {
         let v: Value = c.post(format!("{url}/v1/scans?format=ply")).body(std::fs::read(&scan).unwrap()).send().await.unwrap().json().await.unwrap();
         let id = v["id"].as_str().unwrap().to_string();
@@ -74,8 +84,7 @@ fn main() {
         std::fs::write(dir.path().join("index.npy"), &npy).unwrap();
         id
     });
-    server.kill().unwrap();
-    server.wait().unwrap();
+    drop(server);
     let prompt_png = dir.path().join("prompt.png");
     run(&["prompt", scan.to_str().unwrap(), dir.path().join("index.npy").to_str().unwrap(), "--out", prompt_png.to_str().unwrap()]);
     let reference_out = dir.path().join("reference.ply");
@@ -88,7 +97,7 @@ fn main() {
     let mut refused = 0usize;
     let t_all = Instant::now();
     for round in 0..rounds {
-        let (mut server, url) = start(&bin, &data);
+        let (server, url) = start(&bin, &data);
         let wait = Duration::from_secs_f64(0.2 + 5.8 * rng.next());
         let t0 = Instant::now();
         rt.block_on(async {
@@ -109,12 +118,11 @@ fn main() {
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }
         });
-        server.kill().unwrap();
-        server.wait().unwrap();
+        drop(server);
         eprintln!("round {round}: killed after {:.2} s", wait.as_secs_f64());
     }
     // Drain: one last start; wait until no job is queued or running.
-    let (mut server, url) = start(&bin, &data);
+    let (server, url) = start(&bin, &data);
     let report = rt.block_on(async {
         let t0 = Instant::now();
         loop {
@@ -144,8 +152,7 @@ fn main() {
             eprintln!("job {} ended {}: {}", j["id"], j["status"], j["error"]);
         }
     }
-    server.kill().unwrap();
-    server.wait().unwrap();
+    drop(server);
     // Accepted submissions without a succeeded job (a submission a kill interrupted may
     // still have made its job: the store can hold more jobs than were acknowledged).
     let succeeded = report.iter().filter(|j| j["status"] == "succeeded").count();

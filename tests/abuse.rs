@@ -145,6 +145,20 @@ async fn a_panicking_job_fails_once_and_a_crashing_one_is_quarantined() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn a_job_that_never_ends_fails_at_its_wall_clock_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(&dir.path().join("data"), &[("BRIDGESEG_TASK_FAULT", "job:spin"), ("BRIDGESEG_JOB_TIMEOUT_SECS", "2")]);
+    let c = client();
+    let (scan_id, prompt) = ready_scan(&c, &s, &synth(dir.path(), 20_000), None).await;
+    let t0 = Instant::now();
+    let (_, j) = submit(&c, &s, &scan_id, &prompt, "{}").await;
+    let v = wait_for(&c, &s.url, &format!("/v1/jobs/{}", j["id"].as_str().unwrap()), None, &["queued", "running"]).await;
+    assert_eq!((v["status"].as_str(), v["error"]["code"].as_str()), (Some("failed"), Some("timeout")), "{v}");
+    assert!(t0.elapsed() < Duration::from_secs(6), "{:?}", t0.elapsed());
+    assert!(children(&s).is_empty(), "the task process was killed");
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn a_preparation_that_never_ends_times_out_and_deleting_one_leaves_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
