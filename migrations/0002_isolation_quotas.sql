@@ -4,6 +4,10 @@
 -- apart from the attempts that a stopped server interrupted.
 ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0;
 ALTER TABLE scans ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0;
+-- Attempts that a stopped server interrupted (kill -9, power loss): not the job's fault, so
+-- they are given back and counted here instead.
+ALTER TABLE jobs ADD COLUMN interruptions INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE scans ADD COLUMN interruptions INTEGER NOT NULL DEFAULT 0;
 -- unix ms before which the row is not claimed (a retry after a full disk).
 ALTER TABLE jobs ADD COLUMN not_before INTEGER;
 ALTER TABLE scans ADD COLUMN not_before INTEGER;

@@ -72,8 +72,9 @@ components:
         status: {type: string, enum: [queued, running, succeeded, failed, cancelled]}
         stage: {type: [string, "null"]}
         progress: {type: number, minimum: 0, maximum: 1}
-        attempts: {type: integer, description: "claims of this job by a worker (a server stop gives the attempt back only on a clean shutdown)"}
+        attempts: {type: integer, description: "runs of this job that counted (interrupted ones are given back)"}
         crashes: {type: integer, description: "times the job's task process crashed; the second crash quarantines it"}
+        interruptions: {type: integer, description: "times a server that stopped interrupted the job (its attempt given back)"}
         created_at: {type: integer}
         started_at: {type: [integer, "null"]}
         finished_at: {type: [integer, "null"]}

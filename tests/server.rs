@@ -214,7 +214,8 @@ async fn a_job_survives_kill_9_of_the_server() {
     let s = start(&data, &[]);
     let v = wait_for(&c, &s.url, &format!("/v1/jobs/{job_id}"), None, &["queued", "running"]).await;
     assert_eq!(v["status"], "succeeded", "{v}");
-    assert_eq!(v["attempts"], 2, "{v}");
+    // The interrupted attempt was given back and counted as an interruption.
+    assert_eq!((v["attempts"].as_i64(), v["interruptions"].as_i64()), (Some(1), Some(1)), "{v}");
     let r = c.get(format!("{}/v1/jobs/{finished_before}/result.ply", s.url)).send().await.unwrap();
     assert_eq!(r.status(), 200, "results of before the crash stay readable");
     assert_eq!(

@@ -56,10 +56,12 @@ pub struct Config {
     /// A running task's lease, seconds; renewed every second, so a job of a server that died
     /// goes back to the queue this long after its last renewal (`BRIDGESEG_LEASE_SECS`).
     pub lease_secs: u64,
-    /// Attempts a job or scan may lose to a server that stopped (killed, crashed, shut down
-    /// past its grace) before it fails `worker_lost` (`BRIDGESEG_MAX_ATTEMPTS`). A task that
-    /// itself crashes is counted apart: retried once, then quarantined.
-    pub max_attempts: i64,
+    /// Times a job or scan may be interrupted by a server that stopped (killed, power loss)
+    /// before it fails `worker_lost` (`BRIDGESEG_MAX_INTERRUPTIONS`; `max_attempts` is read
+    /// as an old name of it). Interrupted attempts are given back; a task that itself crashes
+    /// is counted apart: retried once, then quarantined.
+    #[serde(alias = "max_attempts")]
+    pub max_interruptions: i64,
     /// Grace period for running jobs on SIGTERM/SIGINT before they are re-queued, seconds
     /// (`BRIDGESEG_SHUTDOWN_GRACE_SECS`).
     pub shutdown_grace_secs: u64,
@@ -100,7 +102,7 @@ impl Default for Config {
             max_concurrent_uploads: 4,
             request_timeout_secs: 30,
             lease_secs: 10,
-            max_attempts: 10,
+            max_interruptions: 50,
             shutdown_grace_secs: 30,
             webhook_hosts: Vec::new(),
             webhook_ports: vec![80, 443],
@@ -161,8 +163,10 @@ impl Config {
         if let Some(v) = get("BRIDGESEG_LEASE_SECS") {
             self.lease_secs = num("BRIDGESEG_LEASE_SECS", v)?;
         }
-        if let Some(v) = get("BRIDGESEG_MAX_ATTEMPTS") {
-            self.max_attempts = num("BRIDGESEG_MAX_ATTEMPTS", v)?;
+        for name in ["BRIDGESEG_MAX_ATTEMPTS", "BRIDGESEG_MAX_INTERRUPTIONS"] {
+            if let Some(v) = get(name) {
+                self.max_interruptions = num(name, v)?;
+            }
         }
         if let Some(v) = get("BRIDGESEG_SHUTDOWN_GRACE_SECS") {
             self.shutdown_grace_secs = num("BRIDGESEG_SHUTDOWN_GRACE_SECS", v)?;
@@ -209,8 +213,8 @@ impl Config {
     }
 
     fn validate(&self) -> Result<()> {
-        if self.workers == 0 || self.max_concurrent_uploads == 0 || self.max_attempts < 1 {
-            bail!("workers, max_concurrent_uploads and max_attempts must be at least 1");
+        if self.workers == 0 || self.max_concurrent_uploads == 0 || self.max_interruptions < 1 {
+            bail!("workers, max_concurrent_uploads and max_interruptions must be at least 1");
         }
         if self.lease_secs < 2 {
             bail!("lease_secs must be at least 2 (a lease is renewed every second)");

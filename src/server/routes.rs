@@ -81,7 +81,7 @@ pub fn router(state: Arc<AppState>) -> Router {
             .route("/v1/jobs/{id}/cancel", post(cancel_job))
             .route("/v1/jobs/{id}/views/{k}/mask.png", get(job_mask))
             .route("/v1/jobs/{id}/summary", get(job_summary))
-            .layer(DefaultBodyLimit::max(JOB_BODY_LIMIT)),
+            .layer(DefaultBodyLimit::max(JOB_BODY_LIMIT + DRAIN_LIMIT as usize)),
     );
     let v1 = streaming.merge(api).layer(axum::middleware::from_fn_with_state(state.clone(), auth));
     let open =
@@ -497,9 +497,22 @@ async fn create_job(
         }
     };
     let (mut scan_id, mut prompt, mut params_text, mut classes) = (None, None, None, None);
-    while let Some(field) = mp.next_field().await.map_err(multipart_error)? {
+    // Past JOB_BODY_LIMIT the rest is read and discarded (up to the route's layer limit,
+    // DRAIN_LIMIT more), so that the client reads the 413 instead of a reset connection.
+    let (mut total, mut too_large) = (0usize, false);
+    while let Some(mut field) = mp.next_field().await.map_err(multipart_error)? {
         let name = field.name().unwrap_or("").to_string();
-        let data = field.bytes().await.map_err(multipart_error)?;
+        let mut data = Vec::new();
+        while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
+            total += chunk.len();
+            too_large |= total > JOB_BODY_LIMIT;
+            if !too_large {
+                data.extend_from_slice(&chunk);
+            }
+        }
+        if too_large {
+            continue;
+        }
         let text = || String::from_utf8(data.to_vec()).map_err(|_| ApiError::bad("invalid_multipart", format!("field {name} is not UTF-8")));
         match name.as_str() {
             "scan_id" => scan_id = Some(text()?.trim().to_string()),
@@ -508,6 +521,9 @@ async fn create_job(
             "classes" => classes = Some(text()?),
             other => return Err(ApiError::bad("unknown_field", format!("unknown multipart field {other:?}; expected scan_id, prompt, params, classes"))),
         }
+    }
+    if too_large {
+        return Err(ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large", format!("the job request exceeds {JOB_BODY_LIMIT} bytes")));
     }
     let scan_id = scan_id.ok_or_else(|| ApiError::bad("missing_field", "multipart field scan_id is required"))?;
     let prompt_png = prompt.ok_or_else(|| ApiError::bad("missing_field", "multipart field prompt (the view-0 mask PNG) is required"))?;
@@ -624,6 +640,7 @@ pub(super) fn job_json(r: &sqlx::sqlite::SqliteRow) -> Value {
         "progress": r.get::<f64, _>("progress"),
         "attempts": r.get::<i64, _>("attempts"),
         "crashes": r.get::<i64, _>("crashes"),
+        "interruptions": r.get::<i64, _>("interruptions"),
         "created_at": r.get::<i64, _>("created_at"),
         "started_at": r.get::<Option<i64>, _>("started_at"),
         "finished_at": r.get::<Option<i64>, _>("finished_at"),

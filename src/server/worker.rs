@@ -6,8 +6,8 @@
 //! that panics or runs out of its memory limit fails with its own code and is not retried;
 //! a task that crashes (a signal) is retried once and quarantined when it crashes again.
 //! A server that dies leaves its leases to expire; [`recover`] (at startup and periodically)
-//! puts those jobs back in the queue: such an interruption says nothing about the job, so it
-//! is counted apart from crashes and only `max_attempts` of them fail the job.
+//! puts those jobs back in the queue: such an interruption says nothing about the job, so its
+//! attempt is given back and it is counted apart (`interruptions`).
 //!
 //! Scheduling policy (one per worker, documented in the README): a waiting job is taken
 //! before a waiting scan preparation, except that after [`JOBS_PER_SCAN`] jobs in a row a
@@ -100,22 +100,59 @@ impl Running {
     }
 }
 
-/// Jobs whose lease expired go back to the queue (or fail after `max_attempts`); scans
-/// whose preparation was interrupted are retried the same way.
+/// The stage a job is in while the server stores its results (the only work of a job that
+/// runs in the server's own process).
+const STORING: &str = "storing results";
+
+/// Jobs and scans whose lease expired (their server stopped) go back to the queue.
+///
+/// An interrupted attempt is given back and counted in `interruptions`: the task ran in its
+/// own process, so a server that stopped says nothing about the job, and a job killed in
+/// every one of 30 random `kill -9` rounds must not fail (bench/crashloop). Only a server
+/// that stopped while storing the job's results, the one step in its own process, counts as
+/// the job's crash (retried once, then quarantined). After `max_interruptions` the job fails
+/// `worker_lost`, a bound for what no rule foresaw.
 pub async fn recover(st: &AppState) -> Result<()> {
     let now = now_ms();
-    let failed =
-        json!({"code": "worker_lost", "message": format!("the server running this job stopped {} times while it ran", st.config.max_attempts)}).to_string();
-    sqlx::query("UPDATE jobs SET status = 'failed', error = ?, finished_at = ?, updated_at = ? WHERE status = 'running' AND lease_until < ? AND attempts >= ?")
-        .bind(&failed)
-        .bind(now)
-        .bind(now)
-        .bind(now)
-        .bind(st.config.max_attempts)
-        .execute(&st.db)
-        .await?;
+    let quarantined =
+        json!({"code": "quarantined", "message": "the server stopped twice while storing this job's results: quarantined, not retried"}).to_string();
+    sqlx::query(
+        "UPDATE jobs SET status = 'failed', error = ?, crashes = crashes + 1, lease_until = NULL, finished_at = ?, updated_at = ? \
+         WHERE status = 'running' AND lease_until < ? AND stage = ? AND crashes + 1 >= ?",
+    )
+    .bind(&quarantined)
+    .bind(now)
+    .bind(now)
+    .bind(now)
+    .bind(STORING)
+    .bind(MAX_CRASHES)
+    .execute(&st.db)
+    .await?;
+    sqlx::query(
+        "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, crashes = crashes + 1, updated_at = ? \
+         WHERE status = 'running' AND lease_until < ? AND stage = ?",
+    )
+    .bind(now)
+    .bind(now)
+    .bind(STORING)
+    .execute(&st.db)
+    .await?;
+    let failed = json!({"code": "worker_lost", "message": format!("the server running this job stopped {} times while it ran", st.config.max_interruptions)})
+        .to_string();
+    sqlx::query(
+        "UPDATE jobs SET status = 'failed', error = ?, interruptions = interruptions + 1, lease_until = NULL, finished_at = ?, updated_at = ? \
+         WHERE status = 'running' AND lease_until < ? AND interruptions + 1 >= ?",
+    )
+    .bind(&failed)
+    .bind(now)
+    .bind(now)
+    .bind(now)
+    .bind(st.config.max_interruptions)
+    .execute(&st.db)
+    .await?;
     let r = sqlx::query(
-        "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, updated_at = ? WHERE status = 'running' AND lease_until < ?",
+        "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, attempts = MAX(attempts - 1, 0), \
+         interruptions = interruptions + 1, updated_at = ? WHERE status = 'running' AND lease_until < ?",
     )
     .bind(now)
     .bind(now)
@@ -125,13 +162,24 @@ pub async fn recover(st: &AppState) -> Result<()> {
         tracing_log(&format!("re-queued {} job(s) whose server stopped", r.rows_affected()));
     }
     let scan_failed = json!({"code": "worker_lost", "message": "the server preparing this scan stopped repeatedly"}).to_string();
-    sqlx::query("UPDATE scans SET status = 'failed', error = ?, updated_at = ? WHERE status = 'preparing' AND lease_until < ? AND attempts >= ?")
-        .bind(&scan_failed)
-        .bind(now)
-        .bind(now)
-        .bind(st.config.max_attempts)
-        .execute(&st.db)
-        .await?;
+    sqlx::query(
+        "UPDATE scans SET status = 'failed', error = ?, lease_until = NULL, updated_at = ? \
+         WHERE status = 'preparing' AND lease_until < ? AND interruptions + 1 >= ?",
+    )
+    .bind(&scan_failed)
+    .bind(now)
+    .bind(now)
+    .bind(st.config.max_interruptions)
+    .execute(&st.db)
+    .await?;
+    sqlx::query(
+        "UPDATE scans SET lease_until = NULL, attempts = MAX(attempts - 1, 0), interruptions = interruptions + 1, updated_at = ? \
+         WHERE status = 'preparing' AND lease_until < ?",
+    )
+    .bind(now)
+    .bind(now)
+    .execute(&st.db)
+    .await?;
     Ok(())
 }
 
@@ -228,13 +276,12 @@ async fn claim_scan(st: &AppState) -> Result<Option<sqlx::sqlite::SqliteRow>> {
     Ok(sqlx::query(
         "UPDATE scans SET lease_until = ?1, attempts = attempts + 1, claimed_at = ?2, updated_at = ?2 \
          WHERE id = (SELECT s.id FROM scans s WHERE s.status = 'preparing' AND (s.lease_until IS NULL OR s.lease_until < ?2) \
-                     AND COALESCE(s.not_before, 0) <= ?2 AND s.attempts < ?3 \
+                     AND COALESCE(s.not_before, 0) <= ?2 \
                      ORDER BY (SELECT COALESCE(MAX(t.claimed_at), 0) FROM scans t WHERE t.owner = s.owner), s.created_at LIMIT 1) \
          RETURNING id, file, format",
     )
     .bind(lease)
     .bind(now)
-    .bind(st.config.max_attempts)
     .fetch_optional(&st.db)
     .await?)
 }
@@ -631,6 +678,7 @@ async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str
     let now = now_ms();
     let outcome = match verdict {
         Verdict::Ok(o) => match commit_job(st, id, &out_dir, &o).await {
+            // (commit_job first marks the job STORING: see recover.)
             Ok(()) => "succeeded",
             Err(e) => {
                 let full = e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(super::task::is_storage_full)) || is_sqlite_full(&e);
@@ -706,6 +754,7 @@ async fn requeue(st: &AppState, id: &str, delay_ms: i64, crashed: bool, reason: 
 
 /// Move a finished job's outputs into place, then point the rows at them in one transaction.
 async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Result<()> {
+    sqlx::query("UPDATE jobs SET stage = ?, updated_at = ? WHERE id = ? AND status = 'running'").bind(STORING).bind(now_ms()).bind(id).execute(&st.db).await?;
     let n_masks = o["masks"].as_u64().unwrap_or(0) as usize;
     let mut masks = Vec::with_capacity(n_masks);
     for k in 0..n_masks {
