@@ -12,8 +12,8 @@ use pipeline::io::{ReadOptions, WriteOptions};
 use pipeline::labels::{histogram, LasClassMap, CLASS_NAMES};
 use pipeline::params::Params;
 use pipeline::progress::Progress;
-use pipeline::synth::{BridgeKind, SynthParams};
 use serde_json::json;
+use synth::{BridgeKind, SynthParams};
 
 use crate::files;
 
@@ -333,7 +333,7 @@ fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
     files::format_of(&a.out)?;
     let t0 = Instant::now();
     let bar = Bar::new(quiet);
-    let cloud = pipeline::synth::generate(&params, &bar);
+    let cloud = synth::generate(&params, &bar);
     bar.bar.finish_and_clear();
     let t_gen = t0.elapsed().as_secs_f64();
     files::write_cloud(&a.out, &cloud, None, &WriteOptions::default())?;
@@ -595,7 +595,7 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     let bar = Bar::new(quiet);
     let params = load_params(a.params.as_deref(), None)?;
     let synth = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, ..Default::default() };
-    let cloud = pipeline::synth::generate(&synth, &bar);
+    let cloud = synth::generate(&synth, &bar);
     let scan = a.out.join("scan.ply");
     files::write_cloud(&scan, &cloud, None, &WriteOptions::default())?;
     let truth = cloud.labels_from("label").expect("synthetic scans are labelled");

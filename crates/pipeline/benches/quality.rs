@@ -17,7 +17,7 @@ use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::{multiview, segment};
 use pipeline::segment3d::vote::{self, VoteRule};
-use pipeline::synth::{generate, BridgeKind, SynthParams};
+use synth::{generate, BridgeKind, SynthParams};
 
 struct Case {
     kind: BridgeKind,

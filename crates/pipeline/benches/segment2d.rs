@@ -17,7 +17,7 @@ use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::multiview;
 use pipeline::segment3d::vote;
-use pipeline::synth::{generate, BridgeKind, SynthParams};
+use synth::{generate, BridgeKind, SynthParams};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();

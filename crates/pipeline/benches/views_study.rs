@@ -10,7 +10,7 @@ use pipeline::geometry::Rng;
 use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::multiview;
-use pipeline::synth::{generate, BridgeKind, SynthParams};
+use synth::{generate, BridgeKind, SynthParams};
 
 fn overlap(a: &[u32], b: &[u32], n: usize) -> f64 {
     let mut in_a = vec![false; n];

@@ -26,8 +26,8 @@
 //! symmetric eigen-solver, RANSAC planes, the k-d tree and the voxel grid) and [`labels`]
 //! (the class table). Dependencies point down: `run` → stages → `geometry` / `labels`.
 //!
-//! [`synth`] builds procedural bridges and scans them by simulated terrestrial laser
-//! scanning; it is the project's own test and benchmark data.
+//! The `bridgeseg-synth` crate (`crates/synth`) builds procedural bridges and scans them by
+//! simulated terrestrial laser scanning; it is the project's own test and benchmark data.
 //!
 //! Conventions: metres; +z is up; label ids are those of [`labels`].
 #![deny(missing_docs)]
@@ -45,5 +45,4 @@ pub mod params;
 pub mod progress;
 pub mod run;
 pub mod segment3d;
-pub mod synth;
 pub mod views;

@@ -11,7 +11,7 @@ use pipeline::geometry::{DVec3, Vec3};
 use pipeline::io::{self, IoError, ReadOptions, WriteOptions};
 use pipeline::labels::LasClassMap;
 use pipeline::progress::Silent;
-use pipeline::synth::{self, SynthParams};
+use synth::SynthParams;
 
 fn shared(rel: &str) -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data").join(rel);

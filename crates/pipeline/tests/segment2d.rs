@@ -9,7 +9,7 @@ use pipeline::infer::{oracle_mask, pixel_accuracy, BuiltinParams, BuiltinSegment
 use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::multiview;
-use pipeline::synth::{generate, SynthParams};
+use synth::{generate, SynthParams};
 
 #[test]
 fn builtin_with_fusion_labels_every_view_from_one_annotated_view() {

@@ -20,13 +20,14 @@
 //!
 //! The target point count is met by a calibration pass at a coarse angular step: the hit
 //! count scales with the inverse square of the step.
+#![deny(missing_docs)]
 
 use rayon::prelude::*;
 
-use crate::cloud::{AttrData, Attribute, PointCloud, ScalarType, SourceInfo};
-use crate::geometry::{DVec3, Rng, Vec3};
-use crate::labels::Class;
-use crate::progress::Progress;
+use pipeline::cloud::{AttrData, Attribute, PointCloud, ScalarType, SourceInfo};
+use pipeline::geometry::{DVec3, Rng, Vec3};
+use pipeline::labels::Class;
+use pipeline::progress::Progress;
 
 /// Which family of bridge to build.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -901,7 +902,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
     }
 
     let (s, c) = yaw.sin_cos();
-    let origin = crate::cloud::origin_for(offset);
+    let origin = pipeline::cloud::origin_for(offset);
     let shift = offset - origin;
     let points: Vec<Vec3> = samples
         .iter()
@@ -941,8 +942,8 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::labels::histogram;
-    use crate::progress::Silent;
+    use pipeline::labels::histogram;
+    use pipeline::progress::Silent;
 
     #[test]
     fn shapes_hit_where_expected() {
