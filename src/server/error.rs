@@ -54,7 +54,7 @@ impl ApiError {
     }
     /// 500; the detail goes to the log, not to the client.
     pub fn internal(e: impl std::fmt::Display) -> ApiError {
-        eprintln!("internal error: {e}");
+        tracing::error!(error = %e, "internal error");
         ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "internal error; see the server log")
     }
     /// A file-system error: 507 when the disk is full, else 500.

@@ -142,8 +142,18 @@ pub async fn open_db(path: &std::path::Path) -> Result<SqlitePool> {
     Ok(db)
 }
 
+/// Log to stderr: JSON lines when `BRIDGESEG_LOG_FORMAT=json`, else human-readable lines;
+/// the level from `RUST_LOG` (default `info`).
+fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let _ = if std::env::var("BRIDGESEG_LOG_FORMAT").is_ok_and(|v| v == "json") { builder.json().try_init() } else { builder.try_init() };
+}
+
 /// Run the service until SIGTERM/SIGINT.
 pub fn serve(config: Config) -> Result<()> {
+    init_logging();
     let addr: SocketAddr = config.bind.parse().with_context(|| format!("bind address {:?} is not host:port", config.bind))?;
     if !addr.ip().is_loopback() && config.api_keys.is_empty() && !config.insecure {
         bail!("refusing to serve on {addr} without API keys: set api_keys (or BRIDGESEG_API_KEYS), or pass --insecure");
@@ -195,7 +205,7 @@ pub fn serve(config: Config) -> Result<()> {
         let stopped2 = stopped.clone();
         let server = axum::serve(listener, app).with_graceful_shutdown(async move {
             shutdown_signal().await;
-            eprintln!("shutting down: no new work; running jobs and uploads get {} s", st.config.shutdown_grace_secs);
+            tracing::info!(grace_secs = st.config.shutdown_grace_secs, "shutting down: no new work; running jobs and uploads get the grace period");
             *st.shutdown_at.lock().expect("shutdown lock") = Some(tokio::time::Instant::now() + Duration::from_secs(st.config.shutdown_grace_secs));
             st.stopping.store(true, Ordering::SeqCst);
             stopped2.notify_one();
@@ -209,7 +219,7 @@ pub fn serve(config: Config) -> Result<()> {
             if let Some(d) = st.shutdown_deadline() {
                 tokio::time::sleep_until(d).await;
             }
-            eprintln!("grace period over: requests still in flight are cut");
+            tracing::warn!("grace period over: requests still in flight are cut");
         };
         tokio::select! {
             r = server => r?,

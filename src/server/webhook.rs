@@ -92,11 +92,11 @@ pub async fn notify(st: &Arc<AppState>, id: &str) {
                 Ok(resp) if resp.status().is_success() => return,
                 Ok(resp) => {
                     let s = resp.status();
-                    eprintln!("webhook for job {id}: HTTP {s} (attempt {attempt})");
+                    tracing::warn!(job = %id, status = %s, attempt, "webhook answered with an error");
                     s.is_server_error() || s == reqwest::StatusCode::TOO_MANY_REQUESTS
                 }
                 Err(e) => {
-                    eprintln!("webhook for job {id}: {e} (attempt {attempt})");
+                    tracing::warn!(job = %id, error = %e, attempt, "webhook delivery failed");
                     true
                 }
             };

@@ -184,7 +184,7 @@ pub async fn recover(st: &AppState) -> Result<()> {
 }
 
 fn tracing_log(msg: &str) {
-    eprintln!("{msg}");
+    tracing::info!("{msg}");
 }
 
 /// Start the workers and the lease reaper.
