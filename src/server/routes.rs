@@ -90,29 +90,18 @@ pub fn router(state: Arc<AppState>) -> Router {
         .fallback(|| async { ApiError::not_found("route") })
         .method_not_allowed_fallback(|| async { ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", "this route does not take that method") })
         .layer(axum::middleware::from_fn(super::error::envelope))
-        .layer(request_tracing())
+        .layer(tower_http::request_id::PropagateRequestIdLayer::x_request_id())
+        .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(request_span as fn(&Request) -> tracing::Span))
+        .layer(tower_http::request_id::SetRequestIdLayer::x_request_id(tower_http::request_id::MakeRequestUuid))
         .with_state(state)
 }
 
-/// Every request gets an `x-request-id` (the client's, or a new UUID), answered back, and a
-/// tracing span that carries it: a 5xx cause logged inside the handler names its request.
-fn request_tracing() -> tower::ServiceBuilder<
-    tower::layer::util::Stack<
-        tower_http::request_id::PropagateRequestIdLayer,
-        tower::layer::util::Stack<
-            tower_http::trace::TraceLayer<tower_http::classify::SharedClassifier<tower_http::classify::ServerErrorsAsFailures>, fn(&Request) -> tracing::Span>,
-            tower::layer::util::Stack<tower_http::request_id::SetRequestIdLayer<tower_http::request_id::MakeRequestUuid>, tower::layer::util::Identity>,
-        >,
-    >,
-> {
-    fn span(req: &Request) -> tracing::Span {
-        let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("");
-        tracing::info_span!("request", method = %req.method(), uri = %req.uri().path(), request_id = %id)
-    }
-    tower::ServiceBuilder::new()
-        .layer(tower_http::request_id::SetRequestIdLayer::x_request_id(tower_http::request_id::MakeRequestUuid))
-        .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(span as fn(&Request) -> tracing::Span))
-        .layer(tower_http::request_id::PropagateRequestIdLayer::x_request_id())
+/// The tracing span of a request: method, path and the `x-request-id` that
+/// [`router`]'s layers set (the client's, or a new UUID) and answer back, so that a 5xx cause
+/// logged inside the handler names its request.
+fn request_span(req: &Request) -> tracing::Span {
+    let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("");
+    tracing::info_span!("request", method = %req.method(), uri = %req.uri().path(), request_id = %id)
 }
 
 async fn auth(State(st): State<Arc<AppState>>, mut req: Request, next: Next) -> Response {
