@@ -137,10 +137,12 @@ fn main() {
     });
     let mut by_status: BTreeMap<String, usize> = BTreeMap::new();
     let mut attempts: BTreeMap<i64, usize> = BTreeMap::new();
+    let mut interruptions: BTreeMap<i64, usize> = BTreeMap::new();
     let mut corrupt = 0;
     for j in &report {
         *by_status.entry(j["status"].as_str().unwrap_or("?").to_string()).or_default() += 1;
         *attempts.entry(j["attempts"].as_i64().unwrap_or(-1)).or_default() += 1;
+        *interruptions.entry(j["interruptions"].as_i64().unwrap_or(-1)).or_default() += 1;
         if j["status"] == "succeeded" {
             let id = j["id"].as_str().unwrap();
             let bytes = rt.block_on(async { c.get(format!("{url}/v1/jobs/{id}/result.ply")).send().await.unwrap().bytes().await.unwrap() });
@@ -160,7 +162,7 @@ fn main() {
     let lost = keys.len().saturating_sub(succeeded) + failed;
     println!("rounds: {rounds} kill -9 at random moments (0.2-6 s after start), {points} points per job, default settings");
     println!("jobs accepted: {}, refused with 429 (queue full): {refused}, jobs in the store: {}, by status: {by_status:?}", keys.len(), report.len());
-    println!("attempts per job: {attempts:?}");
+    println!("attempts per job (counted runs): {attempts:?}; interruptions per job (server killed while it ran): {interruptions:?}");
     println!("lost (accepted but not succeeded, or failed): {lost}; corrupt results: {corrupt}");
     println!("wall time: {:.0} s", t_all.elapsed().as_secs_f64());
     assert!(lost == 0 && corrupt == 0, "jobs were lost or corrupt");
