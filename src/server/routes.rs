@@ -8,7 +8,6 @@ use axum::extract::{DefaultBodyLimit, Multipart, Path, Query, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
 use axum::{Extension, Json, Router};
 use futures_util::StreamExt;
 use serde::Deserialize;
@@ -19,31 +18,6 @@ use tokio::io::AsyncWriteExt;
 
 use super::error::{ApiError, ApiResult};
 use super::{now_ms, sha256_hex, AppState};
-
-/// Every (method, path) the router serves, as in the OpenAPI document (checked by tests).
-#[cfg(test)]
-pub const ROUTES: &[(&str, &str)] = &[
-    ("get", "/healthz"),
-    ("get", "/readyz"),
-    ("get", "/metrics"),
-    ("get", "/openapi.json"),
-    ("post", "/v1/scans"),
-    ("get", "/v1/scans"),
-    ("get", "/v1/scans/{id}"),
-    ("delete", "/v1/scans/{id}"),
-    ("get", "/v1/scans/{id}/views"),
-    ("get", "/v1/scans/{id}/views/{k}/image.png"),
-    ("get", "/v1/scans/{id}/views/{k}/index.npy"),
-    ("post", "/v1/jobs"),
-    ("get", "/v1/jobs"),
-    ("get", "/v1/jobs/{id}"),
-    ("post", "/v1/jobs/{id}/cancel"),
-    ("get", "/v1/jobs/{id}/result.ply"),
-    ("get", "/v1/jobs/{id}/result.las"),
-    ("get", "/v1/jobs/{id}/result.laz"),
-    ("get", "/v1/jobs/{id}/views/{k}/mask.png"),
-    ("get", "/v1/jobs/{id}/summary"),
-];
 
 /// The OpenAPI document, embedded.
 pub const OPENAPI_YAML: &str = include_str!("../../openapi/openapi.yaml");
@@ -59,34 +33,83 @@ const JOB_BODY_LIMIT: usize = 64 << 20;
 #[derive(Clone)]
 struct Owner(String);
 
-/// Build the router.
+/// How a route is served: its body limit and timeout.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Group {
+    /// Uploads and downloads: stream for as long as they need, no body limit, API-key auth.
+    Streaming,
+    /// The rest of /v1: request timeout, the job body limit, API-key auth.
+    Api,
+    /// Health, metrics, the OpenAPI document: request timeout, no auth.
+    Open,
+}
+
+/// One route: the single source of both the router and the OpenAPI drift test.
+struct Route {
+    group: Group,
+    // Read by the OpenAPI drift test; the router gets the method through `handler`.
+    #[cfg_attr(not(test), allow(dead_code))]
+    method: &'static str,
+    path: &'static str,
+    handler: axum::routing::MethodRouter<Arc<AppState>>,
+}
+
+fn route<H, T>(group: Group, method: &'static str, path: &'static str, handler: H) -> Route
+where
+    H: axum::handler::Handler<T, Arc<AppState>>,
+    T: 'static,
+{
+    let m: axum::http::Method = method.to_uppercase().parse().expect("an HTTP method");
+    let filter = axum::routing::MethodFilter::try_from(m).expect("a routable method");
+    Route { group, method, path, handler: axum::routing::on(filter, handler) }
+}
+
+/// Every route the service serves (the OpenAPI document must list exactly these).
+fn routes() -> Vec<Route> {
+    use Group::*;
+    vec![
+        route(Streaming, "post", "/v1/scans", upload_scan),
+        route(Streaming, "get", "/v1/scans", list_scans),
+        route(Streaming, "get", "/v1/jobs/{id}/result.ply", |s, o, p| result_file(s, o, p, "ply")),
+        route(Streaming, "get", "/v1/jobs/{id}/result.las", |s, o, p| result_file(s, o, p, "las")),
+        route(Streaming, "get", "/v1/jobs/{id}/result.laz", |s, o, p| result_file(s, o, p, "laz")),
+        route(Api, "get", "/v1/scans/{id}", get_scan),
+        route(Api, "delete", "/v1/scans/{id}", delete_scan),
+        route(Api, "get", "/v1/scans/{id}/views", scan_views),
+        route(Api, "get", "/v1/scans/{id}/views/{k}/image.png", |s, o, p| view_file(s, o, p, "png")),
+        route(Api, "get", "/v1/scans/{id}/views/{k}/index.npy", |s, o, p| view_file(s, o, p, "npy")),
+        route(Api, "post", "/v1/jobs", create_job),
+        route(Api, "get", "/v1/jobs", list_jobs),
+        route(Api, "get", "/v1/jobs/{id}", get_job),
+        route(Api, "post", "/v1/jobs/{id}/cancel", cancel_job),
+        route(Api, "get", "/v1/jobs/{id}/views/{k}/mask.png", job_mask),
+        route(Api, "get", "/v1/jobs/{id}/summary", job_summary),
+        route(Open, "get", "/healthz", healthz),
+        route(Open, "get", "/readyz", readyz),
+        route(Open, "get", "/metrics", metrics),
+        route(Open, "get", "/openapi.json", openapi),
+    ]
+}
+
+/// Build the router from [`routes`].
 pub fn router(state: Arc<AppState>) -> Router {
     let timeout = Duration::from_secs(state.config.request_timeout_secs);
     let timed = |r: Router<Arc<AppState>>| r.layer(tower_http::timeout::TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, timeout));
+    let (mut streaming, mut api, mut open) = (Router::new(), Router::new(), Router::new());
+    for r in routes() {
+        let g = match r.group {
+            Group::Streaming => &mut streaming,
+            Group::Api => &mut api,
+            Group::Open => &mut open,
+        };
+        // Two methods on one path merge into one method router.
+        *g = std::mem::take(g).route(r.path, r.handler);
+    }
     // Uploads and downloads stream for as long as they need; everything else has a timeout.
-    let streaming = Router::new()
-        .route("/v1/scans", post(upload_scan).get(list_scans))
-        .route("/v1/jobs/{id}/result.ply", get(|s, o, p| result_file(s, o, p, "ply")))
-        .route("/v1/jobs/{id}/result.las", get(|s, o, p| result_file(s, o, p, "las")))
-        .route("/v1/jobs/{id}/result.laz", get(|s, o, p| result_file(s, o, p, "laz")))
-        .layer(DefaultBodyLimit::disable());
-    let api = timed(
-        Router::new()
-            .route("/v1/scans/{id}", get(get_scan).delete(delete_scan))
-            .route("/v1/scans/{id}/views", get(scan_views))
-            .route("/v1/scans/{id}/views/{k}/image.png", get(|s, o, p| view_file(s, o, p, "png")))
-            .route("/v1/scans/{id}/views/{k}/index.npy", get(|s, o, p| view_file(s, o, p, "npy")))
-            .route("/v1/jobs", post(create_job).get(list_jobs))
-            .route("/v1/jobs/{id}", get(get_job))
-            .route("/v1/jobs/{id}/cancel", post(cancel_job))
-            .route("/v1/jobs/{id}/views/{k}/mask.png", get(job_mask))
-            .route("/v1/jobs/{id}/summary", get(job_summary))
-            .layer(DefaultBodyLimit::max(JOB_BODY_LIMIT + DRAIN_LIMIT as usize)),
-    );
+    let streaming = streaming.layer(DefaultBodyLimit::disable());
+    let api = timed(api.layer(DefaultBodyLimit::max(JOB_BODY_LIMIT + DRAIN_LIMIT as usize)));
     let v1 = streaming.merge(api).layer(axum::middleware::from_fn_with_state(state.clone(), auth));
-    let open =
-        timed(Router::new().route("/healthz", get(healthz)).route("/readyz", get(readyz)).route("/metrics", get(metrics)).route("/openapi.json", get(openapi)));
-    v1.merge(open)
+    v1.merge(timed(open))
         .fallback(|| async { ApiError::not_found("route") })
         .method_not_allowed_fallback(|| async { ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", "this route does not take that method") })
         .layer(axum::middleware::from_fn(super::error::envelope))
@@ -166,8 +189,8 @@ async fn metrics(State(st): State<Arc<AppState>>) -> ApiResult<Response> {
 async fn openapi() -> Response {
     // Parsed once: the document is embedded and does not change.
     static DOC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-    let doc =
-        DOC.get_or_init(|| serde_json::to_string(&serde_yaml::from_str::<Value>(OPENAPI_YAML).expect("the embedded OpenAPI document parses")).expect("JSON"));
+    let doc = DOC
+        .get_or_init(|| serde_json::to_string(&serde_yaml_ng::from_str::<Value>(OPENAPI_YAML).expect("the embedded OpenAPI document parses")).expect("JSON"));
     ([(header::CONTENT_TYPE, "application/json")], doc.clone()).into_response()
 }
 
@@ -779,20 +802,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_openapi_document_lists_exactly_the_routes() {
-        let doc: serde_yaml::Value = serde_yaml::from_str(OPENAPI_YAML).unwrap();
+    fn the_openapi_document_lists_exactly_the_routes_the_router_serves() {
+        let doc: Value = serde_yaml_ng::from_str(OPENAPI_YAML).unwrap();
         assert_eq!(doc["openapi"].as_str(), Some("3.1.0"));
         let mut in_doc: Vec<(String, String)> = Vec::new();
-        for (path, item) in doc["paths"].as_mapping().unwrap() {
-            for (method, _) in item.as_mapping().unwrap() {
-                let m = method.as_str().unwrap();
-                if ["get", "post", "put", "delete", "patch"].contains(&m) {
-                    in_doc.push((m.to_string(), path.as_str().unwrap().to_string()));
+        for (path, item) in doc["paths"].as_object().unwrap() {
+            for method in item.as_object().unwrap().keys() {
+                if ["get", "post", "put", "delete", "patch"].contains(&method.as_str()) {
+                    in_doc.push((method.clone(), path.clone()));
                 }
             }
         }
         in_doc.sort();
-        let mut in_code: Vec<(String, String)> = ROUTES.iter().map(|(m, p)| (m.to_string(), p.to_string())).collect();
+        // The router is built from routes(): the same list, in both directions.
+        let mut in_code: Vec<(String, String)> = routes().iter().map(|r| (r.method.to_string(), r.path.to_string())).collect();
         in_code.sort();
         assert_eq!(in_doc, in_code);
     }
