@@ -20,13 +20,13 @@ async fn upload_as(c: &reqwest::Client, url: &str, key: Option<&str>, format: &s
 }
 
 /// Submit a job; (status code, body).
-async fn submit(c: &reqwest::Client, s: &Server, scan_id: &str, prompt: &[u8], params: &str) -> (u16, Value) {
-    json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(scan_id, prompt.to_vec()).text("params", params.to_string())).send().await.unwrap()).await
+async fn submit(c: &reqwest::Client, s: &impl App, scan_id: &str, prompt: &[u8], params: &str) -> (u16, Value) {
+    json(c.post(format!("{}/v1/jobs", s.url())).multipart(job_form(scan_id, prompt.to_vec()).text("params", params.to_string())).send().await.unwrap()).await
 }
 
-/// The server's child processes (its running tasks).
-fn children(s: &Server) -> Vec<String> {
-    let pid = s.child.id();
+/// The service's child processes (its running tasks).
+fn children(s: &impl App) -> Vec<String> {
+    let pid = s.pid();
     std::fs::read_dir(format!("/proc/{pid}/task"))
         .map(|rd| {
             rd.flatten()
@@ -45,7 +45,7 @@ fn peak_rss_kib(s: &Server) -> u64 {
 #[tokio::test(flavor = "multi_thread")]
 async fn poison_scans_fail_fast_and_the_next_tenant_is_served() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[("BRIDGESEG_API_KEYS", "ka,kb")]);
+    let s = spawn_app(&dir.path().join("data"), &[("BRIDGESEG_API_KEYS", "ka,kb")]).await;
     let c = client();
     let overflow_xyz: String = (0..50).map(|i| if i % 2 == 0 { "1e308 1e308 1e308\n" } else { "-1e308 0 0\n" }).collect();
     let big_ply = "ply\nformat ascii 1.0\nelement vertex 50\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_string()
@@ -71,7 +71,7 @@ async fn poison_scans_fail_fast_and_the_next_tenant_is_served() {
 #[tokio::test(flavor = "multi_thread")]
 async fn absurd_parameters_are_refused_before_queueing() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[("BRIDGESEG_JOB_MEMORY_LIMIT_BYTES", "2000000000")]);
+    let s = spawn_app(&dir.path().join("data"), &[("BRIDGESEG_JOB_MEMORY_LIMIT_BYTES", "2000000000")]).await;
     let c = client();
     let (scan_id, prompt) = ready_scan(&c, &s, &synth(dir.path(), 60_000), None).await;
     for (params, code) in [
@@ -96,7 +96,7 @@ async fn absurd_parameters_are_refused_before_queueing() {
 #[tokio::test(flavor = "multi_thread")]
 async fn slow_jobs_are_cancelled_within_a_second() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[]);
+    let s = spawn_app(&dir.path().join("data"), &[]).await;
     let c = client();
     let (scan_id, prompt) = ready_scan(&c, &s, &synth(dir.path(), 60_000), None).await;
     // The slowest settings each range allows, each cancelled in the stage it slows down.
@@ -133,7 +133,7 @@ async fn slow_jobs_are_cancelled_within_a_second() {
 async fn a_panicking_job_fails_once_and_a_crashing_one_is_quarantined() {
     for (fault, code, attempts) in [("job:panic", "pipeline_panicked", 1), ("job:abort", "quarantined", 2)] {
         let dir = tempfile::tempdir().unwrap();
-        let s = start(&dir.path().join("data"), &[("BRIDGESEG_TASK_FAULT", fault)]);
+        let s = spawn_app(&dir.path().join("data"), &[("BRIDGESEG_TASK_FAULT", fault)]).await;
         let c = client();
         let (scan_id, prompt) = ready_scan(&c, &s, &synth(dir.path(), 20_000), None).await;
         let (_, j) = submit(&c, &s, &scan_id, &prompt, "{}").await;
@@ -147,7 +147,7 @@ async fn a_panicking_job_fails_once_and_a_crashing_one_is_quarantined() {
 #[tokio::test(flavor = "multi_thread")]
 async fn a_job_that_never_ends_fails_at_its_wall_clock_limit() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[("BRIDGESEG_TASK_FAULT", "job:spin"), ("BRIDGESEG_JOB_TIMEOUT_SECS", "2")]);
+    let s = spawn_app(&dir.path().join("data"), &[("BRIDGESEG_TASK_FAULT", "job:spin"), ("BRIDGESEG_JOB_TIMEOUT_SECS", "2")]).await;
     let c = client();
     let (scan_id, prompt) = ready_scan(&c, &s, &synth(dir.path(), 20_000), None).await;
     let t0 = Instant::now();
@@ -162,7 +162,7 @@ async fn a_job_that_never_ends_fails_at_its_wall_clock_limit() {
 async fn a_preparation_that_never_ends_times_out_and_deleting_one_leaves_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    let s = start(&data, &[("BRIDGESEG_TASK_FAULT", "prepare:spin"), ("BRIDGESEG_PREPARE_TIMEOUT_SECS", "2")]);
+    let s = spawn_app(&data, &[("BRIDGESEG_TASK_FAULT", "prepare:spin"), ("BRIDGESEG_PREPARE_TIMEOUT_SECS", "2")]).await;
     let c = client();
     let body = std::fs::read(synth(dir.path(), 5_000)).unwrap();
     let (_, v) = upload(&c, &s.url, None, body.clone()).await;
@@ -323,7 +323,7 @@ async fn huge_prompts_are_refused_before_decoding_and_health_stays_fast() {
 #[tokio::test(flavor = "multi_thread")]
 async fn idempotency_key_with_another_request_is_422() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[]);
+    let s = spawn_app(&dir.path().join("data"), &[]).await;
     let c = client();
     let (scan_id, prompt) = ready_scan(&c, &s, &synth(dir.path(), 20_000), None).await;
     let send = |params: &str, scan: &str| {
@@ -342,7 +342,7 @@ async fn idempotency_key_with_another_request_is_422() {
 #[tokio::test(flavor = "multi_thread")]
 async fn every_error_is_the_json_envelope_and_refusals_keep_the_connection_usable() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[("BRIDGESEG_TENANT_MAX_UPLOADS", "1")]);
+    let s = spawn_app(&dir.path().join("data"), &[("BRIDGESEG_TENANT_MAX_UPLOADS", "1")]).await;
     let c = client();
     let big = vec![b'x'; 65 << 20];
     let cases: Vec<(&str, reqwest::RequestBuilder, u16)> = vec![
@@ -428,7 +428,7 @@ async fn a_slow_upload_does_not_hold_the_shutdown() {
 #[tokio::test(flavor = "multi_thread")]
 async fn progress_moves_through_the_stages_of_a_short_job() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[]);
+    let s = spawn_app(&dir.path().join("data"), &[]).await;
     let c = client();
     let (scan_id, prompt) = ready_scan(&c, &s, &synth(dir.path(), 60_000), None).await;
     let (_, j) = submit(&c, &s, &scan_id, &prompt, "{}").await;
@@ -455,10 +455,11 @@ async fn progress_moves_through_the_stages_of_a_short_job() {
 #[tokio::test(flavor = "multi_thread")]
 async fn tenants_share_the_worker_and_quotas_hold() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(
+    let s = spawn_app(
         &dir.path().join("data"),
         &[("BRIDGESEG_API_KEYS", "ka,kb,kc"), ("BRIDGESEG_TENANT_MAX_PREPARING", "6"), ("BRIDGESEG_TENANT_MAX_STORED_BYTES", "30000000")],
-    );
+    )
+    .await;
     let c = client();
     let scan = synth(dir.path(), 60_000);
     let (b_scan, b_prompt) = ready_scan(&c, &s, &scan, Some("kb")).await;
@@ -518,7 +519,7 @@ async fn a_full_disk_gives_507_and_preparation_resumes_when_space_returns() {
     let _guard = Unmount(mnt.clone());
     let data = mnt.join("data");
     let db = dir.path().join("db.sqlite");
-    let s = start(&data, &[("BRIDGESEG_DATABASE", db.to_str().unwrap())]);
+    let s = spawn_app(&data, &[("BRIDGESEG_DATABASE", db.to_str().unwrap())]).await;
     let c = client();
     // An upload larger than the disk: 507, nothing left behind.
     let (code, v) = upload_as(&c, &s.url, None, "ply", vec![b'p'; 8 << 20]).await;

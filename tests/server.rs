@@ -1,4 +1,5 @@
-//! The HTTP service end to end: the real binary on 127.0.0.1:0, a real HTTP client.
+//! The HTTP service end to end: in-process (`Application::build` on port 0) where a test does not
+//! need the process, the real binary where it kills or signals it; a real HTTP client.
 
 mod helpers;
 
@@ -79,7 +80,7 @@ async fn full_flow_gives_the_labels_of_the_cli_and_every_documented_route_is_rou
 #[tokio::test(flavor = "multi_thread")]
 async fn idempotency_keys_and_cancellation() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[]);
+    let s = spawn_app(&dir.path().join("data"), &[]).await;
     let c = client();
     let scan = synth(dir.path(), 200_000);
     let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;
@@ -143,7 +144,7 @@ fn sha256_hex(b: &[u8]) -> String {
 #[tokio::test(flavor = "multi_thread")]
 async fn bad_input_gets_4xx_json_and_the_server_keeps_serving() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(&dir.path().join("data"), &[("BRIDGESEG_MAX_UPLOAD_BYTES", "3000000")]);
+    let s = spawn_app(&dir.path().join("data"), &[("BRIDGESEG_MAX_UPLOAD_BYTES", "3000000")]).await;
     let c = client();
     let scan = synth(dir.path(), 60_000);
     let bytes = std::fs::read(&scan).unwrap();
@@ -227,10 +228,11 @@ async fn a_job_survives_kill_9_of_the_server() {
 #[tokio::test(flavor = "multi_thread")]
 async fn parallel_uploads_and_polls_while_a_job_runs() {
     let dir = tempfile::tempdir().unwrap();
-    let s = start(
+    let s = spawn_app(
         &dir.path().join("data"),
         &[("BRIDGESEG_MAX_CONCURRENT_UPLOADS", "32"), ("BRIDGESEG_TENANT_MAX_UPLOADS", "32"), ("BRIDGESEG_TENANT_MAX_PREPARING", "32")],
-    );
+    )
+    .await;
     let c = client();
     let scan = synth(dir.path(), 200_000);
     let (scan_id, prompt) = ready_scan(&c, &s, &scan, None).await;

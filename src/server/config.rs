@@ -78,6 +78,14 @@ pub struct Config {
     /// Serve on a non-loopback address without API keys (`--insecure`).
     #[serde(skip)]
     pub insecure: bool,
+    /// The executable started for each task (`bridgeseg run-task`); `None`: this one. Tests
+    /// that run the service in-process point it at the built binary.
+    #[serde(skip)]
+    pub task_exe: Option<PathBuf>,
+    /// Fault injection for the crash tests (`BRIDGESEG_TASK_FAULT`, see
+    /// `server::task`): passed to every task process. Unset in production.
+    #[serde(skip)]
+    pub task_fault: Option<String>,
 }
 
 impl Default for Config {
@@ -109,6 +117,8 @@ impl Default for Config {
             webhook_secret: None,
             seggpt_model: None,
             insecure: false,
+            task_exe: None,
+            task_fault: None,
         }
     }
 }
@@ -124,6 +134,15 @@ impl Config {
             None => Config::default(),
         };
         c.apply_env(|k| std::env::var(k).ok())?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Defaults, then the variables `get` answers for (as `BRIDGESEG_*` would), validated:
+    /// what an in-process test builds its settings with.
+    pub fn from_vars(get: impl Fn(&str) -> Option<String>) -> Result<Config> {
+        let mut c = Config::default();
+        c.apply_env(get)?;
         c.validate()?;
         Ok(c)
     }
@@ -173,6 +192,9 @@ impl Config {
         }
         if let Some(v) = get("BRIDGESEG_REQUEST_TIMEOUT_SECS") {
             self.request_timeout_secs = num("BRIDGESEG_REQUEST_TIMEOUT_SECS", v)?;
+        }
+        if let Some(v) = get("BRIDGESEG_TASK_FAULT") {
+            self.task_fault = Some(v);
         }
         if let Some(v) = get("BRIDGESEG_SEGGPT_MODEL") {
             self.seggpt_model = Some(v.into());

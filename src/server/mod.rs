@@ -151,20 +151,29 @@ fn init_logging() {
     let _ = if std::env::var("BRIDGESEG_LOG_FORMAT").is_ok_and(|v| v == "json") { builder.json().try_init() } else { builder.try_init() };
 }
 
-/// Run the service until SIGTERM/SIGINT.
-pub fn serve(config: Config) -> Result<()> {
-    init_logging();
-    let addr: SocketAddr = config.bind.parse().with_context(|| format!("bind address {:?} is not host:port", config.bind))?;
-    if !addr.ip().is_loopback() && config.api_keys.is_empty() && !config.insecure {
-        bail!("refusing to serve on {addr} without API keys: set api_keys (or BRIDGESEG_API_KEYS), or pass --insecure");
-    }
-    std::fs::create_dir_all(&config.data_dir).with_context(|| format!("cannot create {}", config.data_dir.display()))?;
-    for d in ["uploads", "scans", "jobs"] {
-        std::fs::create_dir_all(config.data_dir.join(d))?;
-    }
-    let task_exe = std::env::current_exe().context("cannot find this executable (it runs each task)")?;
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-    let out = rt.block_on(async move {
+/// The service, built and bound but not yet serving: [`Application::build`] binds first and
+/// exposes the port (tests bind port 0 and read it), [`Application::run_until_stopped`]
+/// serves until `stop` resolves (SIGTERM/SIGINT for `bridgeseg serve`).
+pub struct Application {
+    listener: tokio::net::TcpListener,
+    state: Arc<AppState>,
+}
+
+impl Application {
+    /// Open the database, recover interrupted work, bind the listener.
+    pub async fn build(config: Config) -> Result<Application> {
+        let addr: SocketAddr = config.bind.parse().with_context(|| format!("bind address {:?} is not host:port", config.bind))?;
+        if !addr.ip().is_loopback() && config.api_keys.is_empty() && !config.insecure {
+            bail!("refusing to serve on {addr} without API keys: set api_keys (or BRIDGESEG_API_KEYS), or pass --insecure");
+        }
+        std::fs::create_dir_all(&config.data_dir).with_context(|| format!("cannot create {}", config.data_dir.display()))?;
+        for d in ["uploads", "scans", "jobs"] {
+            std::fs::create_dir_all(config.data_dir.join(d))?;
+        }
+        let task_exe = match &config.task_exe {
+            Some(p) => p.clone(),
+            None => std::env::current_exe().context("cannot find this executable (it runs each task)")?,
+        };
         let db = open_db(&config.database_path()).await?;
         let mut keys = HashMap::new();
         for k in &config.api_keys {
@@ -195,16 +204,25 @@ pub fn serve(config: Config) -> Result<()> {
         }
         worker::recover(&state).await?;
         let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("cannot bind {addr}"))?;
-        let local = listener.local_addr()?;
-        // Tests and scripts read this line to find the port.
-        println!("listening on http://{local}");
+        Ok(Application { listener, state })
+    }
+
+    /// The bound address (its port is the one the OS chose for port 0).
+    pub fn local_addr(&self) -> Result<SocketAddr> {
+        Ok(self.listener.local_addr()?)
+    }
+
+    /// Serve with the workers until `stop` resolves, then shut down: no new work, running
+    /// jobs and requests get `shutdown_grace_secs`, then requests are cut and jobs re-queued.
+    pub async fn run_until_stopped(self, stop: impl std::future::Future<Output = ()> + Send + 'static) -> Result<()> {
+        let Application { listener, state } = self;
         let workers = worker::spawn(state.clone());
         let app = routes::router(state.clone());
         let st = state.clone();
         let stopped = Arc::new(tokio::sync::Notify::new());
         let stopped2 = stopped.clone();
         let server = axum::serve(listener, app).with_graceful_shutdown(async move {
-            shutdown_signal().await;
+            stop.await;
             tracing::info!(grace_secs = st.config.shutdown_grace_secs, "shutting down: no new work; running jobs and uploads get the grace period");
             *st.shutdown_at.lock().expect("shutdown lock") = Some(tokio::time::Instant::now() + Duration::from_secs(st.config.shutdown_grace_secs));
             st.stopping.store(true, Ordering::SeqCst);
@@ -228,6 +246,18 @@ pub fn serve(config: Config) -> Result<()> {
         let deadline = state.shutdown_deadline().unwrap_or_else(tokio::time::Instant::now);
         worker::shutdown(&state, workers, deadline).await;
         Ok(())
+    }
+}
+
+/// Run the service until SIGTERM/SIGINT.
+pub fn serve(config: Config) -> Result<()> {
+    init_logging();
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let out = rt.block_on(async move {
+        let app = Application::build(config).await?;
+        // Tests and scripts read this line to find the port.
+        println!("listening on http://{}", app.local_addr()?);
+        app.run_until_stopped(shutdown_signal()).await
     });
     // A job still computing after the grace period was re-queued; do not wait for it.
     rt.shutdown_timeout(Duration::from_secs(1));

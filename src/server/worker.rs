@@ -378,7 +378,12 @@ async fn run_task(
 ) -> Result<Ended> {
     let spec_path = spec.out_dir.join("spec.json");
     tokio::fs::write(&spec_path, serde_json::to_vec(spec)?).await.context("cannot write the task spec")?;
-    let mut child = tokio::process::Command::new(&st.task_exe)
+    let mut cmd = tokio::process::Command::new(&st.task_exe);
+    match &st.config.task_fault {
+        Some(f) => cmd.env("BRIDGESEG_TASK_FAULT", f),
+        None => cmd.env_remove("BRIDGESEG_TASK_FAULT"),
+    };
+    let mut child = cmd
         .arg("--quiet")
         .arg("run-task")
         .arg(&spec_path)

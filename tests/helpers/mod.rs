@@ -25,6 +25,56 @@ impl Drop for Server {
     }
 }
 
+/// What the tests need of a running service, in-process or a real process.
+pub trait App {
+    /// Base URL.
+    fn url(&self) -> &str;
+    /// The process whose children are the service's task processes.
+    fn pid(&self) -> u32;
+}
+
+impl App for Server {
+    fn url(&self) -> &str {
+        &self.url
+    }
+    fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+/// The service running in this test's process and runtime (`Application::build` on port 0),
+/// its tasks started from the built binary. Stopped with the test's runtime.
+pub struct TestApp {
+    pub url: String,
+    pub data: PathBuf,
+}
+
+impl App for TestApp {
+    fn url(&self) -> &str {
+        &self.url
+    }
+    fn pid(&self) -> u32 {
+        std::process::id()
+    }
+}
+
+/// Start the service in-process with `data` as its data directory and `env` as its
+/// `BRIDGESEG_*` settings (the same defaults as [`start`]).
+pub async fn spawn_app(data: &Path, env: &[(&str, &str)]) -> TestApp {
+    let mut vars: std::collections::HashMap<String, String> =
+        [("BRIDGESEG_BIND", "127.0.0.1:0"), ("BRIDGESEG_LEASE_SECS", "2")].iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    vars.insert("BRIDGESEG_DATA_DIR".into(), data.to_string_lossy().to_string());
+    for (k, v) in env {
+        vars.insert(k.to_string(), v.to_string());
+    }
+    let mut config = bridgeseg::server::Config::from_vars(|k| vars.get(k).cloned()).expect("valid test settings");
+    config.task_exe = Some(BIN.into());
+    let app = bridgeseg::server::Application::build(config).await.expect("the service builds");
+    let url = format!("http://{}", app.local_addr().unwrap());
+    tokio::spawn(app.run_until_stopped(std::future::pending()));
+    TestApp { url, data: data.to_path_buf() }
+}
+
 /// Start `bridgeseg serve` on a free port with `data` as its data directory.
 pub fn start(data: &Path, env: &[(&str, &str)]) -> Server {
     let mut cmd = Command::new(BIN);
@@ -112,13 +162,13 @@ pub fn job_form(scan_id: &str, prompt: Vec<u8>) -> reqwest::multipart::Form {
 }
 
 /// Upload `scan`, wait until ready, return (scan id, oracle prompt PNG).
-pub async fn ready_scan(c: &reqwest::Client, s: &Server, scan: &Path, key: Option<&str>) -> (String, Vec<u8>) {
-    let (code, v) = upload(c, &s.url, key, std::fs::read(scan).unwrap()).await;
+pub async fn ready_scan(c: &reqwest::Client, s: &impl App, scan: &Path, key: Option<&str>) -> (String, Vec<u8>) {
+    let (code, v) = upload(c, s.url(), key, std::fs::read(scan).unwrap()).await;
     assert_eq!(code, 201, "{v}");
     let id = v["id"].as_str().unwrap().to_string();
-    let v = wait_for(c, &s.url, &format!("/v1/scans/{id}"), key, &["preparing"]).await;
+    let v = wait_for(c, s.url(), &format!("/v1/scans/{id}"), key, &["preparing"]).await;
     assert_eq!(v["status"], "ready", "{v}");
-    let mut rq = c.get(format!("{}/v1/scans/{id}/views/0/index.npy", s.url));
+    let mut rq = c.get(format!("{}/v1/scans/{id}/views/0/index.npy", s.url()));
     if let Some(k) = key {
         rq = rq.bearer_auth(k);
     }
