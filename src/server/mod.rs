@@ -8,6 +8,7 @@
 
 pub mod config;
 pub mod error;
+pub mod ids;
 mod inventory;
 pub mod jobreq;
 mod routes;

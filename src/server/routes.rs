@@ -17,6 +17,7 @@ use sqlx::Row;
 use tokio::io::AsyncWriteExt;
 
 use super::error::{ApiError, ApiResult};
+use super::ids::{JobId, ScanId};
 use super::{now_ms, sha256_hex, AppState};
 
 /// The OpenAPI document, embedded.
@@ -142,10 +143,6 @@ async fn auth(State(st): State<Arc<AppState>>, mut req: Request, next: Next) -> 
     };
     req.extensions_mut().insert(Owner(owner));
     next.run(req).await
-}
-
-fn parse_id(s: &str) -> ApiResult<String> {
-    uuid::Uuid::parse_str(s).map(|u| u.to_string()).map_err(|_| ApiError::bad("invalid_id", format!("{s:?} is not a UUID")))
 }
 
 async fn healthz() -> Json<Value> {
@@ -309,7 +306,7 @@ async fn upload_scan(
     if used.saturating_add(declared_len.unwrap_or(0)) > quota {
         return Err(over_quota());
     }
-    let id = uuid::Uuid::new_v4().to_string();
+    let id = ScanId::random().to_string();
     let mut part = PartFile(Some(st.path(&format!("uploads/{id}.part"))));
     let part_path = part.0.clone().expect("set");
     let mut stream = body.into_data_stream();
@@ -426,13 +423,17 @@ fn scan_json(r: &sqlx::sqlite::SqliteRow) -> Value {
     })
 }
 
-async fn fetch_scan(st: &AppState, owner: &str, id: &str) -> ApiResult<sqlx::sqlite::SqliteRow> {
-    let id = parse_id(id)?;
-    sqlx::query("SELECT * FROM scans WHERE id = ? AND owner = ?").bind(&id).bind(owner).fetch_optional(&st.db).await?.ok_or_else(|| ApiError::not_found("scan"))
+async fn fetch_scan(st: &AppState, owner: &str, id: &ScanId) -> ApiResult<sqlx::sqlite::SqliteRow> {
+    sqlx::query("SELECT * FROM scans WHERE id = ? AND owner = ?")
+        .bind(id.to_string())
+        .bind(owner)
+        .fetch_optional(&st.db)
+        .await?
+        .ok_or_else(|| ApiError::not_found("scan"))
 }
 
 async fn get_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
-    Ok(Json(scan_json(&fetch_scan(&st, &owner, &id).await?)))
+    Ok(Json(scan_json(&fetch_scan(&st, &owner, &ScanId::parse(&id)?).await?)))
 }
 
 #[derive(Deserialize)]
@@ -457,8 +458,9 @@ async fn list_scans(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
 }
 
 async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<StatusCode> {
-    let row = fetch_scan(&st, &owner, &id).await?;
-    let id: String = row.get("id");
+    let id = ScanId::parse(&id)?;
+    fetch_scan(&st, &owner, &id).await?;
+    let id = id.to_string();
     let active: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE scan_id = ? AND status IN ('queued', 'running')").bind(&id).fetch_one(&st.db).await?;
     if active > 0 {
         return Err(ApiError::conflict("scan_busy", "a job on this scan is queued or running; cancel it first"));
@@ -478,7 +480,7 @@ async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): E
     Ok(StatusCode::NO_CONTENT)
 }
 
-async fn ready_views(st: &AppState, owner: &str, id: &str) -> ApiResult<(String, Value)> {
+async fn ready_views(st: &AppState, owner: &str, id: &ScanId) -> ApiResult<(String, Value)> {
     let row = fetch_scan(st, owner, id).await?;
     let status: String = row.get("status");
     if status != "ready" {
@@ -489,7 +491,7 @@ async fn ready_views(st: &AppState, owner: &str, id: &str) -> ApiResult<(String,
 }
 
 async fn scan_views(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
-    Ok(Json(ready_views(&st, &owner, &id).await?.1))
+    Ok(Json(ready_views(&st, &owner, &ScanId::parse(&id)?).await?.1))
 }
 
 async fn view_file(
@@ -498,7 +500,7 @@ async fn view_file(
     Path((id, k)): Path<(String, String)>,
     kind: &'static str,
 ) -> ApiResult<Response> {
-    let (id, views) = ready_views(&st, &owner, &id).await?;
+    let (id, views) = ready_views(&st, &owner, &ScanId::parse(&id)?).await?;
     let n = views["views"].as_array().map_or(0, |a| a.len());
     let k: usize = k.parse().ok().filter(|&k| k < n).ok_or_else(|| ApiError::not_found("view"))?;
     let (name, ct) = if kind == "png" { (format!("view_{k:03}.png"), "image/png") } else { (format!("view_{k:03}_index.npy"), "application/octet-stream") };
@@ -575,7 +577,7 @@ async fn create_job(
             return same_request(&r, &request_sha);
         }
     }
-    let (scan_id, views) = ready_views(&st, &owner, &scan_id).await?;
+    let (scan_id, views) = ready_views(&st, &owner, &ScanId::parse(&scan_id)?).await?;
     let v0 = &views["views"][0];
     let (width, height) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);
     // Parsing and checking the request (the prompt's decoding included) is CPU work: off
@@ -618,7 +620,7 @@ async fn create_job(
     if active >= st.config.tenant_max_queued_jobs {
         return Err(ApiError::busy("too_many_jobs", format!("this API key has {active} jobs queued or running; retry when some are done"), 10));
     }
-    let id = uuid::Uuid::new_v4().to_string();
+    let id = JobId::random().to_string();
     let now = now_ms();
     let mut stored = serde_json::to_value(&params).map_err(ApiError::internal)?;
     stored["segmenter"] = json!(segmenter.name());
@@ -684,13 +686,17 @@ pub(super) fn job_json(r: &sqlx::sqlite::SqliteRow) -> Value {
     })
 }
 
-async fn fetch_job(st: &AppState, owner: &str, id: &str) -> ApiResult<sqlx::sqlite::SqliteRow> {
-    let id = parse_id(id)?;
-    sqlx::query("SELECT * FROM jobs WHERE id = ? AND owner = ?").bind(&id).bind(owner).fetch_optional(&st.db).await?.ok_or_else(|| ApiError::not_found("job"))
+async fn fetch_job(st: &AppState, owner: &str, id: &JobId) -> ApiResult<sqlx::sqlite::SqliteRow> {
+    sqlx::query("SELECT * FROM jobs WHERE id = ? AND owner = ?")
+        .bind(id.to_string())
+        .bind(owner)
+        .fetch_optional(&st.db)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job"))
 }
 
 async fn get_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
-    Ok(Json(job_json(&fetch_job(&st, &owner, &id).await?)))
+    Ok(Json(job_json(&fetch_job(&st, &owner, &JobId::parse(&id)?).await?)))
 }
 
 async fn list_jobs(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Query(p): Query<Page>) -> ApiResult<Json<Value>> {
@@ -701,7 +707,7 @@ async fn list_jobs(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ext
             return Err(ApiError::bad("invalid_status", format!("unknown status {s:?}")));
         }
     }
-    let scan = p.scan_id.as_deref().map(parse_id).transpose()?;
+    let scan = p.scan_id.as_deref().map(ScanId::parse).transpose()?.map(|s| s.to_string());
     let rows = sqlx::query(
         "SELECT * FROM jobs WHERE owner = ? AND (?2 IS NULL OR status = ?2) AND (?3 IS NULL OR scan_id = ?3) ORDER BY created_at DESC, id LIMIT ?4 OFFSET ?5",
     )
@@ -716,8 +722,9 @@ async fn list_jobs(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ext
 }
 
 async fn cancel_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Response> {
-    let row = fetch_job(&st, &owner, &id).await?;
-    let id: String = row.get("id");
+    let job = JobId::parse(&id)?;
+    let row = fetch_job(&st, &owner, &job).await?;
+    let id = job.to_string();
     let now = now_ms();
     let done = sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ?, updated_at = ? WHERE id = ? AND status = 'queued'")
         .bind(now)
@@ -737,11 +744,11 @@ async fn cancel_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
             task.cancel();
         }
     }
-    let row = fetch_job(&st, &owner, &id).await?;
+    let row = fetch_job(&st, &owner, &job).await?;
     Ok((StatusCode::ACCEPTED, Json(job_json(&row))).into_response())
 }
 
-async fn succeeded_job(st: &AppState, owner: &str, id: &str) -> ApiResult<String> {
+async fn succeeded_job(st: &AppState, owner: &str, id: &JobId) -> ApiResult<String> {
     let row = fetch_job(st, owner, id).await?;
     let status: String = row.get("status");
     if status != "succeeded" {
@@ -756,7 +763,7 @@ async fn result_file(
     Path(id): Path<String>,
     ext: &'static str,
 ) -> ApiResult<Response> {
-    let id = succeeded_job(&st, &owner, &id).await?;
+    let id = succeeded_job(&st, &owner, &JobId::parse(&id)?).await?;
     let files: String = sqlx::query_scalar("SELECT files FROM results WHERE job_id = ?").bind(&id).fetch_one(&st.db).await?;
     let files: Value = serde_json::from_str(&files).map_err(ApiError::internal)?;
     let rel = files[ext]["path"].as_str().ok_or_else(|| ApiError::internal("result file missing"))?;
@@ -780,7 +787,7 @@ async fn result_file(
 }
 
 async fn job_mask(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path((id, k)): Path<(String, String)>) -> ApiResult<Response> {
-    let id = succeeded_job(&st, &owner, &id).await?;
+    let id = succeeded_job(&st, &owner, &JobId::parse(&id)?).await?;
     let k: i64 = k.parse().map_err(|_| ApiError::not_found("view"))?;
     let png: Vec<u8> = sqlx::query_scalar("SELECT png FROM masks WHERE job_id = ? AND view = ?")
         .bind(&id)
@@ -792,7 +799,7 @@ async fn job_mask(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Exte
 }
 
 async fn job_summary(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Response> {
-    let id = succeeded_job(&st, &owner, &id).await?;
+    let id = succeeded_job(&st, &owner, &JobId::parse(&id)?).await?;
     let inv: String = sqlx::query_scalar("SELECT inventory FROM results WHERE job_id = ?").bind(&id).fetch_one(&st.db).await?;
     Ok(([(header::CONTENT_TYPE, "application/json")], inv).into_response())
 }
