@@ -12,7 +12,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let points: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(5_000_000);
     let polls: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(400);
-    let bin = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/bridgeseg");
+    let bin = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release/bridgeseg");
     let dir = tempfile::tempdir().unwrap();
     let scan = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("target/bench-data/beam_{points}.ply"));
     if !scan.exists() {

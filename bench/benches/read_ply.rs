@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 fn data_file(n: usize) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/bench-data");
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/bench-data");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(format!("xyzrgb_{n}.ply"));
     if !path.exists() {

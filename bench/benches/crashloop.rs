@@ -55,7 +55,7 @@ fn main() {
     let rounds: usize = args.first().and_then(|s| s.parse().ok()).unwrap_or(30);
     let points: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(100_000);
     let mut rng = Lcg(args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1));
-    let bin = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/bridgeseg");
+    let bin = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release/bridgeseg");
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     let scan: PathBuf = dir.path().join("scan.ply");
