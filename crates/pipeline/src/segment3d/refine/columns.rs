@@ -41,6 +41,7 @@
 //! with a patch of an abutment wall beside it voted pier, two columns merged, an L-shaped
 //! wall).
 
+use crate::geometry::spatial::cells::{connected_components, neighbours_8};
 use std::collections::HashMap;
 
 use rayon::prelude::*;
@@ -323,30 +324,8 @@ fn clusters_2d(pts: &[[f32; 2]], cell: f32) -> Vec<Vec<[f32; 2]>> {
     for (i, &p) in pts.iter().enumerate() {
         cells.entry(key(p)).or_default().push(i);
     }
-    let mut keys: Vec<(i64, i64)> = cells.keys().copied().collect();
-    keys.sort_unstable();
-    let mut seen: HashMap<(i64, i64), ()> = HashMap::new();
-    let mut out = Vec::new();
-    for start in keys {
-        if seen.insert(start, ()).is_some() {
-            continue;
-        }
-        let mut group = Vec::new();
-        let mut stack = vec![start];
-        while let Some((x, y)) = stack.pop() {
-            group.extend(cells[&(x, y)].iter().map(|&i| pts[i]));
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    let k = (x + dx, y + dy);
-                    if cells.contains_key(&k) && seen.insert(k, ()).is_none() {
-                        stack.push(k);
-                    }
-                }
-            }
-        }
-        out.push(group);
-    }
-    out
+    let keys: Vec<(i64, i64)> = cells.keys().copied().collect();
+    connected_components(&keys, neighbours_8).into_iter().map(|comp| comp.iter().flat_map(|k| cells[k].iter().map(|&i| pts[i])).collect()).collect()
 }
 
 #[cfg(test)]

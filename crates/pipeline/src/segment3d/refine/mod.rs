@@ -69,6 +69,7 @@
 
 pub mod columns;
 
+use crate::geometry::spatial::cells::{connected_components, neighbours_26};
 use std::collections::HashMap;
 
 use rayon::prelude::*;
@@ -971,29 +972,10 @@ fn largest_piece(pts: &[Vec3], sel: &[usize], cell: f32) -> Vec<usize> {
         let g = pts[i] / cell;
         cells.entry((g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)).or_default().push(i);
     }
-    let mut keys: Vec<_> = cells.keys().copied().collect();
-    keys.sort_unstable();
-    let mut seen: HashMap<(i64, i64, i64), ()> = HashMap::new();
+    let keys: Vec<_> = cells.keys().copied().collect();
     let mut best: Vec<usize> = Vec::new();
-    for s in keys {
-        if seen.insert(s, ()).is_some() {
-            continue;
-        }
-        let mut piece = Vec::new();
-        let mut stack = vec![s];
-        while let Some((x, y, z)) = stack.pop() {
-            piece.extend_from_slice(&cells[&(x, y, z)]);
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        let k = (x + dx, y + dy, z + dz);
-                        if cells.contains_key(&k) && seen.insert(k, ()).is_none() {
-                            stack.push(k);
-                        }
-                    }
-                }
-            }
-        }
+    for comp in connected_components(&keys, neighbours_26) {
+        let piece: Vec<usize> = comp.iter().flat_map(|k| cells[k].iter().copied()).collect();
         if piece.len() > best.len() {
             best = piece;
         }
@@ -1190,34 +1172,8 @@ impl CellIndex {
 
     /// Connected components (26-neighbourhood) of class `c`'s cells, deterministic order.
     fn components(&self, c: u8) -> Vec<Vec<(u8, i64, i64, i64)>> {
-        let mut keys: Vec<_> = self.members.keys().copied().filter(|k| k.0 == c).collect();
-        keys.sort_unstable();
-        let mut seen: HashMap<(u8, i64, i64, i64), ()> = HashMap::new();
-        let mut out = Vec::new();
-        for s in keys {
-            if seen.contains_key(&s) {
-                continue;
-            }
-            seen.insert(s, ());
-            let mut comp = vec![s];
-            let mut stack = vec![s];
-            while let Some((_, x, y, z)) = stack.pop() {
-                for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            let k = (c, x + dx, y + dy, z + dz);
-                            if self.members.contains_key(&k) && !seen.contains_key(&k) {
-                                seen.insert(k, ());
-                                comp.push(k);
-                                stack.push(k);
-                            }
-                        }
-                    }
-                }
-            }
-            out.push(comp);
-        }
-        out
+        let keys: Vec<_> = self.members.keys().copied().filter(|k| k.0 == c).collect();
+        connected_components(&keys, move |(c, x, y, z)| neighbours_26((x, y, z)).map(move |(a, b, d)| (c, a, b, d)))
     }
 
     /// Whether a cell of one of `classes` is within `reach` cells of `cell` (Chebyshev).

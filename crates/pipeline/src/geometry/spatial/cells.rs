@@ -1,0 +1,63 @@
+//! Connected components of a set of grid cells: the one flood fill that refinement's plane
+//! pieces, its class components and the column rule's footprints share.
+
+use std::collections::HashSet;
+use std::hash::Hash;
+
+/// The connected components of `cells` (each cell once), where `neighbours(c)` lists the
+/// cells adjacent to `c` (present or not). Deterministic: components start from the cells in
+/// ascending order, and each lists its cells in discovery order (its first cell first, then
+/// depth-first as found).
+pub fn connected_components<K, I>(cells: &[K], neighbours: impl Fn(K) -> I) -> Vec<Vec<K>>
+where
+    K: Copy + Ord + Hash,
+    I: IntoIterator<Item = K>,
+{
+    let present: HashSet<K> = cells.iter().copied().collect();
+    let mut seeds: Vec<K> = present.iter().copied().collect();
+    seeds.sort_unstable();
+    let mut seen: HashSet<K> = HashSet::with_capacity(present.len());
+    let mut out = Vec::new();
+    for s in seeds {
+        if !seen.insert(s) {
+            continue;
+        }
+        let mut comp = vec![s];
+        let mut stack = vec![s];
+        while let Some(c) = stack.pop() {
+            for k in neighbours(c) {
+                if present.contains(&k) && seen.insert(k) {
+                    comp.push(k);
+                    stack.push(k);
+                }
+            }
+        }
+        out.push(comp);
+    }
+    out
+}
+
+/// The 26 neighbours of a 3D cell.
+pub fn neighbours_26((x, y, z): (i64, i64, i64)) -> impl Iterator<Item = (i64, i64, i64)> {
+    (-1..=1).flat_map(move |dx| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dz| (x + dx, y + dy, z + dz)))).filter(move |&k| k != (x, y, z))
+}
+
+/// The 8 neighbours of a 2D cell.
+pub fn neighbours_8((x, y): (i64, i64)) -> impl Iterator<Item = (i64, i64)> {
+    (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| (x + dx, y + dy))).filter(move |&k| k != (x, y))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn components_are_found_in_a_fixed_order() {
+        let cells = [(5, 5), (0, 0), (1, 1), (7, 5), (2, 1), (6, 6)];
+        let comps = connected_components(&cells, neighbours_8);
+        assert_eq!(comps, vec![vec![(0, 0), (1, 1), (2, 1)], vec![(5, 5), (6, 6), (7, 5)]]);
+        let cubes = [(0, 0, 0), (1, 1, 1), (3, 3, 3)];
+        assert_eq!(connected_components(&cubes, neighbours_26).len(), 2);
+        assert!(connected_components::<(i64, i64), _>(&[], neighbours_8).is_empty());
+    }
+}
