@@ -264,12 +264,21 @@ impl Config {
     }
 }
 
-/// Three quarters of the machine's memory (from /proc/meminfo), else 8 GiB.
+/// Three quarters of the memory this process may use: the machine's (/proc/meminfo), or
+/// the container's cgroup limit when that is smaller (/sys/fs/cgroup/memory.max); else 8 GiB.
 fn default_memory_limit() -> u64 {
-    let total_kib = std::fs::read_to_string("/proc/meminfo")
+    let total = std::fs::read_to_string("/proc/meminfo")
         .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|n| n.parse::<u64>().ok()));
-    total_kib.map_or(8 << 30, |k| k * 1024 / 4 * 3)
+        .and_then(|t| t.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|n| n.parse::<u64>().ok()))
+        .map(|kib| kib * 1024);
+    let cgroup = std::fs::read_to_string("/sys/fs/cgroup/memory.max").ok().and_then(|t| t.trim().parse::<u64>().ok());
+    let usable = match (total, cgroup) {
+        (Some(t), Some(c)) => t.min(c),
+        (Some(t), None) => t,
+        (None, Some(c)) => c,
+        (None, None) => return 8 << 30,
+    };
+    usable / 4 * 3
 }
 
 #[cfg(test)]
