@@ -546,22 +546,21 @@ fn dir_size(dir: &Path) -> u64 {
     std::fs::read_dir(dir).map_or(0, |rd| rd.flatten().map(|e| e.metadata().map_or(0, |m| if m.is_dir() { dir_size(&e.path()) } else { m.len() })).sum())
 }
 
-async fn prepare_scan(st: &Arc<AppState>, id: String, file: String, format: Option<String>) -> Result<()> {
-    let control = st.running.insert(&id);
-    let out = prepare_scan_inner(st, &id, &file, format, &control).await;
-    st.running.remove(&id);
-    out
+/// An empty task output directory at `dir` (what a crashed attempt left there is removed).
+async fn fresh_dir(dir: PathBuf) -> Result<PathBuf> {
+    let _ = tokio::fs::remove_dir_all(&dir).await;
+    tokio::fs::create_dir_all(&dir).await?;
+    Ok(dir)
 }
 
-async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Option<String>, control: &TaskControl) -> Result<()> {
-    let out_dir = st.path(&format!("scans/{id}/prepare.tmp"));
-    let _ = tokio::fs::remove_dir_all(&out_dir).await;
-    tokio::fs::create_dir_all(&out_dir).await?;
-    let spec = TaskSpec {
-        kind: TaskKind::Prepare,
+/// The spec of a task on the scan file `file` (relative to the data directory) with this
+/// server's limits; a job adds its params, classes, prompt and model.
+fn task_spec(st: &AppState, kind: TaskKind, file: &str, format: Option<String>, out_dir: &Path) -> TaskSpec {
+    TaskSpec {
+        kind,
         scan_file: st.path(file),
         format,
-        out_dir: out_dir.clone(),
+        out_dir: out_dir.to_path_buf(),
         max_points: st.config.max_points,
         max_extent: st.config.max_extent_m,
         threads: st.config.threads,
@@ -570,7 +569,19 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
         classes: None,
         prompt_file: None,
         seggpt_model: None,
-    };
+    }
+}
+
+async fn prepare_scan(st: &Arc<AppState>, id: String, file: String, format: Option<String>) -> Result<()> {
+    let control = st.running.insert(&id);
+    let out = prepare_scan_inner(st, &id, &file, format, &control).await;
+    st.running.remove(&id);
+    out
+}
+
+async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Option<String>, control: &TaskControl) -> Result<()> {
+    let out_dir = fresh_dir(st.path(&format!("scans/{id}/prepare.tmp"))).await?;
+    let spec = task_spec(st, TaskKind::Prepare, file, format, &out_dir);
     let limit = Duration::from_secs(st.config.prepare_timeout_secs);
     let ended = run_task(st, "scans", id, &spec, control, limit, &JobProgress::default()).await;
     let crashes: i64 = sqlx::query_scalar("SELECT crashes FROM scans WHERE id = ?").bind(id).fetch_optional(&st.db).await?.unwrap_or(0);
@@ -656,23 +667,14 @@ async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str
     let crashes: i64 = r.get("crashes");
     let scan = sqlx::query("SELECT file, format FROM scans WHERE id = ?").bind(&scan_id).fetch_one(&st.db).await?;
     let (file, format): (String, Option<String>) = (scan.get("file"), scan.get("format"));
-    let out_dir = st.path(&format!("jobs/{id}.tmp"));
-    let _ = tokio::fs::remove_dir_all(&out_dir).await;
-    tokio::fs::create_dir_all(&out_dir).await?;
+    let out_dir = fresh_dir(st.path(&format!("jobs/{id}.tmp"))).await?;
     tokio::fs::write(out_dir.join("prompt.png"), &prompt).await?;
     let spec = TaskSpec {
-        kind: TaskKind::Job,
-        scan_file: st.path(&file),
-        format,
-        out_dir: out_dir.clone(),
-        max_points: st.config.max_points,
-        max_extent: st.config.max_extent_m,
-        threads: st.config.threads,
-        memory_limit: st.config.job_memory_limit_bytes,
         params: Some(params),
         classes,
         prompt_file: Some(out_dir.join("prompt.png")),
         seggpt_model: st.config.seggpt_model.clone(),
+        ..task_spec(st, TaskKind::Job, &file, format, &out_dir)
     };
     let limit = Duration::from_secs(st.config.job_timeout_secs);
     let ended = run_task(st, "jobs", id, &spec, control, limit, &JobProgress::default()).await;
