@@ -206,7 +206,7 @@ paths:
       responses:
         "200": {description: the existing job for this Idempotency-Key}
         "202":
-          description: queued
+          description: "queued; the body also has `prompt`: annotated pixels per class, the classes the result can contain, missing and sparse classes with warnings"
           content:
             application/json:
               schema: {$ref: "#/components/schemas/Job"}

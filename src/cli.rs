@@ -568,6 +568,9 @@ fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
         &bar,
     )?;
     bar.bar.finish_and_clear();
+    for w in summary["prompt"]["warnings"].as_array().into_iter().flatten() {
+        eprintln!("warning: {}", w.as_str().unwrap_or(""));
+    }
     let json_path = crate::segment::write_outputs(&a.out, &cloud, &seg.labels, &summary)?;
     if let Some(dir) = &a.dump {
         crate::segment::dump(dir, &cloud, &mv, &seg, &params)?;
@@ -609,7 +612,7 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     let t0 = Instant::now();
     let result = pipeline::run::segment(&cloud, &mv, seg.as_ref(), &prompt, &params, &|| false, &bar)?;
     bar.bar.finish_and_clear();
-    let summary = crate::segment::summary_json(&cloud, &mv, &result, &params, seg.name(), t0.elapsed().as_secs_f64());
+    let summary = crate::segment::summary_json(&cloud, &mv, &result, &params, seg.name(), t0.elapsed().as_secs_f64(), None);
     let out = a.out.join("labelled.ply");
     crate::segment::write_outputs(&out, &cloud, &result.labels, &summary)?;
     let report = pipeline::metrics::evaluate(&result.labels, &truth);

@@ -115,11 +115,23 @@ pub fn counts_json(labels: &[u8]) -> serde_json::Value {
 }
 
 /// The summary written beside the output (OUT.json).
-pub fn summary_json(cloud: &PointCloud, mv: &Multiview, seg: &Segmentation, params: &Params, segmenter: &str, seconds_total: f64) -> serde_json::Value {
+/// The summary of a run (OUT.json, the job's summary); `allowed` are the classes the user
+/// said the scan has (`--classes`), for the prompt report.
+pub fn summary_json(
+    cloud: &PointCloud,
+    mv: &Multiview,
+    seg: &Segmentation,
+    params: &Params,
+    segmenter: &str,
+    seconds_total: f64,
+    allowed: Option<&[u8]>,
+) -> serde_json::Value {
     let views: Vec<_> = mv.selection.order.iter().enumerate().map(|(i, &c)| json!({"view": i, "candidate": c, "azimuth_deg": mv.candidates[c].azimuth_deg, "elevation_deg": mv.candidates[c].elevation_deg, "visibility_rate": mv.candidates[c].rate})).collect();
+    let prompt = seg.masks.first().map(|m| pipeline::run::prompt_report(m, &mv.views[0].index, allowed));
     json!({
         "points": cloud.len(),
         "classes": counts_json(&seg.labels),
+        "prompt": prompt,
         "segmenter": segmenter,
         "views": views,
         "decided_by_votes": seg.decided,
@@ -176,6 +188,6 @@ pub fn run_segment(
     let threads = ort_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
     let seg = make_segmenter(kind, model, ort_lib, threads, cloud, &mv, params)?;
     let result = pipeline::run::segment(cloud, &mv, seg.as_ref(), prompt, params, &|| false, progress)?;
-    let summary = summary_json(cloud, &mv, &result, params, seg.name(), t0.elapsed().as_secs_f64());
+    let summary = summary_json(cloud, &mv, &result, params, seg.name(), t0.elapsed().as_secs_f64(), allowed);
     Ok((mv, result, summary))
 }

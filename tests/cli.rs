@@ -243,9 +243,31 @@ fn segment_labels_every_point_from_one_annotated_view() {
     let (h, w, idx) = read_npy_i32(&std::fs::read(d.join("v/view_000_index.npy")).unwrap());
     let mask: Vec<u8> = idx.iter().map(|&i| if i >= 0 { truth[i as usize] } else { 255 }).collect();
     write_gray_png(&d.join("prompt.png"), w as u32, h as u32, &mask);
-    let out =
-        ok(&bridgeseg(&["segment", "scan.ply", "--prompt", "prompt.png", "--out", "out.ply", "--params", "p.json", "--dump", "dump", "--json"], d), "segment");
+    let run = bridgeseg(
+        &[
+            "segment",
+            "scan.ply",
+            "--prompt",
+            "prompt.png",
+            "--out",
+            "out.ply",
+            "--params",
+            "p.json",
+            "--dump",
+            "dump",
+            "--json",
+            "--classes",
+            "deck,parapet,pier,pier_cap,light",
+        ],
+        d,
+    );
+    let out = ok(&run, "segment");
     let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
+    // The scan has no light: the prompt report says the result cannot contain one, on stderr too.
+    assert_eq!(summary["prompt"]["missing"], serde_json::json!(["light"]), "{}", summary["prompt"]);
+    assert!(summary["prompt"]["can_contain"].as_array().unwrap().iter().any(|c| c == "deck"), "{}", summary["prompt"]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("warning: not annotated in the prompt") && stderr.contains("light"), "{stderr}");
     assert!(summary["timings"]["inference_2d"].as_f64().is_some(), "{summary}");
     assert!(d.join("out.json").exists() && d.join("dump/prompt_000.png").exists() && d.join("dump/mask_001.png").exists());
     let labelled = pipeline::io::read_file(std::fs::File::open(d.join("out.ply")).unwrap(), Some("out.ply"), &Default::default()).unwrap();

@@ -78,6 +78,22 @@ async fn full_flow_gives_the_labels_of_the_cli_and_every_documented_route_is_rou
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn a_job_reports_what_its_prompt_annotates() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = spawn_app(&dir.path().join("data"), &[]).await;
+    let c = client();
+    let (scan_id, prompt) = ready_scan(&c, &s, &synth(dir.path(), 20_000), None).await;
+    let form = job_form(&scan_id, prompt).text("classes", "deck,parapet,pier,pier_cap,light");
+    let (code, j) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(form).send().await.unwrap()).await;
+    assert_eq!(code, 202, "{j}");
+    assert_eq!(j["prompt"]["missing"], serde_json::json!(["light"]), "{j}");
+    assert!(j["prompt"]["warnings"][0].as_str().unwrap().contains("light"), "{j}");
+    let v = wait_for(&c, &s.url, &format!("/v1/jobs/{}", j["id"].as_str().unwrap()), None, &["queued", "running"]).await;
+    assert_eq!(v["status"], "succeeded", "{v}");
+    assert_eq!(v["summary"]["prompt"]["missing"], serde_json::json!(["light"]), "the job's JSON keeps the report: {v}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn idempotency_keys_and_cancellation() {
     let dir = tempfile::tempdir().unwrap();
     let s = spawn_app(&dir.path().join("data"), &[]).await;

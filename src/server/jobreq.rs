@@ -11,6 +11,8 @@ pub struct CheckedJob {
     pub settings: JobSettings,
     /// Class ids the prompt may use (`None`: all).
     pub allowed: Option<Vec<u8>>,
+    /// What the prompt annotates, with warnings for missing and sparse classes.
+    pub prompt: pipeline::run::PromptReport,
 }
 
 /// Width and height a PNG declares in its IHDR chunk, read without decoding any pixel.
@@ -62,5 +64,6 @@ pub fn check_job_request(
     let mask = crate::segment::prompt_from_png(prompt_png).map_err(|e| ApiError::bad("invalid_prompt", format!("{e:#}")))?;
     let index = index()?;
     pipeline::run::validate_prompt_against(&mask, width, height, &index, allowed.as_deref()).map_err(|e| ApiError::bad("invalid_prompt", e.to_string()))?;
-    Ok(CheckedJob { settings, allowed })
+    let prompt = pipeline::run::prompt_report(&mask, &index, allowed.as_deref());
+    Ok(CheckedJob { settings, allowed, prompt })
 }

@@ -594,7 +594,7 @@ async fn create_job(
     })
     .await
     .map_err(ApiError::internal)??;
-    let super::jobreq::CheckedJob { settings: super::JobSettings { params, segmenter, callback_url: callback }, allowed } = checked;
+    let super::jobreq::CheckedJob { settings: super::JobSettings { params, segmenter, callback_url: callback }, allowed, prompt: prompt_report } = checked;
     let points: i64 = sqlx::query_scalar("SELECT COALESCE(points, 0) FROM scans WHERE id = ?").bind(&scan_id).fetch_one(&st.db).await?;
     let n_views = views["views"].as_array().map_or(1, |a| a.len());
     let cost = pipeline::budget::estimate(points as u64, Some(n_views), &params);
@@ -650,7 +650,8 @@ async fn create_job(
         }
     }
     res?;
-    Ok((StatusCode::ACCEPTED, [(header::LOCATION, format!("/v1/jobs/{id}"))], Json(json!({"id": id, "status": "queued"}))).into_response())
+    Ok((StatusCode::ACCEPTED, [(header::LOCATION, format!("/v1/jobs/{id}"))], Json(json!({"id": id, "status": "queued", "prompt": prompt_report})))
+        .into_response())
 }
 
 /// The job an Idempotency-Key already made: 200 with it when `request_sha` is the same

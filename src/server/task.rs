@@ -211,7 +211,7 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     let threads = rayon::current_num_threads();
     let seg = crate::segment::make_segmenter(settings.segmenter.kind(), spec.seggpt_model.as_deref(), None, threads, &cloud, &mv, params)?;
     let result = pipeline::run::segment(&cloud, &mv, seg.as_ref(), &mask, params, &|| false, progress)?;
-    let summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64());
+    let summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64(), spec.classes.as_deref());
     progress.start("writing", 3);
     let mut files = json!({});
     for ext in ["ply", "las", "laz"] {

@@ -169,6 +169,69 @@ pub fn validate_prompt_against(mask: &crate::infer::Mask, width: u32, height: u3
     Ok(())
 }
 
+/// A class annotated on fewer pixels (with a point behind them) than this is reported as
+/// sparse. 50 pixels is a few brush dots at 1024 x 768; the builtin segmenter samples up to
+/// `builtin.samples_per_class` (4000) pixels per class, and measured on the synthetic suite a
+/// class with a few dozen training pixels is often confused with its neighbour (docs/quality.md).
+pub const FEW_PROMPT_PIXELS: usize = 50;
+
+/// What a prompt annotates, for the user to see before trusting the result: the 2D
+/// segmenters predict only the classes the prompt annotates, so a class left unpainted
+/// cannot appear in the result (refinement only moves points between classes it already has,
+/// and to other).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PromptReport {
+    /// Annotated pixels on a point, per class name (annotated classes only).
+    pub pixels: std::collections::BTreeMap<String, usize>,
+    /// Share of view 0's pixels with a point that are annotated.
+    pub annotated_share: f64,
+    /// The classes the result can contain: those annotated.
+    pub can_contain: Vec<String>,
+    /// Classes of the vocabulary (or of `classes`, when given) not annotated at all.
+    pub missing: Vec<String>,
+    /// Annotated classes with fewer than [`FEW_PROMPT_PIXELS`] pixels.
+    pub few: Vec<String>,
+    /// One sentence per missing or sparse class.
+    pub warnings: Vec<String>,
+}
+
+/// The [`PromptReport`] of `mask` over view 0's index map `index` (-1: no point).
+pub fn prompt_report(mask: &crate::infer::Mask, index: &[i32], allowed: Option<&[u8]>) -> PromptReport {
+    use crate::labels::{CLASS_NAMES, NUM_CLASSES, UNANNOTATED};
+    let mut counts = [0usize; NUM_CLASSES];
+    let mut on_points = 0usize;
+    for (&c, &i) in mask.data.iter().zip(index) {
+        if i < 0 {
+            continue;
+        }
+        on_points += 1;
+        if c != UNANNOTATED && (c as usize) < NUM_CLASSES {
+            counts[c as usize] += 1;
+        }
+    }
+    let considered: Vec<usize> = match allowed {
+        Some(a) => a.iter().map(|&c| c as usize).filter(|&c| c < NUM_CLASSES).collect(),
+        None => (0..NUM_CLASSES).collect(),
+    };
+    let pixels = (0..NUM_CLASSES).filter(|&c| counts[c] > 0).map(|c| (CLASS_NAMES[c].to_string(), counts[c])).collect();
+    let can_contain: Vec<String> = (0..NUM_CLASSES).filter(|&c| counts[c] > 0).map(|c| CLASS_NAMES[c].to_string()).collect();
+    let missing: Vec<String> = considered.iter().filter(|&&c| counts[c] == 0).map(|&c| CLASS_NAMES[c].to_string()).collect();
+    let few: Vec<String> = (0..NUM_CLASSES).filter(|&c| counts[c] > 0 && counts[c] < FEW_PROMPT_PIXELS).map(|c| CLASS_NAMES[c].to_string()).collect();
+    let mut warnings: Vec<String> = Vec::new();
+    if !missing.is_empty() {
+        warnings.push(format!(
+            "not annotated in the prompt, so the result cannot contain them: {} (paint each where it is visible, if the scan has any)",
+            missing.join(", ")
+        ));
+    }
+    warnings.extend(few.iter().map(|c| {
+        let n = counts[CLASS_NAMES.iter().position(|x| x == c).expect("a class name")];
+        format!("class {c} has only {n} annotated pixels (fewer than {FEW_PROMPT_PIXELS}): expect it to be confused with its neighbours")
+    }));
+    let annotated: usize = counts.iter().sum();
+    PromptReport { pixels, annotated_share: if on_points == 0 { 0.0 } else { annotated as f64 / on_points as f64 }, can_contain, missing, few, warnings }
+}
+
 /// Timings of the 2D inference and 3D segmentation, seconds.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SegmentTimings {
@@ -243,4 +306,35 @@ pub fn segment(
     progress.advance(1);
     let timings = SegmentTimings { inference: t_inf, voting: t_vote, refine: t2.elapsed().as_secs_f64() };
     Ok(Segmentation { labels, masks, decided: n_decided, propagation, refine, voted, timings })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::infer::Mask;
+    use crate::labels::UNANNOTATED;
+
+    #[test]
+    fn the_prompt_report_names_missing_and_sparse_classes() {
+        // 200 pixels with points: 120 deck, 10 pier, the rest unannotated; 50 without points.
+        let mut data = vec![UNANNOTATED; 250];
+        let mut index = vec![-1i32; 250];
+        for i in 0..200 {
+            index[i] = i as i32;
+        }
+        data[..120].fill(1);
+        data[120..130].fill(3);
+        data[210] = 2; // a parapet pixel without a point does not count
+        let mask = Mask { width: 25, height: 10, data };
+        let r = prompt_report(&mask, &index, Some(&[0, 1, 2, 3]));
+        assert_eq!(r.can_contain, vec!["deck", "pier"]);
+        assert_eq!(r.missing, vec!["other", "parapet"]);
+        assert_eq!(r.few, vec!["pier"]);
+        assert!((r.annotated_share - 130.0 / 200.0).abs() < 1e-12);
+        assert_eq!(r.warnings.len(), 2, "{:?}", r.warnings);
+        assert!(r.warnings[0].contains("other, parapet"), "{:?}", r.warnings);
+        assert!(r.warnings.iter().any(|w| w.contains("pier has only 10")));
+        // Without a class list, the whole vocabulary counts.
+        assert_eq!(prompt_report(&mask, &index, None).missing.len(), 7);
+    }
 }
