@@ -318,10 +318,7 @@ mod tests {
     fn the_prompt_report_names_missing_and_sparse_classes() {
         // 200 pixels with points: 120 deck, 10 pier, the rest unannotated; 50 without points.
         let mut data = vec![UNANNOTATED; 250];
-        let mut index = vec![-1i32; 250];
-        for i in 0..200 {
-            index[i] = i as i32;
-        }
+        let index: Vec<i32> = (0..250).map(|i| if i < 200 { i } else { -1 }).collect();
         data[..120].fill(1);
         data[120..130].fill(3);
         data[210] = 2; // a parapet pixel without a point does not count
