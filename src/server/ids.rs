@@ -4,7 +4,7 @@
 
 use std::fmt;
 
-use super::error::{ApiError, ApiResult};
+use super::error::{ApiError, ApiResult, Code};
 
 macro_rules! id_type {
     ($name:ident, $what:literal) => {
@@ -19,7 +19,7 @@ macro_rules! id_type {
             }
             /// Parse a client's text: 400 `invalid_id` unless it is a UUID.
             pub fn parse(s: &str) -> ApiResult<Self> {
-                uuid::Uuid::parse_str(s.trim()).map($name).map_err(|_| ApiError::bad("invalid_id", format!("{s:?} is not a UUID")))
+                uuid::Uuid::parse_str(s.trim()).map($name).map_err(|_| ApiError::new(Code::InvalidId, format!("{s:?} is not a UUID")))
             }
         }
 

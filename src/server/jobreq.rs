@@ -2,7 +2,7 @@
 //! route calls [`check_job_request`] off the async threads, and `fuzz/fuzz_targets/job.rs`
 //! calls it on arbitrary bytes.
 
-use super::error::ApiError;
+use super::error::{ApiError, Code};
 use super::{Config, JobSettings, SegmenterChoice};
 
 /// What a valid request asks for.
@@ -35,35 +35,35 @@ pub fn check_job_request(
     index: impl FnOnce() -> Result<Vec<i32>, ApiError>,
 ) -> Result<CheckedJob, ApiError> {
     let pv: serde_json::Value = match params_text {
-        Some(t) if !t.trim().is_empty() => serde_json::from_str(t).map_err(|e| ApiError::bad("invalid_params", format!("params is not JSON: {e}")))?,
+        Some(t) if !t.trim().is_empty() => serde_json::from_str(t).map_err(|e| ApiError::new(Code::InvalidParams, format!("params is not JSON: {e}")))?,
         _ => serde_json::json!({}),
     };
-    let settings = JobSettings::from_value(pv).map_err(|e| ApiError::bad("invalid_params", e))?;
+    let settings = JobSettings::from_value(pv).map_err(|e| ApiError::new(Code::InvalidParams, e))?;
     if settings.segmenter == SegmenterChoice::Seggpt && config.seggpt_model.is_none() {
-        return Err(ApiError::bad("invalid_params", "segmenter \"seggpt\" is not available here (builtin only: the server has no seggpt_model)"));
+        return Err(ApiError::new(Code::InvalidParams, "segmenter \"seggpt\" is not available here (builtin only: the server has no seggpt_model)"));
     }
     let defaults = pipeline::params::Params::default();
     if settings.params.views != defaults.views || settings.params.render != defaults.render {
-        return Err(ApiError::bad("invalid_params", "views and render parameters are fixed per scan (its views are rendered at upload); leave them out"));
+        return Err(ApiError::new(Code::InvalidParams, "views and render parameters are fixed per scan (its views are rendered at upload); leave them out"));
     }
     if let Some(url) = &settings.callback_url {
-        super::webhook::check_callback(config, url).map_err(|e| ApiError::bad("callback_not_allowed", e))?;
+        super::webhook::check_callback(config, url).map_err(|e| ApiError::new(Code::CallbackNotAllowed, e))?;
     }
-    let allowed = crate::segment::parse_classes(classes).map_err(|e| ApiError::bad("unknown_class", format!("{e:#}")))?;
+    let allowed = crate::segment::parse_classes(classes).map_err(|e| ApiError::new(Code::UnknownClass, format!("{e:#}")))?;
     // The declared size first: a 10000 x 10000 prompt is refused before any pixel is decoded.
     match png_size(prompt_png) {
-        None => return Err(ApiError::bad("invalid_prompt", "the prompt is not a PNG image")),
+        None => return Err(ApiError::new(Code::InvalidPrompt, "the prompt is not a PNG image")),
         Some(size) if size != (width, height) => {
-            return Err(ApiError::bad(
-                "invalid_prompt",
+            return Err(ApiError::new(
+                Code::InvalidPrompt,
                 format!("the mask is {}x{} but view 0 is {width}x{height} (render it with the same parameters)", size.0, size.1),
             ));
         }
         Some(_) => {}
     }
-    let mask = crate::segment::prompt_from_png(prompt_png).map_err(|e| ApiError::bad("invalid_prompt", format!("{e:#}")))?;
+    let mask = crate::segment::prompt_from_png(prompt_png).map_err(|e| ApiError::new(Code::InvalidPrompt, format!("{e:#}")))?;
     let index = index()?;
-    pipeline::run::validate_prompt_against(&mask, width, height, &index, allowed.as_deref()).map_err(|e| ApiError::bad("invalid_prompt", e.to_string()))?;
+    pipeline::run::validate_prompt_against(&mask, width, height, &index, allowed.as_deref()).map_err(|e| ApiError::new(Code::InvalidPrompt, e.to_string()))?;
     let prompt = pipeline::run::prompt_report(&mask, &index, allowed.as_deref());
     Ok(CheckedJob { settings, allowed, prompt })
 }

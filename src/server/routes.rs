@@ -16,7 +16,7 @@ use sha2::{Digest, Sha256};
 use sqlx::Row;
 use tokio::io::AsyncWriteExt;
 
-use super::error::{ApiError, ApiResult};
+use super::error::{ApiError, ApiResult, Code};
 use super::ids::{JobId, ScanId};
 use super::{now_ms, sha256_hex, AppState};
 
@@ -112,7 +112,7 @@ pub fn router(state: Arc<AppState>) -> Router {
     let v1 = streaming.merge(api).layer(axum::middleware::from_fn_with_state(state.clone(), auth));
     v1.merge(timed(open))
         .fallback(|| async { ApiError::not_found("route") })
-        .method_not_allowed_fallback(|| async { ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", "this route does not take that method") })
+        .method_not_allowed_fallback(|| async { ApiError::new(Code::MethodNotAllowed, "this route does not take that method") })
         .layer(axum::middleware::from_fn(super::error::envelope))
         .layer(tower_http::request_id::PropagateRequestIdLayer::x_request_id())
         .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(request_span as fn(&Request) -> tracing::Span))
@@ -137,7 +137,7 @@ async fn auth(State(st): State<Arc<AppState>>, mut req: Request, next: Next) -> 
             Some(id) => id.clone(),
             None => {
                 let msg = if key.is_none() { "missing Authorization: Bearer KEY" } else { "unknown API key" };
-                return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", msg).into_response();
+                return ApiError::new(Code::Unauthorized, msg).into_response();
             }
         }
     };
@@ -205,7 +205,7 @@ fn format_hint(q: &UploadQuery, headers: &HeaderMap) -> ApiResult<Option<String>
     if let Some(f) = &q.format {
         let f = f.to_lowercase();
         if !known.contains(&f.as_str()) {
-            return Err(ApiError::bad("unknown_format", format!("format {f:?} is not one of {}", known.join(", "))));
+            return Err(ApiError::new(Code::UnknownFormat, format!("format {f:?} is not one of {}", known.join(", "))));
         }
         return Ok(Some(f));
     }
@@ -266,17 +266,17 @@ async fn upload_scan(
     // Every refusal before the body is read says Connection: close (see ApiError::close).
     let format = format_hint(&q, &headers).map_err(ApiError::closing)?;
     let max = st.config.max_upload_bytes;
-    let too_big = || ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "upload_too_large", format!("the upload exceeds the limit of {max} bytes")).closing();
+    let too_big = || ApiError::new(Code::UploadTooLarge, format!("the upload exceeds the limit of {max} bytes")).closing();
     let declared_len = headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<u64>().ok());
     if declared_len.is_some_and(|len| len > max) {
         return Err(too_big());
     }
-    let _permit = st.uploads.try_acquire().map_err(|_| ApiError::busy("too_many_uploads", "too many uploads in progress; retry later", 5).closing())?;
+    let _permit = st.uploads.try_acquire().map_err(|_| ApiError::busy(Code::TooManyUploads, "too many uploads in progress; retry later", 5).closing())?;
     let _slot = {
         let mut m = st.tenant_uploads.lock().expect("tenant uploads lock");
         let n = m.entry(owner.clone()).or_insert(0);
         if *n >= st.config.tenant_max_uploads {
-            return Err(ApiError::busy("too_many_uploads", format!("this API key already streams {} uploads; retry when one is done", *n), 5).closing());
+            return Err(ApiError::busy(Code::TooManyUploads, format!("this API key already streams {} uploads; retry when one is done", *n), 5).closing());
         }
         *n += 1;
         TenantUpload(&st, owner.clone())
@@ -284,7 +284,7 @@ async fn upload_scan(
     let preparing: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM scans WHERE owner = ? AND status = 'preparing'").bind(&owner).fetch_one(&st.db).await?;
     if preparing >= st.config.tenant_max_preparing {
         return Err(ApiError::busy(
-            "too_many_scans_preparing",
+            Code::TooManyScansPreparing,
             format!("{preparing} scans of this API key are waiting for preparation; retry when some are ready"),
             10,
         )
@@ -292,17 +292,8 @@ async fn upload_scan(
     }
     let quota = st.config.tenant_max_stored_bytes;
     let used = stored_bytes(&st, &owner).await?;
-    let over_quota = || {
-        ApiError {
-            retry_after: None,
-            ..ApiError::new(
-                StatusCode::INSUFFICIENT_STORAGE,
-                "quota_exceeded",
-                format!("this API key stores {used} bytes; its quota is {quota} bytes: delete scans or jobs"),
-            )
-        }
-        .closing()
-    };
+    let over_quota =
+        || ApiError::new(Code::QuotaExceeded, format!("this API key stores {used} bytes; its quota is {quota} bytes: delete scans or jobs")).closing();
     if used.saturating_add(declared_len.unwrap_or(0)) > quota {
         return Err(over_quota());
     }
@@ -315,7 +306,7 @@ async fn upload_scan(
         let mut hasher = Sha256::new();
         let mut n = 0u64;
         while let Some(chunk) = stream.next().await {
-            let chunk = chunk.map_err(|e| ApiError::bad("upload_interrupted", format!("the upload broke off: {e}")))?;
+            let chunk = chunk.map_err(|e| ApiError::new(Code::UploadInterrupted, format!("the upload broke off: {e}")))?;
             n += chunk.len() as u64;
             if n > max {
                 return Err(too_big());
@@ -327,7 +318,7 @@ async fn upload_scan(
             file.write_all(&chunk).await.map_err(|e| ApiError::io(e).closing())?;
         }
         if n == 0 {
-            return Err(ApiError::bad("empty_upload", "the request body is empty; send the scan file as the body"));
+            return Err(ApiError::new(Code::EmptyUpload, "the request body is empty; send the scan file as the body"));
         }
         file.sync_all().await.map_err(ApiError::io)?;
         Ok((n, hex::encode(hasher.finalize())))
@@ -351,8 +342,7 @@ async fn upload_scan(
     if let Some(declared) = declared_points(&part_path).await {
         if declared > st.config.max_points {
             return Err(ApiError::new(
-                StatusCode::PAYLOAD_TOO_LARGE,
-                "too_many_points",
+                Code::TooManyPoints,
                 format!("the file declares {declared} points, more than this server's limit of {}", st.config.max_points),
             ));
         }
@@ -463,7 +453,7 @@ async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): E
     let id = id.to_string();
     let active: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE scan_id = ? AND status IN ('queued', 'running')").bind(&id).fetch_one(&st.db).await?;
     if active > 0 {
-        return Err(ApiError::conflict("scan_busy", "a job on this scan is queued or running; cancel it first"));
+        return Err(ApiError::new(Code::ScanBusy, "a job on this scan is queued or running; cancel it first"));
     }
     let jobs: Vec<String> = sqlx::query_scalar("SELECT id FROM jobs WHERE scan_id = ?").bind(&id).fetch_all(&st.db).await?;
     sqlx::query("DELETE FROM scans WHERE id = ?").bind(&id).execute(&st.db).await?;
@@ -484,7 +474,7 @@ async fn ready_views(st: &AppState, owner: &str, id: &ScanId) -> ApiResult<(Stri
     let row = fetch_scan(st, owner, id).await?;
     let status: String = row.get("status");
     if status != "ready" {
-        return Err(ApiError::conflict("scan_not_ready", format!("the scan is {status}")));
+        return Err(ApiError::new(Code::ScanNotReady, format!("the scan is {status}")));
     }
     let views: Value = serde_json::from_str(&row.get::<String, _>("views")).map_err(ApiError::internal)?;
     Ok((row.get("id"), views))
@@ -518,18 +508,18 @@ async fn create_job(
     mp: Result<Multipart, axum::extract::multipart::MultipartRejection>,
 ) -> ApiResult<Response> {
     let mut mp =
-        mp.map_err(|e| ApiError::bad("invalid_multipart", format!("{e}; send multipart/form-data with scan_id, prompt, params, classes")).closing())?;
+        mp.map_err(|e| ApiError::new(Code::InvalidMultipart, format!("{e}; send multipart/form-data with scan_id, prompt, params, classes")).closing())?;
     let idem = headers.get("idempotency-key").and_then(|v| v.to_str().ok()).map(str::to_string);
     if let Some(key) = &idem {
         if key.is_empty() || key.len() > 200 {
-            return Err(ApiError::bad("invalid_idempotency_key", "Idempotency-Key must be 1 to 200 characters").closing());
+            return Err(ApiError::new(Code::InvalidIdempotencyKey, "Idempotency-Key must be 1 to 200 characters").closing());
         }
     }
     let multipart_error = |e: axum::extract::multipart::MultipartError| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large", format!("the job request exceeds {JOB_BODY_LIMIT} bytes")).closing()
+            ApiError::new(Code::PayloadTooLarge, format!("the job request exceeds {JOB_BODY_LIMIT} bytes")).closing()
         } else {
-            ApiError::bad("invalid_multipart", e.body_text())
+            ApiError::new(Code::InvalidMultipart, e.body_text())
         }
     };
     let (mut scan_id, mut prompt, mut params_text, mut classes) = (None, None, None, None);
@@ -549,20 +539,20 @@ async fn create_job(
         if too_large {
             continue;
         }
-        let text = || String::from_utf8(data.to_vec()).map_err(|_| ApiError::bad("invalid_multipart", format!("field {name} is not UTF-8")));
+        let text = || String::from_utf8(data.to_vec()).map_err(|_| ApiError::new(Code::InvalidMultipart, format!("field {name} is not UTF-8")));
         match name.as_str() {
             "scan_id" => scan_id = Some(text()?.trim().to_string()),
             "prompt" => prompt = Some(data.to_vec()),
             "params" => params_text = Some(text()?),
             "classes" => classes = Some(text()?),
-            other => return Err(ApiError::bad("unknown_field", format!("unknown multipart field {other:?}; expected scan_id, prompt, params, classes"))),
+            other => return Err(ApiError::new(Code::UnknownField, format!("unknown multipart field {other:?}; expected scan_id, prompt, params, classes"))),
         }
     }
     if too_large {
-        return Err(ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large", format!("the job request exceeds {JOB_BODY_LIMIT} bytes")));
+        return Err(ApiError::new(Code::PayloadTooLarge, format!("the job request exceeds {JOB_BODY_LIMIT} bytes")));
     }
-    let scan_id = scan_id.ok_or_else(|| ApiError::bad("missing_field", "multipart field scan_id is required"))?;
-    let prompt_png = prompt.ok_or_else(|| ApiError::bad("missing_field", "multipart field prompt (the view-0 mask PNG) is required"))?;
+    let scan_id = scan_id.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field scan_id is required"))?;
+    let prompt_png = prompt.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field prompt (the view-0 mask PNG) is required"))?;
     // What the request asks for: the same Idempotency-Key must come with the same request.
     let request_sha = {
         let mut h = Sha256::new();
@@ -600,8 +590,8 @@ async fn create_job(
     let cost = pipeline::budget::estimate(points as u64, Some(n_views), &params);
     let mem_limit = st.config.job_memory_limit_bytes;
     if mem_limit > 0 && cost.bytes > mem_limit as f64 {
-        return Err(ApiError::bad(
-            "over_budget",
+        return Err(ApiError::new(
+            Code::OverBudget,
             format!(
                 "these parameters need about {:.1} GB on this scan, more than this server's job limit of {:.1} GB",
                 cost.bytes / 1e9,
@@ -610,15 +600,15 @@ async fn create_job(
         ));
     }
     if cost.seconds > st.config.job_timeout_secs as f64 {
-        return Err(ApiError::bad(
-            "over_budget",
+        return Err(ApiError::new(
+            Code::OverBudget,
             format!("these parameters take about {:.0} s on this scan, more than this server's job limit of {} s", cost.seconds, st.config.job_timeout_secs),
         ));
     }
     let active: i64 =
         sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = ? AND status IN ('queued', 'running')").bind(&owner).fetch_one(&st.db).await?;
     if active >= st.config.tenant_max_queued_jobs {
-        return Err(ApiError::busy("too_many_jobs", format!("this API key has {active} jobs queued or running; retry when some are done"), 10));
+        return Err(ApiError::busy(Code::TooManyJobs, format!("this API key has {active} jobs queued or running; retry when some are done"), 10));
     }
     let id = JobId::random().to_string();
     let now = now_ms();
@@ -659,8 +649,7 @@ async fn create_job(
 fn same_request(r: &sqlx::sqlite::SqliteRow, request_sha: &str) -> ApiResult<Response> {
     if r.get::<Option<String>, _>("request_sha256").as_deref() != Some(request_sha) {
         return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "idempotency_key_reused",
+            Code::IdempotencyKeyReused,
             "this Idempotency-Key was used for a different request (scan, prompt, params or classes); use a new key",
         ));
     }
@@ -705,7 +694,7 @@ async fn list_jobs(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ext
     let offset = p.offset.unwrap_or(0).max(0);
     if let Some(s) = &p.status {
         if !["queued", "running", "succeeded", "failed", "cancelled"].contains(&s.as_str()) {
-            return Err(ApiError::bad("invalid_status", format!("unknown status {s:?}")));
+            return Err(ApiError::new(Code::InvalidStatus, format!("unknown status {s:?}")));
         }
     }
     let scan = p.scan_id.as_deref().map(ScanId::parse).transpose()?.map(|s| s.to_string());
@@ -738,7 +727,7 @@ async fn cancel_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
             sqlx::query("UPDATE jobs SET cancel_requested = 1, updated_at = ? WHERE id = ? AND status = 'running'").bind(now).bind(&id).execute(&st.db).await?;
         if r.rows_affected() == 0 {
             let status: String = row.get("status");
-            return Err(ApiError::conflict("job_finished", format!("the job is already {status}")));
+            return Err(ApiError::new(Code::JobFinished, format!("the job is already {status}")));
         }
         // The worker also reads the flag every second; this stops the task at once.
         if let Some(task) = st.running.get(&id) {
@@ -753,7 +742,7 @@ async fn succeeded_job(st: &AppState, owner: &str, id: &JobId) -> ApiResult<Stri
     let row = fetch_job(st, owner, id).await?;
     let status: String = row.get("status");
     if status != "succeeded" {
-        return Err(ApiError::conflict("job_not_done", format!("the job is {status}; results exist once it has succeeded")));
+        return Err(ApiError::new(Code::JobNotDone, format!("the job is {status}; results exist once it has succeeded")));
     }
     Ok(row.get("id"))
 }
