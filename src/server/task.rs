@@ -178,7 +178,10 @@ fn prepare(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     let params = pipeline::params::Params::default();
     let mv = pipeline::run::multiview(&cloud, &params, progress)?;
     progress.start("writing views", 1);
-    crate::views::write_views(&spec.out_dir.join("views"), &cloud, &mv, &params)?;
+    let views_dir = spec.out_dir.join("views");
+    crate::views::write_views(&views_dir, &cloud, &mv, &params)?;
+    // Their size counts against the tenant's storage quota.
+    let views_bytes: u64 = std::fs::read_dir(&views_dir)?.map(|e| Ok(e?.metadata()?.len())).sum::<std::io::Result<u64>>()?;
     progress.advance(1);
     let (lo, hi) = cloud.world_bounds();
     let info = json!({
@@ -189,7 +192,7 @@ fn prepare(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
         "has_color": cloud.color.is_some(),
         "warnings": cloud.source.warnings,
     });
-    Ok(json!({"points": cloud.len(), "info": info, "views": crate::views::views_json(&cloud, &mv, &params)}))
+    Ok(json!({"points": cloud.len(), "info": info, "views": crate::views::views_json(&cloud, &mv, &params), "views_bytes": views_bytes}))
 }
 
 /// Segment: `out_dir/result.{ply,las,laz}`, `mask_NNN.png`, `labels.deflate`, plus

@@ -70,8 +70,12 @@ impl TaskControl {
     /// Wait (at most `limit`) until the worker has finished with the task and cleaned up.
     pub async fn wait_done(&self, limit: Duration) {
         let deadline = tokio::time::Instant::now() + limit;
-        while !self.finished.load(Ordering::SeqCst) {
-            if tokio::time::timeout_at(deadline, self.done.notified()).await.is_err() {
+        loop {
+            // Registered before the flag is read, so a finish in between is not missed.
+            let done = self.done.notified();
+            tokio::pin!(done);
+            done.as_mut().enable();
+            if self.finished.load(Ordering::SeqCst) || tokio::time::timeout_at(deadline, done).await.is_err() {
                 return;
             }
         }
@@ -159,7 +163,7 @@ pub async fn recover(st: &AppState) -> Result<()> {
     .execute(&st.db)
     .await?;
     if r.rows_affected() > 0 {
-        tracing_log(&format!("re-queued {} job(s) whose server stopped", r.rows_affected()));
+        tracing::info!("re-queued {} job(s) whose server stopped", r.rows_affected());
     }
     let scan_failed = json!({"code": "worker_lost", "message": "the server preparing this scan stopped repeatedly"}).to_string();
     sqlx::query(
@@ -183,10 +187,6 @@ pub async fn recover(st: &AppState) -> Result<()> {
     Ok(())
 }
 
-fn tracing_log(msg: &str) {
-    tracing::info!("{msg}");
-}
-
 /// Start the workers and the lease reaper.
 pub fn spawn(st: Arc<AppState>) -> Vec<JoinHandle<()>> {
     let mut out = Vec::new();
@@ -200,7 +200,7 @@ pub fn spawn(st: Arc<AppState>) -> Vec<JoinHandle<()>> {
                     Ok(Outcome::Ran) => {}
                     Ok(Outcome::Empty) => tokio::time::sleep(Duration::from_millis(200)).await,
                     Err(e) => {
-                        tracing_log(&format!("worker: {e:#}"));
+                        tracing::error!("worker: {e:#}");
                         tokio::time::sleep(Duration::from_secs(1)).await;
                     }
                 }
@@ -214,7 +214,7 @@ pub fn spawn(st: Arc<AppState>) -> Vec<JoinHandle<()>> {
         while !reaper.stopping.load(Ordering::SeqCst) {
             tokio::time::sleep(period).await;
             if let Err(e) = recover(&reaper).await {
-                tracing_log(&format!("lease reaper: {e:#}"));
+                tracing::error!("lease reaper: {e:#}");
             }
         }
     }));
@@ -235,7 +235,7 @@ pub async fn shutdown(st: &AppState, workers: Vec<JoinHandle<()>>, deadline: tok
         let _ = sqlx::query("UPDATE scans SET lease_until = NULL, attempts = MAX(attempts - 1, 0) WHERE status = 'preparing' AND lease_until IS NOT NULL")
             .execute(&st.db)
             .await;
-        tracing_log("grace period over: running jobs re-queued");
+        tracing::warn!("grace period over: running jobs re-queued");
     }
 }
 
@@ -542,10 +542,6 @@ async fn verdict(ended: &Ended, out_dir: &Path, crashes_before: i64, what: &str,
     Verdict::Retry { delay_ms: 0, crashed: true, reason }
 }
 
-fn dir_size(dir: &Path) -> u64 {
-    std::fs::read_dir(dir).map_or(0, |rd| rd.flatten().map(|e| e.metadata().map_or(0, |m| if m.is_dir() { dir_size(&e.path()) } else { m.len() })).sum())
-}
-
 /// An empty task output directory at `dir` (what a crashed attempt left there is removed).
 async fn fresh_dir(dir: PathBuf) -> Result<PathBuf> {
     let _ = tokio::fs::remove_dir_all(&dir).await;
@@ -595,7 +591,7 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
             let views_dir = st.path(&format!("scans/{id}/views"));
             let _ = tokio::fs::remove_dir_all(&views_dir).await;
             tokio::fs::rename(out_dir.join("views"), &views_dir).await.context("cannot move the views into place")?;
-            let views_bytes = dir_size(&views_dir) as i64;
+            let views_bytes = v["views_bytes"].as_i64().unwrap_or(0);
             sqlx::query("UPDATE scans SET status = 'ready', points = ?, info = ?, views = ?, views_bytes = ?, lease_until = NULL, updated_at = ? WHERE id = ? AND status = 'preparing'")
                 .bind(v["points"].as_i64().unwrap_or(0))
                 .bind(v["info"].to_string())
@@ -617,7 +613,7 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
                 .rows_affected()
         }
         Verdict::Retry { delay_ms, crashed, reason } => {
-            tracing_log(&format!("scan {id}: {reason}; retried"));
+            tracing::info!("scan {id}: {reason}; retried");
             sqlx::query(
                 "UPDATE scans SET lease_until = NULL, not_before = ?, crashes = crashes + ?, attempts = MAX(attempts - ?, 0), updated_at = ? WHERE id = ? AND status = 'preparing'",
             )
@@ -729,7 +725,7 @@ async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str
         }
     };
     let _ = tokio::fs::remove_dir_all(&out_dir).await;
-    tracing_log(&format!("job {id}: {outcome} after {:.1} s", t0.elapsed().as_secs_f64()));
+    tracing::info!("job {id}: {outcome} after {:.1} s", t0.elapsed().as_secs_f64());
     if matches!(outcome, "succeeded" | "failed" | "cancelled") {
         super::webhook::notify(st, id).await;
     }
@@ -743,7 +739,7 @@ fn is_sqlite_full(e: &anyhow::Error) -> bool {
 /// Put a running job back in the queue after `delay_ms`; a crash is counted, a full disk
 /// gives its attempt back.
 async fn requeue(st: &AppState, id: &str, delay_ms: i64, crashed: bool, reason: &str) -> Result<()> {
-    tracing_log(&format!("job {id}: {reason}; re-queued"));
+    tracing::info!("job {id}: {reason}; re-queued");
     let now = now_ms();
     sqlx::query(
         "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, not_before = ?, crashes = crashes + ?, \
