@@ -70,6 +70,7 @@ components:
         id: {type: string, format: uuid}
         scan_id: {type: string, format: uuid}
         status: {type: string, enum: [queued, running, succeeded, failed, cancelled]}
+        prompt_view: {type: integer, description: "the view the prompt annotates"}
         stage: {type: [string, "null"]}
         progress: {type: number, minimum: 0, maximum: 1}
         attempts: {type: integer, description: "runs of this job that counted (interrupted ones are given back)"}
@@ -200,7 +201,8 @@ paths:
               required: [scan_id, prompt]
               properties:
                 scan_id: {type: string, format: uuid}
-                prompt: {type: string, format: binary, description: "view-0 mask PNG: gray class ids (255 = not annotated) or RGB palette"}
+                prompt: {type: string, format: binary, description: "mask PNG of view 0 (or of prompt_view): gray class ids (255 = not annotated) or RGB palette"}
+                prompt_view: {type: integer, minimum: 0, description: "the view the prompt annotates (default 0); annotate the view where the piers show"}
                 params: {type: string, description: "JSON: any subset of the pipeline parameters (not views/render), plus segmenter and callback_url"}
                 classes: {type: string, description: "comma-separated class names the prompt may use"}
       responses:

@@ -93,9 +93,14 @@ struct ServeArgs {
 struct SegmentArgs {
     /// The point cloud.
     cloud: PathBuf,
-    /// View 0's mask: 8-bit gray class ids (255 = not annotated) or RGB in the README palette.
+    /// A view's mask: 8-bit gray class ids (255 = not annotated) or RGB in the README palette.
+    /// Repeat it to annotate several views (each paired with a --prompt-view, in order).
+    #[arg(long, required = true)]
+    prompt: Vec<PathBuf>,
+    /// The view the --prompt annotates (default 0, the view `views` suggests); repeat it once
+    /// per --prompt when there are several.
     #[arg(long)]
-    prompt: PathBuf,
+    prompt_view: Vec<usize>,
     /// Output cloud (.ply, .las, .laz, .xyz); OUT.json is written beside it.
     #[arg(long, short)]
     out: PathBuf,
@@ -147,6 +152,12 @@ struct DemoArgs {
     /// Place the scan at georeferenced (UTM-like) coordinates.
     #[arg(long)]
     georef: bool,
+    /// Span length in metres (see `synth --span`).
+    #[arg(long, value_parser = parse_span)]
+    span: Option<f64>,
+    /// Scanner layout (see `synth --layout`).
+    #[arg(long, default_value = "standard")]
+    layout: synth::Layout,
     /// Pipeline parameters (JSON, any subset; see `Params`).
     #[arg(long)]
     params: Option<PathBuf>,
@@ -211,12 +222,30 @@ struct SynthArgs {
     /// Range noise (standard deviation in metres at 50 m range).
     #[arg(long, default_value_t = 0.003)]
     noise: f64,
+    /// Span length in metres: the main span of a suspension bridge (default: drawn in
+    /// 100-160), each span of a beam bridge (default: drawn in 15-30). Other draws of the seed
+    /// stay the same.
+    #[arg(long, value_parser = parse_span)]
+    span: Option<f64>,
+    /// Scanner layout: standard, one_bank, few, mobile (along the deck) or uav (top-down).
+    #[arg(long, default_value = "standard")]
+    layout: synth::Layout,
     /// Output file; the extension picks the format (.ply, .las, .laz, .xyz).
     #[arg(long, short, default_value = "scan.ply")]
     out: PathBuf,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+}
+
+/// A span length for `synth --span`: 5 m to 2 km.
+fn parse_span(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if (5.0..=2000.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("span must be between 5 and 2000 metres, got {v}"))
+    }
 }
 
 #[derive(Args, Debug)]
@@ -327,7 +356,7 @@ fn class_counts(labels: &[u8]) -> serde_json::Map<String, serde_json::Value> {
 }
 
 fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
-    let params = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, color: !a.no_color, noise: a.noise };
+    let params = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, color: !a.no_color, noise: a.noise, span: a.span, layout: a.layout };
     anyhow::ensure!(a.noise >= 0.0 && a.noise.is_finite(), "--noise must be a non-negative number of metres");
     anyhow::ensure!(a.points >= 100, "--points must be at least 100");
     files::format_of(&a.out)?;
@@ -476,9 +505,17 @@ fn views(a: ViewsArgs, quiet: bool) -> Result<()> {
             a.out.display()
         );
         println!("voxel size {:.3} m, point spacing {:.3} m, {} occupied voxels", mv.voxel_size, mv.spacing, mv.occupied_voxels);
+        let cov = pipeline::views::Coverage::of_views(cloud.len(), &mv.views);
+        println!(
+            "points seen by no view {:.1} %, by one {:.1} %, by two or more {:.1} %",
+            cov.none * 100.0,
+            cov.one * 100.0,
+            cov.two_or_more * 100.0
+        );
         for (i, &ci) in mv.selection.order.iter().enumerate() {
             let c = &mv.candidates[ci];
-            println!("  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {:.3}", c.azimuth_deg, c.elevation_deg, c.rate);
+            let tile = c.tile.map_or(String::new(), |[a, b]| format!(" tile {a:.0}..{b:.0} m"));
+            println!("  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {:.3} fov {:5.1}{tile}", c.azimuth_deg, c.elevation_deg, c.rate, c.camera.fov_deg);
         }
         let t = &mv.timings;
         println!("seconds: voxelise {:.2}, visibility {:.2}, selection {:.2}, render {:.2}", t.voxelise, t.visibility, t.selection, t.render);
@@ -555,12 +592,21 @@ fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
         let model = a.model.as_deref().context("--segmenter seggpt needs --model FILE.onnx (export it with tools/export_seggpt.py)")?;
         anyhow::ensure!(model.exists(), "--model {}: no such file", model.display());
     }
-    let prompt = crate::segment::load_prompt(&a.prompt)?;
+    let views: Vec<usize> = match (a.prompt.len(), a.prompt_view.len()) {
+        (1, 0) => vec![0],
+        (n, m) if n == m => a.prompt_view.clone(),
+        (n, m) => anyhow::bail!("{n} --prompt files but {m} --prompt-view values: give one --prompt-view per --prompt (or none with a single --prompt for view 0)"),
+    };
+    let mut prompts = Vec::with_capacity(views.len());
+    for (path, &v) in a.prompt.iter().zip(&views) {
+        anyhow::ensure!(!prompts.iter().any(|(w, _)| *w == v), "--prompt-view {v} is given twice");
+        prompts.push((v, crate::segment::load_prompt(path)?));
+    }
     let cloud = files::read_cloud(&a.cloud, &a.limits.read_options(), quiet)?;
     let bar = Bar::new(quiet);
     let (mv, seg, summary) = crate::segment::run_segment(
         &cloud,
-        &prompt,
+        &prompts,
         &params,
         a.segmenter,
         (a.model.as_deref(), a.ort_lib.as_deref(), a.ort_threads),
@@ -597,7 +643,7 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let bar = Bar::new(quiet);
     let params = load_params(a.params.as_deref(), None)?;
-    let synth = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, ..Default::default() };
+    let synth = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, span: a.span, layout: a.layout, ..Default::default() };
     let cloud = synth::generate(&synth, &bar);
     let scan = a.out.join("scan.ply");
     files::write_cloud(&scan, &cloud, None, &WriteOptions::default())?;
@@ -617,7 +663,16 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     crate::segment::write_outputs(&out, &cloud, &result.labels, &summary)?;
     let report = pipeline::metrics::evaluate(&result.labels, &truth);
     let voted = pipeline::metrics::evaluate(&result.voted, &truth);
-    println!("{:?} bridge, seed {}, {} points, {} views", a.kind, a.seed, cloud.len(), mv.views.len());
+    println!(
+        "{:?} bridge, seed {}, {} points, {} views ({:?}); points seen by no view {:.1} %, by one {:.1} %",
+        a.kind,
+        a.seed,
+        cloud.len(),
+        mv.views.len(),
+        mv.selection.rule,
+        result.coverage.none * 100.0,
+        result.coverage.one * 100.0
+    );
     println!(
         "mean IoU {:.2} % after voting, {:.2} % after refinement ({} points changed)",
         voted.mean_iou * 100.0,

@@ -126,14 +126,18 @@ pub fn summary_json(
     seconds_total: f64,
     allowed: Option<&[u8]>,
 ) -> serde_json::Value {
-    let views: Vec<_> = mv.selection.order.iter().enumerate().map(|(i, &c)| json!({"view": i, "candidate": c, "azimuth_deg": mv.candidates[c].azimuth_deg, "elevation_deg": mv.candidates[c].elevation_deg, "visibility_rate": mv.candidates[c].rate})).collect();
-    let prompt = seg.masks.first().map(|m| pipeline::run::prompt_report(m, &mv.views[0].index, allowed));
+    let views: Vec<_> = mv.selection.order.iter().enumerate().map(|(i, &c)| json!({"view": i, "candidate": c, "azimuth_deg": mv.candidates[c].azimuth_deg, "elevation_deg": mv.candidates[c].elevation_deg, "visibility_rate": mv.candidates[c].rate, "tile": mv.candidates[c].tile})).collect();
+    let prompts: Vec<(&Mask, &[i32])> = seg.prompt_views.iter().map(|&v| (&seg.masks[v], mv.views[v].index.as_slice())).collect();
+    let prompt = (!prompts.is_empty()).then(|| pipeline::run::prompt_report_views(&prompts, allowed));
     json!({
         "points": cloud.len(),
         "classes": counts_json(&seg.labels),
         "prompt": prompt,
+        "prompt_views": seg.prompt_views,
         "segmenter": segmenter,
         "views": views,
+        "selection": mv.selection.rule,
+        "coverage": seg.coverage,
         "decided_by_votes": seg.decided,
         "propagation": seg.propagation,
         "refinement": seg.refine,
@@ -154,7 +158,7 @@ pub fn summary_json(
 pub fn dump(dir: &Path, cloud: &PointCloud, mv: &Multiview, seg: &Segmentation, params: &Params) -> Result<()> {
     crate::views::write_views(dir, cloud, mv, params)?;
     for (i, (v, m)) in mv.views.iter().zip(&seg.masks).enumerate() {
-        let name = if i == 0 { "prompt_000.png".to_string() } else { format!("mask_{i:03}.png") };
+        let name = if seg.prompt_views.contains(&i) { format!("prompt_{i:03}.png") } else { format!("mask_{i:03}.png") };
         files::write_bytes(&dir.join(name), &encode_png(v.width, v.height, 3, &mask_rgb(m))?)?;
     }
     Ok(())
@@ -174,7 +178,7 @@ pub type OnnxConfig<'a> = (Option<&'a Path>, Option<&'a Path>, Option<usize>);
 /// Run segment end to end; returns (views, segmentation, summary).
 pub fn run_segment(
     cloud: &PointCloud,
-    prompt: &Mask,
+    prompts: &[(usize, Mask)],
     params: &Params,
     kind: SegmenterKind,
     onnx: OnnxConfig<'_>,
@@ -184,10 +188,13 @@ pub fn run_segment(
     let (model, ort_lib, ort_threads) = onnx;
     let t0 = Instant::now();
     let mv = pipeline::run::multiview(cloud, params, progress)?;
-    pipeline::run::validate_prompt(prompt, &mv.views[0], allowed)?;
+    for (v, prompt) in prompts {
+        let view = mv.views.get(*v).with_context(|| format!("--prompt-view {v}: there are {} views, 0 to {}", mv.views.len(), mv.views.len() - 1))?;
+        pipeline::run::validate_prompt(prompt, view, allowed).with_context(|| format!("the prompt of view {v}"))?;
+    }
     let threads = ort_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
     let seg = make_segmenter(kind, model, ort_lib, threads, cloud, &mv, params)?;
-    let result = pipeline::run::segment(cloud, &mv, seg.as_ref(), prompt, params, &|| false, progress)?;
+    let result = pipeline::run::segment_with_prompts(cloud, &mv, seg.as_ref(), prompts, params, &|| false, progress)?;
     let summary = summary_json(cloud, &mv, &result, params, seg.name(), t0.elapsed().as_secs_f64(), allowed);
     Ok((mv, result, summary))
 }

@@ -93,6 +93,7 @@ pub fn views_json(cloud: &PointCloud, mv: &Multiview, params: &Params) -> Value 
             "structure_box": {"min": f.box_lo.to_array(), "max": f.box_hi.to_array()},
         },
         "selection": {"rule": mv.selection.rule, "rate_cv": mv.selection.rate_cv, "fallback": mv.selection.fallback, "candidates": mv.selection.order},
+        "coverage": pipeline::views::Coverage::of_views(cloud.len(), &mv.views),
         "params": params,
         "views": views,
     })

@@ -301,6 +301,38 @@ fn segment_labels_every_point_from_one_annotated_view() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown class ids"), "--classes restricts the mask");
     let out = bridgeseg(&["segment", "scan.ply", "--prompt", "prompt.png", "--out", "bad.ply", "--segmenter", "seggpt"], d);
     assert!(String::from_utf8_lossy(&out.stderr).contains("needs --model"), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // Another view annotated, and two views annotated: the chain starts after the first
+    // prompt view, the prompt report sums both, and both prompts are in the dump.
+    let n_views = std::fs::read_dir(d.join("v")).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with("_index.npy")).count();
+    assert!(n_views >= 3, "{n_views} views");
+    let (h2, w2, idx2) = read_npy_i32(&std::fs::read(d.join("v/view_002_index.npy")).unwrap());
+    let mask2: Vec<u8> = idx2.iter().map(|&i| if i >= 0 { truth[i as usize] } else { 255 }).collect();
+    write_gray_png(&d.join("prompt2.png"), w2 as u32, h2 as u32, &mask2);
+    let common = ["segment", "scan.ply", "--out", "k.ply", "--params", "p.json", "--json", "--dump", "dump2"];
+    let one: serde_json::Value =
+        serde_json::from_str(&ok(&bridgeseg(&[&common[..], &["--prompt", "prompt2.png", "--prompt-view", "2"]].concat(), d), "segment --prompt-view 2")).unwrap();
+    assert_eq!(one["prompt_views"], serde_json::json!([2]));
+    let r: serde_json::Value = serde_json::from_str(&ok(&bridgeseg(&["eval", "k.ply", "scan.ply", "--json"], d), "eval")).unwrap();
+    assert!(r["mean_iou"].as_f64().unwrap() > 0.6, "prompt on view 2: {r}");
+    let both: serde_json::Value = serde_json::from_str(&ok(
+        &bridgeseg(&[&common[..], &["--prompt", "prompt.png", "--prompt-view", "0", "--prompt", "prompt2.png", "--prompt-view", "2"]].concat(), d),
+        "segment with two prompts",
+    ))
+    .unwrap();
+    assert_eq!(both["prompt_views"], serde_json::json!([0, 2]));
+    let deck = |s: &serde_json::Value| s["prompt"]["pixels"]["deck"].as_u64().unwrap();
+    assert!(deck(&both) > deck(&summary) && deck(&both) > deck(&one), "pixels summed over both prompts");
+    assert!(d.join("dump2/prompt_000.png").exists() && d.join("dump2/prompt_002.png").exists() && d.join("dump2/mask_001.png").exists());
+    // Mismatched or bad prompt views: clear errors.
+    for (args, want) in [
+        (vec!["--prompt", "prompt2.png", "--prompt-view", "99"], "--prompt-view 99: there are"),
+        (vec!["--prompt", "prompt.png", "--prompt", "prompt2.png"], "give one --prompt-view per --prompt"),
+        (vec!["--prompt", "prompt.png", "--prompt-view", "1", "--prompt", "prompt2.png", "--prompt-view", "1"], "--prompt-view 1 is given twice"),
+    ] {
+        let out = bridgeseg(&[&common[..], &args[..]].concat(), d);
+        assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains(want), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    }
 }
 
 #[test]

@@ -8,7 +8,10 @@
 //!    reusing each scan's 2D masks;
 //! 4. the downsampling stress test (paper Table 11) on one beam scan.
 //!
-//! `cargo bench -p bridgeseg-pipeline --bench quality -- [points] [--no-stress] [--params FILE]`
+//! `cargo bench -p bridgeseg-eval --bench quality -- [points] [--set tuning|report] [--no-stress] [--no-ablation] [--params FILE]`
+//!
+//! The scans are listed in eval/suite.json: a tuning set (change rules while looking at it)
+//! and a report set (run only to report).
 
 use pipeline::infer::builtin::features::voxel_features;
 use pipeline::infer::{oracle_mask, BuiltinSegmenter, Mask};
@@ -19,11 +22,42 @@ use pipeline::run::{multiview, segment};
 use pipeline::segment3d::vote::{self, VoteRule};
 use synth::{generate, BridgeKind, SynthParams};
 
+/// One scan of eval/suite.json.
+#[derive(serde::Deserialize)]
 struct Case {
     kind: BridgeKind,
     seed: u64,
+    #[serde(default)]
     clutter: bool,
+    #[serde(default)]
     georef: bool,
+    #[serde(default)]
+    span: Option<f64>,
+    #[serde(default)]
+    layout: synth::Layout,
+}
+
+impl Case {
+    fn synth(&self, points: u64) -> SynthParams {
+        SynthParams { kind: self.kind, seed: self.seed, points, clutter: self.clutter, georef: self.georef, span: self.span, layout: self.layout, ..Default::default() }
+    }
+
+    fn name(&self) -> String {
+        let mut s = format!("{:?} {}", self.kind, self.seed).to_lowercase();
+        if self.clutter {
+            s += " clutter";
+        }
+        if self.georef {
+            s += " georef";
+        }
+        if let Some(l) = self.span {
+            s += &format!(" span {l}");
+        }
+        if self.layout != synth::Layout::Standard {
+            s += &format!(" {:?}", self.layout).to_lowercase();
+        }
+        s
+    }
 }
 
 const CLASS_NAMES: [&str; 9] = ["other", "deck", "parapet", "pier", "pier_cap", "tower", "cable", "suspender", "light"];
@@ -39,50 +73,43 @@ fn main() {
         }
         None => (Params::default(), "default params".to_string()),
     };
-    let c = |kind, seed, clutter, georef| Case { kind, seed, clutter, georef };
+    let set = args.iter().position(|a| a == "--set").map_or("tuning", |k| args[k + 1].as_str());
+    let ablation_on = !args.iter().any(|a| a == "--no-ablation");
+    let suite_text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/suite.json")).expect("eval/suite.json");
+    let mut sets: std::collections::BTreeMap<String, serde_json::Value> = serde_json::from_str(&suite_text).expect("suite.json");
+    let suite: Vec<Case> = serde_json::from_value(sets.remove(set).unwrap_or_else(|| panic!("no set {set:?} in eval/suite.json"))).expect("cases");
     use BridgeKind::{Beam, Suspension};
-    let suite = [
-        c(Beam, 1, false, false),
-        c(Beam, 2, true, false),
-        c(Beam, 3, false, true),
-        c(Beam, 4, true, true),
-        c(Beam, 5, false, false),
-        c(Suspension, 1, false, false),
-        c(Suspension, 2, true, false),
-        c(Suspension, 3, false, true),
-    ];
     let rules: Vec<(String, VoteRule)> = [0.3f32, 0.4, 0.5, 0.6, 0.7]
         .iter()
         .map(|&tau| (format!("ratio tau={tau}"), VoteRule::Ratio { tau }))
         .chain([0u16, 1, 2, 4].iter().map(|&k| (format!("fixed k={k}"), VoteRule::FixedK { k })))
         .collect();
 
-    println!("## Suite ({points} points per scan, oracle view-0 prompt, builtin segmenter, {params_text})\n");
-    println!("| scan | points | views | mean IoU voted (%) | mean IoU refined (%) | lowest class refined | seconds |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("## {set} set ({points} points per scan, oracle view-0 prompt, builtin segmenter, {params_text})\n");
+    println!("| scan | points | views | seen by no view (%) | mean IoU voted (%) | mean IoU refined (%) | lowest class refined | seconds |");
+    println!("|---|---|---|---|---|---|---|---|");
     // (family, voted, refined) reports, and per-rule mean IoU per scan.
     let mut reports: Vec<(BridgeKind, Report, Report)> = Vec::new();
     let mut ablation: Vec<Vec<f64>> = vec![Vec::new(); rules.len()];
     for case in &suite {
         let t = std::time::Instant::now();
-        let cloud =
-            generate(&SynthParams { kind: case.kind, seed: case.seed, points, clutter: case.clutter, georef: case.georef, ..Default::default() }, &Silent);
+        let cloud = generate(&case.synth(points), &Silent);
         let truth = cloud.labels_from("label").expect("labelled");
-        let (voted, refined, views, masks, mv) = run(&cloud, &truth, &params);
+        let (voted, refined, views, masks, mv, none) = run(&cloud, &truth, &params);
         let secs = t.elapsed().as_secs_f64();
         let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
-        let name =
-            format!("{:?} {}{}{}", case.kind, case.seed, if case.clutter { " clutter" } else { "" }, if case.georef { " georef" } else { "" }).to_lowercase();
+        let name = case.name();
         println!(
-            "| {name} | {} | {views} | {:.2} | {:.2} | {} {:.2} | {secs:.1} |",
+            "| {name} | {} | {views} | {:.2} | {:.2} | {:.2} | {} {:.2} | {secs:.1} |",
             cloud.len(),
+            none * 100.0,
             voted.mean_iou * 100.0,
             refined.mean_iou * 100.0,
             lowest.name,
             lowest.iou * 100.0
         );
         let votes = vote::count(&cloud.points, &mv.views, &masks);
-        for (r, (_, rule)) in rules.iter().enumerate() {
+        for (r, (_, rule)) in rules.iter().enumerate().filter(|_| ablation_on) {
             let labels = relabel(&cloud, &mv, &votes, *rule, &params);
             ablation[r].push(evaluate(&labels, &truth).mean_iou);
         }
@@ -122,6 +149,22 @@ fn main() {
         println!("{row}|\n");
     }
 
+    let means = |v: &[(BridgeKind, Report, Report)], kind: BridgeKind, refined: bool| {
+        let x: Vec<f64> = v.iter().filter(|r| r.0 == kind).map(|r| if refined { r.2.mean_iou } else { r.1.mean_iou } * 100.0).collect();
+        (x.iter().sum::<f64>() / x.len().max(1) as f64, x.iter().copied().fold(f64::INFINITY, f64::min))
+    };
+    println!("## Family means, %\n");
+    println!("| family | voted mean | voted min | refined mean | refined min |");
+    println!("|---|---|---|---|---|");
+    for kind in [Beam, Suspension] {
+        let (a, b) = means(&reports, kind, false);
+        let (c, d) = means(&reports, kind, true);
+        println!("| {kind:?} | {a:.2} | {b:.2} | {c:.2} | {d:.2} |");
+    }
+    println!();
+    if !ablation_on {
+        return;
+    }
     println!("## Voting rule ablation: mean IoU after refinement, %\n");
     println!("| rule | beam mean | beam min | suspension mean | suspension min |");
     println!("|---|---|---|---|---|");
@@ -146,7 +189,7 @@ fn main() {
             let cloud = full.select(&idx);
             let truth = cloud.labels_from("label").expect("labelled");
             match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&cloud, &truth, &params))) {
-                Ok((voted, refined, views, _, _)) => {
+                Ok((voted, refined, views, _, _, _)) => {
                     let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
                     println!(
                         "| 1/{n} | {} | {views} | {:.2} | {:.2} | {} {:.2} |",
@@ -164,12 +207,12 @@ fn main() {
 }
 
 /// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement.
-fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview) {
+fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64) {
     let mv = multiview(cloud, params, &Silent).expect("views");
     let prompt = oracle_mask(&mv.views[0], truth);
     let seg = BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
-    (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv)
+    (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none)
 }
 
 /// Votes -> labels under `rule`, then propagation and refinement with `params`.

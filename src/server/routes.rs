@@ -508,7 +508,7 @@ async fn create_job(
     mp: Result<Multipart, axum::extract::multipart::MultipartRejection>,
 ) -> ApiResult<Response> {
     let mut mp =
-        mp.map_err(|e| ApiError::new(Code::InvalidMultipart, format!("{e}; send multipart/form-data with scan_id, prompt, params, classes")).closing())?;
+        mp.map_err(|e| ApiError::new(Code::InvalidMultipart, format!("{e}; send multipart/form-data with scan_id, prompt, prompt_view, params, classes")).closing())?;
     let idem = headers.get("idempotency-key").and_then(|v| v.to_str().ok()).map(str::to_string);
     if let Some(key) = &idem {
         if key.is_empty() || key.len() > 200 {
@@ -522,7 +522,7 @@ async fn create_job(
             ApiError::new(Code::InvalidMultipart, e.body_text())
         }
     };
-    let (mut scan_id, mut prompt, mut params_text, mut classes) = (None, None, None, None);
+    let (mut scan_id, mut prompt, mut params_text, mut classes, mut prompt_view) = (None, None, None, None, None::<String>);
     // Past JOB_BODY_LIMIT the rest is read and discarded (up to the route's layer limit,
     // DRAIN_LIMIT more), so that the client reads the 413 instead of a reset connection.
     let (mut total, mut too_large) = (0usize, false);
@@ -545,20 +545,31 @@ async fn create_job(
             "prompt" => prompt = Some(data.to_vec()),
             "params" => params_text = Some(text()?),
             "classes" => classes = Some(text()?),
-            other => return Err(ApiError::new(Code::UnknownField, format!("unknown multipart field {other:?}; expected scan_id, prompt, params, classes"))),
+            "prompt_view" => prompt_view = Some(text()?),
+            other => {
+                return Err(ApiError::new(Code::UnknownField, format!("unknown multipart field {other:?}; expected scan_id, prompt, prompt_view, params, classes")))
+            }
         }
     }
     if too_large {
         return Err(ApiError::new(Code::PayloadTooLarge, format!("the job request exceeds {JOB_BODY_LIMIT} bytes")));
     }
     let scan_id = scan_id.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field scan_id is required"))?;
-    let prompt_png = prompt.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field prompt (the view-0 mask PNG) is required"))?;
+    let prompt_png = prompt.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field prompt (the mask PNG of view 0, or of prompt_view) is required"))?;
+    let prompt_view: usize = match prompt_view.as_deref().map(str::trim) {
+        None | Some("") => 0,
+        Some(t) => t.parse().map_err(|_| ApiError::new(Code::InvalidPrompt, format!("prompt_view must be a view number (0, 1, ...), got {t:?}")))?,
+    };
     // What the request asks for: the same Idempotency-Key must come with the same request.
     let request_sha = {
         let mut h = Sha256::new();
         for part in [scan_id.as_bytes(), params_text.as_deref().unwrap_or("").as_bytes(), classes.as_deref().unwrap_or("").as_bytes(), &prompt_png] {
             h.update((part.len() as u64).to_le_bytes());
             h.update(part);
+        }
+        // Only when set, so that requests for view 0 hash as they did before the field existed.
+        if prompt_view != 0 {
+            h.update((prompt_view as u64).to_le_bytes());
         }
         hex::encode(h.finalize())
     };
@@ -568,11 +579,15 @@ async fn create_job(
         }
     }
     let (scan_id, views) = ready_views(&st, &owner, &ScanId::parse(&scan_id)?).await?;
-    let v0 = &views["views"][0];
+    let n_views = views["views"].as_array().map_or(1, |a| a.len());
+    if prompt_view >= n_views {
+        return Err(ApiError::new(Code::InvalidPrompt, format!("prompt_view {prompt_view} does not exist: the scan has {n_views} views, 0 to {}", n_views - 1)));
+    }
+    let v0 = &views["views"][prompt_view];
     let (width, height) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);
     // Parsing and checking the request (the prompt's decoding included) is CPU work: off
     // the async threads. The prompt's declared size is checked before any pixel is decoded.
-    let index_path = st.path(&format!("scans/{scan_id}/views/view_000_index.npy"));
+    let index_path = st.path(&format!("scans/{scan_id}/views/view_{prompt_view:03}_index.npy"));
     let (st2, png) = (st.clone(), prompt_png.clone());
     let (pt, ct) = (params_text.clone(), classes.clone());
     let checked = tokio::task::spawn_blocking(move || {
@@ -586,7 +601,6 @@ async fn create_job(
     .map_err(ApiError::internal)??;
     let super::jobreq::CheckedJob { settings: super::JobSettings { params, segmenter, callback_url: callback }, allowed, prompt: prompt_report } = checked;
     let points: i64 = sqlx::query_scalar("SELECT COALESCE(points, 0) FROM scans WHERE id = ?").bind(&scan_id).fetch_one(&st.db).await?;
-    let n_views = views["views"].as_array().map_or(1, |a| a.len());
     let cost = pipeline::budget::estimate(points as u64, Some(n_views), &params);
     let mem_limit = st.config.job_memory_limit_bytes;
     if mem_limit > 0 && cost.bytes > mem_limit as f64 {
@@ -618,7 +632,8 @@ async fn create_job(
         stored["callback_url"] = json!(url);
     }
     let res = sqlx::query(
-        "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, request_sha256, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
+        "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, prompt_view, request_sha256, created_at, updated_at) \
+         VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(&id)
     .bind(&owner)
@@ -627,6 +642,7 @@ async fn create_job(
     .bind(stored.to_string())
     .bind(allowed.map(|a| json!(a).to_string()))
     .bind(&prompt_png)
+    .bind(prompt_view as i64)
     .bind(&request_sha)
     .bind(now)
     .bind(now)
@@ -662,6 +678,7 @@ pub(super) fn job_json(r: &sqlx::sqlite::SqliteRow) -> Value {
         "id": r.get::<String, _>("id"),
         "scan_id": r.get::<String, _>("scan_id"),
         "status": r.get::<String, _>("status"),
+        "prompt_view": r.get::<i64, _>("prompt_view"),
         "stage": r.get::<Option<String>, _>("stage"),
         "progress": r.get::<f64, _>("progress"),
         "attempts": r.get::<i64, _>("attempts"),

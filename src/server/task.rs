@@ -63,6 +63,9 @@ pub struct TaskSpec {
     pub classes: Option<Vec<u8>>,
     /// Job: the prompt PNG.
     pub prompt_file: Option<PathBuf>,
+    /// Job: the view the prompt annotates.
+    #[serde(default)]
+    pub prompt_view: usize,
     /// Job: the SegGPT model, when the server has one.
     pub seggpt_model: Option<PathBuf>,
 }
@@ -210,10 +213,11 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     let t_all = Instant::now();
     let params = &settings.params;
     let mv = pipeline::run::multiview(&cloud, params, progress)?;
-    pipeline::run::validate_prompt(&mask, &mv.views[0], spec.classes.as_deref())?;
+    let view = mv.views.get(spec.prompt_view).with_context(|| format!("prompt view {} does not exist ({} views)", spec.prompt_view, mv.views.len()))?;
+    pipeline::run::validate_prompt(&mask, view, spec.classes.as_deref())?;
     let threads = rayon::current_num_threads();
     let seg = crate::segment::make_segmenter(settings.segmenter.kind(), spec.seggpt_model.as_deref(), None, threads, &cloud, &mv, params)?;
-    let result = pipeline::run::segment(&cloud, &mv, seg.as_ref(), &mask, params, &|| false, progress)?;
+    let result = pipeline::run::segment_with_prompts(&cloud, &mv, seg.as_ref(), &[(spec.prompt_view, mask)], params, &|| false, progress)?;
     let summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64(), spec.classes.as_deref());
     progress.start("writing", 3);
     let mut files = json!({});

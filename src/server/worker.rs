@@ -294,7 +294,7 @@ async fn claim_job(st: &AppState) -> Result<Option<sqlx::sqlite::SqliteRow>> {
                 stage = 'starting', progress = 0, updated_at = ?2 \
          WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued' AND COALESCE(j.not_before, 0) <= ?2 \
                      ORDER BY (SELECT COALESCE(MAX(k.claimed_at), 0) FROM jobs k WHERE k.owner = j.owner), j.created_at LIMIT 1) \
-         RETURNING id, scan_id, params, classes, prompt, crashes",
+         RETURNING id, scan_id, params, classes, prompt, prompt_view, crashes",
     )
     .bind(lease)
     .bind(now)
@@ -564,6 +564,7 @@ fn task_spec(st: &AppState, kind: TaskKind, file: &str, format: Option<String>, 
         params: None,
         classes: None,
         prompt_file: None,
+        prompt_view: 0,
         seggpt_model: None,
     }
 }
@@ -660,6 +661,7 @@ async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str
     let params: Value = serde_json::from_str(&r.get::<String, _>("params"))?;
     let classes: Option<Vec<u8>> = r.get::<Option<String>, _>("classes").map(|c| serde_json::from_str(&c)).transpose()?;
     let prompt: Vec<u8> = r.get("prompt");
+    let prompt_view: i64 = r.get("prompt_view");
     let crashes: i64 = r.get("crashes");
     let scan = sqlx::query("SELECT file, format FROM scans WHERE id = ?").bind(&scan_id).fetch_one(&st.db).await?;
     let (file, format): (String, Option<String>) = (scan.get("file"), scan.get("format"));
@@ -669,6 +671,7 @@ async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str
         params: Some(params),
         classes,
         prompt_file: Some(out_dir.join("prompt.png")),
+        prompt_view: prompt_view.max(0) as usize,
         seggpt_model: st.config.seggpt_model.clone(),
         ..task_spec(st, TaskKind::Job, &file, format, &out_dir)
     };

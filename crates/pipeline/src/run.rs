@@ -16,7 +16,9 @@ use crate::progress::Progress;
 use crate::views::auto_voxel_size;
 use crate::views::render::{render_with, View};
 use crate::views::visibility::visible_voxels;
-use crate::views::{candidates, select, visibility_rate, visibility_rate_chunks, BridgeFrame, Candidate, Selection};
+use crate::views::candidates::rings;
+use crate::views::coverage::{frame_tightly, in_view, select_coverage, tile_candidates};
+use crate::views::{candidates, select, visibility_rate, visibility_rate_chunks, BridgeFrame, Candidate, Selection, SelectionMode};
 
 /// Fewest points the pipeline accepts.
 pub const MIN_POINTS: usize = 100;
@@ -85,9 +87,19 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let t_vox = t0.elapsed().as_secs_f64();
 
     let t1 = Instant::now();
-    let mut cands = candidates(&frame, vp);
+    let coverage_mode = vp.selection == SelectionMode::Coverage;
+    let mut cands = if coverage_mode {
+        let mut c = rings(&frame, vp, &vp.coverage_elevations_deg);
+        let size = frame.box_hi - frame.box_lo;
+        let tiles = tile_candidates(&frame, vp, vp.tile_length_for(size.y, size.z), c.len());
+        c.extend(tiles);
+        c
+    } else {
+        candidates(&frame, vp)
+    };
     progress.start("visibility", cands.len() as u64);
     let mut visible = Vec::with_capacity(cands.len());
+    let mut seen = Vec::new();
     let bin = vp.bin_width.unwrap_or(4.0 * l);
     let dth = vp.d_threshold.unwrap_or(2.0 * l);
     let mut t_rate = 0.0;
@@ -106,14 +118,32 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
         } else {
             visibility_rate_chunks(&chunks, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)
         };
-        visible.push(vis);
         t_rate += tr.elapsed().as_secs_f64();
+        if coverage_mode {
+            if vp.tight_framing {
+                let stretch = c.tile.map(|[a, b]| (a - l, b + l));
+                let pts: Vec<glam::Vec3> = (0..grid.len())
+                    .filter(|&v| vis[v] && structure[v])
+                    .map(|v| grid.center(v))
+                    .filter(|&q| stretch.is_none_or(|(a, b)| (a..=b).contains(&(q - frame.center).dot(frame.axis))))
+                    .collect();
+                c.camera = frame_tightly(&c.camera, &pts);
+            }
+            seen.push(in_view(&grid, &c.camera, &vis));
+        }
+        visible.push(vis);
         progress.advance(1);
     }
     let t_vis = t1.elapsed().as_secs_f64() - t_rate;
 
     let t2 = Instant::now();
-    let selection = select(&mut cands, vp);
+    let selection = if coverage_mode {
+        let weight: Vec<u32> = (0..grid.len()).map(|v| if structure[v] { grid.members(v).len() as u32 } else { 0 }).collect();
+        select_coverage(&mut cands, &seen, &weight, vp)
+    } else {
+        select(&mut cands, vp)
+    };
+    drop(seen);
     let t_sel = t2.elapsed().as_secs_f64() + t_rate;
 
     let t3 = Instant::now();
@@ -197,16 +227,24 @@ pub struct PromptReport {
 
 /// The [`PromptReport`] of `mask` over view 0's index map `index` (-1: no point).
 pub fn prompt_report(mask: &crate::infer::Mask, index: &[i32], allowed: Option<&[u8]>) -> PromptReport {
+    prompt_report_views(&[(mask, index)], allowed)
+}
+
+/// The [`PromptReport`] of several prompts, each a mask over its view's index map: pixels
+/// are summed over the views.
+pub fn prompt_report_views(prompts: &[(&crate::infer::Mask, &[i32])], allowed: Option<&[u8]>) -> PromptReport {
     use crate::labels::{CLASS_NAMES, NUM_CLASSES, UNANNOTATED};
     let mut counts = [0usize; NUM_CLASSES];
     let mut on_points = 0usize;
-    for (&c, &i) in mask.data.iter().zip(index) {
-        if i < 0 {
-            continue;
-        }
-        on_points += 1;
-        if c != UNANNOTATED && (c as usize) < NUM_CLASSES {
-            counts[c as usize] += 1;
+    for (mask, index) in prompts {
+        for (&c, &i) in mask.data.iter().zip(index.iter()) {
+            if i < 0 {
+                continue;
+            }
+            on_points += 1;
+            if c != UNANNOTATED && (c as usize) < NUM_CLASSES {
+                counts[c as usize] += 1;
+            }
         }
     }
     let considered: Vec<usize> = match allowed {
@@ -248,12 +286,16 @@ pub struct SegmentTimings {
 pub struct Segmentation {
     /// One label per input point, in input order.
     pub labels: Vec<u8>,
-    /// Per-view masks (view 0: the prompt).
+    /// Per-view masks (the prompt views: their prompts).
     pub masks: Vec<crate::infer::Mask>,
+    /// The views the user annotated (view 0 unless told otherwise).
+    pub prompt_views: Vec<usize>,
     /// Points decided by the votes.
     pub decided: usize,
     /// How the rest were labelled.
     pub propagation: crate::segment3d::vote::Propagation,
+    /// Share of points seen by no view, one, two or more.
+    pub coverage: crate::views::Coverage,
     /// What the refinement changed.
     pub refine: crate::segment3d::refine::RefineReport,
     /// The labels after voting and propagation, before refinement (for before/after reports).
@@ -273,13 +315,38 @@ pub fn segment(
     cancelled: &dyn Fn() -> bool,
     progress: &dyn Progress,
 ) -> Result<Segmentation> {
+    segment_with_prompts(cloud, mv, seg, &[(0, prompt.clone())], params, cancelled, progress)
+}
+
+/// [`segment`] from one or more annotated views: `prompts` holds (view index, the user's mask
+/// of that view), distinct views (see [`crate::infer::fusion::propagate_from`]).
+pub fn segment_with_prompts(
+    cloud: &PointCloud,
+    mv: &Multiview,
+    seg: &dyn crate::infer::Segmenter,
+    prompts: &[(usize, crate::infer::Mask)],
+    params: &Params,
+    cancelled: &dyn Fn() -> bool,
+    progress: &dyn Progress,
+) -> Result<Segmentation> {
     params.validate().map_err(Error::InvalidParams)?;
-    let view0 = mv.views.first().ok_or_else(|| Error::Degenerate("no views".into()))?;
-    validate_prompt(prompt, view0, None)?;
+    if mv.views.is_empty() {
+        return Err(Error::Degenerate("no views".into()));
+    }
+    if prompts.is_empty() {
+        return Err(Error::Prompt("no prompt".into()));
+    }
+    for (v, mask) in prompts {
+        let view = mv.views.get(*v).ok_or_else(|| Error::Prompt(format!("prompt view {v} does not exist (there are {} views, 0 to {})", mv.views.len(), mv.views.len() - 1)))?;
+        validate_prompt(mask, view, None).map_err(|e| match e {
+            Error::Prompt(m) if *v != 0 => Error::Prompt(format!("prompt of view {v}: {m}")),
+            e => e,
+        })?;
+    }
     let t0 = Instant::now();
     progress.start("segmenting views", mv.views.len() as u64);
-    progress.advance(1);
-    let masks = crate::infer::fusion::propagate(seg, &mv.views, prompt, params.fusion, cancelled, &mut |_| progress.advance(1)).map_err(|e| match e {
+    progress.advance(prompts.len() as u64);
+    let masks = crate::infer::fusion::propagate_from(seg, &mv.views, prompts, params.fusion, cancelled, &mut |_| progress.advance(1)).map_err(|e| match e {
         crate::infer::fusion::FusionError::Segment { view, source } => Error::Segmenter { view, message: source.to_string() },
         crate::infer::fusion::FusionError::Pipeline(e) => e,
     })?;
@@ -292,6 +359,7 @@ pub fn segment(
     let votes = crate::segment3d::vote::count(&cloud.points, &mv.views, &masks);
     let decided = crate::segment3d::vote::decide(&votes, params.vote.rule);
     let n_decided = decided.iter().filter(|d| d.is_some()).count();
+    let coverage = crate::views::Coverage::from_counts(&votes.visible);
     let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, propagation) = crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
     progress.advance(1);
@@ -302,10 +370,14 @@ pub fn segment(
     let t2 = Instant::now();
     progress.start("refining", 1);
     let voted = labels.clone();
-    let refine = crate::segment3d::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    let mut refine = crate::segment3d::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    if let Some(share) = params.refine.protect_share {
+        refine.protected = crate::segment3d::refine::protect(&mut labels, &voted, &votes, share, params.refine.protect_min_views);
+        refine.changed = refine.changed.saturating_sub(refine.protected);
+    }
     progress.advance(1);
     let timings = SegmentTimings { inference: t_inf, voting: t_vote, refine: t2.elapsed().as_secs_f64() };
-    Ok(Segmentation { labels, masks, decided: n_decided, propagation, refine, voted, timings })
+    Ok(Segmentation { labels, masks, prompt_views: prompts.iter().map(|p| p.0).collect(), decided: n_decided, propagation, coverage, refine, voted, timings })
 }
 
 #[cfg(test)]

@@ -31,7 +31,7 @@ fn every_documented_range_is_enforced() {
         }
         for x in outside {
             let v = if integer { serde_json::json!(x as u64) } else { serde_json::json!(x) };
-            let v = if key == "elevations_deg" { serde_json::json!([v]) } else { v };
+            let v = if key.ends_with("elevations_deg") { serde_json::json!([v]) } else { v };
             let json = serde_json::json!({ stage: { key: v } }).to_string();
             let err = Params::from_json(&json).expect_err(&format!("{json} is outside the documented range"));
             assert!(err.contains(field), "{json}: the message names {field}: {err}");
@@ -39,7 +39,7 @@ fn every_documented_range_is_enforced() {
         // The documented bounds themselves are inside.
         for x in [lo, hi] {
             let v = if integer { serde_json::json!(x as u64) } else { serde_json::json!(x) };
-            let v = if key == "elevations_deg" { serde_json::json!([v]) } else { v };
+            let v = if key.ends_with("elevations_deg") { serde_json::json!([v]) } else { v };
             let json = serde_json::json!({ stage: { key: v } }).to_string();
             if let Err(e) = Params::from_json(&json) {
                 assert!(!e.contains(&format!("{field} must be in")), "{json}: a documented bound is refused: {e}");

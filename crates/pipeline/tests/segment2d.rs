@@ -56,9 +56,9 @@ fn builtin_refuses_prompts_without_annotation_or_of_the_wrong_size() {
     let mv = multiview(&cloud, &params, &Silent).unwrap();
     let seg = BuiltinSegmenter::new(&cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), BuiltinParams::default());
     let empty = pipeline::infer::Mask::empty(256, 192);
-    let e = seg.segment(&mv.views[1], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &empty }]).unwrap_err();
+    let e = seg.segment(&mv.views[1], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &empty, annotated: true }]).unwrap_err();
     assert!(e.to_string().contains("no annotated pixel"), "{e}");
     let small = pipeline::infer::Mask::empty(10, 10);
-    let e = seg.segment(&mv.views[1], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &small }]).unwrap_err();
+    let e = seg.segment(&mv.views[1], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &small, annotated: true }]).unwrap_err();
     assert!(e.to_string().contains("10x10"), "{e}");
 }

@@ -187,7 +187,7 @@ fn segmenter_trait_maps_classes_through_the_palette() {
         visible: Default::default(),
     };
     let mask = Mask { width: w, height: h, data: (0..n).map(|i| if i % 5 == 0 { 255 } else { (i % 9) as u8 }).collect() };
-    let out = model.segment(&view, &[Prompt { view: &view, mask: &mask }]).unwrap();
+    let out = model.segment(&view, &[Prompt { view: &view, mask: &mask, annotated: true }]).unwrap();
     assert_eq!((out.width, out.height, out.data.len()), (w, h, n));
     for (i, &c) in out.data.iter().enumerate() {
         assert!(c < 9 || c == 255, "pixel {i}: class {c}");
@@ -196,7 +196,7 @@ fn segmenter_trait_maps_classes_through_the_palette() {
         }
     }
     let empty = Mask::empty(w, h);
-    assert!(model.segment(&view, &[Prompt { view: &view, mask: &empty }]).unwrap_err().to_string().contains("no annotated pixel"));
+    assert!(model.segment(&view, &[Prompt { view: &view, mask: &empty, annotated: true }]).unwrap_err().to_string().contains("no annotated pixel"));
     assert_eq!(model.name(), "seggpt");
 }
 

@@ -67,11 +67,55 @@ pub struct SynthParams {
     pub color: bool,
     /// Range noise standard deviation at 50 m, metres (grows linearly with range).
     pub noise: f64,
+    /// Span length, metres: the main span of a suspension bridge (default drawn in
+    /// 100-160 m), each span of a beam bridge (default drawn in 15-30 m per span). The seed's
+    /// other draws are unchanged, so `--span` varies only the length.
+    #[serde(default)]
+    pub span: Option<f64>,
+    /// Where the scanner stands (see [`Layout`]).
+    #[serde(default)]
+    pub layout: Layout,
+}
+
+/// Scanner layout: which stations scan the bridge.
+///
+/// The standard layout is the one the suite was tuned on (stations on both banks, under the
+/// spans and on the deck). The others take away or replace stations, as field surveys do.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Layout {
+    /// Both banks, under the spans and on the deck.
+    #[default]
+    Standard,
+    /// Only the stations on one bank (y < 0 side) and on the deck.
+    OneBank,
+    /// Every other station of the standard layout.
+    Few,
+    /// Mobile mapping: a trajectory along the deck, a scan line every 5 m at 2 m above the
+    /// road, 80 m range, nothing from the ground.
+    Mobile,
+    /// Top-down pass (UAV-like): stations 35 m above the deck on a line along the axis, every
+    /// 20 m, looking down (elevations -85° to -10°).
+    Uav,
+}
+
+impl std::str::FromStr for Layout {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().replace('-', "_").as_str() {
+            "standard" => Ok(Layout::Standard),
+            "one_bank" => Ok(Layout::OneBank),
+            "few" => Ok(Layout::Few),
+            "mobile" => Ok(Layout::Mobile),
+            "uav" => Ok(Layout::Uav),
+            _ => Err(format!("unknown layout {s:?}; expected standard, one_bank, few, mobile or uav")),
+        }
+    }
 }
 
 impl Default for SynthParams {
     fn default() -> Self {
-        SynthParams { kind: BridgeKind::Beam, seed: 1, points: 1_000_000, clutter: false, georef: false, color: true, noise: 0.003 }
+        SynthParams { kind: BridgeKind::Beam, seed: 1, points: 1_000_000, clutter: false, georef: false, color: true, noise: 0.003, span: None, layout: Layout::Standard }
     }
 }
 
@@ -490,9 +534,9 @@ impl Builder<'_> {
 }
 
 /// Build a beam bridge along +x from 0 to its length. Returns (solids, ground, stations).
-fn beam(rng: &mut Rng, clutter: bool) -> Scene {
+fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     let n_spans = rng.int(2, 4) as usize;
-    let spans: Vec<f64> = (0..n_spans).map(|_| rng.range(15.0, 30.0)).collect();
+    let spans: Vec<f64> = (0..n_spans).map(|_| rng.range(15.0, 30.0)).map(|s| span.map_or(s, |l| l * s / 22.5)).collect();
     let len: f64 = spans.iter().sum();
     let width = rng.range(8.0, 14.0);
     let slab = rng.range(0.25, 0.4);
@@ -646,8 +690,9 @@ fn beam(rng: &mut Rng, clutter: bool) -> Scene {
 }
 
 /// Build a suspension bridge along +x; towers at 0 and the main span.
-fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
+fn suspension(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     let main = rng.range(100.0, 160.0);
+    let main = span.unwrap_or(main);
     let side = main * rng.range(0.3, 0.42);
     let width = rng.range(12.0, 17.0);
     let depth = rng.range(1.3, 2.0);
@@ -804,10 +849,37 @@ fn suspension(rng: &mut Rng, clutter: bool) -> Scene {
 /// Build the scene for `params` (no scanning).
 pub fn build_scene(params: &SynthParams) -> Scene {
     let mut rng = Rng::derive(params.seed, 0xB1D6E);
-    match params.kind {
-        BridgeKind::Beam => beam(&mut rng, params.clutter),
-        BridgeKind::Suspension => suspension(&mut rng, params.clutter),
+    let scene = match params.kind {
+        BridgeKind::Beam => beam(&mut rng, params.clutter, params.span),
+        BridgeKind::Suspension => suspension(&mut rng, params.clutter, params.span),
+    };
+    with_layout(scene, params.layout)
+}
+
+/// Replace or thin the standard stations of `scene` for `layout`.
+fn with_layout(scene: Scene, layout: Layout) -> Scene {
+    if layout == Layout::Standard {
+        return scene;
     }
+    // The deck's box: the road is its top.
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for s in scene.solids.iter().filter(|s| s.label == Class::Deck.id()) {
+        let (a, b) = s.shape.bounds();
+        lo = lo.min(a);
+        hi = hi.max(b);
+    }
+    let line = |step: f64, z: f64, range: f64, el_min: f64| -> Vec<Station> {
+        let n = ((hi.x - lo.x) / step).ceil().max(1.0) as usize;
+        (0..=n).map(|k| Station { pos: DVec3::new(lo.x + (hi.x - lo.x) * k as f64 / n as f64, 0.0, z), range, el_min }).collect()
+    };
+    let stations = match layout {
+        Layout::Standard => unreachable!("returned above"),
+        Layout::OneBank => scene.stations.iter().copied().filter(|s| s.pos.y <= 0.0 || s.pos.z > 3.0).collect(),
+        Layout::Few => scene.stations.iter().copied().step_by(2).collect(),
+        Layout::Mobile => line(5.0, hi.z + 2.0, 80.0, (-75f64).to_radians()),
+        Layout::Uav => line(20.0, hi.z + 35.0, 150.0, (-85f64).to_radians()),
+    };
+    Scene::new(scene.solids, scene.ground, stations)
 }
 
 /// One scanned point, in the scene frame.
@@ -922,7 +994,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
     let mut source = SourceInfo::generated(if params.georef { ScalarType::F64 } else { ScalarType::F32 });
     source.detail = format!("synthetic {:?} bridge, seed {}", params.kind, params.seed).to_lowercase();
     source.comments.push(format!(
-        "bridgeseg synth kind={} seed={} points={} clutter={} georef={} color={} noise={}",
+        "bridgeseg synth kind={} seed={} points={} clutter={} georef={} color={} noise={} span={} layout={:?}",
         match params.kind {
             BridgeKind::Beam => "beam",
             BridgeKind::Suspension => "suspension",
@@ -932,7 +1004,9 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
         params.clutter,
         params.georef,
         params.color,
-        params.noise
+        params.noise,
+        params.span.map_or("default".to_string(), |s| s.to_string()),
+        params.layout
     ));
     let mut cloud = PointCloud { origin, points, color: None, intensity: None, attributes, source };
     cloud.derive_views();

@@ -39,6 +39,9 @@ pub struct Prompt<'a> {
     pub view: &'a View,
     /// Its mask.
     pub mask: &'a Mask,
+    /// True for a user's annotation, false for a predicted mask (the builtin segmenter trains
+    /// less on predictions, so their errors do not compound around the views).
+    pub annotated: bool,
 }
 
 /// Why segmentation failed.

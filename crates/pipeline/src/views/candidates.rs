@@ -43,10 +43,20 @@ pub struct Candidate {
     pub selected: bool,
     /// Why it was (not) selected.
     pub reason: String,
+    /// For a tile camera of the coverage planner: the stretch of the structure box it frames,
+    /// along the bridge axis (box coordinates, metres); `None` for a ring candidate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tile: Option<[f32; 2]>,
 }
 
-/// Candidate cameras for `frame`: one ring per elevation, `p.candidates` per ring.
+/// Candidate cameras for `frame`: one ring per elevation of `p.elevations_deg`,
+/// `p.candidates` per ring.
 pub fn candidates(frame: &BridgeFrame, p: &ViewParams) -> Vec<Candidate> {
+    rings(frame, p, &p.elevations_deg)
+}
+
+/// Candidate rings at the elevations `elevations` (degrees).
+pub fn rings(frame: &BridgeFrame, p: &ViewParams, elevations: &[f32]) -> Vec<Candidate> {
     let n = p.candidates;
     let corners = frame.corners();
     let target = frame.target();
@@ -54,7 +64,7 @@ pub fn candidates(frame: &BridgeFrame, p: &ViewParams) -> Vec<Candidate> {
     let make = |d: f32| -> Vec<Candidate> {
         let (a, b) = (half.x + d, half.y + d);
         let mut out = Vec::new();
-        for (ring, &el) in p.elevations_deg.iter().enumerate() {
+        for (ring, &el) in elevations.iter().enumerate() {
             for k in 0..n {
                 let az = 90.0 + 360.0 * k as f32 / n as f32;
                 let (s, c) = az.to_radians().sin_cos();
@@ -76,6 +86,7 @@ pub fn candidates(frame: &BridgeFrame, p: &ViewParams) -> Vec<Candidate> {
                     consensus: None,
                     selected: false,
                     reason: String::new(),
+                    tile: None,
                 });
             }
         }

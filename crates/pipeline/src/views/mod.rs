@@ -8,6 +8,7 @@
 
 pub mod camera;
 pub mod candidates;
+pub mod coverage;
 pub mod frame;
 pub mod render;
 pub mod selection;
@@ -17,6 +18,7 @@ pub mod visibility;
 
 pub use camera::{Camera, Projector};
 pub use candidates::{candidates, visibility_rate, visibility_rate_chunks, Candidate};
+pub use coverage::Coverage;
 pub use frame::{BridgeFrame, Ground};
 pub use selection::{consensus, select, Selection, SelectionRule};
 
@@ -83,8 +85,44 @@ pub struct ViewParams {
     /// around the ring).
     pub first_view: FirstView,
     /// Never fewer views than this; if the rule leaves fewer, the highest-rate candidates
-    /// spread around the ring are taken (and the fallback is recorded).
+    /// spread around the ring are taken (and the fallback is recorded). Paper selection only.
     pub min_views: usize,
+    /// How views are chosen: `paper` (default; §3.2.2: rate threshold and consensus band on
+    /// one ring) or `coverage` ([`coverage`]: several rings and tiles, greedy coverage of the
+    /// structure). Measured on the tuning set (docs/quality.md), coverage leaves at most 3.1 %
+    /// of the points unseen (paper: up to 10.5 % on beams) and gains 0.4 points on suspension
+    /// bridges, but loses 1.3 points on beams (pier caps on two scans): it stays an option
+    /// until the 2D stage is robust to the choice of views.
+    pub selection: SelectionMode,
+    /// Coverage planning: elevations of the candidate rings, degrees (`elevations_deg` is the
+    /// paper selection's).
+    pub coverage_elevations_deg: Vec<f32>,
+    /// Coverage planning: length of the stretch of bridge one tile camera frames, metres
+    /// (`None`: the larger of 40 m, 2x the structure's width and 3x its height, so a tile is
+    /// a close side view about 4:3 in shape). Tiles are made only for bridges longer than 1.5
+    /// tiles.
+    pub tile_length: Option<f32>,
+    /// Coverage planning: most tiles along the bridge.
+    pub max_tiles: usize,
+    /// Coverage planning: elevations of the tile cameras, degrees.
+    pub tile_elevations_deg: Vec<f32>,
+    /// Coverage planning: most views rendered.
+    pub max_views: usize,
+    /// Coverage planning: stop adding views when the best one adds less than this share of
+    /// the structure's points (first sighting 1, second 0.5).
+    pub coverage_min_gain: f32,
+    /// Coverage planning: frame each candidate tightly on the structure it sees.
+    pub tight_framing: bool,
+}
+
+/// View selection rule.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SelectionMode {
+    /// The paper's view consensus (§3.2.2).
+    Paper,
+    /// Greedy coverage of structure points ([`coverage`]).
+    Coverage,
 }
 
 impl Default for ViewParams {
@@ -111,6 +149,14 @@ impl Default for ViewParams {
             similar_cv: 0.1,
             min_views: 3,
             first_view: FirstView::Structure,
+            selection: SelectionMode::Paper,
+            coverage_elevations_deg: vec![20.0, 45.0, 70.0],
+            tile_length: None,
+            max_tiles: 8,
+            tile_elevations_deg: vec![15.0, 45.0],
+            max_views: 12,
+            coverage_min_gain: 0.005,
+            tight_framing: true,
         }
     }
 }
@@ -177,7 +223,29 @@ impl ViewParams {
         if v.min_views < 1 || v.min_views > v.candidates * v.elevations_deg.len() {
             return Err("views.min_views must be between 1 and the number of candidates".into());
         }
+        check_count("views.coverage_elevations_deg (count)", v.coverage_elevations_deg.len(), 1, 16)?;
+        for &e in &v.coverage_elevations_deg {
+            check_range("views.coverage_elevations_deg", e, -80.0, 85.0)?;
+        }
+        if let Some(t) = v.tile_length {
+            check_range("views.tile_length", t, 1.0, MAX_LENGTH_M)?;
+        }
+        check_count("views.max_tiles", v.max_tiles, 0, 64)?;
+        check_count("views.tile_elevations_deg (count)", v.tile_elevations_deg.len(), 0, 8)?;
+        for &e in &v.tile_elevations_deg {
+            check_range("views.tile_elevations_deg", e, -80.0, 85.0)?;
+        }
+        check_count("views.max_views", v.max_views, 1, 64)?;
+        check_range("views.coverage_min_gain", v.coverage_min_gain, 0.0, 1.0)?;
         Ok(())
+    }
+}
+
+impl ViewParams {
+    /// The tile length for a structure box of the given width and height (see
+    /// [`ViewParams::tile_length`]).
+    pub fn tile_length_for(&self, width: f32, height: f32) -> f32 {
+        self.tile_length.unwrap_or_else(|| 40f32.max(2.0 * width).max(3.0 * height))
     }
 }
 

@@ -13,6 +13,8 @@ pub enum SelectionRule {
     Consensus,
     /// The rule left fewer than `min_views`: the highest-rate candidates spread around the ring.
     Fallback,
+    /// Coverage-driven planning ([`crate::views::coverage`]).
+    Coverage,
 }
 
 /// The outcome of view selection.

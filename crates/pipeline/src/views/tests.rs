@@ -24,6 +24,7 @@ fn cands_with(rates: &[f64]) -> Vec<Candidate> {
             consensus: None,
             selected: false,
             reason: String::new(),
+            tile: None,
         })
         .collect()
 }

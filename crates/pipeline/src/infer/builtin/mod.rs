@@ -276,10 +276,13 @@ impl Segmenter for BuiltinSegmenter {
                 if list.is_empty() {
                     continue;
                 }
-                // The first prompt is the user's annotation; later ones are predictions and
-                // get a smaller share, so their errors do not compound around the ring.
-                let budget =
-                    if pi == 0 { self.params.samples_per_class } else { (self.params.samples_per_class as f32 * self.params.secondary_weight) as usize };
+                // Annotations get the full budget; predictions a smaller share, so their errors
+                // do not compound around the ring.
+                let budget = if prompts[pi].annotated {
+                    self.params.samples_per_class
+                } else {
+                    (self.params.samples_per_class as f32 * self.params.secondary_weight) as usize
+                };
                 let take = list.len().min(budget.max(1));
                 // Deterministic stride subsample with a random phase.
                 let stride = list.len() as f64 / take as f64;

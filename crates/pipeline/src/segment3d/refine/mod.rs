@@ -86,6 +86,12 @@ use crate::segment3d::refine::columns::ColumnSettings;
 pub struct RefineParams {
     /// Run the refinement at all.
     pub enabled: bool,
+    /// Do no harm: a relabel by refinement is undone for a point whose vote was at least
+    /// this strong (share of the views that saw it voting its class) among at least
+    /// `protect_min_views` views. `None`: off. See [`protect`].
+    pub protect_share: Option<f32>,
+    /// Fewest views that must have seen a point for its vote to be protected.
+    pub protect_min_views: u16,
     /// Statistical outlier filter: neighbours.
     pub outlier_k: usize,
     /// Statistical outlier filter: α of μ + α·σ.
@@ -185,6 +191,8 @@ impl Default for RefineParams {
     fn default() -> Self {
         RefineParams {
             enabled: true,
+            protect_share: None,
+            protect_min_views: 3,
             outlier_k: 8,
             outlier_alpha: 3.0,
             outlier_min_ratio: 2.0,
@@ -235,6 +243,10 @@ impl RefineParams {
         use crate::checks::{check_count, check_range, MAX_LENGTH_M};
         let len = |name: &str, x: f32, lo: f32, hi: f32| check_range(&format!("refine.{name}"), x, lo, hi);
         let count = |name: &str, x: usize, lo: usize, hi: usize| check_count(&format!("refine.{name}"), x, lo, hi);
+        if let Some(share) = self.protect_share {
+            check_range("refine.protect_share", share, 0.0, 1.0)?;
+        }
+        count("protect_min_views", self.protect_min_views as usize, 1, 1000)?;
         len("outlier_alpha", self.outlier_alpha, 1e-3, 100.0)?;
         len("outlier_min_ratio", self.outlier_min_ratio, 1e-3, 100.0)?;
         // Cells: under 1 cm a cell holds at most one point and the cell tables grow with
@@ -292,6 +304,9 @@ impl RefineParams {
 /// Points each rule changed.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RefineReport {
+    /// Relabels undone because the point's vote was stronger (see [`protect`]).
+    #[serde(default)]
+    pub protected: usize,
     /// Statistical outliers re-examined.
     pub outliers: usize,
     /// Deck points above the deck top, parapet/light points below it.
@@ -1398,5 +1413,49 @@ mod tests {
         let idx: Vec<u32> = (0..pts.len() as u32).collect();
         let short = short_line_points(&pts, &idx, 0.2, &RefineParams::default());
         assert_eq!(short, (400..410).collect::<Vec<u32>>());
+    }
+}
+
+/// Do no harm: undo refinement's relabels of points whose vote was strong. `voted` are the
+/// labels before refinement, `labels` after; `votes` the per-point votes. A point keeps its
+/// voted label when at least `min_views` views saw it and at least `share` of them voted that
+/// label: the refinement rules use shape assumptions (a flat soffit, a prismatic column), and
+/// where the data break them their evidence is weaker than that many views agreeing. Returns
+/// how many relabels were undone.
+pub fn protect(labels: &mut [u8], voted: &[u8], votes: &crate::segment3d::vote::Votes, share: f32, min_views: u16) -> usize {
+    let mut undone = 0;
+    for (i, (l, &v)) in labels.iter_mut().zip(voted).enumerate() {
+        if *l == v {
+            continue;
+        }
+        let seen = votes.visible[i];
+        if seen >= min_views && (v as usize) < votes.counts[i].len() && votes.counts[i][v as usize] as f32 >= share * seen as f32 {
+            *l = v;
+            undone += 1;
+        }
+    }
+    undone
+}
+
+#[cfg(test)]
+mod protect_tests {
+    use super::*;
+    use crate::labels::NUM_CLASSES;
+    use crate::segment3d::vote::Votes;
+
+    #[test]
+    fn strong_votes_are_protected_and_weak_ones_are_not() {
+        let row = |c: usize, n: u16| {
+            let mut r = [0u16; NUM_CLASSES];
+            r[c] = n;
+            r
+        };
+        // Point 0: deck by 5 of 5 views; 1: deck by 2 of 5; 2: deck by 2 of 2 (too few views);
+        // 3: unchanged by refinement.
+        let votes = Votes { counts: vec![row(1, 5), row(1, 2), row(1, 2), row(1, 5)], visible: vec![5, 5, 2, 5] };
+        let voted = vec![1u8, 1, 1, 1];
+        let mut labels = vec![0u8, 0, 0, 1];
+        assert_eq!(protect(&mut labels, &voted, &votes, 0.8, 3), 1);
+        assert_eq!(labels, vec![1, 0, 0, 1]);
     }
 }
