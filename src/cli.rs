@@ -356,7 +356,17 @@ fn class_counts(labels: &[u8]) -> serde_json::Map<String, serde_json::Value> {
 }
 
 fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
-    let params = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, color: !a.no_color, noise: a.noise, span: a.span, layout: a.layout };
+    let params = SynthParams {
+        kind: a.kind,
+        seed: a.seed,
+        points: a.points,
+        clutter: a.clutter,
+        georef: a.georef,
+        color: !a.no_color,
+        noise: a.noise,
+        span: a.span,
+        layout: a.layout,
+    };
     anyhow::ensure!(a.noise >= 0.0 && a.noise.is_finite(), "--noise must be a non-negative number of metres");
     anyhow::ensure!(a.points >= 100, "--points must be at least 100");
     files::format_of(&a.out)?;
@@ -506,16 +516,14 @@ fn views(a: ViewsArgs, quiet: bool) -> Result<()> {
         );
         println!("voxel size {:.3} m, point spacing {:.3} m, {} occupied voxels", mv.voxel_size, mv.spacing, mv.occupied_voxels);
         let cov = pipeline::views::Coverage::of_views(cloud.len(), &mv.views);
-        println!(
-            "points seen by no view {:.1} %, by one {:.1} %, by two or more {:.1} %",
-            cov.none * 100.0,
-            cov.one * 100.0,
-            cov.two_or_more * 100.0
-        );
+        println!("points seen by no view {:.1} %, by one {:.1} %, by two or more {:.1} %", cov.none * 100.0, cov.one * 100.0, cov.two_or_more * 100.0);
         for (i, &ci) in mv.selection.order.iter().enumerate() {
             let c = &mv.candidates[ci];
             let tile = c.tile.map_or(String::new(), |[a, b]| format!(" tile {a:.0}..{b:.0} m"));
-            println!("  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {:.3} fov {:5.1}{tile}", c.azimuth_deg, c.elevation_deg, c.rate, c.camera.fov_deg);
+            println!(
+                "  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {:.3} fov {:5.1}{tile}",
+                c.azimuth_deg, c.elevation_deg, c.rate, c.camera.fov_deg
+            );
         }
         let t = &mv.timings;
         println!("seconds: voxelise {:.2}, visibility {:.2}, selection {:.2}, render {:.2}", t.voxelise, t.visibility, t.selection, t.render);
@@ -595,7 +603,9 @@ fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
     let views: Vec<usize> = match (a.prompt.len(), a.prompt_view.len()) {
         (1, 0) => vec![0],
         (n, m) if n == m => a.prompt_view.clone(),
-        (n, m) => anyhow::bail!("{n} --prompt files but {m} --prompt-view values: give one --prompt-view per --prompt (or none with a single --prompt for view 0)"),
+        (n, m) => {
+            anyhow::bail!("{n} --prompt files but {m} --prompt-view values: give one --prompt-view per --prompt (or none with a single --prompt for view 0)")
+        }
     };
     let mut prompts = Vec::with_capacity(views.len());
     for (path, &v) in a.prompt.iter().zip(&views) {
@@ -643,7 +653,16 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let bar = Bar::new(quiet);
     let params = load_params(a.params.as_deref(), None)?;
-    let synth = SynthParams { kind: a.kind, seed: a.seed, points: a.points, clutter: a.clutter, georef: a.georef, span: a.span, layout: a.layout, ..Default::default() };
+    let synth = SynthParams {
+        kind: a.kind,
+        seed: a.seed,
+        points: a.points,
+        clutter: a.clutter,
+        georef: a.georef,
+        span: a.span,
+        layout: a.layout,
+        ..Default::default()
+    };
     let cloud = synth::generate(&synth, &bar);
     let scan = a.out.join("scan.ply");
     files::write_cloud(&scan, &cloud, None, &WriteOptions::default())?;

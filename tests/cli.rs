@@ -311,7 +311,8 @@ fn segment_labels_every_point_from_one_annotated_view() {
     write_gray_png(&d.join("prompt2.png"), w2 as u32, h2 as u32, &mask2);
     let common = ["segment", "scan.ply", "--out", "k.ply", "--params", "p.json", "--json", "--dump", "dump2"];
     let one: serde_json::Value =
-        serde_json::from_str(&ok(&bridgeseg(&[&common[..], &["--prompt", "prompt2.png", "--prompt-view", "2"]].concat(), d), "segment --prompt-view 2")).unwrap();
+        serde_json::from_str(&ok(&bridgeseg(&[&common[..], &["--prompt", "prompt2.png", "--prompt-view", "2"]].concat(), d), "segment --prompt-view 2"))
+            .unwrap();
     assert_eq!(one["prompt_views"], serde_json::json!([2]));
     let r: serde_json::Value = serde_json::from_str(&ok(&bridgeseg(&["eval", "k.ply", "scan.ply", "--json"], d), "eval")).unwrap();
     assert!(r["mean_iou"].as_f64().unwrap() > 0.6, "prompt on view 2: {r}");

@@ -96,13 +96,15 @@ async fn a_job_reports_what_its_prompt_annotates() {
     // The prompt may annotate another view: checked against that view, reported, used.
     let npy = c.get(format!("{}/v1/scans/{scan_id}/views/1/index.npy", s.url)).send().await.unwrap().bytes().await.unwrap();
     let prompt1 = oracle_prompt(&dir.path().join("scan_20000.ply"), &npy);
-    let (code, j) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt1.clone()).text("prompt_view", "1")).send().await.unwrap()).await;
+    let (code, j) =
+        json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt1.clone()).text("prompt_view", "1")).send().await.unwrap()).await;
     assert_eq!(code, 202, "{j}");
     let v = wait_for(&c, &s.url, &format!("/v1/jobs/{}", j["id"].as_str().unwrap()), None, &["queued", "running"]).await;
     assert_eq!((v["status"].as_str(), v["prompt_view"].as_i64()), (Some("succeeded"), Some(1)), "{v}");
     assert_eq!(v["summary"]["prompt_views"], serde_json::json!([1]), "{v}");
     for (view, want) in [("99", "prompt_view 99 does not exist"), ("one", "prompt_view must be a view number")] {
-        let (code, e) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt1.clone()).text("prompt_view", view)).send().await.unwrap()).await;
+        let (code, e) =
+            json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt1.clone()).text("prompt_view", view)).send().await.unwrap()).await;
         assert_eq!((code, e["error"]["code"].as_str()), (400, Some("invalid_prompt")), "{e}");
         assert!(e["error"]["message"].as_str().unwrap().contains(want), "{e}");
     }

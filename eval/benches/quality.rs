@@ -8,7 +8,7 @@
 //!    reusing each scan's 2D masks;
 //! 4. the downsampling stress test (paper Table 11) on one beam scan.
 //!
-//! `cargo bench -p bridgeseg-eval --bench quality -- [points] [--set tuning|report] [--no-stress] [--no-ablation] [--params FILE]`
+//! `cargo bench -p bridgeseg-eval --bench quality -- [points] [--set tuning|report] [--prompt full|clicks|bled] [--no-stress] [--no-ablation] [--params FILE]`
 //!
 //! The scans are listed in eval/suite.json: a tuning set (change rules while looking at it)
 //! and a report set (run only to report).
@@ -39,7 +39,16 @@ struct Case {
 
 impl Case {
     fn synth(&self, points: u64) -> SynthParams {
-        SynthParams { kind: self.kind, seed: self.seed, points, clutter: self.clutter, georef: self.georef, span: self.span, layout: self.layout, ..Default::default() }
+        SynthParams {
+            kind: self.kind,
+            seed: self.seed,
+            points,
+            clutter: self.clutter,
+            georef: self.georef,
+            span: self.span,
+            layout: self.layout,
+            ..Default::default()
+        }
     }
 
     fn name(&self) -> String {
@@ -75,6 +84,9 @@ fn main() {
     };
     let set = args.iter().position(|a| a == "--set").map_or("tuning", |k| args[k + 1].as_str());
     let ablation_on = !args.iter().any(|a| a == "--no-ablation");
+    let prompt_kind = args.iter().position(|a| a == "--prompt").map_or("full", |k| args[k + 1].as_str()).to_string();
+    assert!(["full", "clicks", "bled"].contains(&prompt_kind.as_str()), "--prompt full|clicks|bled");
+    PROMPT_KIND.set(prompt_kind.clone()).expect("once");
     let suite_text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/suite.json")).expect("eval/suite.json");
     let mut sets: std::collections::BTreeMap<String, serde_json::Value> = serde_json::from_str(&suite_text).expect("suite.json");
     let suite: Vec<Case> = serde_json::from_value(sets.remove(set).unwrap_or_else(|| panic!("no set {set:?} in eval/suite.json"))).expect("cases");
@@ -85,7 +97,7 @@ fn main() {
         .chain([0u16, 1, 2, 4].iter().map(|&k| (format!("fixed k={k}"), VoteRule::FixedK { k })))
         .collect();
 
-    println!("## {set} set ({points} points per scan, oracle view-0 prompt, builtin segmenter, {params_text})\n");
+    println!("## {set} set ({points} points per scan, {prompt_kind} oracle view-0 prompt, builtin segmenter, {params_text})\n");
     println!("| scan | points | views | seen by no view (%) | mean IoU voted (%) | mean IoU refined (%) | lowest class refined | seconds |");
     println!("|---|---|---|---|---|---|---|---|");
     // (family, voted, refined) reports, and per-rule mean IoU per scan.
@@ -206,10 +218,19 @@ fn main() {
     }
 }
 
+/// The prompt kind of this run (`--prompt`).
+static PROMPT_KIND: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
 /// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement.
 fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64) {
     let mv = multiview(cloud, params, &Silent).expect("views");
-    let prompt = oracle_mask(&mv.views[0], truth);
+    let full = oracle_mask(&mv.views[0], truth);
+    // Full mask; sparse clicks (about 5 % of the annotated pixels); boundaries bled by 3 px.
+    let prompt = match PROMPT_KIND.get().map_or("full", |s| s.as_str()) {
+        "clicks" => pipeline::infer::prompts::sparse_clicks(&full, 0.05, 1),
+        "bled" => pipeline::infer::prompts::bleed(&full, 3),
+        _ => full,
+    };
     let seg = BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
     (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none)

@@ -507,8 +507,9 @@ async fn create_job(
     headers: HeaderMap,
     mp: Result<Multipart, axum::extract::multipart::MultipartRejection>,
 ) -> ApiResult<Response> {
-    let mut mp =
-        mp.map_err(|e| ApiError::new(Code::InvalidMultipart, format!("{e}; send multipart/form-data with scan_id, prompt, prompt_view, params, classes")).closing())?;
+    let mut mp = mp.map_err(|e| {
+        ApiError::new(Code::InvalidMultipart, format!("{e}; send multipart/form-data with scan_id, prompt, prompt_view, params, classes")).closing()
+    })?;
     let idem = headers.get("idempotency-key").and_then(|v| v.to_str().ok()).map(str::to_string);
     if let Some(key) = &idem {
         if key.is_empty() || key.len() > 200 {
@@ -547,7 +548,10 @@ async fn create_job(
             "classes" => classes = Some(text()?),
             "prompt_view" => prompt_view = Some(text()?),
             other => {
-                return Err(ApiError::new(Code::UnknownField, format!("unknown multipart field {other:?}; expected scan_id, prompt, prompt_view, params, classes")))
+                return Err(ApiError::new(
+                    Code::UnknownField,
+                    format!("unknown multipart field {other:?}; expected scan_id, prompt, prompt_view, params, classes"),
+                ))
             }
         }
     }
@@ -555,7 +559,8 @@ async fn create_job(
         return Err(ApiError::new(Code::PayloadTooLarge, format!("the job request exceeds {JOB_BODY_LIMIT} bytes")));
     }
     let scan_id = scan_id.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field scan_id is required"))?;
-    let prompt_png = prompt.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field prompt (the mask PNG of view 0, or of prompt_view) is required"))?;
+    let prompt_png =
+        prompt.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field prompt (the mask PNG of view 0, or of prompt_view) is required"))?;
     let prompt_view: usize = match prompt_view.as_deref().map(str::trim) {
         None | Some("") => 0,
         Some(t) => t.parse().map_err(|_| ApiError::new(Code::InvalidPrompt, format!("prompt_view must be a view number (0, 1, ...), got {t:?}")))?,
@@ -581,7 +586,10 @@ async fn create_job(
     let (scan_id, views) = ready_views(&st, &owner, &ScanId::parse(&scan_id)?).await?;
     let n_views = views["views"].as_array().map_or(1, |a| a.len());
     if prompt_view >= n_views {
-        return Err(ApiError::new(Code::InvalidPrompt, format!("prompt_view {prompt_view} does not exist: the scan has {n_views} views, 0 to {}", n_views - 1)));
+        return Err(ApiError::new(
+            Code::InvalidPrompt,
+            format!("prompt_view {prompt_view} does not exist: the scan has {n_views} views, 0 to {}", n_views - 1),
+        ));
     }
     let v0 = &views["views"][prompt_view];
     let (width, height) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);

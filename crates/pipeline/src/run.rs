@@ -14,10 +14,10 @@ use crate::geometry::spatial::voxel::VoxelGrid;
 use crate::params::Params;
 use crate::progress::Progress;
 use crate::views::auto_voxel_size;
-use crate::views::render::{render_with, View};
-use crate::views::visibility::visible_voxels;
 use crate::views::candidates::rings;
 use crate::views::coverage::{frame_tightly, in_view, select_coverage, tile_candidates};
+use crate::views::render::{render_with, View};
+use crate::views::visibility::visible_voxels;
 use crate::views::{candidates, select, visibility_rate, visibility_rate_chunks, BridgeFrame, Candidate, Selection, SelectionMode};
 
 /// Fewest points the pipeline accepts.
@@ -337,7 +337,10 @@ pub fn segment_with_prompts(
         return Err(Error::Prompt("no prompt".into()));
     }
     for (v, mask) in prompts {
-        let view = mv.views.get(*v).ok_or_else(|| Error::Prompt(format!("prompt view {v} does not exist (there are {} views, 0 to {})", mv.views.len(), mv.views.len() - 1)))?;
+        let view = mv
+            .views
+            .get(*v)
+            .ok_or_else(|| Error::Prompt(format!("prompt view {v} does not exist (there are {} views, 0 to {})", mv.views.len(), mv.views.len() - 1)))?;
         validate_prompt(mask, view, None).map_err(|e| match e {
             Error::Prompt(m) if *v != 0 => Error::Prompt(format!("prompt of view {v}: {m}")),
             e => e,

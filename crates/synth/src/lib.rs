@@ -115,7 +115,17 @@ impl std::str::FromStr for Layout {
 
 impl Default for SynthParams {
     fn default() -> Self {
-        SynthParams { kind: BridgeKind::Beam, seed: 1, points: 1_000_000, clutter: false, georef: false, color: true, noise: 0.003, span: None, layout: Layout::Standard }
+        SynthParams {
+            kind: BridgeKind::Beam,
+            seed: 1,
+            points: 1_000_000,
+            clutter: false,
+            georef: false,
+            color: true,
+            noise: 0.003,
+            span: None,
+            layout: Layout::Standard,
+        }
     }
 }
 

@@ -116,7 +116,9 @@ mod tests {
 
     /// Records, per segmented view, its prompts as (view width, annotated) — views are told
     /// apart by their width — and predicts a mask of the view's width.
-    struct Recorder(Mutex<Vec<(u32, Vec<(u32, bool)>)>>);
+    /// (target view width, its prompts as (view width, annotated)).
+    type Call = (u32, Vec<(u32, bool)>);
+    struct Recorder(Mutex<Vec<Call>>);
 
     impl Segmenter for Recorder {
         fn name(&self) -> &str {
@@ -129,7 +131,14 @@ mod tests {
     }
 
     fn views(n: u32) -> Vec<View> {
-        let camera = crate::views::Camera { position: crate::geometry::Vec3::ZERO, target: crate::geometry::Vec3::X, up: crate::geometry::Vec3::Z, fov_deg: 60.0, width: 64, height: 48 };
+        let camera = crate::views::Camera {
+            position: crate::geometry::Vec3::ZERO,
+            target: crate::geometry::Vec3::X,
+            up: crate::geometry::Vec3::Z,
+            fov_deg: 60.0,
+            width: 64,
+            height: 48,
+        };
         (0..n)
             .map(|i| View { camera, width: 64 + i, height: 48, rgb: vec![], depth: vec![], index: vec![], normal: vec![], visible: Default::default() })
             .collect()
@@ -154,10 +163,7 @@ mod tests {
         assert_eq!(masks[2].width, 66, "annotated masks are kept");
         let log = rec.0.into_inner().unwrap();
         // 3 (after 2: initials only), 0 (after annotated 4: initials only), 1 (after 0).
-        assert_eq!(
-            log,
-            vec![(67, vec![(66, true), (68, true)]), (64, vec![(66, true), (68, true)]), (65, vec![(66, true), (68, true), (64, false)])]
-        );
+        assert_eq!(log, vec![(67, vec![(66, true), (68, true)]), (64, vec![(66, true), (68, true)]), (65, vec![(66, true), (68, true), (64, false)])]);
         let bad = propagate_from(&rec_new(), &v, &[(7, Mask::empty(1, 1))], PromptStrategy::Fusion, &|| false, &mut |_| {});
         assert!(matches!(bad, Err(FusionError::Pipeline(Error::Prompt(m))) if m.contains("view 7 does not exist")));
         let twice = propagate_from(&rec_new(), &v, &[(1, Mask::empty(65, 48)), (1, Mask::empty(65, 48))], PromptStrategy::Fusion, &|| false, &mut |_| {});

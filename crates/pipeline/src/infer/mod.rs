@@ -8,6 +8,7 @@
 
 pub mod builtin;
 pub mod fusion;
+pub mod prompts;
 
 pub use builtin::{BuiltinParams, BuiltinSegmenter};
 

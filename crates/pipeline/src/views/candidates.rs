@@ -49,6 +49,28 @@ pub struct Candidate {
     pub tile: Option<[f32; 2]>,
 }
 
+impl Candidate {
+    /// A candidate not yet evaluated (no visibility, rate or selection).
+    pub fn new(index: usize, ring: usize, k: usize, azimuth_deg: f32, elevation_deg: f32, camera: Camera, tile: Option<[f32; 2]>) -> Candidate {
+        Candidate {
+            index,
+            ring,
+            k,
+            azimuth_deg,
+            elevation_deg,
+            camera,
+            visible_voxels: 0,
+            visible_points: 0,
+            structure_voxels: 0,
+            rate: 0.0,
+            consensus: None,
+            selected: false,
+            reason: String::new(),
+            tile,
+        }
+    }
+}
+
 /// Candidate cameras for `frame`: one ring per elevation of `p.elevations_deg`,
 /// `p.candidates` per ring.
 pub fn candidates(frame: &BridgeFrame, p: &ViewParams) -> Vec<Candidate> {
@@ -72,22 +94,7 @@ pub fn rings(frame: &BridgeFrame, p: &ViewParams, elevations: &[f32]) -> Vec<Can
                 let h = horiz.length();
                 let position = target + horiz + frame.up * (h * el.to_radians().tan());
                 let camera = Camera { position, target, up: frame.up, fov_deg: p.fov_deg, width: p.width, height: p.height };
-                out.push(Candidate {
-                    index: out.len(),
-                    ring,
-                    k,
-                    azimuth_deg: az % 360.0,
-                    elevation_deg: el,
-                    camera,
-                    visible_voxels: 0,
-                    visible_points: 0,
-                    structure_voxels: 0,
-                    rate: 0.0,
-                    consensus: None,
-                    selected: false,
-                    reason: String::new(),
-                    tile: None,
-                });
+                out.push(Candidate::new(out.len(), ring, k, az % 360.0, el, camera, None));
             }
         }
         out

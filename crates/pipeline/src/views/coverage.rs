@@ -50,7 +50,7 @@ const MIN_FOV_DEG: f32 = 10.0;
 /// `first_index`; `ring` is `usize::MAX` (no ring) and `k` the tile number.
 pub fn tile_candidates(frame: &BridgeFrame, p: &ViewParams, tile_length: f32, first_index: usize) -> Vec<Candidate> {
     let len = frame.box_hi.x - frame.box_lo.x;
-    if !(tile_length > 0.0) || len < 1.5 * tile_length {
+    if tile_length.is_nan() || tile_length <= 0.0 || len < 1.5 * tile_length {
         return Vec::new();
     }
     let n = ((len / tile_length).ceil() as usize).min(p.max_tiles.max(1));
@@ -89,22 +89,8 @@ pub fn tile_candidates(frame: &BridgeFrame, p: &ViewParams, tile_length: f32, fi
                         lo = m;
                     }
                 }
-                out.push(Candidate {
-                    index: first_index + out.len(),
-                    ring: usize::MAX,
-                    k: t,
-                    azimuth_deg: if side > 0.0 { 90.0 } else { 270.0 },
-                    elevation_deg: el,
-                    camera: place(hi * p.distance_factor),
-                    visible_voxels: 0,
-                    visible_points: 0,
-                    structure_voxels: 0,
-                    rate: 0.0,
-                    consensus: None,
-                    selected: false,
-                    reason: String::new(),
-                    tile: Some([x0, x1]),
-                });
+                let azimuth = if side > 0.0 { 90.0 } else { 270.0 };
+                out.push(Candidate::new(first_index + out.len(), usize::MAX, t, azimuth, el, place(hi * p.distance_factor), Some([x0, x1])));
             }
         }
     }
@@ -349,22 +335,8 @@ mod tests {
 
     fn cand(index: usize, ring: usize, k: usize, rate: f64, azimuth: f32) -> Candidate {
         let (s, c) = azimuth.to_radians().sin_cos();
-        Candidate {
-            index,
-            ring,
-            k,
-            azimuth_deg: azimuth,
-            elevation_deg: 20.0,
-            camera: Camera { position: Vec3::new(100.0 * c, 100.0 * s, 30.0), target: Vec3::ZERO, up: Vec3::Z, fov_deg: 60.0, width: 64, height: 48 },
-            visible_voxels: 0,
-            visible_points: 0,
-            structure_voxels: 0,
-            rate,
-            consensus: None,
-            selected: false,
-            reason: String::new(),
-            tile: None,
-        }
+        let camera = Camera { position: Vec3::new(100.0 * c, 100.0 * s, 30.0), target: Vec3::ZERO, up: Vec3::Z, fov_deg: 60.0, width: 64, height: 48 };
+        Candidate { rate, ..Candidate::new(index, ring, k, azimuth, 20.0, camera, None) }
     }
 
     #[test]
@@ -374,9 +346,8 @@ mod tests {
         let p = ViewParams { candidates: 4, coverage_min_gain: 0.1, max_views: 4, ..ViewParams::default() };
         let mut cands: Vec<Candidate> = (0..4).map(|k| cand(k, 0, k, 0.3 + 0.01 * k as f64, 90.0 * k as f32)).collect();
         cands[0].structure_voxels = 3;
-        let seen = [[1, 1, 1, 0, 0, 0], [1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 0], [0, 0, 0, 0, 0, 1]]
-            .map(|r| r.iter().map(|&x| x == 1).collect::<Vec<bool>>())
-            .to_vec();
+        let seen =
+            [[1, 1, 1, 0, 0, 0], [1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 0], [0, 0, 0, 0, 0, 1]].map(|r| r.iter().map(|&x| x == 1).collect::<Vec<bool>>()).to_vec();
         let weight = [10, 10, 10, 10, 10, 0];
         let s = select_coverage(&mut cands, &seen, &weight, &p);
         assert_eq!(s.rule, SelectionRule::Coverage);

@@ -193,10 +193,7 @@ impl ViewParams {
         check_range("views.voxel_spacing_factor", v.voxel_spacing_factor, 0.1, 100.0)?;
         check_range("views.voxel_max_divisions", v.voxel_max_divisions, 10.0, 10_000.0)?;
         check_count("views.candidates", v.candidates, 3, 360)?;
-        check_count("views.elevations_deg (count)", v.elevations_deg.len(), 1, 16)?;
-        for &e in &v.elevations_deg {
-            check_range("views.elevations_deg", e, -80.0, 85.0)?;
-        }
+        check_elevations("views.elevations_deg", &v.elevations_deg, 1, 16)?;
         check_range("views.distance_factor", v.distance_factor, 0.1, 100.0)?;
         check_range("views.fov_deg", v.fov_deg, 10.0, 150.0)?;
         if !(64..=8192).contains(&v.width) || !(64..=8192).contains(&v.height) {
@@ -223,18 +220,12 @@ impl ViewParams {
         if v.min_views < 1 || v.min_views > v.candidates * v.elevations_deg.len() {
             return Err("views.min_views must be between 1 and the number of candidates".into());
         }
-        check_count("views.coverage_elevations_deg (count)", v.coverage_elevations_deg.len(), 1, 16)?;
-        for &e in &v.coverage_elevations_deg {
-            check_range("views.coverage_elevations_deg", e, -80.0, 85.0)?;
-        }
+        check_elevations("views.coverage_elevations_deg", &v.coverage_elevations_deg, 1, 16)?;
         if let Some(t) = v.tile_length {
             check_range("views.tile_length", t, 1.0, MAX_LENGTH_M)?;
         }
         check_count("views.max_tiles", v.max_tiles, 0, 64)?;
-        check_count("views.tile_elevations_deg (count)", v.tile_elevations_deg.len(), 0, 8)?;
-        for &e in &v.tile_elevations_deg {
-            check_range("views.tile_elevations_deg", e, -80.0, 85.0)?;
-        }
+        check_elevations("views.tile_elevations_deg", &v.tile_elevations_deg, 0, 8)?;
         check_count("views.max_views", v.max_views, 1, 64)?;
         check_range("views.coverage_min_gain", v.coverage_min_gain, 0.0, 1.0)?;
         Ok(())
@@ -247,6 +238,15 @@ impl ViewParams {
     pub fn tile_length_for(&self, width: f32, height: f32) -> f32 {
         self.tile_length.unwrap_or_else(|| 40f32.max(2.0 * width).max(3.0 * height))
     }
+}
+
+/// A list of elevations: between `lo` and `hi` of them, each in [-80°, 85°].
+fn check_elevations(name: &str, list: &[f32], lo: usize, hi: usize) -> Result<(), String> {
+    check_count(&format!("{name} (count)"), list.len(), lo, hi)?;
+    for &e in list {
+        check_range(name, e, -80.0, 85.0)?;
+    }
+    Ok(())
 }
 
 /// Default voxel size: `max(factor * spacing, diagonal / max_divisions)`, then enlarged until

@@ -1,0 +1,149 @@
+//! Imperfect prompts, as people paint them, made from a full mask: for measuring how the
+//! pipeline degrades (eval/quality `--prompt`) and for tests.
+//!
+//! - [`sparse_clicks`]: a few small dots inside every connected region of every class (about
+//!   `share` of the annotated pixels), the rest unannotated: a quick annotator who clicks.
+//! - [`bleed`]: every class's region grown by `radius` pixels over the regions of lower class
+//!   ids (the thin components, whose ids are higher, spill onto the deck and the background):
+//!   an annotator with a wide brush who paints over the boundaries.
+
+use crate::geometry::Rng;
+use crate::infer::Mask;
+use crate::labels::UNANNOTATED;
+
+/// Radius of one click, pixels (a dot of 13 pixels).
+const DOT_RADIUS: i64 = 2;
+
+/// Sparse clicks from `full`: for each 4-connected region of one class, dots of radius
+/// [`DOT_RADIUS`] at `max(1, share * region / 13)` pixels drawn inside it (deterministic per
+/// `seed`); a dot keeps only its pixels inside the region.
+pub fn sparse_clicks(full: &Mask, share: f64, seed: u64) -> Mask {
+    let (w, h) = (full.width as i64, full.height as i64);
+    let mut region = vec![u32::MAX; full.data.len()];
+    let mut out = Mask::empty(full.width, full.height);
+    let mut rng = Rng::derive(seed, 0xC11C);
+    let mut stack = Vec::new();
+    let mut members = Vec::new();
+    let mut next = 0u32;
+    for start in 0..full.data.len() {
+        let c = full.data[start];
+        if c == UNANNOTATED || region[start] != u32::MAX {
+            continue;
+        }
+        // Flood fill one region.
+        members.clear();
+        region[start] = next;
+        stack.push(start);
+        while let Some(p) = stack.pop() {
+            members.push(p);
+            let (x, y) = ((p as i64) % w, (p as i64) / w);
+            for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                    continue;
+                }
+                let q = (ny * w + nx) as usize;
+                if region[q] == u32::MAX && full.data[q] == c {
+                    region[q] = next;
+                    stack.push(q);
+                }
+            }
+        }
+        let dots = ((share * members.len() as f64 / 13.0).round() as usize).max(1);
+        for _ in 0..dots {
+            let p = members[(rng.f64() * members.len() as f64) as usize % members.len()];
+            let (x, y) = ((p as i64) % w, (p as i64) / w);
+            for dy in -DOT_RADIUS..=DOT_RADIUS {
+                for dx in -DOT_RADIUS..=DOT_RADIUS {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if dx * dx + dy * dy > DOT_RADIUS * DOT_RADIUS || nx < 0 || ny < 0 || nx >= w || ny >= h {
+                        continue;
+                    }
+                    let q = (ny * w + nx) as usize;
+                    if region[q] == next {
+                        out.data[q] = c;
+                    }
+                }
+            }
+        }
+        next += 1;
+    }
+    out
+}
+
+/// `full` with every class grown by `radius` pixels (square window) over annotated pixels of
+/// lower class ids; unannotated pixels stay unannotated.
+pub fn bleed(full: &Mask, radius: u32) -> Mask {
+    let (w, h, r) = (full.width as i64, full.height as i64, radius as i64);
+    let mut out = full.clone();
+    for y in 0..h {
+        for x in 0..w {
+            let p = (y * w + x) as usize;
+            let mut c = full.data[p];
+            if c == UNANNOTATED {
+                continue;
+            }
+            for ny in (y - r).max(0)..=(y + r).min(h - 1) {
+                for nx in (x - r).max(0)..=(x + r).min(w - 1) {
+                    let q = full.data[(ny * w + nx) as usize];
+                    if q != UNANNOTATED && q > c {
+                        c = q;
+                    }
+                }
+            }
+            out.data[p] = c;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 40 x 20: class 1 on the left half, class 3 on the right, a 2-pixel class-4 stripe at
+    /// x = 10..12, and unannotated row 0.
+    fn full() -> Mask {
+        let mut m = Mask::empty(40, 20);
+        for y in 1..20 {
+            for x in 0..40 {
+                m.data[y * 40 + x] = if (10..12).contains(&x) {
+                    4
+                } else if x < 20 {
+                    1
+                } else {
+                    3
+                };
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn clicks_touch_every_region_sparsely_and_never_cross_a_boundary() {
+        let f = full();
+        let c = sparse_clicks(&f, 0.05, 1);
+        let annotated: Vec<usize> = (0..c.data.len()).filter(|&p| c.data[p] != UNANNOTATED).collect();
+        assert!(annotated.iter().all(|&p| c.data[p] == f.data[p]), "a click keeps the true class");
+        // Regions: class 1 left of the stripe, class 1 right of it, the stripe, class 3.
+        for (x0, x1, class) in [(0, 10, 1), (12, 20, 1), (10, 12, 4), (20, 40, 3)] {
+            assert!(annotated.iter().any(|&p| (x0..x1).contains(&(p % 40)) && c.data[p] == class), "region {x0}..{x1} clicked");
+        }
+        let share = annotated.len() as f64 / f.data.iter().filter(|&&v| v != UNANNOTATED).count() as f64;
+        assert!(share > 0.02 && share < 0.15, "share {share}");
+        assert_eq!(sparse_clicks(&f, 0.05, 1), c, "deterministic");
+    }
+
+    #[test]
+    fn bleeding_grows_higher_ids_by_the_radius() {
+        let f = full();
+        let b = bleed(&f, 3);
+        // The stripe (4) grows 3 px each side over class 1; class 3 grows 3 px over class 1.
+        assert_eq!(b.data[5 * 40 + 7], 4);
+        assert_eq!(b.data[5 * 40 + 6], 1);
+        assert_eq!(b.data[5 * 40 + 14], 4);
+        assert_eq!(b.data[5 * 40 + 17], 3);
+        assert_eq!(b.data[5 * 40 + 16], 1);
+        assert_eq!(b.data[0], UNANNOTATED, "unannotated stays so");
+    }
+}
