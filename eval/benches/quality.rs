@@ -228,7 +228,7 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> (R
     // Full mask; sparse clicks (about 5 % of the annotated pixels); boundaries bled by 3 px.
     let prompt = match PROMPT_KIND.get().map_or("full", |s| s.as_str()) {
         "clicks" => pipeline::infer::prompts::sparse_clicks(&full, 0.05, 1),
-        "bled" => pipeline::infer::prompts::bleed(&full, 3),
+        "bled" => pipeline::infer::prompts::bleed(&full, 3, 1),
         _ => full,
     };
     let seg = BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), params.builtin.clone());

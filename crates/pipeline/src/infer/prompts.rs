@@ -3,9 +3,9 @@
 //!
 //! - [`sparse_clicks`]: a few small dots inside every connected region of every class (about
 //!   `share` of the annotated pixels), the rest unannotated: a quick annotator who clicks.
-//! - [`bleed`]: every class's region grown by `radius` pixels over the regions of lower class
-//!   ids (the thin components, whose ids are higher, spill onto the deck and the background):
-//!   an annotator with a wide brush who paints over the boundaries.
+//! - [`bleed`]: every boundary moved by up to `radius` pixels either way (each pixel takes the
+//!   label of a random pixel within `radius`): an annotator with a wide brush who paints over
+//!   the boundaries.
 
 use crate::geometry::Rng;
 use crate::infer::Mask;
@@ -71,27 +71,27 @@ pub fn sparse_clicks(full: &Mask, share: f64, seed: u64) -> Mask {
     out
 }
 
-/// `full` with every class grown by `radius` pixels (square window) over annotated pixels of
-/// lower class ids; unannotated pixels stay unannotated.
-pub fn bleed(full: &Mask, radius: u32) -> Mask {
+/// `full` with its boundaries bled by up to `radius` pixels: every annotated pixel takes the
+/// label of the annotated pixel at a random offset within `radius` (deterministic per `seed`),
+/// so near a boundary each side spills onto the other by up to `radius` and regions narrower
+/// than the offset are partly overpainted; unannotated pixels stay unannotated.
+pub fn bleed(full: &Mask, radius: u32, seed: u64) -> Mask {
     let (w, h, r) = (full.width as i64, full.height as i64, radius as i64);
     let mut out = full.clone();
+    let mut rng = Rng::derive(seed, 0xB1EED);
     for y in 0..h {
         for x in 0..w {
             let p = (y * w + x) as usize;
-            let mut c = full.data[p];
-            if c == UNANNOTATED {
+            if full.data[p] == UNANNOTATED {
                 continue;
             }
-            for ny in (y - r).max(0)..=(y + r).min(h - 1) {
-                for nx in (x - r).max(0)..=(x + r).min(w - 1) {
-                    let q = full.data[(ny * w + nx) as usize];
-                    if q != UNANNOTATED && q > c {
-                        c = q;
-                    }
-                }
+            let dx = (rng.f64() * (2 * r + 1) as f64) as i64 - r;
+            let dy = (rng.f64() * (2 * r + 1) as f64) as i64 - r;
+            let (nx, ny) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
+            let q = full.data[(ny * w + nx) as usize];
+            if q != UNANNOTATED {
+                out.data[p] = q;
             }
-            out.data[p] = c;
         }
     }
     out
@@ -135,15 +135,18 @@ mod tests {
     }
 
     #[test]
-    fn bleeding_grows_higher_ids_by_the_radius() {
+    fn bleeding_moves_boundaries_by_at_most_the_radius() {
         let f = full();
-        let b = bleed(&f, 3);
-        // The stripe (4) grows 3 px each side over class 1; class 3 grows 3 px over class 1.
-        assert_eq!(b.data[5 * 40 + 7], 4);
-        assert_eq!(b.data[5 * 40 + 6], 1);
-        assert_eq!(b.data[5 * 40 + 14], 4);
-        assert_eq!(b.data[5 * 40 + 17], 3);
-        assert_eq!(b.data[5 * 40 + 16], 1);
+        let b = bleed(&f, 3, 1);
+        let changed: Vec<usize> = (0..f.data.len()).filter(|&p| b.data[p] != f.data[p]).collect();
+        assert!(!changed.is_empty(), "some boundary pixels change");
+        for &p in &changed {
+            let x = (p % 40) as i64;
+            // Boundaries at x = 10, 12 and 20: every change lies within 3 px of one.
+            assert!([10i64, 12, 20].iter().any(|&e| (x - e).abs() <= 3 || (x - (e - 1)).abs() <= 3), "pixel {p} (x {x}) changed");
+        }
+        assert_eq!(b.data[5 * 40 + 30], 3, "far from a boundary nothing changes");
         assert_eq!(b.data[0], UNANNOTATED, "unannotated stays so");
+        assert_eq!(bleed(&f, 3, 1), b, "deterministic");
     }
 }

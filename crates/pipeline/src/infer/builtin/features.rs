@@ -13,9 +13,16 @@
 //! - height above the local ground (lowest voxel within a 3x3 of 2 m cells), divided by the
 //!   structure height;
 //! - position in the bridge frame: along-axis and across coordinates divided by the
-//!   structure box's half-length and half-width, height by the structure box height.
+//!   structure box's half-length and half-width, height by the structure box height;
+//! - column context ([`N_COLUMN`] more, used when `builtin.column_features` is on): in the
+//!   voxel's vertical column of the bridge frame (cells of one voxel length across, layers
+//!   of one voxel length), the share of the layers between the local ground and the voxel that
+//!   are occupied, the share of the layers between the voxel and the column's top that are
+//!   occupied, and the column's top above the voxel divided by the structure height. They
+//!   say what local shape cannot: a wall face is occupied all the way down, a pier cap or a
+//!   deck soffit has free space beneath, a road surface has nothing above, a cap is covered.
 //!
-//! Invariant: `point_features(v)` has [`N_GEOM`] entries for occupied voxel v.
+//! Invariant: `of(v)` has [`N_FEATURES`] entries for occupied voxel v.
 
 use rayon::prelude::*;
 
@@ -24,20 +31,24 @@ use crate::geometry::spatial::voxel::VoxelGrid;
 use crate::geometry::{Mat3, Vec3};
 use crate::views::{BridgeFrame, Ground};
 
-/// Number of geometric features per voxel.
+/// Number of local geometric features per voxel.
 pub const N_GEOM: usize = 12;
+/// Number of column-context features after them.
+pub const N_COLUMN: usize = 3;
+/// Features stored per voxel.
+pub const N_FEATURES: usize = N_GEOM + N_COLUMN;
 
 /// Features of every occupied voxel.
 #[derive(Clone, Debug)]
 pub struct VoxelFeatures {
-    /// Row-major [voxels x N_GEOM].
+    /// Row-major [voxels x N_FEATURES].
     pub data: Vec<f32>,
 }
 
 impl VoxelFeatures {
     /// Features of occupied voxel `v`.
     pub fn of(&self, v: usize) -> &[f32] {
-        &self.data[v * N_GEOM..(v + 1) * N_GEOM]
+        &self.data[v * N_FEATURES..(v + 1) * N_FEATURES]
     }
 }
 
@@ -118,12 +129,24 @@ pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame) -> VoxelFeatures {
     let half_wid = ((frame.box_hi.y - frame.box_lo.y) * 0.5).max(1e-3);
     let height = (frame.box_hi.z - frame.box_lo.z).max(1e-3);
     let mid = (frame.box_lo + frame.box_hi) * 0.5;
+    // Vertical columns of the frame: (cell across the ground plane) -> sorted layers.
+    let l = grid.size;
+    let column_of = |q: Vec3| ((q.x / l).floor() as i64, (q.y / l).floor() as i64);
+    let layer_of = |z: f32| (z / l).floor() as i64;
+    let mut columns: std::collections::HashMap<(i64, i64), Vec<i64>> = std::collections::HashMap::new();
+    for q in &local {
+        columns.entry(column_of(*q)).or_default().push(layer_of(q.z));
+    }
+    for c in columns.values_mut() {
+        c.sort_unstable();
+        c.dedup();
+    }
     let data: Vec<f32> = (0..nv)
         .into_par_iter()
         .flat_map_iter(|v| {
             let q = local[v];
             let g = ground.at(q);
-            let mut f = [0f32; N_GEOM];
+            let mut f = [0f32; N_FEATURES];
             let shape = |m: &Moments| -> ([f32; 3], Vec3, Vec3) {
                 match m.pca() {
                     Some((l, e)) if l[0] > 1e-12 => ([(l[0] - l[1]) / l[0], (l[1] - l[2]) / l[0], l[2] / l[0]], e[2], e[0]),
@@ -140,6 +163,14 @@ pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame) -> VoxelFeatures {
             f[9] = (q.z - g) / height;
             f[10] = (q.x - mid.x) / half_len;
             f[11] = ((q.y - mid.y) / half_wid).abs();
+            let col = &columns[&column_of(q)];
+            let (me, ground_layer) = (layer_of(q.z), layer_of(g));
+            let below = col.partition_point(|&z| z < me);
+            let below_ground = col.partition_point(|&z| z < ground_layer);
+            let top = *col.last().expect("the voxel's own layer");
+            f[12] = (below - below_ground) as f32 / ((me - ground_layer).max(1)) as f32;
+            f[13] = (col.len() - below - 1) as f32 / ((top - me).max(1)) as f32;
+            f[14] = (top - me) as f32 * l / height;
             f
         })
         .collect();

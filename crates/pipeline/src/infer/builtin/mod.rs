@@ -17,7 +17,7 @@ use crate::geometry::Rng;
 use crate::infer::{Mask, Prompt, SegmentError, Segmenter};
 use crate::labels::UNANNOTATED;
 use crate::views::render::View;
-use features::{VoxelFeatures, N_GEOM};
+use features::{VoxelFeatures, N_FEATURES, N_GEOM};
 
 /// Parameters of the builtin segmenter.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -44,6 +44,8 @@ pub struct BuiltinParams {
     pub smooth_normal_dot: f32,
     /// Seed of the forest.
     pub seed: u64,
+    /// Use the column-context features ([`features`]) besides the local ones.
+    pub column_features: bool,
 }
 
 impl BuiltinParams {
@@ -57,7 +59,7 @@ impl BuiltinParams {
         check_count("builtin.samples_per_class", b.samples_per_class, 1, 100_000)?;
         check_range("builtin.secondary_weight", b.secondary_weight, 0.0, 10.0)?;
         // More random features than the segmenter has would only repeat the same ones.
-        check_count("builtin.features_per_split", b.features_per_split, 1, N_GEOM + 3)?;
+        check_count("builtin.features_per_split", b.features_per_split, 1, N_FEATURES + 3)?;
         check_count("builtin.smooth_radius", b.smooth_radius, 0, 16)?;
         check_range("builtin.smooth_depth_rel", b.smooth_depth_rel, 0.0, 10.0)?;
         check_range("builtin.smooth_normal_dot", b.smooth_normal_dot, -1.0, 1.0)?;
@@ -78,6 +80,7 @@ impl Default for BuiltinParams {
             smooth_depth_rel: 0.02,
             smooth_normal_dot: 0.8,
             seed: 7,
+            column_features: false,
         }
     }
 }
@@ -96,16 +99,26 @@ impl BuiltinSegmenter {
         BuiltinSegmenter { point_voxel: grid.point_voxel.clone(), features, color: cloud.color.clone(), params }
     }
 
+    /// Geometric features used: the local ones, plus the column context when enabled.
+    fn n_geom(&self) -> usize {
+        if self.params.column_features {
+            N_FEATURES
+        } else {
+            N_GEOM
+        }
+    }
+
     fn n_features(&self) -> usize {
-        N_GEOM + if self.color.is_some() { 3 } else { 0 }
+        self.n_geom() + if self.color.is_some() { 3 } else { 0 }
     }
 
     fn pixel_features(&self, point: usize, out: &mut [f32]) {
-        out[..N_GEOM].copy_from_slice(self.features.of(self.point_voxel[point] as usize));
+        let g = self.n_geom();
+        out[..g].copy_from_slice(&self.features.of(self.point_voxel[point] as usize)[..g]);
         if let Some(c) = &self.color {
             let c = c[point];
             for k in 0..3 {
-                out[N_GEOM + k] = c[k] as f32 / 255.0;
+                out[g + k] = c[k] as f32 / 255.0;
             }
         }
     }
