@@ -139,6 +139,7 @@ pub fn summary_json(
         "selection": mv.selection.rule,
         "coverage": seg.coverage,
         "decided_by_votes": seg.decided,
+        "classified_unseen": seg.classified_unseen,
         "propagation": seg.propagation,
         "refinement": seg.refine,
         "params": params,

@@ -292,6 +292,8 @@ pub struct Segmentation {
     pub prompt_views: Vec<usize>,
     /// Points decided by the votes.
     pub decided: usize,
+    /// Points no view saw labelled by the segmenter's own prediction (`vote.unseen`).
+    pub classified_unseen: usize,
     /// How the rest were labelled.
     pub propagation: crate::segment3d::vote::Propagation,
     /// Share of points seen by no view, one, two or more.
@@ -360,8 +362,22 @@ pub fn segment_with_prompts(
     let t1 = Instant::now();
     progress.start("voting", 1);
     let votes = crate::segment3d::vote::count(&cloud.points, &mv.views, &masks);
-    let decided = crate::segment3d::vote::decide(&votes, params.vote.rule);
-    let n_decided = decided.iter().filter(|d| d.is_some()).count();
+    let mut decided = crate::segment3d::vote::decide(&votes, params.vote.rule);
+    let mut classified = 0;
+    if params.vote.unseen == crate::segment3d::vote::UnseenRule::Classifier {
+        let unseen: Vec<u32> = (0..cloud.len() as u32).filter(|&i| votes.visible[i as usize] == 0).collect();
+        let annotated: Vec<crate::infer::Prompt> =
+            prompts.iter().map(|(v, m)| crate::infer::Prompt { view: &mv.views[*v], mask: m, annotated: true }).collect();
+        if !unseen.is_empty() {
+            if let Some(labels) = seg.classify_points(&annotated, &unseen).map_err(|e| Error::Segmenter { view: prompts[0].0, message: e.to_string() })? {
+                for (&i, l) in unseen.iter().zip(labels) {
+                    decided[i as usize] = Some(l);
+                }
+                classified = unseen.len();
+            }
+        }
+    }
+    let n_decided = decided.iter().filter(|d| d.is_some()).count() - classified;
     let coverage = crate::views::Coverage::from_counts(&votes.visible);
     let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, propagation) = crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
@@ -380,7 +396,18 @@ pub fn segment_with_prompts(
     }
     progress.advance(1);
     let timings = SegmentTimings { inference: t_inf, voting: t_vote, refine: t2.elapsed().as_secs_f64() };
-    Ok(Segmentation { labels, masks, prompt_views: prompts.iter().map(|p| p.0).collect(), decided: n_decided, propagation, coverage, refine, voted, timings })
+    Ok(Segmentation {
+        labels,
+        masks,
+        prompt_views: prompts.iter().map(|p| p.0).collect(),
+        decided: n_decided,
+        classified_unseen: classified,
+        propagation,
+        coverage,
+        refine,
+        voted,
+        timings,
+    })
 }
 
 #[cfg(test)]

@@ -45,6 +45,22 @@ fn builtin_with_fusion_labels_every_view_from_one_annotated_view() {
     }
     assert!(worst >= 0.9, "worst view pixel accuracy {worst:.3}");
     assert_eq!(seg.name(), "builtin");
+
+    // The same forest labels points directly, without a view (for points no view sees): the
+    // points view 0 does not show, scored by mean class recall.
+    let shown: std::collections::HashSet<i32> = mv.views[0].index.iter().copied().collect();
+    let hidden: Vec<u32> = (0..cloud.len() as u32).filter(|i| !shown.contains(&(*i as i32))).step_by(7).collect();
+    let prompt = [pipeline::infer::Prompt { view: &mv.views[0], mask: &truth[0], annotated: true }];
+    let got = seg.classify_points(&prompt, &hidden).unwrap().expect("builtin classifies points");
+    let (mut hit, mut tot) = ([0u64; 9], [0u64; 9]);
+    for (&i, &g) in hidden.iter().zip(&got) {
+        let c = labels[i as usize] as usize;
+        tot[c] += 1;
+        hit[c] += (g as usize == c) as u64;
+    }
+    let present: Vec<usize> = (0..9).filter(|&c| tot[c] > 100).collect();
+    let recall = present.iter().map(|&c| hit[c] as f64 / tot[c] as f64).sum::<f64>() / present.len() as f64;
+    assert!(recall >= 0.7, "points without a view: mean class recall {recall:.3} over {present:?}");
 }
 
 #[test]

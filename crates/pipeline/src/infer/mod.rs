@@ -74,6 +74,13 @@ pub trait Segmenter: Send + Sync {
     fn name(&self) -> &str;
     /// Label every pixel of `target` from `prompts`.
     fn segment(&self, target: &View, prompts: &[Prompt<'_>]) -> Result<Mask, SegmentError>;
+
+    /// Label the cloud's points `points` directly from `prompts`, for points no view shows;
+    /// `None` when the segmenter cannot (it needs an image), and the caller propagates labels
+    /// from neighbours instead.
+    fn classify_points(&self, _prompts: &[Prompt<'_>], _points: &[u32]) -> Result<Option<Vec<u8>>, SegmentError> {
+        Ok(None)
+    }
 }
 
 /// The mask a careful annotator would paint on `view`: every pixel with a point takes the

@@ -57,6 +57,22 @@ pub struct VoteParams {
     /// 5M-point beam scan (bench/segment), 5 voxel lengths left 280 000 points that no view
     /// sees beyond the cap, as `other` (deck recall 85 %); 20 leaves none (deck recall 99.7 %).
     pub propagate_max_dist: Option<f32>,
+    /// Points no view sees: `propagate` (default: from their nearest decided neighbours, as
+    /// undecided points) or `classifier` (the segmenter's own prediction from the points'
+    /// features, trained on the annotated prompts, when the segmenter can: builtin yes,
+    /// SegGPT no). Measured in docs/quality.md.
+    pub unseen: UnseenRule,
+}
+
+/// How points no view sees are labelled.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnseenRule {
+    /// From the nearest decided neighbours ([`propagate`]).
+    #[default]
+    Propagate,
+    /// The segmenter's prediction from the points' own features.
+    Classifier,
 }
 
 impl VoteParams {
@@ -84,7 +100,7 @@ impl VoteParams {
 
 impl Default for VoteParams {
     fn default() -> Self {
-        VoteParams { rule: VoteRule::default(), propagate_k: 8, propagate_max_dist: None }
+        VoteParams { rule: VoteRule::default(), propagate_k: 8, propagate_max_dist: None, unseen: UnseenRule::Propagate }
     }
 }
 

@@ -99,6 +99,61 @@ impl BuiltinSegmenter {
         BuiltinSegmenter { point_voxel: grid.point_voxel.clone(), features, color: cloud.color.clone(), params }
     }
 
+    /// The training set of `prompts` (annotated pixels with a point, class-balanced, see the
+    /// budget rule below): (features row-major, class index, the classes).
+    fn training_set(&self, prompts: &[Prompt<'_>]) -> Result<(Vec<f32>, Vec<u8>, Vec<u8>), SegmentError> {
+        let nf = self.n_features();
+        // Training set: annotated prompt pixels that have a point, class-balanced.
+        // Annotated prompt pixels with a point, per prompt and class.
+        let mut lists: Vec<Vec<Vec<usize>>> = Vec::with_capacity(prompts.len());
+        for pr in prompts {
+            if pr.mask.width != pr.view.width || pr.mask.height != pr.view.height {
+                return Err(SegmentError::SizeMismatch { mask_w: pr.mask.width, mask_h: pr.mask.height, view_w: pr.view.width, view_h: pr.view.height });
+            }
+            let mut by_class: Vec<Vec<usize>> = vec![Vec::new(); 256];
+            for (px, &c) in pr.mask.data.iter().enumerate() {
+                if c != UNANNOTATED && pr.view.index[px] >= 0 {
+                    by_class[c as usize].push(px);
+                }
+            }
+            lists.push(by_class);
+        }
+        let classes: Vec<u8> = (0..255u8).filter(|&c| lists.iter().any(|l| !l[c as usize].is_empty())).collect();
+        if classes.is_empty() {
+            return Err(SegmentError::NoAnnotation);
+        }
+        let mut rng = Rng::derive(self.params.seed, 0x5EED);
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        let mut f = vec![0f32; nf];
+        for (ci, &c) in classes.iter().enumerate() {
+            for (pi, by_class) in lists.iter().enumerate() {
+                let list = &by_class[c as usize];
+                if list.is_empty() {
+                    continue;
+                }
+                // Annotations get the full budget; predictions a smaller share, so their errors
+                // do not compound around the ring.
+                let budget = if prompts[pi].annotated {
+                    self.params.samples_per_class
+                } else {
+                    (self.params.samples_per_class as f32 * self.params.secondary_weight) as usize
+                };
+                let take = list.len().min(budget.max(1));
+                // Deterministic stride subsample with a random phase.
+                let stride = list.len() as f64 / take as f64;
+                let phase = rng.f64() * stride;
+                for k in 0..take {
+                    let px = list[((phase + k as f64 * stride) as usize).min(list.len() - 1)];
+                    self.pixel_features(prompts[pi].view.index[px] as usize, &mut f);
+                    x.extend_from_slice(&f);
+                    y.push(ci as u8);
+                }
+            }
+        }
+        Ok((x, y, classes))
+    }
+
     /// Geometric features used: the local ones, plus the column context when enabled.
     fn n_geom(&self) -> usize {
         if self.params.column_features {
@@ -258,56 +313,34 @@ impl Segmenter for BuiltinSegmenter {
         "builtin"
     }
 
+    /// The forest of [`Segmenter::segment`], trained on `prompts`, applied to the points'
+    /// own features (their voxel's geometry and their colour), without any view.
+    fn classify_points(&self, prompts: &[Prompt<'_>], points: &[u32]) -> Result<Option<Vec<u8>>, SegmentError> {
+        let nf = self.n_features();
+        let (x, y, classes) = self.training_set(prompts)?;
+        if classes.len() == 1 {
+            return Ok(Some(vec![classes[0]; points.len()]));
+        }
+        let forest = Forest::fit(&x, nf, &y, classes.len(), &self.params);
+        let out = points
+            .par_iter()
+            .with_min_len(1024)
+            .map_init(
+                || (vec![0f32; nf], vec![0f32; classes.len()]),
+                |(f, pr), &i| {
+                    self.pixel_features(i as usize, f);
+                    forest.predict(f, pr);
+                    let best = pr.iter().enumerate().fold((0, f32::NEG_INFINITY), |a, (k, &v)| if v > a.1 { (k, v) } else { a }).0;
+                    classes[best]
+                },
+            )
+            .collect();
+        Ok(Some(out))
+    }
+
     fn segment(&self, target: &View, prompts: &[Prompt<'_>]) -> Result<Mask, SegmentError> {
         let nf = self.n_features();
-        // Training set: annotated prompt pixels that have a point, class-balanced.
-        // Annotated prompt pixels with a point, per prompt and class.
-        let mut lists: Vec<Vec<Vec<usize>>> = Vec::with_capacity(prompts.len());
-        for pr in prompts {
-            if pr.mask.width != pr.view.width || pr.mask.height != pr.view.height {
-                return Err(SegmentError::SizeMismatch { mask_w: pr.mask.width, mask_h: pr.mask.height, view_w: pr.view.width, view_h: pr.view.height });
-            }
-            let mut by_class: Vec<Vec<usize>> = vec![Vec::new(); 256];
-            for (px, &c) in pr.mask.data.iter().enumerate() {
-                if c != UNANNOTATED && pr.view.index[px] >= 0 {
-                    by_class[c as usize].push(px);
-                }
-            }
-            lists.push(by_class);
-        }
-        let classes: Vec<u8> = (0..255u8).filter(|&c| lists.iter().any(|l| !l[c as usize].is_empty())).collect();
-        if classes.is_empty() {
-            return Err(SegmentError::NoAnnotation);
-        }
-        let mut rng = Rng::derive(self.params.seed, 0x5EED);
-        let mut x = Vec::new();
-        let mut y = Vec::new();
-        let mut f = vec![0f32; nf];
-        for (ci, &c) in classes.iter().enumerate() {
-            for (pi, by_class) in lists.iter().enumerate() {
-                let list = &by_class[c as usize];
-                if list.is_empty() {
-                    continue;
-                }
-                // Annotations get the full budget; predictions a smaller share, so their errors
-                // do not compound around the ring.
-                let budget = if prompts[pi].annotated {
-                    self.params.samples_per_class
-                } else {
-                    (self.params.samples_per_class as f32 * self.params.secondary_weight) as usize
-                };
-                let take = list.len().min(budget.max(1));
-                // Deterministic stride subsample with a random phase.
-                let stride = list.len() as f64 / take as f64;
-                let phase = rng.f64() * stride;
-                for k in 0..take {
-                    let px = list[((phase + k as f64 * stride) as usize).min(list.len() - 1)];
-                    self.pixel_features(prompts[pi].view.index[px] as usize, &mut f);
-                    x.extend_from_slice(&f);
-                    y.push(ci as u8);
-                }
-            }
-        }
+        let (x, y, classes) = self.training_set(prompts)?;
         let n_classes = classes.len();
         let mut out = Mask::empty(target.width, target.height);
         if n_classes == 1 {
