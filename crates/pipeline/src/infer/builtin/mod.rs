@@ -85,6 +85,14 @@ impl Default for BuiltinParams {
     }
 }
 
+/// Training samples: features (row-major, `n_features` per sample), the class index of each
+/// sample into `classes`, and the classes (ids) the prompts annotate.
+struct TrainingSet {
+    x: Vec<f32>,
+    y: Vec<u8>,
+    classes: Vec<u8>,
+}
+
 /// The builtin segmenter for one cloud (it holds the cloud's per-voxel features).
 pub struct BuiltinSegmenter {
     point_voxel: Vec<u32>,
@@ -100,8 +108,8 @@ impl BuiltinSegmenter {
     }
 
     /// The training set of `prompts` (annotated pixels with a point, class-balanced, see the
-    /// budget rule below): (features row-major, class index, the classes).
-    fn training_set(&self, prompts: &[Prompt<'_>]) -> Result<(Vec<f32>, Vec<u8>, Vec<u8>), SegmentError> {
+    /// budget rule below).
+    fn training_set(&self, prompts: &[Prompt<'_>]) -> Result<TrainingSet, SegmentError> {
         let nf = self.n_features();
         // Training set: annotated prompt pixels that have a point, class-balanced.
         // Annotated prompt pixels with a point, per prompt and class.
@@ -151,7 +159,7 @@ impl BuiltinSegmenter {
                 }
             }
         }
-        Ok((x, y, classes))
+        Ok(TrainingSet { x, y, classes })
     }
 
     /// Geometric features used: the local ones, plus the column context when enabled.
@@ -317,7 +325,7 @@ impl Segmenter for BuiltinSegmenter {
     /// own features (their voxel's geometry and their colour), without any view.
     fn classify_points(&self, prompts: &[Prompt<'_>], points: &[u32]) -> Result<Option<Vec<u8>>, SegmentError> {
         let nf = self.n_features();
-        let (x, y, classes) = self.training_set(prompts)?;
+        let TrainingSet { x, y, classes } = self.training_set(prompts)?;
         if classes.len() == 1 {
             return Ok(Some(vec![classes[0]; points.len()]));
         }
@@ -340,7 +348,7 @@ impl Segmenter for BuiltinSegmenter {
 
     fn segment(&self, target: &View, prompts: &[Prompt<'_>]) -> Result<Mask, SegmentError> {
         let nf = self.n_features();
-        let (x, y, classes) = self.training_set(prompts)?;
+        let TrainingSet { x, y, classes } = self.training_set(prompts)?;
         let n_classes = classes.len();
         let mut out = Mask::empty(target.width, target.height);
         if n_classes == 1 {
