@@ -411,6 +411,8 @@ fn describe(cloud: &PointCloud, path: &Path, field: &str) -> serde_json::Value {
         "has_intensity": cloud.intensity.is_some(),
         "comments": cloud.source.comments,
         "warnings": cloud.source.warnings,
+        "crs": cloud.source.crs(),
+        "las_records": cloud.source.las_records.iter().map(|r| json!({"user_id": r.user_id, "record_id": r.record_id, "description": r.description, "bytes": r.data.len(), "extended": r.extended})).collect::<Vec<_>>(),
     });
     if let Some(labels) = cloud.labels_from(field) {
         v["classes"] = json!(class_counts(&labels));
@@ -448,6 +450,17 @@ fn info(a: InfoArgs, quiet: bool) -> Result<()> {
     let props: Vec<String> = cloud.attributes.iter().map(|a| format!("{}:{}", a.name, a.data.scalar_type().ply_name())).collect();
     println!("properties  {}", if props.is_empty() { "(none)".into() } else { props.join(" ") });
     println!("colour      {}   intensity {}", if cloud.color.is_some() { "yes" } else { "no" }, if cloud.intensity.is_some() { "yes" } else { "no" });
+    if let Some(crs) = cloud.source.crs() {
+        let what = match (crs.epsg, &crs.wkt) {
+            (Some(e), _) => format!("EPSG:{e} (WKT)"),
+            (None, Some(_)) => "WKT without an EPSG code".into(),
+            (None, None) => "GeoTIFF keys".into(),
+        };
+        println!("crs         {what}");
+    }
+    if !cloud.source.las_records.is_empty() {
+        println!("las records {} (kept in LAS/LAZ outputs)", cloud.source.las_records.len());
+    }
     for key in ["classes", "las_classification"] {
         if let Some(m) = v.get(key).and_then(|c| c.as_object()) {
             println!("{key}");

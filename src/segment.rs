@@ -131,6 +131,7 @@ pub fn summary_json(
     let prompt = (!prompts.is_empty()).then(|| pipeline::run::prompt_report_views(&prompts, allowed));
     json!({
         "points": cloud.len(),
+        "crs": cloud.source.crs(),
         "classes": counts_json(&seg.labels),
         "prompt": prompt,
         "prompt_views": seg.prompt_views,

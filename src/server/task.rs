@@ -194,6 +194,7 @@ fn prepare(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
         "properties": cloud.attributes.iter().map(|a| a.name.clone()).collect::<Vec<_>>(),
         "has_color": cloud.color.is_some(),
         "warnings": cloud.source.warnings,
+        "crs": cloud.source.crs(),
     });
     Ok(json!({"points": cloud.len(), "info": info, "views": crate::views::views_json(&cloud, &mv, &params), "views_bytes": views_bytes}))
 }

@@ -302,12 +302,119 @@ pub struct SourceInfo {
     pub comments: Vec<String>,
     /// Things the reader dropped or repaired, for the user to see.
     pub warnings: Vec<String>,
+    /// LAS/LAZ: the input's VLRs and EVLRs, verbatim (the coordinate system above all),
+    /// except the Extra Bytes description, which the writer makes from the attributes, and
+    /// LASzip's and COPC's records, which describe the input's encoding.
+    pub las_records: Vec<LasRecord>,
+    /// LAS/LAZ: GPS time was standard (adjusted) GPS time, global encoding bit 0.
+    pub las_standard_gps_time: Option<bool>,
+}
+
+/// One LAS variable-length record (VLR) or extended one (EVLR), kept from the input.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LasRecord {
+    /// User id ("LASF_Projection", "LASF_Spec", a vendor's).
+    pub user_id: String,
+    /// Record id.
+    pub record_id: u16,
+    /// Description.
+    pub description: String,
+    /// Payload.
+    pub data: Vec<u8>,
+    /// Stored after the points (EVLR) rather than after the header.
+    pub extended: bool,
+}
+
+/// The coordinate reference system a LAS/LAZ input declared.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Crs {
+    /// OGC WKT (the LASF_Projection 2112 record), when present.
+    pub wkt: Option<String>,
+    /// The EPSG code of the WKT's outermost AUTHORITY / ID, when it has one.
+    pub epsg: Option<u32>,
+    /// GeoTIFF keys (LASF_Projection 34735) are present.
+    pub geotiff: bool,
 }
 
 impl SourceInfo {
     /// Info for a cloud built in memory (synthetic scans, tests).
     pub fn generated(coord_type: ScalarType) -> Self {
-        SourceInfo { format: Format::Ply, detail: "generated".into(), coord_type, las_transform: None, comments: Vec::new(), warnings: Vec::new() }
+        SourceInfo {
+            format: Format::Ply,
+            detail: "generated".into(),
+            coord_type,
+            las_transform: None,
+            comments: Vec::new(),
+            warnings: Vec::new(),
+            las_records: Vec::new(),
+            las_standard_gps_time: None,
+        }
+    }
+
+    /// The coordinate system the input declared (LAS/LAZ CRS records), if any.
+    pub fn crs(&self) -> Option<Crs> {
+        let projection = |id: u16| self.las_records.iter().find(|r| r.user_id.trim_end_matches('\0') == "LASF_Projection" && r.record_id == id);
+        let wkt = projection(2112).map(|r| String::from_utf8_lossy(&r.data).trim_end_matches('\0').trim().to_string()).filter(|w| !w.is_empty());
+        let geotiff = projection(34735).is_some();
+        if wkt.is_none() && !geotiff {
+            return None;
+        }
+        let epsg = wkt.as_deref().and_then(outer_epsg);
+        Some(Crs { wkt, epsg, geotiff })
+    }
+}
+
+/// The EPSG code of a WKT's root node: its own `AUTHORITY["EPSG","n"]` (WKT1) or
+/// `ID["EPSG",n]` (WKT2), a direct child of the outermost node (an authority nested deeper
+/// belongs to a unit, a datum or one part of a compound system, and is not the system's).
+fn outer_epsg(wkt: &str) -> Option<u32> {
+    let bytes = wkt.as_bytes();
+    let (mut depth, mut quoted, mut word_start) = (0usize, false, 0usize);
+    for (i, &c) in bytes.iter().enumerate() {
+        match c {
+            b'"' => quoted = !quoted,
+            _ if quoted => {}
+            b'[' | b'(' => {
+                let word = wkt[word_start..i].trim().to_ascii_uppercase();
+                depth += 1;
+                if depth == 2 && (word == "AUTHORITY" || word == "ID") {
+                    let body = &wkt[i + 1..];
+                    let mut parts = body.split(',');
+                    let name = parts.next()?.trim().trim_matches('"');
+                    let code: String = parts.next()?.chars().take_while(|c| *c != ']' && *c != ')').filter(|c| c.is_ascii_digit()).collect();
+                    if name.eq_ignore_ascii_case("EPSG") {
+                        return code.parse().ok();
+                    }
+                }
+                word_start = i + 1;
+            }
+            b']' | b')' => {
+                depth = depth.saturating_sub(1);
+                word_start = i + 1;
+            }
+            b',' => word_start = i + 1,
+            _ => {}
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod crs_tests {
+    use super::outer_epsg;
+
+    #[test]
+    fn the_epsg_code_is_the_root_systems_own() {
+        assert_eq!(
+            outer_epsg(r#"PROJCS["x",GEOGCS["g",AUTHORITY["EPSG","4258"]],UNIT["metre",1,AUTHORITY["EPSG","9001"]],AUTHORITY["EPSG","25832"]]"#),
+            Some(25832)
+        );
+        // No authority of its own: the unit's is not the system's.
+        assert_eq!(outer_epsg(r#"PROJCS["x",GEOGCS["g",AUTHORITY["EPSG","6152"]],UNIT["foot",0.3048,AUTHORITY["EPSG","9002"]]]"#), None);
+        // A compound system without its own code.
+        assert_eq!(outer_epsg(r#"COMPD_CS["c",PROJCS["p",AUTHORITY["EPSG","2903"]],VERTCS["v",AUTHORITY["EPSG","5703"]]]"#), None);
+        assert_eq!(outer_epsg(r#"PROJCRS["ETRS89 / UTM 32N",BASEGEOGCRS["ETRS89",ID["EPSG",4258]],ID["EPSG",25832]]"#), Some(25832));
+        assert_eq!(outer_epsg("not wkt"), None);
     }
 }
 

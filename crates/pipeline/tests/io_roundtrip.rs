@@ -321,3 +321,89 @@ fn laz_decoder_panics_become_errors() {
     let e = io::read_file(Cursor::new(bytes), Some("x.laz"), &ReadOptions::default()).unwrap_err();
     assert!(matches!(e, IoError::Las(_)), "{e}");
 }
+
+/// A LAS 1.4 file as survey software writes it: a WKT CRS (EPSG:25832), a vendor VLR and an
+/// EVLR, ground / vegetation / noise / unclassified points.
+fn surveyed_las() -> Vec<u8> {
+    const WKT: &str = r#"PROJCS["ETRS89 / UTM zone 32N",GEOGCS["ETRS89",DATUM["European_Terrestrial_Reference_System_1989",SPHEROID["GRS 1980",6378137,298.257222101,AUTHORITY["EPSG","7019"]],AUTHORITY["EPSG","6258"]],PRIMEM["Greenwich",0],UNIT["degree",0.0174532925199433],AUTHORITY["EPSG","4258"]],PROJECTION["Transverse_Mercator"],PARAMETER["central_meridian",9],PARAMETER["scale_factor",0.9996],PARAMETER["false_easting",500000],UNIT["metre",1],AUTHORITY["EPSG","25832"]]"#;
+    let mut b = las::Builder::from((1, 4));
+    b.point_format = las::point::Format::new(6).unwrap();
+    b.vlrs.push(las::Vlr { user_id: "LASF_Projection".into(), record_id: 2112, description: "OGC WKT".into(), data: WKT.as_bytes().to_vec() });
+    b.vlrs.push(las::Vlr { user_id: "SurveyCo".into(), record_id: 7, description: "station list".into(), data: vec![1, 2, 3] });
+    b.evlrs.push(las::Vlr { user_id: "SurveyCo".into(), record_id: 8, description: "trajectory".into(), data: vec![9; 100] });
+    b.transforms = las::Vector {
+        x: las::Transform { scale: 0.001, offset: 500000.0 },
+        y: las::Transform { scale: 0.001, offset: 5400000.0 },
+        z: las::Transform { scale: 0.001, offset: 0.0 },
+    };
+    let mut w = las::Writer::new(Cursor::new(Vec::new()), b.into_header().unwrap()).unwrap();
+    for (k, class) in [2u8, 3, 7, 1].iter().enumerate() {
+        let p = las::Point {
+            x: 500010.0 + k as f64,
+            y: 5400020.0,
+            z: 30.0 + k as f64,
+            classification: las::point::Classification::new(*class).unwrap(),
+            gps_time: Some(0.0),
+            ..Default::default()
+        };
+        w.write_point(p).unwrap();
+    }
+    w.into_inner().unwrap().into_inner()
+}
+
+/// The classification codes of a LAS file, in point order.
+fn class_codes(bytes: Vec<u8>) -> Vec<u8> {
+    match &read_mem(bytes, "c.las").attribute("classification").expect("classification").data {
+        AttrData::U8(v) => v.clone(),
+        other => panic!("classification stored as {other:?}"),
+    }
+}
+
+#[test]
+fn las_keeps_the_crs_every_record_and_the_surveyors_classes() {
+    let cloud = read_mem(surveyed_las(), "survey.las");
+    let crs = cloud.source.crs().expect("the CRS is read");
+    assert_eq!(crs.epsg, Some(25832), "{crs:?}");
+    assert!(crs.wkt.as_deref().unwrap().starts_with("PROJCS[\"ETRS89 / UTM zone 32N\""));
+    // Labels: three points other, one deck.
+    let labels = [0u8, 0, 0, 1];
+    for (labels, what, format) in
+        [(Some(&labels[..]), "segment", Format::Las), (None, "convert", Format::Las), (Some(&labels[..]), "segment to LAZ", Format::Laz)]
+    {
+        let bytes = write_mem(&cloud, format, labels);
+        let h = las::Reader::new(Cursor::new(bytes.clone())).unwrap().header().clone();
+        let find = |user: &str, id: u16| h.all_vlrs().find(|v| v.user_id == user && v.record_id == id).cloned();
+        let wkt = find("LASF_Projection", 2112).unwrap_or_else(|| panic!("{what}: WKT kept"));
+        assert_eq!(wkt.data, crs.wkt.as_ref().unwrap().as_bytes(), "{what}: WKT verbatim");
+        assert!(h.has_wkt_crs(), "{what}");
+        assert_eq!(find("SurveyCo", 7).unwrap().data, vec![1, 2, 3], "{what}: vendor VLR");
+        assert_eq!(h.evlrs().iter().find(|v| v.user_id == "SurveyCo").map(|v| v.data.len()), Some(100), "{what}: EVLR stays an EVLR");
+        let classes = class_codes(bytes.clone());
+        let lookup = find("LASF_Spec", 0);
+        match labels {
+            Some(_) => {
+                // `other` keeps ground 2, vegetation 3 and noise 7; deck is 17.
+                assert_eq!(classes, vec![2, 3, 7, 17]);
+                let table = lookup.expect("a Classification Lookup VLR names the classes").data;
+                let name = |code: usize| String::from_utf8_lossy(&table[code * 16 + 1..code * 16 + 16]).trim_end_matches('\0').to_string();
+                assert_eq!((table.len(), name(17), name(64), name(66), name(2)), (4096, "deck".into(), "parapet".into(), "pier_cap".into(), "ground".into()));
+            }
+            None => assert_eq!(classes, vec![2, 3, 7, 1], "convert keeps every class"),
+        }
+        // And the CRS survives a second generation, with no LASzip record carried into it.
+        let again = read_mem(bytes, "again.las");
+        assert_eq!(again.source.crs().and_then(|c| c.epsg), Some(25832), "{what}");
+        assert!(again.source.las_records.iter().all(|r| r.user_id != "laszip encoded"), "{what}");
+        if format == Format::Laz {
+            let laz_again = write_mem(&again, Format::Laz, labels);
+            assert_eq!(class_codes(laz_again), vec![2, 3, 7, 17], "LAZ -> LAZ");
+        }
+    }
+    // `other` over a code bridgeseg uses for a component (a previous run's pier, 65) is 1.
+    let mut again = cloud.clone();
+    if let Some(a) = again.attributes.iter_mut().find(|a| a.name == "classification") {
+        a.data = AttrData::U8(vec![65, 3, 7, 1]);
+    }
+    let bytes = write_mem(&again, Format::Las, Some(&labels));
+    assert_eq!(class_codes(bytes), vec![1, 3, 7, 17]);
+}

@@ -19,6 +19,8 @@ use std::io::{Read, Seek, Write};
 use las::point::{Classification, ScanDirection};
 use las::{Builder, Color, Point, PointDataBuilder, Transform, Vector, Vlr};
 
+use crate::cloud::LasRecord;
+
 use crate::cloud::{origin_for, AttrData, Attribute, Format, PointCloud, ScalarType, SourceInfo};
 use crate::geometry::{DVec3, Vec3};
 use crate::io::{IoError, ReadOptions, Result, WriteOptions};
@@ -73,6 +75,56 @@ fn eb_code(t: ScalarType) -> u8 {
         ScalarType::F32 => 9,
         ScalarType::F64 => 10,
     }
+}
+
+/// Records the writer makes itself or that describe the input's encoding, not its data: the
+/// Extra Bytes description (rewritten from the attributes), LASzip's (LAZ outputs get their
+/// own) and COPC's (the output is not a COPC file).
+fn written_by_us(v: &Vlr) -> bool {
+    let user = v.user_id.trim_end_matches('\0');
+    (user == "LASF_Spec" && v.record_id == 4) || user == "laszip encoded" || user.eq_ignore_ascii_case("copc")
+}
+
+/// ASPRS names of the standard classes 0..=18 (LAS 1.4 R15, Table 17), at most 15 bytes.
+const ASPRS_CLASSES: [&str; 19] = [
+    "never classed",
+    "unclassified",
+    "ground",
+    "low vegetation",
+    "medium veg.",
+    "high vegetation",
+    "building",
+    "low point",
+    "model key-point",
+    "water",
+    "rail",
+    "road surface",
+    "overlap",
+    "wire guard",
+    "wire conductor",
+    "transm. tower",
+    "wire connector",
+    "bridge deck",
+    "high noise",
+];
+
+/// The Classification Lookup VLR (LASF_Spec 0): 256 records of a class number and a 15-byte
+/// name: bridgeseg's classes under their codes (`other` keeps the ASPRS name of its code),
+/// the ASPRS names for the other standard codes, blank names elsewhere.
+fn class_lookup(map: &crate::labels::LasClassMap) -> Vec<u8> {
+    let mut out = Vec::with_capacity(256 * 16);
+    for code in 0..=255u8 {
+        let name = match map.label(code) {
+            Some(l) if l != crate::labels::OTHER => crate::labels::CLASS_NAMES[l as usize],
+            _ => ASPRS_CLASSES.get(code as usize).copied().unwrap_or(""),
+        };
+        let mut rec = [0u8; 16];
+        rec[0] = code;
+        let n = name.len().min(15);
+        rec[1..1 + n].copy_from_slice(&name.as_bytes()[..n]);
+        out.extend_from_slice(&rec);
+    }
+    out
 }
 
 /// Parse the Extra Bytes VLR (user "LASF_Spec", record 4; 192 bytes per field).
@@ -372,6 +424,21 @@ fn read_unguarded<R: Read + Seek + Send + Sync + 'static>(mut r: R, opts: &ReadO
                 .filter(|s| !s.trim().is_empty())
                 .collect(),
             warnings,
+            las_records: header
+                .vlrs()
+                .iter()
+                .map(|v| (v, false))
+                .chain(header.evlrs().iter().map(|v| (v, true)))
+                .filter(|(v, _)| !written_by_us(v))
+                .map(|(v, extended)| LasRecord {
+                    user_id: v.user_id.trim_end_matches('\0').to_string(),
+                    record_id: v.record_id,
+                    description: v.description.trim_end_matches('\0').to_string(),
+                    data: v.data.clone(),
+                    extended,
+                })
+                .collect(),
+            las_standard_gps_time: Some(header.gps_time_type() == las::GpsTimeType::Standard),
         },
     };
     cloud.derive_views();
@@ -502,6 +569,25 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, cloud: &PointCloud, 
     if !eb_data.is_empty() {
         b.vlrs.push(Vlr { user_id: "LASF_Spec".into(), record_id: 4, description: "Extra Bytes".into(), data: eb_data });
     }
+    // The input's records, verbatim (CRS above all); when labels are written, the
+    // Classification Lookup is ours.
+    let is_lookup = |r: &LasRecord| r.user_id == "LASF_Spec" && r.record_id == 0;
+    for r in cloud.source.las_records.iter().filter(|r| labels.is_none() || !is_lookup(r)) {
+        let v = Vlr { user_id: r.user_id.clone(), record_id: r.record_id, description: r.description.clone(), data: r.data.clone() };
+        if r.extended || r.data.len() > u16::MAX as usize {
+            b.evlrs.push(v);
+        } else {
+            b.vlrs.push(v);
+        }
+    }
+    if labels.is_some() {
+        b.vlrs.push(Vlr { user_id: "LASF_Spec".into(), record_id: 0, description: "Classification Lookup".into(), data: class_lookup(&opts.las_classes) });
+    }
+    if cloud.source.las_standard_gps_time == Some(false) {
+        b.gps_time_type = las::GpsTimeType::Week;
+    } else {
+        b.gps_time_type = las::GpsTimeType::Standard;
+    }
     let header = b.into_header().map_err(las_err)?;
     let mut writer = las::Writer::new(w, header).map_err(las_err)?;
 
@@ -514,9 +600,16 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, cloud: &PointCloud, 
     let mut pd_points = Vec::with_capacity(BATCH as usize);
     for i in 0..n {
         let wp = cloud.world(i);
+        let input_class = num("classification", i).map(|v| v.clamp(0.0, 255.0) as u8);
         let class_code = match labels {
+            // `other` keeps what the surveyor had (ground, vegetation, noise, ...), unless that
+            // code is one of bridgeseg's own components (a previous run's label).
+            Some(l) if l[i] == crate::labels::OTHER => match input_class {
+                Some(c) if opts.las_classes.label(c).is_none_or(|k| k == crate::labels::OTHER) => c,
+                _ => opts.las_classes.code(crate::labels::OTHER),
+            },
             Some(l) => opts.las_classes.code(l[i]),
-            None => num("classification", i).map_or(1, |v| v.clamp(0.0, 255.0) as u8),
+            None => input_class.unwrap_or(1),
         };
         let fl = num("classification_flags", i).unwrap_or(0.0) as u8;
         let (classification, overlap) =

@@ -313,7 +313,7 @@ impl Sink {
             color: None,
             intensity: None,
             attributes,
-            source: SourceInfo { format: Format::Ply, detail: format!("{encoding} 1.0"), coord_type, las_transform: None, comments, warnings },
+            source: SourceInfo { format: Format::Ply, detail: format!("{encoding} 1.0"), comments, warnings, ..SourceInfo::generated(coord_type) },
         };
         cloud.derive_views();
         Ok(cloud)

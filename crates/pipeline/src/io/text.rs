@@ -240,7 +240,7 @@ fn build(origin: DVec3, points: Vec<Vec3>, attributes: Vec<Attribute>, format: F
         color: None,
         intensity: None,
         attributes,
-        source: SourceInfo { format, detail, coord_type: ScalarType::F64, las_transform: None, comments: Vec::new(), warnings: Vec::new() },
+        source: SourceInfo { format, detail, ..SourceInfo::generated(ScalarType::F64) },
     };
     c.derive_views();
     c
