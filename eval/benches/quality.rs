@@ -8,7 +8,7 @@
 //!    reusing each scan's 2D masks;
 //! 4. the downsampling stress test (paper Table 11) on one beam scan.
 //!
-//! `cargo bench -p bridgeseg-eval --bench quality -- [points] [--set tuning|report] [--prompt full|clicks|bled] [--no-stress] [--no-ablation] [--params FILE]`
+//! `cargo bench -p bridgeseg-eval --bench quality -- [points] [--set tuning|report] [--prompt full|clicks|bled] [--passes] [--no-stress] [--no-ablation] [--params FILE]`
 //!
 //! The scans are listed in eval/suite.json: a tuning set (change rules while looking at it)
 //! and a report set (run only to report).
@@ -84,6 +84,7 @@ fn main() {
     };
     let set = args.iter().position(|a| a == "--set").map_or("tuning", |k| args[k + 1].as_str());
     let ablation_on = !args.iter().any(|a| a == "--no-ablation");
+    let passes_on = args.iter().any(|a| a == "--passes");
     let prompt_kind = args.iter().position(|a| a == "--prompt").map_or("full", |k| args[k + 1].as_str()).to_string();
     assert!(["full", "clicks", "bled"].contains(&prompt_kind.as_str()), "--prompt full|clicks|bled");
     PROMPT_KIND.set(prompt_kind.clone()).expect("once");
@@ -103,11 +104,14 @@ fn main() {
     // (family, voted, refined) reports, and per-rule mean IoU per scan.
     let mut reports: Vec<(BridgeKind, Report, Report)> = Vec::new();
     let mut ablation: Vec<Vec<f64>> = vec![Vec::new(); rules.len()];
+    // Per refinement pass: (family, mean IoU with the pass off - with every pass on) per scan.
+    let mut pass_delta: Vec<Vec<(BridgeKind, f64)>> = vec![Vec::new(); pipeline::segment3d::refine::PASSES.len()];
+    let mut refine_secs: Vec<f64> = Vec::new();
     for case in &suite {
         let t = std::time::Instant::now();
         let cloud = generate(&case.synth(points), &Silent);
         let truth = cloud.labels_from("label").expect("labelled");
-        let (voted, refined, views, masks, mv, none) = run(&cloud, &truth, &params);
+        let (voted, refined, views, masks, mv, none, voted_labels) = run(&cloud, &truth, &params);
         let secs = t.elapsed().as_secs_f64();
         let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
         let name = case.name();
@@ -120,6 +124,20 @@ fn main() {
             lowest.name,
             lowest.iou * 100.0
         );
+        if passes_on {
+            let t = std::time::Instant::now();
+            let mut base = voted_labels.clone();
+            pipeline::segment3d::refine::refine(&cloud.points, &mut base, mv.frame.up, mv.voxel_size, &params.refine);
+            refine_secs.push(t.elapsed().as_secs_f64());
+            let base_iou = evaluate(&base, &truth).mean_iou;
+            for (k, pass) in pipeline::segment3d::refine::PASSES.iter().enumerate() {
+                let mut rp = params.refine.clone();
+                rp.off.push(pass.to_string());
+                let mut l = voted_labels.clone();
+                pipeline::segment3d::refine::refine(&cloud.points, &mut l, mv.frame.up, mv.voxel_size, &rp);
+                pass_delta[k].push((case.kind, (evaluate(&l, &truth).mean_iou - base_iou) * 100.0));
+            }
+        }
         let votes = vote::count(&cloud.points, &mv.views, &masks);
         for (r, (_, rule)) in rules.iter().enumerate().filter(|_| ablation_on) {
             let labels = relabel(&cloud, &mv, &votes, *rule, &params);
@@ -174,6 +192,24 @@ fn main() {
         println!("| {kind:?} | {a:.2} | {b:.2} | {c:.2} | {d:.2} |");
     }
     println!();
+    if passes_on {
+        let secs = refine_secs.iter().sum::<f64>() / refine_secs.len().max(1) as f64;
+        println!("## Refinement passes: mean IoU change when the pass is switched off (points), per family: mean / worst scan / best scan\n");
+        println!("A positive change means the pass costs accuracy there. Whole refinement: {secs:.2} s per scan on average.\n");
+        println!("| pass | beam mean | beam worst | beam best | suspension mean | suspension worst | suspension best |");
+        println!("|---|---|---|---|---|---|---|");
+        for (k, pass) in pipeline::segment3d::refine::PASSES.iter().enumerate() {
+            let fam = |kind: BridgeKind| {
+                let v: Vec<f64> = pass_delta[k].iter().filter(|d| d.0 == kind).map(|d| d.1).collect();
+                let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+                (mean, v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+            };
+            let (bm, bw, bb) = fam(Beam);
+            let (sm, sw, sb) = fam(Suspension);
+            println!("| {pass} | {bm:+.2} | {bw:+.2} | {bb:+.2} | {sm:+.2} | {sw:+.2} | {sb:+.2} |");
+        }
+        println!();
+    }
     if !ablation_on {
         return;
     }
@@ -201,7 +237,7 @@ fn main() {
             let cloud = full.select(&idx);
             let truth = cloud.labels_from("label").expect("labelled");
             match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&cloud, &truth, &params))) {
-                Ok((voted, refined, views, _, _, _)) => {
+                Ok((voted, refined, views, _, _, _, _)) => {
                     let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
                     println!(
                         "| 1/{n} | {} | {views} | {:.2} | {:.2} | {} {:.2} |",
@@ -222,7 +258,11 @@ fn main() {
 static PROMPT_KIND: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
 /// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement.
-fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64) {
+/// What one scan's run gives: reports after voting and after refinement, the number of views,
+/// the masks, the views, the share of points no view saw, the voted labels.
+type RunOutput = (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64, Vec<u8>);
+
+fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> RunOutput {
     let mv = multiview(cloud, params, &Silent).expect("views");
     let full = oracle_mask(&mv.views[0], truth);
     // Full mask; sparse clicks (about 5 % of the annotated pixels); boundaries bled by 3 px.
@@ -233,7 +273,7 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> (R
     };
     let seg = BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
-    (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none)
+    (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none, out.voted)
 }
 
 /// Votes -> labels under `rule`, then propagation and refinement with `params`.

@@ -80,6 +80,26 @@ use crate::geometry::{Mat3, Rng, Vec3};
 use crate::labels::{Class, NUM_CLASSES, OTHER};
 use crate::segment3d::refine::columns::ColumnSettings;
 
+/// The refinement's passes, by the name of their counter in [`RefineReport`], in the order
+/// they run; each can be switched off with `refine.off`.
+pub const PASSES: [&str; 15] = [
+    "outliers",
+    "deck_top",
+    "deck_bottom",
+    "cap_bottom",
+    "off_deck",
+    "far_from_planes",
+    "pier_horizontal",
+    "seam",
+    "short_lines",
+    "pole_extended",
+    "low_piers",
+    "columns",
+    "compact_parapets",
+    "small_components",
+    "unsupported",
+];
+
 /// Refinement parameters.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -92,6 +112,9 @@ pub struct RefineParams {
     pub protect_share: Option<f32>,
     /// Fewest views that must have seen a point for its vote to be protected.
     pub protect_min_views: u16,
+    /// Passes switched off, by name (see [`PASSES`]), for ablations and for scans where a
+    /// pass's assumption does not hold.
+    pub off: Vec<String>,
     /// Statistical outlier filter: neighbours.
     pub outlier_k: usize,
     /// Statistical outlier filter: α of μ + α·σ.
@@ -193,6 +216,7 @@ impl Default for RefineParams {
             enabled: true,
             protect_share: None,
             protect_min_views: 3,
+            off: Vec::new(),
             outlier_k: 8,
             outlier_alpha: 3.0,
             outlier_min_ratio: 2.0,
@@ -247,6 +271,9 @@ impl RefineParams {
             check_range("refine.protect_share", share, 0.0, 1.0)?;
         }
         count("protect_min_views", self.protect_min_views as usize, 1, 1000)?;
+        if let Some(bad) = self.off.iter().find(|o| !PASSES.contains(&o.as_str())) {
+            return Err(format!("refine.off: unknown pass {bad:?}; passes: {}", PASSES.join(", ")));
+        }
         len("outlier_alpha", self.outlier_alpha, 1e-3, 100.0)?;
         len("outlier_min_ratio", self.outlier_min_ratio, 1e-3, 100.0)?;
         // Cells: under 1 cm a cell holds at most one point and the cell tables grow with
@@ -381,12 +408,13 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     }
     let up = up.normalize();
     let cap = p.reexamine_max_dist.unwrap_or(5.0 * voxel);
+    let on = |pass: &str| !p.off.iter().any(|o| o == pass);
 
     // 1. Outliers.
     let all = KdTree::build(points);
     let mut verdict = vec![Verdict::Keep; points.len()];
     let mean_dist = |buf: &[(f32, u32)]| buf.iter().skip(1).map(|e| e.0.sqrt()).sum::<f32>() / p.outlier_k as f32;
-    for c in 1..NUM_CLASSES as u8 {
+    for c in (1..NUM_CLASSES as u8).filter(|_| on("outliers")) {
         let idx = class_points(labels, c);
         if idx.len() <= p.outlier_k + 1 {
             continue;
@@ -546,7 +574,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
                 let h = q.dot(up);
                 let ht = height_at(t, q);
                 let rejected = (l == deck && h > ht + tol) || ((l == Class::Parapet as u8 || l == Class::Light as u8) && h < ht - tol);
-                if rejected {
+                if rejected && on("deck_top") {
                     verdict[i] = Verdict::NotOwn;
                     rep.deck_top += 1;
                     continue;
@@ -563,7 +591,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         }
         if let Some(b) = (l == deck || l == cap_id).then(|| bottom_at(q)).flatten() {
             let dh = q.dot(up) - b;
-            if (l == deck && dh < -p.deck_bottom_tol) || (l == cap_id && dh > p.deck_bottom_tol) {
+            if on("deck_bottom") && ((l == deck && dh < -p.deck_bottom_tol) || (l == cap_id && dh > p.deck_bottom_tol)) {
                 verdict[i] = Verdict::NotOwn;
                 rep.deck_bottom += 1;
                 continue;
@@ -578,13 +606,13 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
                     (l == cap_id && dh < -tol) || (l != cap_id && dh > tol)
                 }
             });
-            if wrong_side {
+            if wrong_side && on("cap_bottom") {
                 verdict[i] = Verdict::NotOwn;
                 rep.cap_bottom += 1;
                 continue;
             }
         }
-        if l == Class::Parapet as u8 && !footprint.is_empty() && !on_deck(q) {
+        if l == Class::Parapet as u8 && !footprint.is_empty() && !on_deck(q) && on("off_deck") {
             verdict[i] = Verdict::NotOwn;
             rep.off_deck += 1;
             continue;
@@ -605,14 +633,14 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         } else if l == Class::Pier as u8 {
             // Round columns are far from every plane by nature; the pier rule is the local
             // normal below.
-        } else if near.0 > p.far_factor * inlier {
+        } else if near.0 > p.far_factor * inlier && on("far_from_planes") {
             verdict[i] = Verdict::Neighbours;
             rep.far_from_planes += 1;
         }
     }
     // Pier faces are vertical (walls, columns); a pier point on a horizontal surface is the
     // cap's soffit or the ground at the pier's foot.
-    let pier_pts = class_points(labels, Class::Pier as u8);
+    let pier_pts = if on("pier_horizontal") { class_points(labels, Class::Pier as u8) } else { Vec::new() };
     let flat: Vec<bool> = pier_pts
         .par_iter()
         .map_init(Vec::new, |buf, &i| {
@@ -626,7 +654,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             rep.pier_horizontal += 1;
         }
     }
-    if !road_level.is_empty() {
+    if !road_level.is_empty() && on("deck_top") {
         let labels_now: &[u8] = labels;
         let near = |j: u32| labels_now[j as usize] == deck || labels_now[j as usize] == Class::Parapet as u8;
         let flat: Vec<bool> = road_level
@@ -643,7 +671,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             }
         }
     }
-    if !seam.is_empty() {
+    if !seam.is_empty() && on("seam") {
         let sin_h = p.horizontal_deg.to_radians().sin();
         let upright: Vec<bool> = seam
             .par_iter()
@@ -664,7 +692,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     // 3. Lines.
     let line_cell = p.line_cell.unwrap_or(2.0 * voxel);
     let mut verdict = vec![Verdict::Keep; points.len()];
-    for &c in &LINEAR {
+    for &c in LINEAR.iter().filter(|_| on("short_lines")) {
         let idx = class_points(labels, c);
         if idx.is_empty() {
             continue;
@@ -676,7 +704,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     }
     rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
     let adj = p.adjacency.unwrap_or(2.0 * voxel);
-    if let Some(t) = top {
+    if let Some(t) = top.filter(|_| on("pole_extended")) {
         let road = |q: Vec3| height_at(t, q);
         let changed = extend_poles(points, &all, labels, up, adj, &road, p);
         rep.pole_extended = changed;
@@ -694,7 +722,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             let h = points[i as usize].dot(up);
             (lo.min(h), hi.max(h))
         });
-        if hi - lo < p.pier_min_height {
+        if hi - lo < p.pier_min_height && on("low_piers") {
             for i in members() {
                 verdict[i as usize] = Verdict::NotOwn;
                 rep.low_piers += 1;
@@ -702,7 +730,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         }
     }
     rep.changed += resolve(&all, points, labels, &verdict, p.reexamine_k, cap);
-    if p.columns {
+    if p.columns && on("columns") {
         let cells = CellIndex::of_class(points, labels, adj, Class::Pier as u8);
         let comps: Vec<Vec<u32>> =
             cells.components(Class::Pier as u8).iter().map(|comp| comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect()).collect();
@@ -737,7 +765,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         for comp in cells.components(Class::Parapet as u8) {
             let members: Vec<u32> = comp.iter().flat_map(|cell| cells.members[cell].iter().copied()).collect();
             let (length, width) = horizontal_extents(points, &members, up);
-            if width >= p.parapet_max_width && length <= p.parapet_min_elongation * width {
+            if width >= p.parapet_max_width && length <= p.parapet_min_elongation * width && on("compact_parapets") {
                 rep.compact_parapets += members.len();
                 rep.changed += members.len();
                 for i in members {
@@ -762,7 +790,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         let carriers: Vec<u8> = carriers(c).iter().copied().filter(|&s| present[s as usize]).collect();
         for comp in cells.components(c) {
             let n: usize = comp.iter().map(|cell| cells.members[cell].len()).sum();
-            if n < p.min_component_points && !LINEAR.contains(&c) {
+            if n < p.min_component_points && !LINEAR.contains(&c) && on("small_components") {
                 for cell in &comp {
                     for &i in &cells.members[cell] {
                         verdict[i as usize] = Verdict::Neighbours;
@@ -771,7 +799,7 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
                 rep.small_components += n;
                 continue;
             }
-            if carriers.is_empty() {
+            if carriers.is_empty() || !on("unsupported") {
                 continue;
             }
             if !comp.iter().any(|cell| cells.touches(*cell, &carriers, p.support_reach as i64)) {
@@ -1457,5 +1485,34 @@ mod protect_tests {
         let mut labels = vec![0u8, 0, 0, 1];
         assert_eq!(protect(&mut labels, &voted, &votes, 0.8, 3), 1);
         assert_eq!(labels, vec![1, 0, 0, 1]);
+    }
+}
+
+#[cfg(test)]
+mod switch_tests {
+    use super::*;
+
+    #[test]
+    fn a_pass_switched_off_does_nothing_and_unknown_names_are_refused() {
+        // A deck slab of 40 x 10 m at 0.1 m spacing with deck-labelled strays 3 m above it.
+        let mut points = Vec::new();
+        for i in 0..400 {
+            for j in 0..100 {
+                points.push(Vec3::new(i as f32 * 0.1, j as f32 * 0.1, 5.0));
+            }
+        }
+        for k in 0..20 {
+            points.push(Vec3::new(2.0 * k as f32, 5.0, 8.0));
+        }
+        let labels = vec![Class::Deck as u8; points.len()];
+        let p = RefineParams { columns: false, ..RefineParams::default() };
+        let mut on = labels.clone();
+        let r = refine(&points, &mut on, Vec3::Z, 0.3, &p);
+        assert!(r.outliers > 0, "the strays are outliers: {r:?}");
+        let mut off = labels.clone();
+        let r = refine(&points, &mut off, Vec3::Z, 0.3, &RefineParams { off: vec!["outliers".into()], ..p.clone() });
+        assert_eq!(r.outliers, 0, "{r:?}");
+        let e = RefineParams { off: vec!["outlier".into()], ..RefineParams::default() }.validate().unwrap_err();
+        assert!(e.contains("unknown pass \"outlier\"") && e.contains("outliers"), "{e}");
     }
 }
