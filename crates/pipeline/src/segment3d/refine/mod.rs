@@ -1494,7 +1494,7 @@ mod switch_tests {
 
     #[test]
     fn a_pass_switched_off_does_nothing_and_unknown_names_are_refused() {
-        // A deck slab of 40 x 10 m at 0.1 m spacing with deck-labelled strays 3 m above it.
+        // A deck slab of 40 x 10 m at 0.1 m spacing with deck-labelled points 3 m above it.
         let mut points = Vec::new();
         for i in 0..400 {
             for j in 0..100 {
@@ -1508,10 +1508,11 @@ mod switch_tests {
         let p = RefineParams { columns: false, ..RefineParams::default() };
         let mut on = labels.clone();
         let r = refine(&points, &mut on, Vec3::Z, 0.3, &p);
-        assert!(r.outliers > 0, "the strays are outliers: {r:?}");
+        assert_eq!(r.deck_top, 20, "deck points above the deck top: {r:?}");
+        assert!(on[points.len() - 20..].iter().all(|&l| l != Class::Deck as u8));
         let mut off = labels.clone();
-        let r = refine(&points, &mut off, Vec3::Z, 0.3, &RefineParams { off: vec!["outliers".into()], ..p.clone() });
-        assert_eq!(r.outliers, 0, "{r:?}");
+        let r = refine(&points, &mut off, Vec3::Z, 0.3, &RefineParams { off: vec!["deck_top".into()], ..p.clone() });
+        assert_eq!((r.deck_top, r.changed), (0, 0), "{r:?}");
         let e = RefineParams { off: vec!["outlier".into()], ..RefineParams::default() }.validate().unwrap_err();
         assert!(e.contains("unknown pass \"outlier\"") && e.contains("outliers"), "{e}");
     }
