@@ -1512,7 +1512,12 @@ mod switch_tests {
         assert!(on[points.len() - 20..].iter().all(|&l| l != Class::Deck as u8));
         let mut off = labels.clone();
         let r = refine(&points, &mut off, Vec3::Z, 0.3, &RefineParams { off: vec!["deck_top".into()], ..p.clone() });
-        assert_eq!((r.deck_top, r.changed), (0, 0), "{r:?}");
+        // The next pass in line (far from every deck plane) takes them instead.
+        assert_eq!((r.deck_top, r.far_from_planes), (0, 20), "{r:?}");
+        let mut off = labels.clone();
+        let r = refine(&points, &mut off, Vec3::Z, 0.3, &RefineParams { off: vec!["deck_top".into(), "far_from_planes".into()], ..p.clone() });
+        assert_eq!(r.changed, 0, "{r:?}");
+        assert_eq!(off, labels);
         let e = RefineParams { off: vec!["outlier".into()], ..RefineParams::default() }.validate().unwrap_err();
         assert!(e.contains("unknown pass \"outlier\"") && e.contains("outliers"), "{e}");
     }
