@@ -1515,8 +1515,9 @@ mod switch_tests {
         // The next pass in line (far from every deck plane) takes them instead.
         assert_eq!((r.deck_top, r.far_from_planes), (0, 20), "{r:?}");
         let mut off = labels.clone();
-        let r = refine(&points, &mut off, Vec3::Z, 0.3, &RefineParams { off: vec!["deck_top".into(), "far_from_planes".into()], ..p.clone() });
-        assert_eq!(r.changed, 0, "{r:?}");
+        let all_off = RefineParams { off: PASSES.iter().map(|s| s.to_string()).collect(), ..p.clone() };
+        let r = refine(&points, &mut off, Vec3::Z, 0.3, &all_off);
+        assert_eq!(r.changed, 0, "every pass off: nothing changes: {r:?}");
         assert_eq!(off, labels);
         let e = RefineParams { off: vec!["outlier".into()], ..RefineParams::default() }.validate().unwrap_err();
         assert!(e.contains("unknown pass \"outlier\"") && e.contains("outliers"), "{e}");
