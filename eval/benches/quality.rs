@@ -131,8 +131,13 @@ fn main() {
             refine_secs.push(t.elapsed().as_secs_f64());
             let base_iou = evaluate(&base, &truth).mean_iou;
             for (k, pass) in pipeline::segment3d::refine::PASSES.iter().enumerate() {
+                // Toggle the pass: off when the parameters run it, on when they skip it.
                 let mut rp = params.refine.clone();
-                rp.off.push(pass.to_string());
+                if rp.off.iter().any(|o| o == pass) {
+                    rp.off.retain(|o| o != pass);
+                } else {
+                    rp.off.push(pass.to_string());
+                }
                 let mut l = voted_labels.clone();
                 pipeline::segment3d::refine::refine(&cloud.points, &mut l, mv.frame.up, mv.voxel_size, &rp);
                 pass_delta[k].push((case.kind, (evaluate(&l, &truth).mean_iou - base_iou) * 100.0));
@@ -194,8 +199,8 @@ fn main() {
     println!();
     if passes_on {
         let secs = refine_secs.iter().sum::<f64>() / refine_secs.len().max(1) as f64;
-        println!("## Refinement passes: mean IoU change when the pass is switched off (points), per family: mean / worst scan / best scan\n");
-        println!("A positive change means the pass costs accuracy there. Whole refinement: {secs:.2} s per scan on average.\n");
+        println!("## Refinement passes: mean IoU change when the pass is toggled (points), per family: mean / worst scan / best scan\n");
+        println!("Each pass the parameters run is switched off (a positive change: the pass costs accuracy there); each they skip (marked *) is switched on. Whole refinement: {secs:.2} s per scan on average.\n");
         println!("| pass | beam mean | beam worst | beam best | suspension mean | suspension worst | suspension best |");
         println!("|---|---|---|---|---|---|---|");
         for (k, pass) in pipeline::segment3d::refine::PASSES.iter().enumerate() {
@@ -206,7 +211,8 @@ fn main() {
             };
             let (bm, bw, bb) = fam(Beam);
             let (sm, sw, sb) = fam(Suspension);
-            println!("| {pass} | {bm:+.2} | {bw:+.2} | {bb:+.2} | {sm:+.2} | {sw:+.2} | {sb:+.2} |");
+            let mark = if params.refine.off.iter().any(|o| o == pass) { " *" } else { "" };
+            println!("| {pass}{mark} | {bm:+.2} | {bw:+.2} | {bb:+.2} | {sm:+.2} | {sw:+.2} | {sb:+.2} |");
         }
         println!();
     }

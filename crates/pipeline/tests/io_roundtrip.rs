@@ -407,3 +407,23 @@ fn las_keeps_the_crs_every_record_and_the_surveyors_classes() {
     let bytes = write_mem(&again, Format::Las, Some(&labels));
     assert_eq!(class_codes(bytes), vec![1, 3, 7, 17]);
 }
+
+#[test]
+fn text_with_quoted_headers_decimal_commas_and_a_class_column() {
+    let read =
+        |text: &str| io::read_file(Cursor::new(text.as_bytes().to_vec()), Some("a.csv"), &ReadOptions::default()).unwrap_or_else(|e| panic!("{text:?}: {e}"));
+    let quoted = read("\"x\",\"y\",\"z\",\"Classification\"\n1.5,2.5,3.5,2\n4,5,6,9\n");
+    assert_eq!(quoted.len(), 2);
+    assert!((quoted.world(0) - DVec3::new(1.5, 2.5, 3.5)).length() < 1e-6);
+    assert_eq!(quoted.attribute("classification").expect("Classification is the class column").data.get_f64(1), 9.0);
+    // Decimal commas with semicolons: no header taken from the first row.
+    let comma = read("1,5;2,5;3,5\n4,25;5;6\n");
+    assert_eq!(comma.len(), 2, "the first row is a point");
+    assert!((comma.world(1) - DVec3::new(4.25, 5.0, 6.0)).length() < 1e-6);
+    // A quoted field may hold the delimiter; `class` also names the class column.
+    let named = read("x;y;z;class;\"note; free text\"\n1;2;3;6;7\n");
+    assert_eq!(named.attribute("classification").unwrap().data.get_f64(0), 6.0);
+    // The class column reaches the LAS classification.
+    let las = read_mem(write_mem(&quoted, Format::Las, None), "q.las");
+    assert_eq!(las.attribute("classification").unwrap().data.get_f64(1), 9.0);
+}

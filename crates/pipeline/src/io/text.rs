@@ -1,8 +1,12 @@
 //! Delimited text: XYZ/TXT/CSV and Leica PTS.
 //!
 //! XYZ/TXT/CSV: one point per line, columns separated by spaces, tabs, commas or
-//! semicolons (decided from the first data line). An optional header line names the
-//! columns (any line with a token that is not a number; CloudCompare's `//X,Y,Z` too).
+//! semicolons (decided from the first line: a semicolon first, since it is never a decimal
+//! mark, then a comma); with semicolons a decimal comma is read (`1,5;2,5;3,5`). Double quotes
+//! group a field and are removed (`"x","y","z"`). An optional header line names the columns
+//! (any line with a token that is not a number; CloudCompare's `//X,Y,Z` too); a column named
+//! `Classification` or `class` (any case) becomes the `classification` attribute, which the
+//! LAS writer uses as the point's class.
 //! Without a header: 3 columns are x y z; 4 add intensity; 6 add red green blue when the
 //! extra columns are integers in 0..=255 (else scalar_3..); 7 are x y z intensity r g b
 //! under the same test. Lines starting with `#` are comments.
@@ -29,23 +33,54 @@ enum Delim {
 }
 
 impl Delim {
+    /// A semicolon first (it is never a decimal mark, so `1,5;2,5;3,5` is semicolon-separated
+    /// with decimal commas), then a comma, else whitespace.
     fn detect(line: &str) -> Delim {
-        if line.contains(',') {
-            Delim::Char(',')
-        } else if line.contains(';') {
+        if line.contains(';') {
             Delim::Char(';')
+        } else if line.contains(',') {
+            Delim::Char(',')
         } else {
             Delim::Whitespace
         }
     }
 
+    /// Split a line into trimmed fields. With a character delimiter, double quotes group a
+    /// field (a delimiter inside quotes does not split it) and are removed around it, so a
+    /// header `"x","y","z"` names x, y and z.
     fn split<'a>(self, line: &'a str, out: &mut Vec<&'a str>) {
         out.clear();
         match self {
             Delim::Whitespace => out.extend(line.split_ascii_whitespace()),
-            Delim::Char(c) => out.extend(line.split(c).map(str::trim)),
+            Delim::Char(c) => {
+                let mut start = 0;
+                let mut quoted = false;
+                for (i, ch) in line.char_indices() {
+                    if ch == '"' {
+                        quoted = !quoted;
+                    } else if ch == c && !quoted {
+                        out.push(unquote(&line[start..i]));
+                        start = i + ch.len_utf8();
+                    }
+                }
+                out.push(unquote(&line[start..]));
+            }
         }
     }
+
+    /// Parse a number field: with `;` as the delimiter a decimal comma is accepted.
+    fn number(self, tok: &str) -> Option<f64> {
+        match self {
+            Delim::Char(';') if tok.contains(',') => tok.replace(',', ".").parse().ok(),
+            _ => tok.parse().ok(),
+        }
+    }
+}
+
+/// A field trimmed, without the double quotes around it.
+fn unquote(field: &str) -> &str {
+    let t = field.trim();
+    t.strip_prefix('"').and_then(|t| t.strip_suffix('"')).map_or(t, str::trim)
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -107,6 +142,9 @@ fn table_from_header(names: &[&str], delim: Delim) -> Result<Table> {
             other => {
                 let ty = ScalarType::F64;
                 let name = match other {
+                    // The class column of CloudCompare, LAStools and most exporters: the LAS
+                    // classification (bridgeseg's `label` is kept under its own name).
+                    "classification" | "class" => "classification".to_string(),
                     "r" => "red".to_string(),
                     "g" => "green".to_string(),
                     "b" => "blue".to_string(),
@@ -200,13 +238,15 @@ fn read_rows<R: BufRead>(
         let mut p = [0f64; 3];
         for ((tok, role), field) in toks.iter().zip(&table.roles).zip(&fields) {
             let malformed = || IoError::MalformedNumber { line: line_no, token: tok.chars().take(40).collect(), field: field.clone() };
+            let delim = table.delim;
+            let num = || delim.number(tok).ok_or_else(malformed);
             match role {
                 Role::Skip => {}
-                Role::X => p[0] = tok.parse().map_err(|_| malformed())?,
-                Role::Y => p[1] = tok.parse().map_err(|_| malformed())?,
-                Role::Z => p[2] = tok.parse().map_err(|_| malformed())?,
+                Role::X => p[0] = num()?,
+                Role::Y => p[1] = num()?,
+                Role::Z => p[2] = num()?,
                 Role::Attr(k) => match &mut table.attrs[*k].data {
-                    AttrData::F64(v) => v.push(tok.parse().map_err(|_| malformed())?),
+                    AttrData::F64(v) => v.push(num()?),
                     _ => unreachable!("text attributes are f64"),
                 },
             }
@@ -253,7 +293,7 @@ pub fn read_xyz<R: BufRead>(r: R, opts: &ReadOptions) -> Result<PointCloud> {
     let delim = Delim::detect(&first);
     let mut toks = Vec::new();
     delim.split(&first, &mut toks);
-    let header = first.starts_with("//") || toks.iter().any(|t| t.parse::<f64>().is_err());
+    let header = first.starts_with("//") || toks.iter().any(|t| delim.number(t).is_none());
     let (table, pending) = if header { (table_from_header(&toks, delim)?, None) } else { (table_from_row(&toks, delim, false)?, Some(first.clone())) };
     let (origin, points, attrs, delim) = read_rows(&mut lines, pending, table, u64::MAX, opts)?;
     let d = match delim {

@@ -113,7 +113,9 @@ pub struct RefineParams {
     /// Fewest views that must have seen a point for its vote to be protected.
     pub protect_min_views: u16,
     /// Passes switched off, by name (see [`PASSES`]), for ablations and for scans where a
-    /// pass's assumption does not hold.
+    /// pass's assumption does not hold. Default: `short_lines`, which never raised a scan's
+    /// mean IoU in the tuning set's per-pass ablation and lowered suspension bridges' by 0.15
+    /// on average (docs/quality.md); `[]` switches it back on.
     pub off: Vec<String>,
     /// Statistical outlier filter: neighbours.
     pub outlier_k: usize,
@@ -216,7 +218,7 @@ impl Default for RefineParams {
             enabled: true,
             protect_share: None,
             protect_min_views: 3,
-            off: Vec::new(),
+            off: vec!["short_lines".to_string()],
             outlier_k: 8,
             outlier_alpha: 3.0,
             outlier_min_ratio: 2.0,
