@@ -64,6 +64,7 @@ pub fn format_of(path: &Path) -> Result<Format> {
     let name = path.to_string_lossy();
     match Format::from_extension(&name) {
         Some(Format::Pts) => bail!("{}: PTS output is not supported; use .ply, .las, .laz or .xyz", path.display()),
+        Some(Format::E57) => bail!("{}: E57 output is not supported; use .ply, .las, .laz or .xyz", path.display()),
         Some(f) => Ok(f),
         None => bail!("{}: unknown output extension; use .ply, .las, .laz or .xyz", path.display()),
     }

@@ -259,6 +259,8 @@ pub enum Format {
     Xyz,
     /// Leica PTS text.
     Pts,
+    /// ASTM E57 (read only).
+    E57,
 }
 
 impl Format {
@@ -271,6 +273,7 @@ impl Format {
             "laz" => Format::Laz,
             "xyz" | "txt" | "csv" | "asc" => Format::Xyz,
             "pts" => Format::Pts,
+            "e57" => Format::E57,
             _ => return None,
         })
     }
@@ -283,6 +286,7 @@ impl Format {
             Format::Laz => "laz",
             Format::Xyz => "xyz",
             Format::Pts => "pts",
+            Format::E57 => "e57",
         }
     }
 }

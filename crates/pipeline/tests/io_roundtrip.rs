@@ -427,3 +427,84 @@ fn text_with_quoted_headers_decimal_commas_and_a_class_column() {
     let las = read_mem(write_mem(&quoted, Format::Las, None), "q.las");
     assert_eq!(las.attribute("classification").unwrap().data.get_f64(1), 9.0);
 }
+
+#[test]
+fn real_e57_files_read_with_clear_errors_for_broken_ones() {
+    let Some(dir) = shared("e57") else { return };
+    let read = |name: &str| io::read_file(std::fs::File::open(dir.join(name)).unwrap(), Some(name), &ReadOptions::default());
+    // The bunny as double, float and 24-bit scaled integers: the same 30,571 points.
+    let double = read("bunnyDouble.e57").unwrap();
+    assert_eq!((double.len(), double.source.format), (30_571, Format::E57));
+    for other in ["bunnyFloat.e57", "bunnyInt24.e57"] {
+        let c = read(other).unwrap();
+        assert_eq!(c.len(), 30_571, "{other}");
+        let worst = (0..c.len()).step_by(101).map(|i| (c.world(i) - double.world(i)).abs().max_element()).fold(0.0, f64::max);
+        assert!(worst < 1e-3, "{other}: {worst} m from the double file");
+    }
+    // A FARO excerpt with RGB (bounds from the file's own header).
+    let rgb = read("tinyCartesianFloatRgb.e57").unwrap();
+    assert_eq!(rgb.len(), 2090);
+    assert!(rgb.color.is_some(), "colour read");
+    let (lo, hi) = rgb.world_bounds();
+    assert!(lo.x > -9.78 && hi.x < -6.77 && lo.z > 295.5 && hi.z < 298.54, "{lo} {hi}");
+    // Spherical coordinates: every other point holds a direction only and is dropped, counted.
+    let sph = read("tiny_spherical.e57").unwrap();
+    assert_eq!(sph.len(), 180);
+    assert!(sph.source.warnings.iter().any(|w| w.contains("180 points without a range")), "{:?}", sph.source.warnings);
+    // Broken files: clear errors, no panic.
+    let e = read("corrupt_crc.e57").unwrap_err();
+    assert!(matches!(e, IoError::E57(_)) && e.to_string().contains("checksum"), "{e}");
+    assert!(matches!(read("empty.e57").unwrap_err(), IoError::Empty));
+    assert!(matches!(read("empty_pc.e57").unwrap_err(), IoError::Empty));
+    // Truncated: every prefix of a good file fails cleanly.
+    let bytes = std::fs::read(dir.join("tinyCartesianFloatRgb.e57")).unwrap();
+    for cut in [40, 1024, bytes.len() / 2, bytes.len() - 1] {
+        let r = io::read_file(Cursor::new(bytes[..cut].to_vec()), Some("cut.e57"), &ReadOptions::default());
+        assert!(r.is_err(), "a file cut at {cut} bytes reads");
+    }
+}
+
+#[test]
+fn e57_scans_are_placed_by_their_poses() {
+    // Two scans of the same three points, the second posed 90° about z and 10 m east, as a
+    // registered project stores them; written by the e57 crate's writer.
+    let path = tempfile::NamedTempFile::new().unwrap();
+    {
+        let mut w = e57::E57Writer::from_file(path.path(), "{file}").unwrap();
+        for (k, pose) in [
+            None,
+            Some(e57::Transform {
+                rotation: e57::Quaternion { w: std::f64::consts::FRAC_1_SQRT_2, x: 0.0, y: 0.0, z: std::f64::consts::FRAC_1_SQRT_2 },
+                translation: e57::Translation { x: 10.0, y: 0.0, z: 0.0 },
+            }),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let proto = vec![
+                e57::Record::CARTESIAN_X_F64,
+                e57::Record::CARTESIAN_Y_F64,
+                e57::Record::CARTESIAN_Z_F64,
+                e57::Record { name: e57::RecordName::Intensity, data_type: e57::RecordDataType::Integer { min: 0, max: 100 } },
+            ];
+            let mut pc = w.add_pointcloud(&format!("{{scan{k}}}"), proto).unwrap();
+            pc.set_transform(pose);
+            for (x, y, z, i) in [(1.0, 0.0, 0.0, 0), (0.0, 2.0, 0.0, 50), (0.0, 0.0, 3.0, 100)] {
+                pc.add_point(vec![e57::RecordValue::Double(x), e57::RecordValue::Double(y), e57::RecordValue::Double(z), e57::RecordValue::Integer(i)])
+                    .unwrap();
+            }
+            pc.finalize().unwrap();
+        }
+        w.finalize().unwrap();
+    }
+    let c = io::read_file(std::fs::File::open(path.path()).unwrap(), Some("posed.e57"), &ReadOptions::default()).unwrap();
+    assert_eq!(c.len(), 6);
+    assert_eq!(c.source.detail, "E57, 2 scans");
+    // Scan 1: x -> y, y -> -x, then +10 m in x.
+    let want = [(1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0), (10.0, 1.0, 0.0), (8.0, 0.0, 0.0), (10.0, 0.0, 3.0)];
+    for (i, w) in want.iter().enumerate() {
+        assert!((c.world(i) - DVec3::new(w.0, w.1, w.2)).length() < 1e-6, "point {i}: {} vs {w:?}", c.world(i));
+    }
+    assert_eq!(c.attribute("scan_index").unwrap().data.get_f64(4), 1.0);
+    assert_eq!(c.attribute("intensity").unwrap().data.get_f64(1), 0.5, "normalised by the limits");
+}

@@ -1,4 +1,4 @@
-//! Readers and writers: PLY, LAS/LAZ, and delimited text (XYZ/TXT/CSV, PTS).
+//! Readers and writers: PLY, LAS/LAZ, delimited text (XYZ/TXT/CSV, PTS), and E57 (read only).
 //!
 //! Entry points: [`read`] (format sniffed from the first bytes, then the name's extension),
 //! [`write`] (format from the extension). Everything reads from `impl Read` and writes to
@@ -13,6 +13,7 @@
 //! Decoder choice: binary PLY bodies go through a hand-written fixed-stride column decoder
 //! (see [`ply`]); `bench/read_ply` measures it against a generic property-map reader.
 
+pub mod e57;
 pub mod las;
 pub mod ply;
 pub mod text;
@@ -29,7 +30,7 @@ pub enum IoError {
     #[error("I/O error: {0}")]
     Io(#[from] std::io::Error),
     /// Neither the first bytes nor the name identify a supported format.
-    #[error("unsupported point-cloud format{}: {detail}; supported: PLY, LAS, LAZ, XYZ/TXT/CSV, PTS", name.as_ref().map(|n| format!(" for {n:?}")).unwrap_or_default())]
+    #[error("unsupported point-cloud format{}: {detail}; supported: PLY, LAS, LAZ, E57, XYZ/TXT/CSV, PTS", name.as_ref().map(|n| format!(" for {n:?}")).unwrap_or_default())]
     UnsupportedFormat {
         /// The file name, when known.
         name: Option<String>,
@@ -118,6 +119,9 @@ pub enum IoError {
     /// The LAS/LAZ library reported an error.
     #[error("LAS/LAZ: {0}")]
     Las(String),
+    /// The E57 file is corrupt or cannot be read.
+    #[error("E57: {0}")]
+    E57(String),
     /// The data cannot be written in the requested format.
     #[error("cannot write {format}: {reason}")]
     Unwritable {
@@ -198,6 +202,9 @@ pub fn sniff(head: &[u8], name: Option<&str>) -> Result<Format> {
     if head.starts_with(b"ply\n") || head.starts_with(b"ply\r\n") {
         return Ok(Format::Ply);
     }
+    if head.starts_with(b"ASTM-E57") {
+        return Ok(Format::E57);
+    }
     if head.starts_with(b"LASF") {
         // LAZ sets bit 7 (or 6) of the point data format id at byte 104.
         let laz = head.get(104).is_some_and(|b| b & 0xC0 != 0);
@@ -214,7 +221,7 @@ pub fn sniff(head: &[u8], name: Option<&str>) -> Result<Format> {
     match by_name {
         Some(Format::Pts) => Ok(Format::Pts),
         Some(Format::Xyz) => Ok(Format::Xyz),
-        Some(f @ (Format::Ply | Format::Las | Format::Laz)) => Err(IoError::UnsupportedFormat {
+        Some(f @ (Format::Ply | Format::Las | Format::Laz | Format::E57)) => Err(IoError::UnsupportedFormat {
             name: name.map(str::to_string),
             detail: format!("named .{} but the content is text without a {} signature", f.name(), f.name().to_uppercase()),
         }),
@@ -267,6 +274,11 @@ fn read_unchecked(r: impl Read, name: Option<&str>, opts: &ReadOptions) -> Resul
         }
         Format::Xyz => text::read_xyz(br, opts),
         Format::Pts => text::read_pts(br, opts),
+        Format::E57 => {
+            let mut bytes = Vec::new();
+            br.read_to_end(&mut bytes)?;
+            e57::read(std::io::Cursor::new(bytes), opts)
+        }
     }
 }
 
@@ -278,6 +290,12 @@ pub fn read_file<R: Read + Seek + Send + Sync + 'static>(r: R, name: Option<&str
         Format::Las | Format::Laz => {
             br.rewind()?;
             let cloud = las::read(br, opts)?;
+            check_extent(&cloud, opts.max_extent)?;
+            Ok(cloud)
+        }
+        Format::E57 => {
+            br.rewind()?;
+            let cloud = e57::read(br, opts)?;
             check_extent(&cloud, opts.max_extent)?;
             Ok(cloud)
         }
@@ -315,6 +333,7 @@ pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, format: Format, clou
         Format::Laz => las::write(w, cloud, labels, opts, true),
         Format::Xyz => text::write_xyz(w, cloud, labels),
         Format::Pts => Err(IoError::Unwritable { format: "pts", reason: "PTS output is not supported; write PLY, LAS, LAZ or XYZ".into() }),
+        Format::E57 => Err(IoError::Unwritable { format: "e57", reason: "E57 output is not supported; write PLY, LAS, LAZ or XYZ".into() }),
     }
 }
 
