@@ -122,7 +122,7 @@ paths:
       parameters:
         - name: format
           in: query
-          schema: {type: string, enum: [ply, las, laz, xyz, txt, csv, pts]}
+          schema: {type: string, enum: [ply, las, laz, e57, xyz, txt, csv, pts]}
           description: overrides Content-Type; otherwise the format is sniffed
       requestBody:
         required: true

@@ -367,3 +367,20 @@ async fn webhooks_are_signed_and_sigterm_requeues_a_running_job() {
     let v: Value = serde_json::from_str(body).unwrap();
     assert_eq!((v["id"].as_str(), v["status"].as_str()), (Some(id.as_str()), Some("succeeded")));
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn an_e57_scan_uploads_and_its_info_says_so() {
+    let e57 = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/e57/bunnyFloat.e57");
+    if !e57.exists() {
+        eprintln!("SKIPPED: {} not found (CI has ../shared/data beside the clone)", e57.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let s = spawn_app(&dir.path().join("data"), &[]).await;
+    let c = client();
+    let (code, v) = upload(&c, &s.url, None, std::fs::read(&e57).unwrap()).await;
+    assert_eq!(code, 201, "{v}");
+    let v = wait_for(&c, &s.url, &format!("/v1/scans/{}", v["id"].as_str().unwrap()), None, &["preparing"]).await;
+    assert_eq!((v["status"].as_str(), v["points"].as_i64()), (Some("ready"), Some(30_571)), "{v}");
+    assert_eq!(v["info"]["format"], "e57", "{v}");
+}

@@ -201,7 +201,7 @@ struct UploadQuery {
 
 /// Format hint from `?format=` or Content-Type.
 fn format_hint(q: &UploadQuery, headers: &HeaderMap) -> ApiResult<Option<String>> {
-    let known = ["ply", "las", "laz", "xyz", "txt", "csv", "pts"];
+    let known = ["ply", "las", "laz", "e57", "xyz", "txt", "csv", "pts"];
     if let Some(f) = &q.format {
         let f = f.to_lowercase();
         if !known.contains(&f.as_str()) {
@@ -214,6 +214,7 @@ fn format_hint(q: &UploadQuery, headers: &HeaderMap) -> ApiResult<Option<String>
         "application/ply" | "application/x-ply" | "model/x-ply" => Some("ply".into()),
         "application/vnd.las" | "application/x-las" => Some("las".into()),
         "application/vnd.laszip" | "application/x-laz" => Some("laz".into()),
+        "application/e57" | "model/e57" | "application/x-e57" => Some("e57".into()),
         "text/csv" => Some("csv".into()),
         _ => None,
     })
