@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Check that third-party readers (plyfile, laspy) read what bridgeseg writes.
+"""Check that third-party readers (plyfile, laspy) read what bridgeseg writes, and that
+bridgeseg reads what a third-party E57 writer (pye57, libE57Format) writes.
 
 Usage: check_third_party.py PATH/TO/bridgeseg
 
@@ -17,6 +18,7 @@ import tempfile
 import laspy
 import numpy as np
 import plyfile
+import pye57
 
 BIN = sys.argv[1]
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -91,6 +93,41 @@ def main():
             check(np.array_equal(np.asarray(p["gps_time"]), np.asarray(src.gps_time)), "real LAS -> PLY keeps gps_time")
         else:
             print(f"  SKIPPED real-file check: {real} not found")
+
+        # A real LAS 1.4 with a WKT CRS and EVLRs: laspy sees the same records in bridgeseg's LAS.
+        real = os.path.join(SHARED, "laspy", "1_4_w_evlr.las")
+        if os.path.exists(real):
+            out = os.path.join(d, "evlr_out.las")
+            run("convert", real, out)
+            src, got = laspy.read(real), laspy.read(out)
+            key = lambda v: (v.user_id, v.record_id)
+            want = sorted(key(v) for v in list(src.header.vlrs) + list(src.evlrs or []))
+            have = sorted(key(v) for v in list(got.header.vlrs) + list(got.evlrs or []))
+            check(set(want) <= set(have), f"LAS records kept: {want} within {have}")
+            wkt = lambda l: next(bytes(v.record_data_bytes()) for v in l.header.vlrs if key(v) == ("LASF_Projection", 2112))
+            check(wkt(got) == wkt(src), "the WKT CRS is byte for byte the input's")
+            check(np.array_equal(np.asarray(got.classification), np.asarray(src.classification)), "classification kept")
+        else:
+            print(f"  SKIPPED CRS check: {real} not found")
+
+        # E57 from libE57Format (pye57): two scans, the second posed 90 degrees about z and
+        # 10 m along x; bridgeseg must place both.
+        e57 = os.path.join(d, "two.e57")
+        pts = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]])
+        w = pye57.E57(e57, mode="w")
+        data = {"cartesianX": pts[:, 0], "cartesianY": pts[:, 1], "cartesianZ": pts[:, 2], "intensity": np.array([0.0, 0.5, 1.0])}
+        w.write_scan_raw(data, name="first")
+        w.write_scan_raw(data, name="second", rotation=np.array([np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)]), translation=np.array([10.0, 0.0, 0.0]))
+        w.close()
+        info = json.loads(run("info", e57, "--json"))
+        check(info["points"] == 6 and info["format"] == "e57", f"pye57 file: {info['points']} points, format {info['format']}")
+        out = os.path.join(d, "two.ply")
+        run("convert", e57, out)
+        p = plyfile.PlyData.read(out)["vertex"]
+        got = np.c_[p["x"], p["y"], p["z"]]
+        want = np.r_[pts, [[10.0, 1.0, 0.0], [8.0, 0.0, 0.0], [10.0, 0.0, 3.0]]]
+        check(np.abs(got - want).max() < 1e-6, f"both scans placed by their poses (max error {np.abs(got - want).max():.2e} m)")
+        check(list(np.asarray(p["scan_index"])) == [0, 0, 0, 1, 1, 1], "scan_index per point")
 
     print(f"third-party checks: {passed} passed, {failed} failed")
     sys.exit(1 if failed else 0)
