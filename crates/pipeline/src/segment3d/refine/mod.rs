@@ -38,7 +38,10 @@
 //!      patch is the cap's soffit or the ground at the pier's foot);
 //!    - points farther than `far_factor` inlier distances from every plane of their class are
 //!      re-examined, their own class allowed (a curved face keeps its label when its
-//!      neighbours agree); not piers, whose round columns are far from planes by nature.
+//!      neighbours agree); not piers, whose round columns are far from planes by nature. The
+//!      rule assumes the class is made of planes and checks it: where more than
+//!      `far_max_share` (10 %) of a class is far from all its planes (a curved or haunched
+//!      soffit, an arch) it steps aside for that class (`far_stepped_aside` counts them).
 //! 3. **Lines** (cable, suspender, light): class points are pooled into cells of `cell`
 //!    metres; per cell, PCA of the cell centres within `radius` gives a linearity
 //!    (λ1 − λ2) / λ1 and a direction; region growing joins adjacent linear cells whose
@@ -147,6 +150,9 @@ pub struct RefineParams {
     pub footprint_cell: f32,
     /// Points farther than this many inlier distances from every plane are re-examined.
     pub far_factor: f32,
+    /// `far_from_planes` steps aside for a class when more than this share of its points is
+    /// far from every plane of the class (the class is not made of planes there).
+    pub far_max_share: f32,
     /// Line stage: cell size, metres (`None`: 2 voxel lengths).
     pub line_cell: Option<f32>,
     /// Line stage: PCA neighbourhood radius, metres.
@@ -233,6 +239,7 @@ impl Default for RefineParams {
             deck_bottom_tol: 0.04,
             footprint_cell: 1.0,
             far_factor: 4.0,
+            far_max_share: 0.1,
             line_cell: None,
             line_radius: 1.5,
             min_linearity: 0.6,
@@ -283,6 +290,7 @@ impl RefineParams {
         len("footprint_cell", self.footprint_cell, 0.01, 100.0)?;
         len("parapet_cell", self.parapet_cell, 0.01, 100.0)?;
         len("far_factor", self.far_factor, 1e-3, 1000.0)?;
+        len("far_max_share", self.far_max_share, 0.0, 1.0)?;
         // Neighbourhood radii: work grows with the square of the radius.
         len("line_radius", self.line_radius, 0.01, 10.0)?;
         len("column_reach", self.column_reach, 0.01, 20.0)?;
@@ -333,6 +341,9 @@ impl RefineParams {
 /// Points each rule changed.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RefineReport {
+    /// Points `far_from_planes` left alone because their class is not made of planes.
+    #[serde(default)]
+    pub far_stepped_aside: usize,
     /// Relabels undone because the point's vote was stronger (see [`protect`]).
     #[serde(default)]
     pub protected: usize,
@@ -565,6 +576,9 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     let bottom_at = |q: Vec3| -> Option<f32> { bottoms_near.get(&cell_of(q))?.iter().map(|&k| parallel_at(deck_bottoms[k], q)).min_by(|a, b| a.total_cmp(b)) };
     let mut road_level = Vec::new();
     let mut seam = Vec::new();
+    // Points far from every plane of their class, per class: applied below only where the
+    // class is made of planes (see `far_max_share`).
+    let mut far: Vec<Vec<u32>> = vec![Vec::new(); NUM_CLASSES];
     for (i, l) in labels.iter().enumerate() {
         let (q, l) = (points[i], *l);
         if !PLANAR.contains(&l) && l != Class::Light as u8 {
@@ -636,9 +650,28 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
             // Round columns are far from every plane by nature; the pier rule is the local
             // normal below.
         } else if near.0 > p.far_factor * inlier && on("far_from_planes") {
-            verdict[i] = Verdict::Neighbours;
-            rep.far_from_planes += 1;
+            far[l as usize].push(i as u32);
         }
+    }
+    // The rule assumes the class is made of planes, so that a point far from all of them is
+    // an error. Where more than `far_max_share` of the class is far from every plane (a curved
+    // soffit, an arch, a haunched girder), the assumption does not hold and the rule steps
+    // aside for that class.
+    let mut class_size = [0usize; NUM_CLASSES];
+    for &l in labels.iter() {
+        if (l as usize) < NUM_CLASSES {
+            class_size[l as usize] += 1;
+        }
+    }
+    for (c, pts) in far.iter().enumerate() {
+        if pts.len() as f32 > p.far_max_share * class_size[c] as f32 {
+            rep.far_stepped_aside += pts.len();
+            continue;
+        }
+        for &i in pts {
+            verdict[i as usize] = Verdict::Neighbours;
+        }
+        rep.far_from_planes += pts.len();
     }
     // Pier faces are vertical (walls, columns); a pier point on a horizontal surface is the
     // cap's soffit or the ground at the pier's foot.
@@ -1523,5 +1556,62 @@ mod switch_tests {
         assert_eq!(off, labels);
         let e = RefineParams { off: vec!["outlier".into()], ..RefineParams::default() }.validate().unwrap_err();
         assert!(e.contains("unknown pass \"outlier\"") && e.contains("outliers"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod far_from_planes_tests {
+    use super::*;
+
+    /// A deck (road at 8 m over a soffit at `soffit(x)`) over ground, 30 x 10 m at 0.1 m,
+    /// correctly labelled.
+    fn deck(soffit: impl Fn(f32) -> f32) -> (Vec<Vec3>, Vec<u8>) {
+        let (mut points, mut labels) = (Vec::new(), Vec::new());
+        for i in 0..300 {
+            let x = i as f32 * 0.1;
+            for j in 0..100 {
+                let y = j as f32 * 0.1;
+                points.push(Vec3::new(x, y, 8.0));
+                points.push(Vec3::new(x, y, soffit(x)));
+                labels.extend([Class::Deck as u8; 2]);
+            }
+        }
+        for i in -20..120 {
+            for j in -20..54 {
+                points.push(Vec3::new(i as f32 * 0.3, j as f32 * 0.3, 0.0));
+                labels.push(OTHER);
+            }
+        }
+        (points, labels)
+    }
+
+    #[test]
+    fn a_curved_soffit_is_left_alone() {
+        // An arch: 1.5 m rise over 30 m. 30 % of the deck is far from both of its planes, so the
+        // rule's assumption (the class is made of planes) fails and it steps aside.
+        let (points, mut labels) = deck(|x| 6.0 + 1.5 * 4.0 * (x / 30.0) * (1.0 - x / 30.0));
+        let before = labels.clone();
+        let r = refine(&points, &mut labels, Vec3::Z, 0.3, &RefineParams::default());
+        assert!(r.far_stepped_aside > 10_000 && r.far_from_planes == 0, "{r:?}");
+        assert_eq!(labels, before, "{r:?}");
+    }
+
+    #[test]
+    fn stray_points_far_from_the_deck_planes_are_relabelled() {
+        // A flat soffit, and a wall beside the bridge (other) with a patch labelled deck.
+        let (mut points, mut labels) = deck(|_| 6.5);
+        for i in 0..60 {
+            for k in 0..30 {
+                let q = Vec3::new(5.0 + i as f32 * 0.1, -3.0, 2.0 + k as f32 * 0.1);
+                points.push(q);
+                labels.push(if (20..30).contains(&i) && (10..20).contains(&k) { Class::Deck as u8 } else { OTHER });
+            }
+        }
+        let p = RefineParams { columns: false, ..RefineParams::default() };
+        let r = refine(&points, &mut labels, Vec3::Z, 0.3, &p);
+        assert!(r.far_from_planes >= 100 && r.far_stepped_aside == 0, "{r:?}");
+        let n = labels.len();
+        let still_deck = labels[n - 1800..].iter().filter(|&&l| l == Class::Deck as u8).count();
+        assert!(still_deck <= 10, "{still_deck} of the 100 wall points still deck: {r:?}");
     }
 }
