@@ -83,7 +83,9 @@ pub fn make_segmenter(
     params: &Params,
 ) -> Result<Box<dyn Segmenter>> {
     Ok(match kind {
-        SegmenterKind::Builtin => Box::new(BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), params.builtin.clone())),
+        SegmenterKind::Builtin => {
+            Box::new(BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame, params.builtin.column_features), params.builtin.clone()))
+        }
         SegmenterKind::Seggpt => {
             let model = model.context("--segmenter seggpt needs --model FILE.onnx (export it with tools/export_seggpt.py)")?;
             let lib = match ort_lib {

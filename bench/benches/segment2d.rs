@@ -33,7 +33,7 @@ fn main() {
         let cloud = generate(&SynthParams { kind, seed, points, clutter, ..Default::default() }, &Silent);
         let labels = cloud.labels_from("label").unwrap();
         let mv = multiview(&cloud, &params, &Silent).unwrap();
-        let seg = BuiltinSegmenter::new(&cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), BuiltinParams::default());
+        let seg = BuiltinSegmenter::new(&cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame, false), BuiltinParams::default());
         let truth: Vec<_> = mv.views.iter().map(|v| oracle_mask(v, &labels)).collect();
         let name = format!("{kind:?} {seed}{}", if clutter { " clutter" } else { "" }).to_lowercase();
         for strategy in [PromptStrategy::InitialOnly, PromptStrategy::PreviousOnly, PromptStrategy::Fusion] {

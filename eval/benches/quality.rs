@@ -277,7 +277,7 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> Ru
         "bled" => pipeline::infer::prompts::bleed(&full, 3, 1),
         _ => full,
     };
-    let seg = BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), params.builtin.clone());
+    let seg = BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame, params.builtin.column_features), params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
     (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none, out.voted)
 }

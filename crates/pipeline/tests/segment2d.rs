@@ -19,7 +19,7 @@ fn builtin_with_fusion_labels_every_view_from_one_annotated_view() {
     params.views.width = 512;
     params.views.height = 384;
     let mv = multiview(&cloud, &params, &Silent).unwrap();
-    let feats = voxel_features(&mv.grid, &mv.frame);
+    let feats = voxel_features(&mv.grid, &mv.frame, false);
     let seg = BuiltinSegmenter::new(&cloud, &mv.grid, feats, BuiltinParams::default());
     let truth: Vec<_> = mv.views.iter().map(|v| oracle_mask(v, &labels)).collect();
     let masks = propagate(&seg, &mv.views, &truth[0], PromptStrategy::Fusion, &|| false, &mut |_| {}).unwrap();
@@ -70,7 +70,7 @@ fn builtin_refuses_prompts_without_annotation_or_of_the_wrong_size() {
     params.views.width = 256;
     params.views.height = 192;
     let mv = multiview(&cloud, &params, &Silent).unwrap();
-    let seg = BuiltinSegmenter::new(&cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame), BuiltinParams::default());
+    let seg = BuiltinSegmenter::new(&cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame, false), BuiltinParams::default());
     let empty = pipeline::infer::Mask::empty(256, 192);
     let e = seg.segment(&mv.views[1], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &empty, annotated: true }]).unwrap_err();
     assert!(e.to_string().contains("no annotated pixel"), "{e}");

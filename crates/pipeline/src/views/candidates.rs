@@ -99,21 +99,29 @@ pub fn rings(frame: &BridgeFrame, p: &ViewParams, elevations: &[f32]) -> Vec<Can
         }
         out
     };
-    // Smallest d that keeps the whole box in every candidate's view (bisection).
+    // Smallest d that keeps the whole box in every candidate's view.
     let size = half.length().max(1.0);
-    let (mut lo, mut hi) = (0.0f32, size);
-    while !make(hi).iter().all(|c| c.camera.sees_all(&corners, 0.03)) && hi < size * 1e4 {
+    let d = smallest_fitting(size, size * 1e4, 40, |d| make(d).iter().all(|c| c.camera.sees_all(&corners, 0.03)));
+    make(d * p.distance_factor)
+}
+
+/// The smallest distance for which `fits` holds, by doubling from `start` (up to `limit`) and
+/// then `iterations` bisection steps; `fits` must be monotone (false, then true, as the
+/// camera backs away).
+pub(crate) fn smallest_fitting(start: f32, limit: f32, iterations: usize, fits: impl Fn(f32) -> bool) -> f32 {
+    let (mut lo, mut hi) = (0.0f32, start);
+    while !fits(hi) && hi < limit {
         hi *= 2.0;
     }
-    for _ in 0..40 {
+    for _ in 0..iterations {
         let mid = 0.5 * (lo + hi);
-        if make(mid).iter().all(|c| c.camera.sees_all(&corners, 0.03)) {
+        if fits(mid) {
             hi = mid;
         } else {
             lo = mid;
         }
     }
-    make(hi * p.distance_factor)
+    hi
 }
 
 /// Component visibility rate r_k (Eqs. 2-5) of the visible points `visible` seen from `eye`.

@@ -33,9 +33,9 @@ use rayon::prelude::*;
 use crate::geometry::spatial::voxel::VoxelGrid;
 use crate::geometry::Vec3;
 use crate::views::camera::Camera;
-use crate::views::candidates::Candidate;
+use crate::views::candidates::{smallest_fitting, Candidate};
 use crate::views::frame::BridgeFrame;
-use crate::views::selection::{consensus, Selection, SelectionRule};
+use crate::views::selection::{consensus, rate_cv, Selection, SelectionRule};
 use crate::views::{FirstView, ViewParams};
 
 /// Margin left around the framed structure, as a share of the half image.
@@ -77,20 +77,9 @@ pub fn tile_candidates(frame: &BridgeFrame, p: &ViewParams, tile_length: f32, fi
                     let position = target + horiz + frame.up * (horiz.length() * el.to_radians().tan());
                     Camera { position, target, up: frame.up, fov_deg: p.fov_deg, width: p.width, height: p.height }
                 };
-                let (mut lo, mut hi) = (0.0f32, step.max(1.0));
-                while !place(hi).sees_all(&corners, 0.03) && hi < 1e5 {
-                    hi *= 2.0;
-                }
-                for _ in 0..30 {
-                    let m = 0.5 * (lo + hi);
-                    if place(m).sees_all(&corners, 0.03) {
-                        hi = m;
-                    } else {
-                        lo = m;
-                    }
-                }
+                let d = smallest_fitting(step.max(1.0), 1e5, 30, |d| place(d).sees_all(&corners, 0.03));
                 let azimuth = if side > 0.0 { 90.0 } else { 270.0 };
-                out.push(Candidate::new(first_index + out.len(), usize::MAX, t, azimuth, el, place(hi * p.distance_factor), Some([x0, x1])));
+                out.push(Candidate::new(first_index + out.len(), usize::MAX, t, azimuth, el, place(d * p.distance_factor), Some([x0, x1])));
             }
         }
     }
@@ -200,9 +189,7 @@ pub fn gain(seen: &[bool], count: &[u8], weight: &[u32]) -> f64 {
 pub fn select_coverage(cands: &mut [Candidate], seen: &[Vec<bool>], weight: &[u32], p: &ViewParams) -> Selection {
     let n = p.candidates;
     let rates: Vec<f64> = cands.iter().map(|c| c.rate).collect();
-    let mean = rates.iter().sum::<f64>() / rates.len().max(1) as f64;
-    let var = rates.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / rates.len().max(1) as f64;
-    let cv = if mean > 0.0 { var.sqrt() / mean } else { 0.0 };
+    let cv = rate_cv(&rates);
     // Eq. 6 on each ring.
     let mut eligible = vec![true; cands.len()];
     for i in 0..cands.len() {

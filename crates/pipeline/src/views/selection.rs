@@ -48,13 +48,22 @@ pub fn consensus(prev: f64, r: f64, next: f64) -> Option<f64> {
     }
 }
 
+/// Coefficient of variation of the rates (0 when their mean is 0): how "similar" they are (§3.2.2).
+pub fn rate_cv(rates: &[f64]) -> f64 {
+    let mean = rates.iter().sum::<f64>() / rates.len().max(1) as f64;
+    let var = rates.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / rates.len().max(1) as f64;
+    if mean > 0.0 {
+        var.sqrt() / mean
+    } else {
+        0.0
+    }
+}
+
 /// Select views from candidates whose `rate` is set (marks `selected`, `consensus`, `reason`).
 pub fn select(cands: &mut [Candidate], p: &ViewParams) -> Selection {
     let n = p.candidates;
     let rates: Vec<f64> = cands.iter().map(|c| c.rate).collect();
-    let mean = rates.iter().sum::<f64>() / rates.len().max(1) as f64;
-    let var = rates.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / rates.len().max(1) as f64;
-    let cv = if mean > 0.0 { var.sqrt() / mean } else { 0.0 };
+    let cv = rate_cv(&rates);
     let mut rule = SelectionRule::Consensus;
     if cv < p.similar_cv as f64 {
         rule = SelectionRule::Uniform;

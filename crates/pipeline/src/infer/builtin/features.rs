@@ -86,8 +86,9 @@ impl Moments {
     }
 }
 
-/// Compute the features of every occupied voxel of `grid`.
-pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame) -> VoxelFeatures {
+/// Compute the features of every occupied voxel of `grid`; the column context only when
+/// `columns` (`builtin.column_features`; zeros otherwise, which the segmenter then ignores).
+pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame, columns: bool) -> VoxelFeatures {
     let nv = grid.len();
     let moments: Vec<Moments> = (0..nv)
         .into_par_iter()
@@ -133,13 +134,15 @@ pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame) -> VoxelFeatures {
     let l = grid.size;
     let column_of = |q: Vec3| ((q.x / l).floor() as i64, (q.y / l).floor() as i64);
     let layer_of = |z: f32| (z / l).floor() as i64;
-    let mut columns: std::collections::HashMap<(i64, i64), Vec<i64>> = std::collections::HashMap::new();
-    for q in &local {
-        columns.entry(column_of(*q)).or_default().push(layer_of(q.z));
-    }
-    for c in columns.values_mut() {
-        c.sort_unstable();
-        c.dedup();
+    let mut column_layers: std::collections::HashMap<(i64, i64), Vec<i64>> = std::collections::HashMap::new();
+    if columns {
+        for q in &local {
+            column_layers.entry(column_of(*q)).or_default().push(layer_of(q.z));
+        }
+        for c in column_layers.values_mut() {
+            c.sort_unstable();
+            c.dedup();
+        }
     }
     let data: Vec<f32> = (0..nv)
         .into_par_iter()
@@ -163,7 +166,7 @@ pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame) -> VoxelFeatures {
             f[9] = (q.z - g) / height;
             f[10] = (q.x - mid.x) / half_len;
             f[11] = ((q.y - mid.y) / half_wid).abs();
-            let col = &columns[&column_of(q)];
+            let Some(col) = column_layers.get(&column_of(q)) else { return f };
             let (me, ground_layer) = (layer_of(q.z), layer_of(g));
             let below = col.partition_point(|&z| z < me);
             let below_ground = col.partition_point(|&z| z < ground_layer);
