@@ -8,6 +8,22 @@ use std::fmt;
 
 /// Label id of everything that is not a bridge component (ground, vegetation, abutments).
 pub const OTHER: u8 = 0;
+/// Label id of [`Class::Deck`].
+pub const DECK: u8 = Class::Deck.id();
+/// Label id of [`Class::Parapet`].
+pub const PARAPET: u8 = Class::Parapet.id();
+/// Label id of [`Class::Pier`].
+pub const PIER: u8 = Class::Pier.id();
+/// Label id of [`Class::PierCap`].
+pub const PIER_CAP: u8 = Class::PierCap.id();
+/// Label id of [`Class::Tower`].
+pub const TOWER: u8 = Class::Tower.id();
+/// Label id of [`Class::Cable`].
+pub const CABLE: u8 = Class::Cable.id();
+/// Label id of [`Class::Suspender`].
+pub const SUSPENDER: u8 = Class::Suspender.id();
+/// Label id of [`Class::Light`].
+pub const LIGHT: u8 = Class::Light.id();
 /// Prompt-mask value for "not annotated".
 pub const UNANNOTATED: u8 = 255;
 /// Number of label ids in the vocabulary (0..NUM_CLASSES).
@@ -63,7 +79,7 @@ impl Class {
         [Class::Other, Class::Deck, Class::Parapet, Class::Pier, Class::PierCap, Class::Tower, Class::Cable, Class::Suspender, Class::Light];
 
     /// The label id.
-    pub fn id(self) -> u8 {
+    pub const fn id(self) -> u8 {
         self as u8
     }
 

@@ -1,12 +1,16 @@
 //! Shared geometry, used by every stage and owned by none: the scalar and vector types,
-//! the PRNG, boxes, 2D principal axes ([`principal_axis_2d`]), the symmetric eigen-solver
-//! ([`eigen`]), RANSAC planes ([`ransac`]), and the spatial indexes ([`spatial`]).
+//! the PRNG, boxes, 2D principal axes ([`principal_axis_2d`]), the horizontal basis of an up
+//! direction ([`basis`]), the symmetric eigen-solver ([`eigen`]), covariance, plane fits and
+//! linearity ([`pca`]), convex hulls in the plane ([`hull`]), RANSAC planes ([`ransac`]),
+//! and the spatial indexes ([`spatial`]).
 //!
 //! Invariant: pipeline geometry is `Real` (f32) in a scan's *local* frame, metres,
 //! relative to the cloud's f64 origin (see [`crate::cloud`]). World coordinates only
 //! appear as f64 (`DVec3`), at the edges (readers, writers, reports).
 
 pub mod eigen;
+pub mod hull;
+pub mod pca;
 pub mod ransac;
 pub mod spatial;
 
@@ -125,6 +129,14 @@ impl Aabb {
     pub fn center(&self) -> Vec3 {
         (self.min + self.max) * 0.5
     }
+}
+
+/// Two unit vectors orthogonal to `up` (unit) and to each other, `(e1, up × e1)`: the axes of
+/// the horizontal plane, for footprints.
+pub fn basis(up: Vec3) -> (Vec3, Vec3) {
+    let a = if up.x.abs() < 0.9 { Vec3::X } else { Vec3::Y };
+    let e1 = (a - a.dot(up) * up).normalize();
+    (e1, up.cross(e1))
 }
 
 /// Mean and principal direction (angle from the first axis, radians, in (-π/2, π/2]) of 2D

@@ -12,7 +12,7 @@ use crate::infer::Mask;
 use crate::labels::UNANNOTATED;
 
 /// Radius of one click, pixels (a dot of 13 pixels).
-const DOT_RADIUS: i64 = 2;
+pub const DOT_RADIUS: i64 = 2;
 
 /// Sparse clicks from `full`: for each 4-connected region of one class, dots of radius
 /// [`DOT_RADIUS`] at `max(1, share * region / 13)` pixels drawn inside it (deterministic per

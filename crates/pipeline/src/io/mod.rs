@@ -1,7 +1,7 @@
 //! Readers and writers: PLY, LAS/LAZ, delimited text (XYZ/TXT/CSV, PTS), and E57 (read only).
 //!
 //! Entry points: [`read`] (format sniffed from the first bytes, then the name's extension),
-//! [`write`] (format from the extension). Everything reads from `impl Read` and writes to
+//! [`write()`] (format from the extension). Everything reads from `impl Read` and writes to
 //! `impl Write` (LAS needs `Seek` to patch its header), so an HTTP upload can be parsed
 //! without the pipeline ever touching a path.
 //!

@@ -10,7 +10,7 @@
 //! quantity the later stages need: every structure point seen, preferably twice (the vote of
 //! §3.4.1 needs two views to outvote one wrong mask).
 //!
-//! 1. Candidates ([`plan_candidates`]): the paper's rings at several elevations
+//! 1. Candidates ([`crate::views::candidates::rings`], [`tile_candidates`]): the paper's rings at several elevations
 //!    (`views.coverage_elevations_deg`, default 20°, 45°, 70°: the steep ring sees the road
 //!    surface, which a 20° ring sees only at a grazing angle) and, on a long bridge, tiles:
 //!    closer cameras on both sides of the bridge, one per stretch of `views.tile_length` along
@@ -39,10 +39,10 @@ use crate::views::selection::{consensus, rate_cv, Selection, SelectionRule};
 use crate::views::{FirstView, ViewParams};
 
 /// Margin left around the framed structure, as a share of the half image.
-const FRAME_MARGIN: f32 = 0.04;
+pub const FRAME_MARGIN: f32 = 0.04;
 /// Narrowest field of view a tight framing may produce, degrees (a far camera framing a
 /// small structure; below this the perspective is nearly orthographic and nothing is gained).
-const MIN_FOV_DEG: f32 = 10.0;
+pub const MIN_FOV_DEG: f32 = 10.0;
 
 /// Tile cameras for a long bridge: for each stretch of `tile_length` along the axis (when the
 /// structure box is longer than 1.5 tiles), one camera per side and per tile elevation, at the

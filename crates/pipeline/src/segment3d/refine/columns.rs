@@ -46,8 +46,46 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
+use crate::geometry::hull::Hull;
 use crate::geometry::Vec3;
-use crate::labels::Class;
+use crate::segment3d::refine::cells::CellIndex;
+use crate::segment3d::refine::context::{Context, Proposal, Proposals, PIER, PIER_CAP};
+use crate::segment3d::refine::RefineReport;
+
+/// Pass `columns`: propose the column rule's relabels. The rule works component by
+/// component and each reads the labels the previous ones left (columns side by side share
+/// points near their prisms), so it runs on a copy of the labels and proposes the
+/// differences, and its outside points for re-examination, pier excluded.
+pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+    let p = ctx.p;
+    let cells = CellIndex::of_class(ctx.points, labels, ctx.adjacency, PIER);
+    let comps: Vec<Vec<u32>> = cells.components(PIER).iter().map(|comp| cells.points_of(comp).collect()).collect();
+    let settings = ColumnSettings {
+        up: ctx.up,
+        adjacency: ctx.adjacency,
+        margin: p.column_margin,
+        slice: p.column_slice.unwrap_or(0.5 * ctx.voxel),
+        reach: p.column_reach,
+        max_area: p.column_max_area,
+        max_interior: p.column_max_interior,
+        min_width: p.column_min_width,
+        clearance: p.column_clearance,
+        min_height: p.pier_min_height,
+    };
+    let mut after = labels.to_vec();
+    let (r, outside) = apply(ctx.points, &mut after, &comps, &settings);
+    rep.column_to_pier = r.to_pier;
+    rep.column_to_cap = r.to_cap;
+    rep.column_outside = outside.len();
+    for (i, (&a, &b)) in after.iter().zip(labels).enumerate() {
+        if a != b {
+            props.claim(i as u32, Proposal::Set(a));
+        }
+    }
+    for i in outside {
+        props.claim(i, Proposal::Reexamine { own: false });
+    }
+}
 
 /// Settings of the column rule (fields of [`crate::segment3d::refine::RefineParams`]).
 #[derive(Clone, Copy, Debug)]
@@ -88,91 +126,13 @@ pub struct ColumnReport {
     pub to_cap: usize,
 }
 
-/// A convex polygon in the horizontal plane, counter-clockwise.
-#[derive(Clone, Debug)]
-pub struct Hull {
-    pts: Vec<[f32; 2]>,
-}
-
-impl Hull {
-    /// Convex hull of `pts` (Andrew's monotone chain); None for fewer than 3 non-collinear
-    /// points.
-    pub fn of(pts: &[[f32; 2]]) -> Option<Hull> {
-        let mut p: Vec<[f32; 2]> = pts.to_vec();
-        p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-        p.dedup();
-        if p.len() < 3 {
-            return None;
-        }
-        let cross = |o: [f32; 2], a: [f32; 2], b: [f32; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
-        let mut h: Vec<[f32; 2]> = Vec::with_capacity(2 * p.len());
-        for pass in 0..2 {
-            let start = h.len();
-            let iter: Box<dyn Iterator<Item = &[f32; 2]>> = if pass == 0 { Box::new(p.iter()) } else { Box::new(p.iter().rev()) };
-            for &q in iter {
-                while h.len() >= start + 2 && cross(h[h.len() - 2], h[h.len() - 1], q) <= 0.0 {
-                    h.pop();
-                }
-                h.push(q);
-            }
-            h.pop();
-        }
-        (h.len() >= 3).then_some(Hull { pts: h })
-    }
-
-    /// Signed distance to the boundary's edge lines: negative inside. Outside it is at most
-    /// the true distance (exact beside an edge, smaller near a vertex), so "within m" is the
-    /// polygon grown by m with mitred corners.
-    pub fn distance(&self, q: [f32; 2]) -> f32 {
-        let n = self.pts.len();
-        let mut worst = f32::NEG_INFINITY;
-        for k in 0..n {
-            let (a, b) = (self.pts[k], self.pts[(k + 1) % n]);
-            let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
-            let len = (ex * ex + ey * ey).sqrt().max(1e-12);
-            // Outward normal of a counter-clockwise edge: (ey, -ex).
-            let d = ((q[0] - a[0]) * ey - (q[1] - a[1]) * ex) / len;
-            worst = worst.max(d);
-        }
-        worst
-    }
-
-    /// Smallest width over all directions (the polygon's narrowest caliper).
-    pub fn width(&self) -> f32 {
-        let n = self.pts.len();
-        (0..n)
-            .map(|k| {
-                let (a, b) = (self.pts[k], self.pts[(k + 1) % n]);
-                let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
-                let len = (ex * ex + ey * ey).sqrt().max(1e-12);
-                self.pts.iter().map(|q| ((a[0] - q[0]) * ey - (a[1] - q[1]) * ex).abs() / len).fold(0.0, f32::max)
-            })
-            .fold(f32::INFINITY, f32::min)
-    }
-
-    /// Axis-aligned bounds (min, max).
-    pub fn bounds(&self) -> ([f32; 2], [f32; 2]) {
-        self.pts
-            .iter()
-            .fold(([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]), |(lo, hi), q| ([lo[0].min(q[0]), lo[1].min(q[1])], [hi[0].max(q[0]), hi[1].max(q[1])]))
-    }
-
-    /// Area (shoelace).
-    pub fn area(&self) -> f32 {
-        let n = self.pts.len();
-        (0..n).map(|k| self.pts[k][0] * self.pts[(k + 1) % n][1] - self.pts[(k + 1) % n][0] * self.pts[k][1]).sum::<f32>() * 0.5
-    }
-}
-
 /// Apply the column rule to `labels` in place; `components` are the pier components (point
 /// indices), as the refinement's component stage finds them. Returns what changed, and the
 /// pier points of analysed components that lie outside every footprint of their component
 /// (ground at a column's foot, a patch of something else), for the caller to re-examine.
 pub fn apply(points: &[Vec3], labels: &mut [u8], components: &[Vec<u32>], s: &ColumnSettings) -> (ColumnReport, Vec<u32>) {
-    let (pier, cap) = (Class::Pier as u8, Class::PierCap as u8);
-    let a = if s.up.x.abs() < 0.9 { Vec3::X } else { Vec3::Y };
-    let e1 = (a - a.dot(s.up) * s.up).normalize();
-    let e2 = s.up.cross(e1);
+    let (pier, cap) = (PIER, PIER_CAP);
+    let (e1, e2) = crate::geometry::basis(s.up);
     let flat = |q: Vec3| [q.dot(e1), q.dot(e2)];
     let mut rep = ColumnReport::default();
     let mut outside = Vec::new();
@@ -279,7 +239,7 @@ pub fn apply(points: &[Vec3], labels: &mut [u8], components: &[Vec<u32>], s: &Co
 
 /// The height where the cap begins above a column: see the module documentation.
 fn cap_bottom(near: &[(u32, f32, f32)], labels: &[u8], from: f32, s: &ColumnSettings) -> Option<f32> {
-    let (pier, cap) = (Class::Pier as u8, Class::PierCap as u8);
+    let (pier, cap) = (PIER, PIER_CAP);
     let mut slices: HashMap<i64, (usize, usize)> = HashMap::new();
     for &(i, h, d) in near {
         let l = labels[i as usize];
@@ -332,28 +292,12 @@ fn clusters_2d(pts: &[[f32; 2]], cell: f32) -> Vec<Vec<[f32; 2]>> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn hull_of_a_square_with_inner_points() {
-        let mut pts = vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]];
-        pts.extend([[1.0, 1.0], [0.5, 1.5], [1.0, 0.0]]);
-        let h = Hull::of(&pts).unwrap();
-        assert_eq!(h.pts.len(), 4);
-        assert!((h.area() - 4.0).abs() < 1e-6);
-        assert!((h.distance([1.0, 1.0]) + 1.0).abs() < 1e-6);
-        assert!((h.distance([3.0, 1.0]) - 1.0).abs() < 1e-6);
-        assert!(h.distance([2.0, 1.0]).abs() < 1e-6);
-        assert!((h.width() - 2.0).abs() < 1e-6);
-        assert!(Hull::of(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]).is_none());
-        let sliver = Hull::of(&[[0.0, 0.0], [3.0, 0.0], [3.0, 0.01], [0.0, 0.01]]).unwrap();
-        assert!((sliver.width() - 0.01).abs() < 1e-5);
-    }
-
     /// A wall pier (2 x 0.8 m, 5 m tall) under a cap (3 x 1.0 m, 1 m tall) as surface
     /// samples; returns points and ground truth.
     fn pier_and_cap() -> (Vec<Vec3>, Vec<u8>) {
         let mut pts = Vec::new();
         let mut lab = Vec::new();
-        let mut boxes = |hx: f32, hy: f32, z0: f32, z1: f32, class: Class, bottom: bool| {
+        let mut boxes = |hx: f32, hy: f32, z0: f32, z1: f32, class: u8, bottom: bool| {
             let step = 0.04;
             let mut z = z0;
             while z <= z1 {
@@ -361,7 +305,7 @@ mod tests {
                 while t <= hx {
                     for y in [-hy, hy] {
                         pts.push(Vec3::new(t, y, z));
-                        lab.push(class as u8);
+                        lab.push(class);
                     }
                     t += step;
                 }
@@ -369,7 +313,7 @@ mod tests {
                 while t <= hy {
                     for x in [-hx, hx] {
                         pts.push(Vec3::new(x, t, z));
-                        lab.push(class as u8);
+                        lab.push(class);
                     }
                     t += step;
                 }
@@ -382,7 +326,7 @@ mod tests {
                     while y <= hy {
                         if x.abs() > 1.0 + 0.02 || y.abs() > 0.4 + 0.02 {
                             pts.push(Vec3::new(x, y, z0));
-                            lab.push(class as u8);
+                            lab.push(class);
                         }
                         y += step;
                     }
@@ -390,8 +334,8 @@ mod tests {
                 }
             }
         };
-        boxes(1.0, 0.4, 0.0, 5.0, Class::Pier, false);
-        boxes(1.5, 0.5, 5.0, 6.0, Class::PierCap, true);
+        boxes(1.0, 0.4, 0.0, 5.0, PIER, false);
+        boxes(1.5, 0.5, 5.0, 6.0, PIER_CAP, true);
         (pts, lab)
     }
 
@@ -411,14 +355,14 @@ mod tests {
     }
 
     fn pier_components(labels: &[u8]) -> Vec<Vec<u32>> {
-        vec![(0..labels.len() as u32).filter(|&i| labels[i as usize] == Class::Pier as u8).collect()]
+        vec![(0..labels.len() as u32).filter(|&i| labels[i as usize] == PIER).collect()]
     }
 
     #[test]
     fn a_cap_band_voted_pier_goes_back_to_the_cap() {
         let (pts, truth) = pier_and_cap();
         // Votes: the lower 0.4 m of the cap is pier.
-        let mut lab: Vec<u8> = truth.iter().zip(&pts).map(|(&l, q)| if l == Class::PierCap as u8 && q.z < 5.4 { Class::Pier as u8 } else { l }).collect();
+        let mut lab: Vec<u8> = truth.iter().zip(&pts).map(|(&l, q)| if l == PIER_CAP && q.z < 5.4 { PIER } else { l }).collect();
         let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
         assert!(wrong > 300);
         let comps = pier_components(&lab);
@@ -435,8 +379,8 @@ mod tests {
             .iter()
             .zip(&pts)
             .map(|(&l, q)| match l {
-                l if l == Class::Pier as u8 && q.z > 4.6 => Class::PierCap as u8,
-                l if l == Class::Pier as u8 && q.y < -0.39 && q.z > 1.0 && q.z < 4.0 => 0,
+                l if l == PIER && q.z > 4.6 => PIER_CAP,
+                l if l == PIER && q.y < -0.39 && q.z > 1.0 && q.z < 4.0 => 0,
                 l => l,
             })
             .collect();
@@ -450,12 +394,47 @@ mod tests {
     #[test]
     fn a_pier_without_a_cap_keeps_its_top() {
         let (pts, truth) = pier_and_cap();
-        let keep: Vec<usize> = (0..pts.len()).filter(|&i| truth[i] == Class::Pier as u8).collect();
+        let keep: Vec<usize> = (0..pts.len()).filter(|&i| truth[i] == PIER).collect();
         let pts: Vec<Vec3> = keep.iter().map(|&i| pts[i]).collect();
         let mut lab: Vec<u8> = keep.iter().map(|&i| truth[i]).collect();
         let comps = pier_components(&lab);
         let (rep, _) = apply(&pts, &mut lab, &comps, &settings());
         assert_eq!(rep.with_cap, 0);
-        assert!(lab.iter().all(|&l| l == Class::Pier as u8), "{rep:?}");
+        assert!(lab.iter().all(|&l| l == PIER), "{rep:?}");
+    }
+
+    #[test]
+    fn a_tapered_column_is_left_alone() {
+        // Valid but unusual: a battered pier, its half-widths shrinking from 0.8 x 0.6 m at the
+        // foot to 0.5 x 0.35 m at 8 m, under a cap. Its points are not on one prism's
+        // boundary (the core's hull is the foot's footprint and the upper core lies inside
+        // it), so the rule's assumption fails and it must change nothing.
+        let mut pts = Vec::new();
+        let mut truth = Vec::new();
+        let step = 0.04;
+        let mut z = 0.0f32;
+        while z <= 8.0 {
+            let f = z / 8.0;
+            let (hx, hy) = (0.8 - 0.3 * f, 0.6 - 0.25 * f);
+            let mut t = -1.0f32;
+            while t <= 1.0 {
+                for q in [Vec3::new(t * hx, -hy, z), Vec3::new(t * hx, hy, z), Vec3::new(-hx, t * hy, z), Vec3::new(hx, t * hy, z)] {
+                    pts.push(q);
+                    truth.push(PIER);
+                }
+                t += step / hx.max(hy);
+            }
+            z += step;
+        }
+        let (pier_cap, _) = pier_and_cap();
+        for q in pier_cap.iter().filter(|q| q.z >= 5.0) {
+            pts.push(*q + Vec3::Z * 3.04);
+            truth.push(PIER_CAP);
+        }
+        let mut lab = truth.clone();
+        let comps = pier_components(&lab);
+        let (rep, outside) = apply(&pts, &mut lab, &comps, &settings());
+        assert_eq!((rep.columns, outside.len()), (0, 0), "{rep:?}");
+        assert_eq!(lab, truth);
     }
 }

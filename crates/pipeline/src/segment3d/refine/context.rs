@@ -1,0 +1,215 @@
+//! What every pass shares: the [`Context`] (the points, one k-d tree over all of them, the
+//! up direction and the lengths derived from the voxel size) and the [`Proposals`] a stage's
+//! passes make, which [`Proposals::apply`] — the one place refinement changes labels — turns
+//! into new labels.
+
+use rayon::prelude::*;
+
+use crate::geometry::spatial::kdtree::KdTree;
+use crate::geometry::Vec3;
+use crate::labels::{NUM_CLASSES, OTHER};
+use crate::segment3d::refine::RefineParams;
+
+pub use crate::labels::{CABLE, DECK, LIGHT, PARAPET, PIER, PIER_CAP, SUSPENDER, TOWER};
+
+/// The classes refined as planes.
+pub const PLANAR: [u8; 5] = [DECK, PARAPET, PIER, PIER_CAP, TOWER];
+/// The classes refined as lines.
+pub const LINEAR: [u8; 3] = [CABLE, SUSPENDER, LIGHT];
+
+/// The inputs every pass reads, built once per refinement.
+pub struct Context<'a> {
+    /// The scan's points (local frame).
+    pub points: &'a [Vec3],
+    /// A k-d tree over all points.
+    pub tree: KdTree,
+    /// Up, unit.
+    pub up: Vec3,
+    /// The run's voxel length, metres.
+    pub voxel: f32,
+    /// The parameters.
+    pub p: &'a RefineParams,
+    /// RANSAC inlier distance (`plane_inlier_dist`, default half a voxel, at least 2 cm).
+    pub inlier: f32,
+    /// Tolerance around the deck top and a cap bottom (`deck_top_tol`, default a voxel).
+    pub tol: f32,
+    /// Cell of the component stage (`adjacency`, default 2 voxels).
+    pub adjacency: f32,
+    /// Farthest neighbour a re-examined point consults (`reexamine_max_dist`, default 5 voxels).
+    pub reach: f32,
+    /// cos of `horizontal_deg`: a unit normal `n` is horizontal-facing when |n·up| ≥ this.
+    pub cos_h: f32,
+}
+
+impl<'a> Context<'a> {
+    /// The context of one refinement.
+    pub fn new(points: &'a [Vec3], up: Vec3, voxel: f32, p: &'a RefineParams) -> Self {
+        Context {
+            points,
+            tree: KdTree::build(points),
+            up: up.normalize(),
+            voxel,
+            p,
+            inlier: p.plane_inlier_dist.unwrap_or((0.5 * voxel).max(0.02)),
+            tol: p.deck_top_tol.unwrap_or(voxel),
+            adjacency: p.adjacency.unwrap_or(2.0 * voxel),
+            reach: p.reexamine_max_dist.unwrap_or(5.0 * voxel),
+            cos_h: p.horizontal_deg.to_radians().cos(),
+        }
+    }
+
+    /// Whether pass `name` is on (not in `refine.off`).
+    pub fn on(&self, name: &str) -> bool {
+        !self.p.off.iter().any(|o| o == name)
+    }
+
+    /// Height of `q` along up.
+    pub fn height(&self, q: Vec3) -> f32 {
+        q.dot(self.up)
+    }
+
+    /// The orientation of the local surface at each of `idx` (least-squares plane of its
+    /// `reexamine_k` nearest points accepted by `keep`), tested by `test` on the unit normal;
+    /// false where no plane fits.
+    pub fn local_normals(&self, idx: &[u32], keep: impl Fn(u32) -> bool + Sync, test: impl Fn(Vec3) -> bool + Sync) -> Vec<bool> {
+        let k = self.p.reexamine_k;
+        idx.par_iter()
+            .map_init(Vec::new, |buf, &i| {
+                self.tree.knn_filtered(self.points[i as usize], k, f32::INFINITY, &keep, buf);
+                crate::geometry::pca::fit_plane(&buf.iter().map(|e| self.points[e.1 as usize]).collect::<Vec<_>>()).is_some_and(|(n, _)| test(n))
+            })
+            .collect()
+    }
+}
+
+/// The points labelled `c`, ascending.
+pub fn class_points(labels: &[u8], c: u8) -> Vec<u32> {
+    (0..labels.len() as u32).filter(|&i| labels[i as usize] == c).collect()
+}
+
+/// What a pass proposes for one point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Proposal {
+    /// Re-examine: take the majority label of the nearest points that are not re-examined;
+    /// `own`: the point's own class may win (otherwise it is excluded: the pass rejected it).
+    Reexamine {
+        /// Whether the point's current class may be chosen.
+        own: bool,
+    },
+    /// Set this label.
+    Set(u8),
+}
+
+/// The proposals of one stage's passes, at most one per point: the first pass to claim a
+/// point has it (passes run in the order of [`crate::segment3d::refine::PASSES`], so an
+/// earlier rule's evidence wins and a later one sees what is already taken).
+pub struct Proposals {
+    /// 0: none; 1: re-examine, own class allowed; 2: re-examine, own excluded; 3 + l: set l.
+    code: Vec<u8>,
+}
+
+impl Proposals {
+    /// No proposals, for `n` points.
+    pub fn new(n: usize) -> Self {
+        Proposals { code: vec![0; n] }
+    }
+
+    /// Whether point `i` is claimed.
+    pub fn is_claimed(&self, i: u32) -> bool {
+        self.code[i as usize] != 0
+    }
+
+    /// Propose `what` for point `i` unless another pass has; returns whether it was taken.
+    pub fn claim(&mut self, i: u32, what: Proposal) -> bool {
+        let c = &mut self.code[i as usize];
+        if *c != 0 {
+            return false;
+        }
+        *c = match what {
+            Proposal::Reexamine { own: true } => 1,
+            Proposal::Reexamine { own: false } => 2,
+            Proposal::Set(l) => {
+                assert!((l as usize) < NUM_CLASSES, "label {l} outside the vocabulary");
+                3 + l
+            }
+        };
+        true
+    }
+
+    fn reexamined(&self, i: u32) -> bool {
+        matches!(self.code[i as usize], 1 | 2)
+    }
+
+    /// Apply the proposals to `labels`: first every `Set`, then every re-examination, each
+    /// re-examined point taking the majority label of its `reexamine_k` nearest points that
+    /// are not re-examined within `reach` (its own class excluded unless allowed), `other`
+    /// when there are none. Returns how many labels changed.
+    pub fn apply(&self, ctx: &Context, labels: &mut [u8]) -> usize {
+        let mut changed = 0;
+        for (l, &c) in labels.iter_mut().zip(&self.code) {
+            if c >= 3 && *l != c - 3 {
+                *l = c - 3;
+                changed += 1;
+            }
+        }
+        let todo: Vec<u32> = (0..labels.len() as u32).filter(|&i| self.reexamined(i)).collect();
+        if todo.is_empty() {
+            return changed;
+        }
+        let cap2 = ctx.reach * ctx.reach;
+        let k = ctx.p.reexamine_k;
+        let labels_now: &[u8] = labels;
+        let new: Vec<u8> = todo
+            .par_iter()
+            .map_init(Vec::new, |buf, &i| {
+                let own = labels_now[i as usize];
+                let own_allowed = self.code[i as usize] == 1;
+                ctx.tree.knn_expanding(ctx.points[i as usize], k, cap2 / 16.0, cap2, |j| !self.reexamined(j), buf);
+                let mut hist = [0u32; NUM_CLASSES];
+                for &(d2, j) in buf.iter() {
+                    let l = labels_now[j as usize];
+                    if d2 <= cap2 && (l as usize) < NUM_CLASSES && (l != own || own_allowed) {
+                        hist[l as usize] += 1;
+                    }
+                }
+                let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+                if hist[best] == 0 {
+                    OTHER
+                } else {
+                    best as u8
+                }
+            })
+            .collect();
+        for (&i, &l) in todo.iter().zip(&new) {
+            if labels[i as usize] != l {
+                labels[i as usize] = l;
+                changed += 1;
+            }
+        }
+        changed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_first_claim_wins_and_sets_apply_before_reexamination() {
+        // Ten points on a line: 0-4 deck, 5-9 pier.
+        let points: Vec<Vec3> = (0..10).map(|k| Vec3::new(k as f32, 0.0, 0.0)).collect();
+        let mut labels = vec![DECK, DECK, DECK, DECK, DECK, PIER, PIER, PIER, PIER, PIER];
+        let p = RefineParams { reexamine_k: 2, reexamine_max_dist: Some(1.5), ..RefineParams::default() };
+        let ctx = Context::new(&points, Vec3::Z, 0.1, &p);
+        let mut props = Proposals::new(points.len());
+        assert!(props.claim(4, Proposal::Set(PIER)));
+        assert!(!props.claim(4, Proposal::Reexamine { own: true }), "already claimed");
+        // Point 3 re-examined, deck excluded: its neighbours 2 (deck) and 4 (set to pier
+        // first) leave pier.
+        assert!(props.claim(3, Proposal::Reexamine { own: false }));
+        // Point 9 re-examined with its own class allowed: stays pier.
+        assert!(props.claim(9, Proposal::Reexamine { own: true }));
+        assert_eq!(props.apply(&ctx, &mut labels), 2);
+        assert_eq!(labels, vec![DECK, DECK, DECK, PIER, PIER, PIER, PIER, PIER, PIER, PIER]);
+    }
+}

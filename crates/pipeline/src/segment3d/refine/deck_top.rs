@@ -1,0 +1,106 @@
+//! Pass `deck_top`: nothing of the deck stands on the road, and parapets and lights stand on
+//! it.
+//!
+//! Assumption: the deck has a road surface, found as the deck top of the [`PlaneModel`] (the
+//! highest near-horizontal deck plane holding at least `deck_top_share` of the deck's
+//! sample). Without one the pass steps aside. Over the deck's footprint:
+//! - deck points more than `deck_top_tol` above the road, and parapet and light points more
+//!   than that below it, are re-examined, own class excluded;
+//! - parapet points at the road's height (within `deck_bottom_tol`, a noise bound) or on a
+//!   horizontal parapet plane at the road's height (a parapet's horizontal face is its top,
+//!   never at road level) are re-examined, own class excluded, where their local surface (the
+//!   least-squares plane of their `reexamine_k` nearest deck or parapet points) is flat: that
+//!   is road voted parapet; an upright one is the foot of a kerb or parapet face and stays.
+
+use crate::geometry::Vec3;
+use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, LIGHT, PARAPET};
+use crate::segment3d::refine::planes::PlaneModel;
+use crate::segment3d::refine::RefineReport;
+
+/// Propose re-examining what stands on the road wrongly and road voted parapet.
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+    if model.top.is_none() {
+        return;
+    }
+    let (points, tol) = (ctx.points, ctx.tol);
+    let mut road_level = Vec::new();
+    for (i, &l) in labels.iter().enumerate() {
+        if l != DECK && l != PARAPET && l != LIGHT {
+            continue;
+        }
+        let q = points[i];
+        let Some(ht) = model.road_at(q).filter(|_| model.on_deck(q)) else {
+            if l == PARAPET && model.on_road_level_parapet_plane(ctx, q) {
+                road_level.push(i as u32);
+            }
+            continue;
+        };
+        let h = ctx.height(q);
+        let rejected = (l == DECK && h > ht + tol) || ((l == PARAPET || l == LIGHT) && h < ht - tol);
+        if rejected {
+            if props.claim(i as u32, Proposal::Reexamine { own: false }) {
+                rep.deck_top += 1;
+            }
+            continue;
+        }
+        if l == PARAPET && ((h - ht).abs() <= ctx.p.deck_bottom_tol || model.on_road_level_parapet_plane(ctx, q)) {
+            road_level.push(i as u32);
+        }
+    }
+    let up = ctx.up;
+    let flat = ctx.local_normals(&road_level, |j| labels[j as usize] == DECK || labels[j as usize] == PARAPET, |n: Vec3| n.dot(up).abs() >= ctx.cos_h);
+    for (&i, f) in road_level.iter().zip(flat) {
+        if f && props.claim(i, Proposal::Reexamine { own: false }) {
+            rep.deck_top += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::geometry::Vec3;
+    use crate::segment3d::refine::context::{DECK, PARAPET};
+    use crate::segment3d::refine::tests::{only, patch, road_and_wall};
+    use crate::segment3d::refine::{refine, RefineParams};
+
+    #[test]
+    fn deck_points_above_the_road_and_parapet_points_below_it_are_relabelled() {
+        // Road at z 0 (deck), parapet wall rising from y = 4; a strip of the wall mislabelled
+        // deck, a strip of the road beside the wall mislabelled parapet.
+        let (pts, truth) = road_and_wall();
+        let n_road = truth.iter().filter(|&&l| l == DECK).count();
+        let mut lab = truth.clone();
+        for (i, q) in pts.iter().enumerate() {
+            if q.x > 5.0 && q.x < 8.0 {
+                if i >= n_road && q.z > 0.5 {
+                    lab[i] = DECK;
+                }
+                if i < n_road && q.y > 3.75 {
+                    lab[i] = PARAPET;
+                }
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(wrong > 200 && left * 5 < wrong, "wrong {wrong} -> {left}: {rep:?}");
+    }
+
+    #[test]
+    fn a_kerb_standing_on_the_road_is_left_alone() {
+        // Valid but unusual: a 0.15 m kerb face (parapet-labelled, upright) rising from the
+        // road beside a wall; its foot is at the road's height but its surface is upright.
+        let (mut pts, mut truth) = road_and_wall();
+        let n0 = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 3.0, 0.02), Vec3::X * 0.1, Vec3::Z * 0.03, 200, 5);
+        truth.resize(pts.len(), PARAPET);
+        let mut lab = truth.clone();
+        let r = refine(&pts, &mut lab, Vec3::Z, 0.1, &only("deck_top"));
+        // Above the road-level band (deck_bottom_tol, 4 cm) every kerb point stays: its face is
+        // upright. The foot row, 2 cm above the road, is within the scan's noise of it and may
+        // go to the road (here it does: its neighbourhood is an L of road and face).
+        let lost: Vec<f32> = (n0..pts.len()).filter(|&i| lab[i] != PARAPET).map(|i| pts[i].z).collect();
+        assert!(lost.iter().all(|&z| z < 0.04), "kerb points lost at {lost:?}: {r:?}");
+        assert_eq!(lab[..n0], truth[..n0], "{r:?}");
+    }
+}

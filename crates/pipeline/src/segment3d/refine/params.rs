@@ -1,0 +1,238 @@
+//! The refinement's parameters: every number the passes use, with its reason.
+
+use crate::segment3d::refine::PASSES;
+
+/// Refinement parameters.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefineParams {
+    /// Run the refinement at all.
+    pub enabled: bool,
+    /// Do no harm: a relabel by refinement is undone for a point whose vote was at least
+    /// this strong (share of the views that saw it voting its class) among at least
+    /// `protect_min_views` views. `None`: off. See [`super::protect`].
+    pub protect_share: Option<f32>,
+    /// Fewest views that must have seen a point for its vote to be protected.
+    pub protect_min_views: u16,
+    /// Passes switched off, by name (see [`PASSES`]), for ablations and for scans where a
+    /// pass's assumption does not hold. Default: `short_lines`, which never raised a scan's
+    /// mean IoU in the tuning set's per-pass ablation and lowered suspension bridges' by 0.15
+    /// on average (docs/quality.md); `[]` switches it back on.
+    pub off: Vec<String>,
+    /// Statistical outlier filter: neighbours.
+    pub outlier_k: usize,
+    /// Statistical outlier filter: α of μ + α·σ.
+    pub outlier_alpha: f32,
+    /// ... and never below this ratio (on evenly sampled surfaces σ is tiny and μ + α·σ
+    /// would flag every edge point).
+    pub outlier_min_ratio: f32,
+    /// RANSAC inlier distance, metres (`None`: half a voxel length, at least 2 cm).
+    pub plane_inlier_dist: Option<f32>,
+    /// RANSAC iterations per plane.
+    pub plane_iterations: usize,
+    /// Most planes extracted per class.
+    pub max_planes: usize,
+    /// A plane needs at least this share of its class's (subsampled) points.
+    pub plane_min_share: f32,
+    /// Points of a class drawn (deterministic stride) for plane extraction.
+    pub plane_sample_points: usize,
+    /// Planes whose normal is within this angle of up are horizontal, degrees.
+    pub horizontal_deg: f32,
+    /// The deck top must hold at least this share of the deck's sampled points.
+    pub deck_top_share: f32,
+    /// Tolerance around the deck top and bottom, metres (`None`: 1 voxel length).
+    pub deck_top_tol: Option<f32>,
+    /// Tolerance around the deck's bottom (girder undersides or slab soffit), metres: a
+    /// noise bound, since a plane fitted to thousands of points is exact to millimetres.
+    pub deck_bottom_tol: f32,
+    /// Footprint cell for the deck-top and parapet rules, metres.
+    pub footprint_cell: f32,
+    /// Points farther than this many inlier distances from every plane are re-examined.
+    pub far_factor: f32,
+    /// `far_from_planes` steps aside for a class when more than this share of its points is
+    /// far from every plane of the class (the class is not made of planes there).
+    pub far_max_share: f32,
+    /// Line stage: cell size, metres (`None`: 2 voxel lengths).
+    pub line_cell: Option<f32>,
+    /// Line stage: PCA neighbourhood radius, metres.
+    pub line_radius: f32,
+    /// Line stage: minimum linearity (λ1 − λ2) / λ1.
+    pub min_linearity: f32,
+    /// Line stage: direction continuity for region growing, degrees.
+    pub line_angle_deg: f32,
+    /// Line stage: shortest kept linear region, metres.
+    pub min_line_length: f32,
+    /// Line stage: a light component's lowest this many metres are fitted as its pole.
+    pub pole_fit_height: f32,
+    /// Line stage: points this close to a pole's axis, below it down to the road, are
+    /// light, metres (a pole's radius plus noise; under the 0.6 m between a kerb-side pole
+    /// and its railing).
+    pub pole_radius: f32,
+    /// Component stage: cell size, metres (`None`: 2 voxel lengths).
+    pub adjacency: Option<f32>,
+    /// Component stage: smaller components are re-examined.
+    pub min_component_points: usize,
+    /// Component stage: a component touches a carrying class when one of its cells is within
+    /// this many cells of a carrier's (1: adjacent; more tolerates scan gaps at joints).
+    pub support_reach: u32,
+    /// Component stage: a pier component spanning less height than this, metres, is
+    /// re-examined.
+    pub pier_min_height: f32,
+    /// Component stage: the pier-column rule ([`crate::segment3d::refine::columns`]): footprints of the pier
+    /// columns and the pier/cap boundary found from them.
+    pub columns: bool,
+    /// Column rule: tolerance around a footprint, metres. A column's points lie on its
+    /// footprint's boundary within the scan's noise, whatever the point spacing, so this is
+    /// a noise bound; it must stay under a cap's overhang (10 cm and more on the bridges we
+    /// know).
+    pub column_margin: f32,
+    /// Column rule: slice thickness of the boundary search, metres (`None`: half a voxel).
+    pub column_slice: Option<f32>,
+    /// Column rule: horizontal reach of the boundary search around a footprint, metres.
+    pub column_reach: f32,
+    /// Column rule: larger footprints are not columns, square metres.
+    pub column_max_area: f32,
+    /// Column rule: a footprint with more than this share of its points well inside it
+    /// (rather than on its boundary) is not one column.
+    pub column_max_interior: f32,
+    /// Column rule: a narrower footprint (one face of a wall) is not a column, metres.
+    pub column_min_width: f32,
+    /// Column rule: a column stands free of other surfaces within this distance of its
+    /// footprint at its core's heights, metres.
+    pub column_clearance: f32,
+    /// Component stage: a parapet component at least this wide across its horizontal
+    /// principal axis, metres, ...
+    pub parapet_max_width: f32,
+    /// ... and at most this many times as long as wide is not a parapet but something
+    /// standing on the deck (a vehicle), and becomes other. Parapets are long and thin: a
+    /// curved one is wide across its chord but many times longer.
+    pub parapet_min_elongation: f32,
+    /// Component stage: cell size of the connectivity for that parapet test, metres.
+    pub parapet_cell: f32,
+    /// Neighbours consulted by a re-examined point.
+    pub reexamine_k: usize,
+    /// Farthest such neighbour, metres (`None`: 5 voxel lengths).
+    pub reexamine_max_dist: Option<f32>,
+    /// Seed of the RANSAC sampling.
+    pub seed: u64,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        RefineParams {
+            enabled: true,
+            protect_share: None,
+            protect_min_views: 3,
+            off: vec!["short_lines".to_string()],
+            outlier_k: 8,
+            outlier_alpha: 3.0,
+            outlier_min_ratio: 2.0,
+            plane_inlier_dist: None,
+            plane_iterations: 300,
+            max_planes: 16,
+            plane_min_share: 0.01,
+            plane_sample_points: 30_000,
+            horizontal_deg: 15.0,
+            deck_top_share: 0.05,
+            deck_top_tol: None,
+            deck_bottom_tol: 0.04,
+            footprint_cell: 1.0,
+            far_factor: 4.0,
+            far_max_share: 0.1,
+            line_cell: None,
+            line_radius: 1.5,
+            min_linearity: 0.6,
+            line_angle_deg: 20.0,
+            min_line_length: 2.0,
+            pole_fit_height: 2.0,
+            pole_radius: 0.25,
+            adjacency: None,
+            min_component_points: 5,
+            pier_min_height: 1.5,
+            support_reach: 2,
+            columns: true,
+            column_margin: 0.04,
+            column_slice: None,
+            column_reach: 1.0,
+            column_max_area: 60.0,
+            column_max_interior: 0.1,
+            column_min_width: 0.2,
+            column_clearance: 0.5,
+            parapet_max_width: 1.2,
+            parapet_min_elongation: 4.0,
+            parapet_cell: 0.4,
+            reexamine_k: 12,
+            reexamine_max_dist: None,
+            seed: 7,
+        }
+    }
+}
+
+impl RefineParams {
+    /// Check ranges; the message names the field. Every numeric field has a range (see
+    /// [`crate::checks::check_range`] for why the upper bounds exist).
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::checks::{check_count, check_range, MAX_LENGTH_M};
+        let len = |name: &str, x: f32, lo: f32, hi: f32| check_range(&format!("refine.{name}"), x, lo, hi);
+        let count = |name: &str, x: usize, lo: usize, hi: usize| check_count(&format!("refine.{name}"), x, lo, hi);
+        if let Some(share) = self.protect_share {
+            check_range("refine.protect_share", share, 0.0, 1.0)?;
+        }
+        count("protect_min_views", self.protect_min_views as usize, 1, 1000)?;
+        if let Some(bad) = self.off.iter().find(|o| !PASSES.contains(&o.as_str())) {
+            return Err(format!("refine.off: unknown pass {bad:?}; passes: {}", PASSES.join(", ")));
+        }
+        len("outlier_alpha", self.outlier_alpha, 1e-3, 100.0)?;
+        len("outlier_min_ratio", self.outlier_min_ratio, 1e-3, 100.0)?;
+        // Cells: under 1 cm a cell holds at most one point and the cell tables grow with
+        // the cloud's volume; over 100 m one cell holds a whole span.
+        len("footprint_cell", self.footprint_cell, 0.01, 100.0)?;
+        len("parapet_cell", self.parapet_cell, 0.01, 100.0)?;
+        len("far_factor", self.far_factor, 1e-3, 1000.0)?;
+        len("far_max_share", self.far_max_share, 0.0, 1.0)?;
+        // Neighbourhood radii: work grows with the square of the radius.
+        len("line_radius", self.line_radius, 0.01, 10.0)?;
+        len("column_reach", self.column_reach, 0.01, 20.0)?;
+        len("pier_min_height", self.pier_min_height, 1e-3, MAX_LENGTH_M)?;
+        len("min_line_length", self.min_line_length, 1e-3, MAX_LENGTH_M)?;
+        len("pole_fit_height", self.pole_fit_height, 1e-3, 100.0)?;
+        len("pole_radius", self.pole_radius, 1e-3, 10.0)?;
+        len("column_margin", self.column_margin, 1e-4, 10.0)?;
+        len("deck_bottom_tol", self.deck_bottom_tol, 1e-4, 10.0)?;
+        len("parapet_max_width", self.parapet_max_width, 1e-3, 100.0)?;
+        len("parapet_min_elongation", self.parapet_min_elongation, 1e-3, 1000.0)?;
+        len("column_max_area", self.column_max_area, 1e-3, 1e6)?;
+        len("column_max_interior", self.column_max_interior, 1e-6, 1.0)?;
+        len("column_min_width", self.column_min_width, 1e-3, 100.0)?;
+        len("column_clearance", self.column_clearance, 1e-3, 100.0)?;
+        len("horizontal_deg", self.horizontal_deg, 1e-3, 90.0)?;
+        len("line_angle_deg", self.line_angle_deg, 1e-3, 180.0)?;
+        for (name, v, lo, hi) in [
+            ("plane_inlier_dist", self.plane_inlier_dist, 1e-4, 10.0),
+            ("deck_top_tol", self.deck_top_tol, 1e-4, 10.0),
+            ("line_cell", self.line_cell, 0.01, 100.0),
+            ("adjacency", self.adjacency, 0.01, 100.0),
+            ("reexamine_max_dist", self.reexamine_max_dist, 1e-3, MAX_LENGTH_M),
+            ("column_slice", self.column_slice, 1e-3, 10.0),
+        ] {
+            if let Some(x) = v {
+                len(name, x, lo, hi)?;
+            }
+        }
+        if !(0.0..1.0).contains(&self.plane_min_share) || !(0.0..1.0).contains(&self.deck_top_share) || !(0.0..1.0).contains(&self.min_linearity) {
+            return Err("refine.plane_min_share, deck_top_share and min_linearity must be in [0, 1)".into());
+        }
+        count("outlier_k", self.outlier_k, 1, 64)?;
+        count("reexamine_k", self.reexamine_k, 1, 64)?;
+        // RANSAC: 10^5 iterations find a plane of 0.1 % inliers with 3-point samples at
+        // p = 1 - 1e-4; beyond that the work, not the answer, grows.
+        count("plane_iterations", self.plane_iterations, 1, 100_000)?;
+        count("max_planes", self.max_planes, 0, 256)?;
+        count("plane_sample_points", self.plane_sample_points, 3, 10_000_000)?;
+        count("min_component_points", self.min_component_points, 0, 1_000_000_000)?;
+        if self.support_reach > 64 {
+            return Err(format!("refine.support_reach must be in 0..=64, got {}", self.support_reach));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,339 @@
+//! The planes of each planar class (repeated RANSAC, [`extract_planes`]) and what the plane
+//! passes read from them ([`PlaneModel`]): the deck top (the road surface), the deck's
+//! bottoms (girder undersides, a slab's soffit), the pier caps' bottoms, and the deck's
+//! footprint. Built once, from the labels the outlier stage left, before the plane passes.
+
+use std::collections::{HashMap, HashSet};
+
+use crate::geometry::spatial::cells::{connected_components, neighbours_26};
+use crate::geometry::{Rng, Vec3};
+use crate::segment3d::refine::context::{Context, DECK, PIER_CAP, PLANAR};
+use crate::segment3d::refine::RefineParams;
+
+/// A plane n·p = d with |n| = 1.
+#[derive(Clone, Debug)]
+pub struct Plane {
+    /// Unit normal.
+    pub n: Vec3,
+    /// Offset.
+    pub d: f32,
+    /// Inliers in the sample.
+    pub support: usize,
+    /// Mean height (along up) of the sample inliers.
+    pub height: f32,
+    /// Footprint cells (see [`Footprint::key`]) of the sample inliers.
+    pub cells: HashSet<(i64, i64)>,
+}
+
+/// Cells of `footprint_cell` metres on the horizontal plane.
+#[derive(Clone, Copy, Debug)]
+pub struct Footprint {
+    e1: Vec3,
+    e2: Vec3,
+    cell: f32,
+}
+
+impl Footprint {
+    /// The footprint grid of `up` (unit) at `cell` metres.
+    pub fn new(up: Vec3, cell: f32) -> Self {
+        let (e1, e2) = crate::geometry::basis(up);
+        Footprint { e1, e2, cell }
+    }
+
+    /// The cell of `q`.
+    pub fn key(&self, q: Vec3) -> (i64, i64) {
+        ((q.dot(self.e1) / self.cell).floor() as i64, (q.dot(self.e2) / self.cell).floor() as i64)
+    }
+}
+
+/// The cells within one cell (Chebyshev) of `cells`: `near_cells(cells, k)` is
+/// `dilated(cells).contains(&k)`.
+pub fn dilated(cells: &HashSet<(i64, i64)>) -> HashSet<(i64, i64)> {
+    cells.iter().flat_map(|&(a, b)| (-1..=1).flat_map(move |da| (-1..=1).map(move |db| (a + da, b + db)))).collect()
+}
+
+/// Whether `key` or one of its 8 neighbours is in `cells`.
+pub fn near_cells(cells: &HashSet<(i64, i64)>, key: (i64, i64)) -> bool {
+    (-1..=1).any(|a| (-1..=1).any(|b| cells.contains(&(key.0 + a, key.1 + b))))
+}
+
+/// The height (along up) of the plane `pl` above the horizontal position of `q`.
+pub fn height_at(pl: &Plane, q: Vec3, up: Vec3) -> f32 {
+    let qh = q - q.dot(up) * up;
+    (pl.d - pl.n.dot(qh)) / pl.n.dot(up)
+}
+
+/// The planes of the planar classes and the relations the plane passes use.
+pub struct PlaneModel {
+    /// Planes per class id (classes with at least 3 points).
+    pub planes: HashMap<u8, Vec<Plane>>,
+    /// (class, planes found), in [`PLANAR`] order, for the report.
+    pub counts: Vec<(u8, usize)>,
+    /// The deck top: the highest near-horizontal deck plane holding at least `deck_top_share`
+    /// of the deck's sample.
+    pub top: Option<Plane>,
+    /// Horizontal pier-cap planes with most of the cap's points above them.
+    pub cap_bottoms: Vec<Plane>,
+    /// The deck's bottoms (see [`PlaneModel::build`]).
+    deck_bottoms: Vec<Plane>,
+    /// Footprint cell -> the bottoms whose cells are within one cell of it.
+    bottoms_near: HashMap<(i64, i64), Vec<usize>>,
+    /// Footprint cells holding a deck point.
+    deck_cells: HashSet<(i64, i64)>,
+    /// The footprint grid.
+    pub grid: Footprint,
+    up: Vec3,
+}
+
+impl PlaneModel {
+    /// Extract the planes of every planar class and derive the deck top, the deck's bottoms
+    /// and the caps' bottoms from `labels`.
+    ///
+    /// The deck's bottom: horizontal deck planes more than `tol` below the road with more
+    /// than 10 times as many of the deck's points over their footprint above them as below,
+    /// and no such plane lower beside them: the girders' undersides (one plane per girder),
+    /// or a slab's soffit. The deck ends there and whatever carries it begins. A bottom's
+    /// height is taken as a plane parallel to the deck top through the bottom's mean height:
+    /// a girder's underside is a narrow strip, and its own fit's tilt across the strip,
+    /// extrapolated a metre aside, is off by centimetres. (Bottoms need a deck top.)
+    pub fn build(ctx: &Context, labels: &[u8]) -> PlaneModel {
+        let (points, up, p) = (ctx.points, ctx.up, ctx.p);
+        let grid = Footprint::new(up, p.footprint_cell);
+        let mut planes: HashMap<u8, Vec<Plane>> = HashMap::new();
+        let mut counts = Vec::new();
+        let mut class_size = [0usize; 256];
+        for &l in labels {
+            class_size[l as usize] += 1;
+        }
+        for &c in &PLANAR {
+            if class_size[c as usize] < 3 {
+                continue;
+            }
+            let idx = crate::segment3d::refine::context::class_points(labels, c);
+            let found = extract_planes(points, &idx, up, ctx.inlier, p, c as u64);
+            counts.push((c, found.len()));
+            planes.insert(c, found);
+        }
+        let deck_cells: HashSet<(i64, i64)> = labels.iter().enumerate().filter(|(_, &l)| l == DECK).map(|(i, _)| grid.key(points[i])).collect();
+        let deck_planes = planes.get(&DECK).map(|v| v.as_slice()).unwrap_or(&[]);
+        let sample_n = class_size[DECK as usize].min(p.plane_sample_points).max(1);
+        let top = deck_planes
+            .iter()
+            .filter(|pl| pl.n.dot(up).abs() >= ctx.cos_h && pl.support as f32 >= p.deck_top_share * sample_n as f32)
+            .max_by(|a, b| a.height.total_cmp(&b.height))
+            .cloned();
+        let tol = ctx.tol;
+        let cap_bottoms: Vec<Plane> = planes
+            .get(&PIER_CAP)
+            .map(|v| v.as_slice())
+            .unwrap_or(&[])
+            .iter()
+            .filter(|pl| {
+                if pl.n.dot(up).abs() < ctx.cos_h {
+                    return false;
+                }
+                let (mut above, mut below) = (0usize, 0usize);
+                for (i, &l) in labels.iter().enumerate().step_by(7) {
+                    if l == PIER_CAP && near_cells(&pl.cells, grid.key(points[i])) {
+                        let dh = points[i].dot(up) - height_at(pl, points[i], up);
+                        if dh > tol {
+                            above += 1;
+                        } else if dh < -tol {
+                            below += 1;
+                        }
+                    }
+                }
+                above > 4 * below
+            })
+            .cloned()
+            .collect();
+        let parallel_at = |b: &Plane, q: Vec3| top.as_ref().map_or(b.height, |t| height_at(t, q, up) - (t.height - b.height));
+        let bottom_candidates: Vec<&Plane> = deck_planes
+            .iter()
+            .filter(|pl| {
+                // Horizontal, and below the road by more than the deck-top tolerance (not
+                // the road itself). Its own tilt is not used (see `parallel_at`).
+                let Some(t) = &top else { return false };
+                if pl.n.dot(up).abs() < ctx.cos_h || pl.height > t.height - tol {
+                    return false;
+                }
+                let near = dilated(&pl.cells);
+                let (mut above, mut below) = (0usize, 0usize);
+                for (i, &l) in labels.iter().enumerate().step_by(7) {
+                    if l == DECK && near.contains(&grid.key(points[i])) {
+                        let dh = points[i].dot(up) - parallel_at(pl, points[i]);
+                        if dh > p.deck_bottom_tol {
+                            above += 1;
+                        } else if dh < -p.deck_bottom_tol {
+                            below += 1;
+                        }
+                    }
+                }
+                above > 10 * below
+            })
+            .collect();
+        let deck_bottoms: Vec<Plane> = bottom_candidates
+            .iter()
+            .copied()
+            .filter(|pl| {
+                !deck_planes
+                    .iter()
+                    .any(|o| o.n.dot(up).abs() >= ctx.cos_h && o.height < pl.height - p.deck_bottom_tol && o.cells.iter().any(|&c| near_cells(&pl.cells, c)))
+            })
+            .cloned()
+            .collect();
+        // One lookup per point instead of nine per point and bottom.
+        let mut bottoms_near: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        for (k, b) in deck_bottoms.iter().enumerate() {
+            for c in dilated(&b.cells) {
+                bottoms_near.entry(c).or_default().push(k);
+            }
+        }
+        PlaneModel { planes, counts, top, cap_bottoms, deck_bottoms, bottoms_near, deck_cells, grid, up }
+    }
+
+    /// Whether the footprint cell of `q` or one of its 8 neighbours holds a deck point.
+    pub fn on_deck(&self, q: Vec3) -> bool {
+        near_cells(&self.deck_cells, self.grid.key(q))
+    }
+
+    /// Whether the scan has any deck point.
+    pub fn has_deck(&self) -> bool {
+        !self.deck_cells.is_empty()
+    }
+
+    /// The road's height over `q`, when there is a deck top.
+    pub fn road_at(&self, q: Vec3) -> Option<f32> {
+        self.top.as_ref().map(|t| height_at(t, q, self.up))
+    }
+
+    /// The lowest deck bottom over `q`'s footprint cell, as a plane parallel to the road.
+    pub fn bottom_at(&self, q: Vec3) -> Option<f32> {
+        let parallel_at = |b: &Plane| self.top.as_ref().map_or(b.height, |t| height_at(t, q, self.up) - (t.height - b.height));
+        self.bottoms_near.get(&self.grid.key(q))?.iter().map(|&k| parallel_at(&self.deck_bottoms[k])).min_by(|a, b| a.total_cmp(b))
+    }
+
+    /// The plane of class `l` nearest to `q` and its distance, when the class has planes.
+    pub fn nearest(&self, l: u8, q: Vec3) -> Option<(f32, &Plane)> {
+        self.planes.get(&l)?.iter().map(|pl| ((pl.n.dot(q) - pl.d).abs(), pl)).min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
+    /// Whether a parapet point `q` lies on a horizontal parapet plane at the road's height (within
+    /// two inlier distances): a parapet's horizontal face is its top, never at road level, so
+    /// such a point is road or the foot of a kerb face (the deck-top pass tells them apart).
+    pub fn on_road_level_parapet_plane(&self, ctx: &Context, q: Vec3) -> bool {
+        let (Some(t), Some((dist, pl))) = (&self.top, self.nearest(crate::segment3d::refine::context::PARAPET, q)) else { return false };
+        dist <= ctx.inlier && pl.n.dot(self.up).abs() >= ctx.cos_h && (pl.height - t.height).abs() <= 2.0 * ctx.inlier
+    }
+}
+
+/// Repeated RANSAC on a stride subsample of `idx`; each plane refit on its inliers.
+///
+/// A hypothesis is scored by its inliers, and the best few by the largest connected piece
+/// of their inliers (cells of three sample spacings): over a long deck a slightly tilted
+/// plane cuts through the road, the slab underside and the soffit and collects many
+/// inliers in disjoint strips, while the road itself is one piece (the connectivity test of
+/// Schnabel et al.'s efficient RANSAC). Only that piece is taken out before the next plane.
+pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &RefineParams, key: u64) -> Vec<Plane> {
+    let grid = Footprint::new(up, p.footprint_cell);
+    /// Hypotheses whose connected pieces are compared.
+    const FINALISTS: usize = 6;
+    let stride = idx.len().div_ceil(p.plane_sample_points).max(1);
+    let mut rest: Vec<Vec3> = idx.iter().step_by(stride).map(|&i| points[i as usize]).collect();
+    let cell = 3.0 * crate::geometry::spatial::kdtree::estimate_spacing(&rest, 4000).max(inlier);
+    let min_support = ((p.plane_min_share * rest.len() as f32).ceil() as usize).max(10);
+    let mut rng = Rng::derive(p.seed, key);
+    let mut out = Vec::new();
+    while out.len() < p.max_planes && rest.len() >= min_support.max(3) {
+        let n_pts = rest.len();
+        let samples: Vec<(Vec3, Vec3, Vec3)> = (0..p.plane_iterations)
+            .map(|_| {
+                let a = rest[rng.int(0, n_pts as i64 - 1) as usize];
+                let b = rest[rng.int(0, n_pts as i64 - 1) as usize];
+                let c = rest[rng.int(0, n_pts as i64 - 1) as usize];
+                (a, b, c)
+            })
+            .collect();
+        let planes: Vec<(Vec3, f32)> = samples
+            .iter()
+            .map(|&(a, b, c)| {
+                let n = (b - a).cross(c - a);
+                let len = n.length();
+                if len < 1e-9 {
+                    return (Vec3::ZERO, f32::INFINITY);
+                }
+                let n = n / len;
+                (n, n.dot(a))
+            })
+            .collect();
+        let counts = crate::geometry::ransac::count_inliers(&rest, &planes, inlier);
+        let mut hyp: Vec<(usize, usize, Vec3, f32)> =
+            planes.iter().zip(&counts).enumerate().filter(|(_, (p, _))| p.1.is_finite()).map(|(k, (&(n, d), &c))| (c as usize, k, n, d)).collect();
+        hyp.sort_unstable_by(|x, y| y.0.cmp(&x.0).then(x.1.cmp(&y.1)));
+        let best = hyp
+            .iter()
+            .take(FINALISTS)
+            .filter(|h| h.0 >= min_support)
+            .map(|&(_, _, n, d)| {
+                let inl: Vec<usize> = (0..rest.len()).filter(|&i| (n.dot(rest[i]) - d).abs() <= inlier).collect();
+                largest_piece(&rest, &inl, cell)
+            })
+            .max_by(|a, b| a.len().cmp(&b.len()).then(std::cmp::Ordering::Greater));
+        let Some(piece) = best else { break };
+        if piece.len() < min_support {
+            break;
+        }
+        let inl: Vec<Vec3> = piece.iter().map(|&i| rest[i]).collect();
+        let Some((n, d)) = crate::geometry::pca::fit_plane(&inl) else { break };
+        let height = inl.iter().map(|q| q.dot(up)).sum::<f32>() / inl.len() as f32;
+        let cells = inl.iter().map(|&q| grid.key(q)).collect();
+        out.push(Plane { n, d, support: inl.len(), height, cells });
+        let mut taken = vec![false; rest.len()];
+        for &i in &piece {
+            taken[i] = true;
+        }
+        let mut k = 0;
+        rest.retain(|_| {
+            k += 1;
+            !taken[k - 1]
+        });
+    }
+    out
+}
+
+/// The largest 26-connected piece of `pts[sel]` over cubic cells of `cell`.
+fn largest_piece(pts: &[Vec3], sel: &[usize], cell: f32) -> Vec<usize> {
+    let mut cells: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
+    for &i in sel {
+        let g = pts[i] / cell;
+        cells.entry((g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)).or_default().push(i);
+    }
+    let keys: Vec<_> = cells.keys().copied().collect();
+    let mut best: Vec<usize> = Vec::new();
+    for comp in connected_components(&keys, neighbours_26) {
+        let piece: Vec<usize> = comp.iter().flat_map(|k| cells[k].iter().copied()).collect();
+        if piece.len() > best.len() {
+            best = piece;
+        }
+    }
+    best.sort_unstable();
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::segment3d::refine::tests::patch;
+
+    #[test]
+    fn ransac_finds_the_planes_of_a_box_corner() {
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::ZERO, Vec3::X * 0.05, Vec3::Y * 0.05, 60, 60);
+        patch(&mut pts, Vec3::new(0.0, 0.0, 0.05), Vec3::X * 0.05, Vec3::Z * 0.05, 60, 30);
+        let idx: Vec<u32> = (0..pts.len() as u32).collect();
+        let planes = extract_planes(&pts, &idx, Vec3::Z, 0.01, &RefineParams::default(), 1);
+        assert_eq!(planes.len(), 2, "{planes:?}");
+        assert!(planes.iter().any(|p| p.n.z.abs() > 0.999 && p.d.abs() < 1e-3));
+        assert!(planes.iter().any(|p| p.n.y.abs() > 0.999 && p.d.abs() < 1e-3));
+    }
+}

@@ -1,0 +1,107 @@
+//! Pass `pole_extended`: light poles grown down to the road.
+//!
+//! The 2D segmenter sees a pole's foot beside the railing and votes it parapet or deck
+//! (suspension tuning scan seed 1: 207 of 1577 light points). Assumption, checked per light
+//! component (cells of `adjacency`): its lowest `pole_fit_height` metres are a near-vertical
+//! line (linearity ≥ `min_linearity`, within `line_angle_deg` of up) — a pole. Components that
+//! are not (a lantern alone, a gantry) are left alone, and so is everything when the deck has
+//! no road surface. Every point within `pole_radius` of the pole's axis between the road
+//! (plus `deck_bottom_tol`) and the component's lowest point becomes light.
+
+use crate::geometry::eigen::symmetric_eigen;
+use crate::geometry::pca::covariance;
+use crate::geometry::Vec3;
+use crate::segment3d::refine::cells::CellIndex;
+use crate::segment3d::refine::context::{Context, Proposal, Proposals, LIGHT};
+use crate::segment3d::refine::planes::PlaneModel;
+use crate::segment3d::refine::RefineReport;
+
+/// Propose setting to light the points around each pole's axis below its lowest light point.
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+    if model.top.is_none() {
+        return;
+    }
+    let (points, up, p) = (ctx.points, ctx.up, ctx.p);
+    let cells = CellIndex::of_class(points, labels, ctx.adjacency, LIGHT);
+    let cos_a = p.line_angle_deg.to_radians().cos();
+    let mut grow: Vec<u32> = Vec::new();
+    let mut buf = Vec::new();
+    for comp in cells.components(LIGHT) {
+        let members: Vec<u32> = cells.points_of(&comp).collect();
+        let lo = members.iter().map(|&i| points[i as usize].dot(up)).fold(f32::INFINITY, f32::min);
+        let base: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).filter(|q| q.dot(up) <= lo + p.pole_fit_height).collect();
+        if base.len() < 10 {
+            continue;
+        }
+        let (c, cov) = covariance(base.iter().copied());
+        let (vals, vecs) = symmetric_eigen(cov);
+        let d = vecs[0];
+        if vals[0] <= 0.0 || (vals[0] - vals[1]) / vals[0] < p.min_linearity || d.dot(up).abs() < cos_a {
+            continue;
+        }
+        let d = if d.dot(up) < 0.0 { -d } else { d };
+        let Some(road) = model.road_at(c) else { continue };
+        let bottom = road + p.deck_bottom_tol;
+        if bottom >= lo {
+            continue;
+        }
+        // Walk down the axis from the component's lowest point to the road.
+        let mut h = lo;
+        while h > bottom - p.pole_radius {
+            let a = c + d * ((h - c.dot(up)) / d.dot(up));
+            ctx.tree.radius(a, 2.0 * p.pole_radius, &mut buf);
+            for &j in &buf {
+                let q = points[j as usize];
+                let off = q - c;
+                let radial = off - d * off.dot(d);
+                let qh = q.dot(up);
+                if labels[j as usize] != LIGHT && radial.length() <= p.pole_radius && qh > bottom && qh < lo {
+                    grow.push(j);
+                }
+            }
+            h -= p.pole_radius;
+        }
+    }
+    grow.sort_unstable();
+    grow.dedup();
+    for j in grow {
+        if props.claim(j, Proposal::Set(LIGHT)) {
+            rep.pole_extended += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::geometry::Vec3;
+    use crate::segment3d::refine::context::{LIGHT, PARAPET};
+    use crate::segment3d::refine::tests::road_and_wall;
+    use crate::segment3d::refine::{refine, RefineParams};
+
+    #[test]
+    fn a_light_pole_foot_voted_parapet_grows_back_to_the_light() {
+        let (mut pts, mut truth) = road_and_wall();
+        // A pole of radius 0.1 at (10, 3.4), 0.6 m in front of the wall, 8 m tall; its lowest
+        // 1.5 m voted parapet.
+        let n0 = pts.len();
+        for k in 1..160 {
+            for a in 0..8 {
+                let t = a as f32 / 8.0 * std::f32::consts::TAU;
+                pts.push(Vec3::new(10.0 + 0.1 * t.cos(), 3.4 + 0.1 * t.sin(), k as f32 * 0.05));
+            }
+        }
+        truth.resize(pts.len(), LIGHT);
+        let mut lab = truth.clone();
+        for i in n0..pts.len() {
+            if pts[i].z < 1.5 {
+                lab[i] = PARAPET;
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let left = (n0..pts.len()).filter(|&i| lab[i] != truth[i]).count();
+        assert!(wrong > 200 && left * 10 < wrong && rep.pole_extended > 0, "wrong {wrong} -> {left}: {rep:?}");
+        let wall_kept = (0..n0).filter(|&i| truth[i] == PARAPET).all(|i| lab[i] == PARAPET);
+        assert!(wall_kept, "{rep:?}");
+    }
+}
