@@ -2,18 +2,40 @@
 //!
 //! Assumption: the deck has bottoms, the [`PlaneModel`]'s horizontal deck planes below the
 //! road with (almost) all of the deck above them (girder undersides, a slab's soffit); a
-//! curved or haunched soffit has none in the model, and then the pass does nothing there.
-//! Deck points more than `deck_bottom_tol` below the lowest bottom over their footprint cell,
-//! and pier-cap points more than that above it, are re-examined, own class excluded (a cap's
-//! top voted deck under a girder; a girder's underside voted cap).
+//! curved soffit has none in the model, and then the pass does nothing there. Deck points
+//! more than `deck_bottom_tol` below the lowest bottom over their footprint cell, and
+//! pier-cap points more than that above it, are re-examined, own class excluded (a cap's top
+//! voted deck under a girder; a girder's underside voted cap).
+//!
+//! The assumption is checked per footprint cell: where deck points below the bottom form an
+//! underside of their own (their local surface faces up or down, within
+//! [`UNDERSIDE_MAX_DEG`] of up, on at least [`UNDERSIDE_MIN_POINTS`] points of a cell), the deck
+//! goes deeper there than the bottom (a haunched girder near its pier, a dropped slab), and
+//! the pass steps aside in that cell and its 8 neighbours (`bottom_stepped_aside` counts the
+//! points left alone). What a cap voted deck leaves below the bottom are the cap's upright
+//! faces, which do not trigger it.
 
+use std::collections::{HashMap, HashSet};
+
+use crate::geometry::Vec3;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, PIER_CAP};
-use crate::segment3d::refine::planes::PlaneModel;
+use crate::segment3d::refine::planes::{dilated, PlaneModel};
 use crate::segment3d::refine::RefineReport;
+
+/// A surface faces up or down when its normal is within this angle of up: steeper than any
+/// haunch or dropped soffit is sloped (a parabolic haunch reaches about 30°), flatter than an
+/// upright face (90°).
+pub const UNDERSIDE_MAX_DEG: f32 = 45.0;
+
+/// Points of a footprint cell on a lower underside before the cell counts as one where the
+/// deck goes deeper: more than noise at a cap's corners, fewer than a metre of haunch holds
+/// at any scan density the pipeline runs at.
+pub const UNDERSIDE_MIN_POINTS: usize = 5;
 
 /// Propose re-examining deck points below the deck's bottom and cap points above it.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
     let tol = ctx.p.deck_bottom_tol;
+    let mut below = Vec::new();
     for (i, &l) in labels.iter().enumerate() {
         if (l != DECK && l != PIER_CAP) || props.is_claimed(i as u32) {
             continue;
@@ -21,7 +43,29 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Pro
         let q = ctx.points[i];
         let Some(b) = model.bottom_at(q) else { continue };
         let dh = ctx.height(q) - b;
-        if ((l == DECK && dh < -tol) || (l == PIER_CAP && dh > tol)) && props.claim(i as u32, Proposal::Reexamine { own: false }) {
+        if l == PIER_CAP && dh > tol {
+            if props.claim(i as u32, Proposal::Reexamine { own: false }) {
+                rep.deck_bottom += 1;
+            }
+        } else if l == DECK && dh < -tol {
+            below.push(i as u32);
+        }
+    }
+    // Cells where the deck goes deeper than its bottom: a lower underside of deck points.
+    let cos = UNDERSIDE_MAX_DEG.to_radians().cos();
+    let up = ctx.up;
+    let facing = ctx.local_normals(&below, |j| labels[j as usize] == DECK, |n: Vec3| n.dot(up).abs() >= cos);
+    let mut per_cell: HashMap<(i64, i64), usize> = HashMap::new();
+    for (&i, f) in below.iter().zip(&facing) {
+        if *f {
+            *per_cell.entry(model.grid.key(ctx.points[i as usize])).or_default() += 1;
+        }
+    }
+    let deeper: HashSet<(i64, i64)> = dilated(&per_cell.into_iter().filter(|&(_, n)| n >= UNDERSIDE_MIN_POINTS).map(|(c, _)| c).collect());
+    for i in below {
+        if deeper.contains(&model.grid.key(ctx.points[i as usize])) {
+            rep.bottom_stepped_aside += 1;
+        } else if props.claim(i, Proposal::Reexamine { own: false }) {
             rep.deck_bottom += 1;
         }
     }
@@ -76,5 +120,100 @@ mod tests {
         assert!(wrong > 200 && left * 5 < wrong && rep.deck_bottom > 0, "wrong {wrong} -> {left}: {rep:?}");
         let girder_bottom_kept = (0..pts.len()).filter(|&i| truth[i] == DECK && pts[i].z < 1.01).all(|i| lab[i] == DECK);
         assert!(girder_bottom_kept, "{rep:?}");
+    }
+}
+
+#[cfg(test)]
+mod unusual_tests {
+    use crate::geometry::Vec3;
+    use crate::segment3d::refine::context::{DECK, PIER, PIER_CAP};
+    use crate::segment3d::refine::tests::patch;
+    use crate::segment3d::refine::{refine, RefineParams};
+
+    /// Road at z 2 (40 x 8 m, pier line at x 20) over five girders whose underside is at z 1
+    /// and, with `haunch`, deepens linearly to z 0.5 over the 4 m either side of the pier; a cap under them (a box from the girders' bottom at the pier down 0.8 m, x 19..21)
+    /// on two wall piers. Correctly labelled.
+    fn bridge(haunch: bool) -> (Vec<Vec3>, Vec<u8>) {
+        let s = 0.1;
+        let (mut pts, mut lab) = (Vec::new(), Vec::new());
+        let mut add = |pts: &mut Vec<Vec3>, lab: &mut Vec<u8>, new: Vec<Vec3>, c: u8| {
+            lab.extend(std::iter::repeat_n(c, new.len()));
+            pts.extend(new);
+        };
+        let mut road = Vec::new();
+        patch(&mut road, Vec3::new(0.0, -4.0, 2.0), Vec3::X * s, Vec3::Y * s, 400, 80);
+        add(&mut pts, &mut lab, road, DECK);
+        let bottom = |x: f32| if haunch { 1.0 - 0.5 * (1.0 - (x - 20.0).abs() / 4.0).max(0.0) } else { 1.0 };
+        // Five girders; the middle one 1 m wide, the others 0.2 m (their undersides too small
+        // for a plane of their own). Over the cap the undersides are hidden.
+        for (y0, hw) in [(-3.0f32, 0.1f32), (-1.5, 0.1), (0.0, 0.5), (1.5, 0.1), (3.0, 0.1)] {
+            let mut g = Vec::new();
+            for i in 0..400 {
+                let x = i as f32 * s;
+                let zb = bottom(x);
+                if !(19.0..=21.0).contains(&x) {
+                    let mut y = y0 - hw;
+                    while y <= y0 + hw + 1e-3 {
+                        g.push(Vec3::new(x, y, zb));
+                        y += s;
+                    }
+                }
+                let mut z = zb + s;
+                while z < 2.0 {
+                    g.push(Vec3::new(x, y0 - hw, z));
+                    g.push(Vec3::new(x, y0 + hw, z));
+                    z += s;
+                }
+            }
+            add(&mut pts, &mut lab, g, DECK);
+        }
+        let top = bottom(20.0);
+        let mut cap = Vec::new();
+        for x in [19.0f32, 21.0] {
+            patch(&mut cap, Vec3::new(x, -3.5, top - 0.8), Vec3::Y * s, Vec3::Z * s, 71, 8);
+        }
+        for y in [-3.5f32, 3.5] {
+            patch(&mut cap, Vec3::new(19.0 + s, y, top - 0.8), Vec3::X * s, Vec3::Z * s, 19, 8);
+        }
+        patch(&mut cap, Vec3::new(19.0 + s, -3.5 + s, top - 0.8), Vec3::X * s, Vec3::Y * s, 19, 69);
+        add(&mut pts, &mut lab, cap, PIER_CAP);
+        let mut pier = Vec::new();
+        for x in [19.6f32, 20.4] {
+            patch(&mut pier, Vec3::new(x, -2.5, -4.0), Vec3::Y * s, Vec3::Z * s, 51, (10.0 * (top - 0.8 + 4.0)) as usize);
+        }
+        add(&mut pts, &mut lab, pier, PIER);
+        (pts, lab)
+    }
+
+    #[test]
+    fn a_cap_voted_deck_under_girders_of_one_depth_goes_back_to_the_cap() {
+        let (pts, truth) = bridge(false);
+        let mut lab = truth.clone();
+        for (i, q) in pts.iter().enumerate() {
+            if truth[i] == PIER_CAP && q.z > 0.6 {
+                lab[i] = DECK;
+            }
+        }
+        // Under the narrow girders (|y| > 0.8) only the wide one's bottom, taken by its depth,
+        // reaches them.
+        let under_narrow = |lab: &[u8]| (0..pts.len()).filter(|&i| truth[i] == PIER_CAP && pts[i].y.abs() > 0.8 && lab[i] != PIER_CAP).count();
+        let wrong = under_narrow(&lab);
+        let mut by_piece = lab.clone();
+        refine(&pts, &mut by_piece, Vec3::Z, 0.1, &RefineParams { bottom_by_depth: false, ..RefineParams::default() });
+        let r = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let (left, left_by_piece) = (under_narrow(&lab), under_narrow(&by_piece));
+        assert!(wrong > 100 && left * 5 < wrong && r.deck_bottom > 0, "wrong {wrong} -> {left}: {r:?}");
+        assert!(left * 2 < left_by_piece, "by the fitted piece alone {left_by_piece} of {wrong} stay wrong, by depth {left}");
+    }
+
+    #[test]
+    fn a_haunched_girder_is_left_alone() {
+        // Valid but unusual: the girders deepen by 0.5 m towards the pier.
+        let (pts, truth) = bridge(true);
+        let mut lab = truth.clone();
+        let r = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let haunch = (0..pts.len()).filter(|&i| truth[i] == DECK && pts[i].z < 0.99).count();
+        let lost = (0..pts.len()).filter(|&i| truth[i] == DECK && pts[i].z < 0.99 && lab[i] != DECK).count();
+        assert!(haunch > 500 && lost * 50 <= haunch, "{lost} of {haunch} haunch points lost: {r:?}");
     }
 }

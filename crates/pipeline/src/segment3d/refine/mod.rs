@@ -94,6 +94,10 @@ pub struct RefineReport {
     /// Points `far_from_planes` left alone because their class is not made of planes.
     #[serde(default)]
     pub far_stepped_aside: usize,
+    /// Deck points below a bottom that `deck_bottom` left alone because the deck goes deeper
+    /// there (a haunch).
+    #[serde(default)]
+    pub bottom_stepped_aside: usize,
     /// Relabels undone because the point's vote was stronger (see [`protect`]).
     #[serde(default)]
     pub protected: usize,

@@ -45,6 +45,11 @@ pub struct RefineParams {
     /// Tolerance around the deck's bottom (girder undersides or slab soffit), metres: a
     /// noise bound, since a plane fitted to thousands of points is exact to millimetres.
     pub deck_bottom_tol: f32,
+    /// A deck bottom covers every footprint cell where the deck has points at its depth below
+    /// the road (within `deck_bottom_tol`), not only the cells of the connected piece RANSAC
+    /// fitted it to: girder undersides at one depth, split by the pier caps into one strip per
+    /// girder and span, are one bottom. See [`crate::segment3d::refine::planes::PlaneModel`].
+    pub bottom_by_depth: bool,
     /// Footprint cell for the deck-top and parapet rules, metres.
     pub footprint_cell: f32,
     /// Points farther than this many inlier distances from every plane are re-examined.
@@ -136,6 +141,7 @@ impl Default for RefineParams {
             deck_top_share: 0.05,
             deck_top_tol: None,
             deck_bottom_tol: 0.04,
+            bottom_by_depth: true,
             footprint_cell: 1.0,
             far_factor: 4.0,
             far_max_share: 0.1,

@@ -182,6 +182,20 @@ impl PlaneModel {
             })
             .cloned()
             .collect();
+        // With `bottom_by_depth`, a bottom's footprint is every cell where the deck has points
+        // at its depth below the road: RANSAC's connectivity test keeps one connected piece
+        // per plane, and girder undersides at one depth are split by the caps into a strip per
+        // girder and span, most of them under the plane's minimum support.
+        let mut deck_bottoms = deck_bottoms;
+        if p.bottom_by_depth && top.is_some() {
+            for b in deck_bottoms.iter_mut() {
+                for (i, &l) in labels.iter().enumerate() {
+                    if l == DECK && (points[i].dot(up) - parallel_at(b, points[i])).abs() <= p.deck_bottom_tol {
+                        b.cells.insert(grid.key(points[i]));
+                    }
+                }
+            }
+        }
         // One lookup per point instead of nine per point and bottom.
         let mut bottoms_near: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
         for (k, b) in deck_bottoms.iter().enumerate() {
