@@ -136,7 +136,7 @@ mod unusual_tests {
     fn bridge(haunch: bool) -> (Vec<Vec3>, Vec<u8>) {
         let s = 0.1;
         let (mut pts, mut lab) = (Vec::new(), Vec::new());
-        let mut add = |pts: &mut Vec<Vec3>, lab: &mut Vec<u8>, new: Vec<Vec3>, c: u8| {
+        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<u8>, new: Vec<Vec3>, c: u8| {
             lab.extend(std::iter::repeat_n(c, new.len()));
             pts.extend(new);
         };
