@@ -9,7 +9,7 @@
 
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PIER, PIER_CAP};
 use crate::segment3d::refine::planes::{height_at, near_cells, PlaneModel};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining pier points above a cap's bottom and cap points below it.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

@@ -50,7 +50,7 @@ use crate::geometry::hull::Hull;
 use crate::geometry::Vec3;
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PIER, PIER_CAP};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Pass `columns`: propose the column rule's relabels. The rule works component by
 /// component and each reads the labels the previous ones left (columns side by side share

@@ -11,7 +11,7 @@ use crate::geometry::Vec3;
 use crate::labels::OTHER;
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PARAPET};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose setting compact parapet components to other.
 pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use crate::geometry::spatial::kdtree::KdTree;
 use crate::geometry::Vec3;
 use crate::labels::{NUM_CLASSES, OTHER};
-use crate::segment3d::refine::RefineParams;
+use crate::segment3d::refine::params::RefineParams;
 
 pub use crate::labels::{CABLE, DECK, LIGHT, PARAPET, PIER, PIER_CAP, SUSPENDER, TOWER};
 

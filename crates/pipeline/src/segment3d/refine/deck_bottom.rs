@@ -20,7 +20,7 @@ use std::collections::{HashMap, HashSet};
 use crate::geometry::Vec3;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, PIER_CAP};
 use crate::segment3d::refine::planes::{dilated, PlaneModel};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// A surface faces up or down when its normal is within this angle of up: steeper than any
 /// haunch or dropped soffit is sloped (a parabolic haunch reaches about 30°), flatter than an

@@ -15,7 +15,7 @@
 use crate::geometry::Vec3;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, LIGHT, PARAPET};
 use crate::segment3d::refine::planes::PlaneModel;
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining what stands on the road wrongly and road voted parapet.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

@@ -14,7 +14,7 @@
 use crate::labels::NUM_CLASSES;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PARAPET, PIER, PLANAR};
 use crate::segment3d::refine::planes::PlaneModel;
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining points far from every plane of their class.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

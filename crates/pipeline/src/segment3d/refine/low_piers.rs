@@ -7,7 +7,7 @@
 
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PIER};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining pier components that are too low.
 pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

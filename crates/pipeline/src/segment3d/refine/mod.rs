@@ -57,89 +57,18 @@ pub mod pier_horizontal;
 pub mod planes;
 pub mod pole_extended;
 mod protect;
+mod report;
 pub mod seam;
 pub mod short_lines;
 pub mod small_components;
 pub mod unsupported;
 
-pub use params::RefineParams;
+pub use params::{RefineParams, PASSES};
 pub use protect::protect;
+pub use report::RefineReport;
 
 use crate::geometry::Vec3;
 use context::{Context, Proposals};
-
-/// The refinement's passes, by the name of their counter in [`RefineReport`], in the order
-/// they run; each can be switched off with `refine.off`.
-pub const PASSES: [&str; 15] = [
-    "outliers",
-    "deck_top",
-    "deck_bottom",
-    "cap_bottom",
-    "off_deck",
-    "far_from_planes",
-    "pier_horizontal",
-    "seam",
-    "short_lines",
-    "pole_extended",
-    "low_piers",
-    "columns",
-    "compact_parapets",
-    "small_components",
-    "unsupported",
-];
-
-/// Points each rule changed.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct RefineReport {
-    /// Points `far_from_planes` left alone because their class is not made of planes.
-    #[serde(default)]
-    pub far_stepped_aside: usize,
-    /// Deck points below a bottom that `deck_bottom` left alone because the deck goes deeper
-    /// there (a haunch).
-    #[serde(default)]
-    pub bottom_stepped_aside: usize,
-    /// Relabels undone because the point's vote was stronger (see [`protect`]).
-    #[serde(default)]
-    pub protected: usize,
-    /// Statistical outliers re-examined.
-    pub outliers: usize,
-    /// Deck points above the deck top, parapet/light points below it.
-    pub deck_top: usize,
-    /// Pier points above a pier cap's bottom face, pier-cap points below it.
-    pub cap_bottom: usize,
-    /// Deck points below the deck's bottom, pier-cap points above it.
-    pub deck_bottom: usize,
-    /// Deck points on upright surfaces just above the road (a parapet's foot).
-    pub seam: usize,
-    /// Parapet points off the deck's footprint.
-    pub off_deck: usize,
-    /// Pier points on horizontal surfaces.
-    pub pier_horizontal: usize,
-    /// Points far from every plane of their class.
-    pub far_from_planes: usize,
-    /// Points of short linear fragments.
-    pub short_lines: usize,
-    /// Points of components too small.
-    pub small_components: usize,
-    /// Points of pier components lower than `pier_min_height`.
-    pub low_piers: usize,
-    /// Points of components that touch no carrying class (set to other).
-    pub unsupported: usize,
-    /// Points of compact parapet components (a vehicle on the deck, a kiosk), set to other.
-    pub compact_parapets: usize,
-    /// Points set to light by growing light poles down to the road.
-    pub pole_extended: usize,
-    /// Points set to pier by the column rule (inside a column's footprint, below its cap).
-    pub column_to_pier: usize,
-    /// Pier points set to pier cap by the column rule (at or above the cap's bottom).
-    pub column_to_cap: usize,
-    /// Pier points outside every column footprint of their component, re-examined.
-    pub column_outside: usize,
-    /// Of all re-examined points, those whose label changed.
-    pub changed: usize,
-    /// Planes found per class id.
-    pub planes: Vec<(u8, usize)>,
-}
 
 /// A pass as the driver runs it: it reads the labels and proposes.
 type Pass<'a> = (&'static str, &'a dyn Fn(&[u8], &mut Proposals, &mut RefineReport));

@@ -7,7 +7,7 @@
 
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PARAPET};
 use crate::segment3d::refine::planes::PlaneModel;
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining parapet points off the deck's footprint.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use crate::labels::NUM_CLASSES;
 use crate::segment3d::refine::context::{class_points, Context, Proposal, Proposals};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining each class's outliers.
 pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

@@ -1,6 +1,24 @@
 //! The refinement's parameters: every number the passes use, with its reason.
 
-use crate::segment3d::refine::PASSES;
+/// The refinement's passes, by the name of their counter in [`super::RefineReport`], in the order
+/// they run; each can be switched off with `refine.off`.
+pub const PASSES: [&str; 15] = [
+    "outliers",
+    "deck_top",
+    "deck_bottom",
+    "cap_bottom",
+    "off_deck",
+    "far_from_planes",
+    "pier_horizontal",
+    "seam",
+    "short_lines",
+    "pole_extended",
+    "low_piers",
+    "columns",
+    "compact_parapets",
+    "small_components",
+    "unsupported",
+];
 
 /// Refinement parameters.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

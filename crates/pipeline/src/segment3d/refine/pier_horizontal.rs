@@ -7,7 +7,7 @@
 
 use crate::geometry::Vec3;
 use crate::segment3d::refine::context::{class_points, Context, Proposal, Proposals, PIER};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining pier points on horizontal surfaces.
 pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

@@ -8,7 +8,7 @@ use std::collections::{HashMap, HashSet};
 use crate::geometry::spatial::cells::{connected_components, neighbours_26};
 use crate::geometry::{Rng, Vec3};
 use crate::segment3d::refine::context::{Context, DECK, PIER_CAP, PLANAR};
-use crate::segment3d::refine::RefineParams;
+use crate::segment3d::refine::params::RefineParams;
 
 /// A plane n·p = d with |n| = 1.
 #[derive(Clone, Debug)]

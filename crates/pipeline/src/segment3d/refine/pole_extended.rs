@@ -14,7 +14,7 @@ use crate::geometry::Vec3;
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, LIGHT};
 use crate::segment3d::refine::planes::PlaneModel;
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose setting to light the points around each pole's axis below its lowest light point.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

@@ -10,7 +10,7 @@
 use crate::geometry::Vec3;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK};
 use crate::segment3d::refine::planes::PlaneModel;
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining deck points on upright surfaces just above the road.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

@@ -18,7 +18,8 @@ use crate::geometry::pca::{covariance, linearity};
 use crate::geometry::spatial::kdtree::KdTree;
 use crate::geometry::Vec3;
 use crate::segment3d::refine::context::{class_points, Context, Proposal, Proposals, LINEAR};
-use crate::segment3d::refine::{RefineParams, RefineReport};
+use crate::segment3d::refine::params::RefineParams;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining the points of short linear fragments.
 pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {

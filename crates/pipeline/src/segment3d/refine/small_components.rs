@@ -5,7 +5,7 @@
 use crate::labels::NUM_CLASSES;
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Proposal, Proposals, LINEAR};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining the points of small components; `cells` indexes every point.
 pub fn propose(cells: &CellIndex, min_points: usize, props: &mut Proposals, rep: &mut RefineReport) {

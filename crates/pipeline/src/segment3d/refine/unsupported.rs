@@ -12,7 +12,7 @@
 use crate::labels::{Class, NUM_CLASSES, OTHER};
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Proposal, Proposals};
-use crate::segment3d::refine::RefineReport;
+use crate::segment3d::refine::report::RefineReport;
 
 /// The classes one of which a component of `c` must touch.
 pub fn carriers(c: u8) -> &'static [u8] {
