@@ -2,6 +2,7 @@
 //!
 //! - [`cli`]: the subcommands (`synth`, `views`, `segment`, `eval`, `demo`, `serve`, …).
 //! - [`server`]: the HTTP service: routes, workers, the task processes they start.
+//! - [`store`]: every SQL statement of the service, with typed rows and statuses.
 //! - [`segment`], [`views`]: the pipeline's outputs as the CLI and the service write them.
 //! - [`files`], [`imageio`]: atomic file writes, PNG and .npy.
 //!
@@ -12,4 +13,5 @@ pub mod files;
 pub mod imageio;
 pub mod segment;
 pub mod server;
+pub mod store;
 pub mod views;

@@ -4,7 +4,7 @@
 //!
 //! Crash safety: every artefact is written under a temporary name, fsynced and renamed, and a
 //! row points at it only after that; a job's lease expires when its server dies, and the job
-//! goes back to the queue (see [`worker`]).
+//! goes back to the queue (see the `worker` module).
 
 pub mod config;
 pub mod error;
@@ -25,7 +25,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use sha2::{Digest, Sha256};
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::sqlite::SqlitePool;
 
 pub use config::Config;
 
@@ -129,20 +129,6 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
     hex::encode(Sha256::digest(bytes))
 }
 
-/// Open (creating) the database and run the embedded migrations.
-pub async fn open_db(path: &std::path::Path) -> Result<SqlitePool> {
-    let opts = SqliteConnectOptions::new()
-        .filename(path)
-        .create_if_missing(true)
-        .journal_mode(SqliteJournalMode::Wal)
-        .synchronous(SqliteSynchronous::Full)
-        .busy_timeout(Duration::from_secs(10))
-        .foreign_keys(true);
-    let db = SqlitePoolOptions::new().max_connections(8).connect_with(opts).await.with_context(|| format!("cannot open database {}", path.display()))?;
-    sqlx::migrate!("./migrations").run(&db).await.context("database migration failed")?;
-    Ok(db)
-}
-
 /// Log to stderr: JSON lines when `BRIDGESEG_LOG_FORMAT=json`, else human-readable lines;
 /// the level from `RUST_LOG` (default `info`).
 fn init_logging() {
@@ -175,12 +161,12 @@ impl Application {
             Some(p) => p.clone(),
             None => std::env::current_exe().context("cannot find this executable (it runs each task)")?,
         };
-        let db = open_db(&config.database_path()).await?;
+        let db = crate::store::open(&config.database_path()).await?;
         let mut keys = HashMap::new();
         for k in &config.api_keys {
             let hash = k.strip_prefix("sha256:").map(str::to_lowercase).unwrap_or_else(|| sha256_hex(k.as_bytes()));
             let id = format!("key-{}", &hash[..12.min(hash.len())]);
-            sqlx::query("INSERT OR IGNORE INTO api_keys (id, hash, created_at) VALUES (?, ?, ?)").bind(&id).bind(&hash).bind(now_ms()).execute(&db).await?;
+            crate::store::keys::insert(&db, &id, &hash, now_ms()).await?;
             keys.insert(hash, id);
         }
         let state = Arc::new(AppState {

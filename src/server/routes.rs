@@ -3,6 +3,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::store::{self, jobs, scans, JobRow, JobStatus, ScanRow, ScanStatus};
 use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, Multipart, Path, Query, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
@@ -13,7 +14,6 @@ use futures_util::StreamExt;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
-use sqlx::Row;
 use tokio::io::AsyncWriteExt;
 
 use super::error::{ApiError, ApiResult, Code};
@@ -150,7 +150,7 @@ async fn healthz() -> Json<Value> {
 }
 
 async fn readyz(State(st): State<Arc<AppState>>) -> Response {
-    let db_ok = sqlx::query("SELECT 1").execute(&st.db).await.is_ok();
+    let db_ok = store::ping(&st.db).await;
     let workers = st.workers_alive.load(std::sync::atomic::Ordering::SeqCst);
     let ready = db_ok && workers as usize == st.config.workers;
     let code = if ready { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
@@ -160,17 +160,15 @@ async fn readyz(State(st): State<Arc<AppState>>) -> Response {
 async fn metrics(State(st): State<Arc<AppState>>) -> ApiResult<Response> {
     let mut out = String::new();
     out += "# HELP bridgeseg_jobs Jobs by status.\n# TYPE bridgeseg_jobs gauge\n";
-    let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status").fetch_all(&st.db).await?;
     let mut queued = 0i64;
-    for r in rows {
-        let (s, n): (String, i64) = (r.get("status"), r.get("n"));
-        if s == "queued" {
+    for (s, n) in jobs::status_counts(&st.db).await? {
+        if s == JobStatus::Queued.as_str() {
             queued = n;
         }
         out += &format!("bridgeseg_jobs{{status=\"{s}\"}} {n}\n");
     }
     out += &format!("# HELP bridgeseg_queue_depth Jobs waiting for a worker.\n# TYPE bridgeseg_queue_depth gauge\nbridgeseg_queue_depth {queued}\n");
-    let preparing: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM scans WHERE status = 'preparing'").fetch_one(&st.db).await?;
+    let preparing = scans::count_preparing(&st.db, None).await?;
     out += &format!("# HELP bridgeseg_scans_preparing Scans being parsed.\n# TYPE bridgeseg_scans_preparing gauge\nbridgeseg_scans_preparing {preparing}\n");
     out += "# HELP bridgeseg_stage_seconds Seconds spent per pipeline stage by finished jobs.\n# TYPE bridgeseg_stage_seconds summary\n";
     let stages = st.stage_seconds.lock().expect("metrics lock").clone();
@@ -249,12 +247,7 @@ impl Drop for TenantUpload<'_> {
 
 /// Bytes a tenant stores: uploads, rendered views, results.
 async fn stored_bytes(st: &AppState, owner: &str) -> ApiResult<u64> {
-    let scans: i64 = sqlx::query_scalar("SELECT COALESCE(SUM(bytes + views_bytes), 0) FROM scans WHERE owner = ?").bind(owner).fetch_one(&st.db).await?;
-    let results: i64 = sqlx::query_scalar("SELECT COALESCE(SUM(r.bytes), 0) FROM results r JOIN jobs j ON j.id = r.job_id WHERE j.owner = ?")
-        .bind(owner)
-        .fetch_one(&st.db)
-        .await?;
-    Ok((scans + results).max(0) as u64)
+    Ok(scans::stored_bytes(&st.db, owner).await?.max(0) as u64)
 }
 
 async fn upload_scan(
@@ -282,7 +275,7 @@ async fn upload_scan(
         *n += 1;
         TenantUpload(&st, owner.clone())
     };
-    let preparing: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM scans WHERE owner = ? AND status = 'preparing'").bind(&owner).fetch_one(&st.db).await?;
+    let preparing = scans::count_preparing(&st.db, Some(&owner)).await?;
     if preparing >= st.config.tenant_max_preparing {
         return Err(ApiError::busy(
             Code::TooManyScansPreparing,
@@ -354,18 +347,8 @@ async fn upload_scan(
     tokio::fs::rename(&part_path, &dest).await.map_err(ApiError::io)?;
     part.0 = None;
     let now = now_ms();
-    let inserted =
-        sqlx::query("INSERT INTO scans (id, owner, status, format, file, bytes, sha256, created_at, updated_at) VALUES (?, ?, 'preparing', ?, ?, ?, ?, ?, ?)")
-            .bind(&id)
-            .bind(&owner)
-            .bind(&format)
-            .bind(&rel)
-            .bind(bytes as i64)
-            .bind(&sha)
-            .bind(now)
-            .bind(now)
-            .execute(&st.db)
-            .await;
+    let new = scans::NewScan { id: &id, owner: &owner, format: format.as_deref(), file: &rel, bytes: bytes as i64, sha256: &sha };
+    let inserted = scans::insert(&st.db, &new, now).await;
     if let Err(e) = inserted {
         let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
         return Err(e.into());
@@ -396,31 +379,25 @@ async fn declared_points(path: &std::path::Path) -> Option<u64> {
     None
 }
 
-fn scan_json(r: &sqlx::sqlite::SqliteRow) -> Value {
-    let parse = |c: &str| r.get::<Option<String>, _>(c).and_then(|s| serde_json::from_str::<Value>(&s).ok());
-    let views = parse("views");
+fn scan_json(r: &ScanRow) -> Value {
+    let views = store::parse_json(&r.views);
     json!({
-        "id": r.get::<String, _>("id"),
-        "status": r.get::<String, _>("status"),
-        "format": r.get::<Option<String>, _>("format"),
-        "bytes": r.get::<i64, _>("bytes"),
-        "sha256": r.get::<String, _>("sha256"),
-        "points": r.get::<Option<i64>, _>("points"),
-        "info": parse("info"),
+        "id": r.id,
+        "status": r.status.as_str(),
+        "format": r.format,
+        "bytes": r.bytes,
+        "sha256": r.sha256,
+        "points": r.points,
+        "info": store::parse_json(&r.info),
         "views": views.as_ref().and_then(|v| v["views"].as_array()).map(|a| a.len()),
-        "error": parse("error"),
-        "created_at": r.get::<i64, _>("created_at"),
-        "updated_at": r.get::<i64, _>("updated_at"),
+        "error": store::parse_json(&r.error),
+        "created_at": r.created_at,
+        "updated_at": r.updated_at,
     })
 }
 
-async fn fetch_scan(st: &AppState, owner: &str, id: &ScanId) -> ApiResult<sqlx::sqlite::SqliteRow> {
-    sqlx::query("SELECT * FROM scans WHERE id = ? AND owner = ?")
-        .bind(id.to_string())
-        .bind(owner)
-        .fetch_optional(&st.db)
-        .await?
-        .ok_or_else(|| ApiError::not_found("scan"))
+async fn fetch_scan(st: &AppState, owner: &str, id: &ScanId) -> ApiResult<ScanRow> {
+    scans::get(&st.db, owner, &id.to_string()).await?.ok_or_else(|| ApiError::not_found("scan"))
 }
 
 async fn get_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
@@ -438,13 +415,7 @@ struct Page {
 async fn list_scans(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Query(p): Query<Page>) -> ApiResult<Json<Value>> {
     let limit = p.limit.unwrap_or(50).clamp(1, 500);
     let offset = p.offset.unwrap_or(0).max(0);
-    let rows = sqlx::query("SELECT * FROM scans WHERE owner = ? ORDER BY created_at DESC, id LIMIT ? OFFSET ?")
-        .bind(&owner)
-        .bind(limit)
-        .bind(offset)
-        .fetch_all(&st.db)
-        .await?;
-    let total: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM scans WHERE owner = ?").bind(&owner).fetch_one(&st.db).await?;
+    let (rows, total) = scans::list(&st.db, &owner, limit, offset).await?;
     Ok(Json(json!({"items": rows.iter().map(scan_json).collect::<Vec<_>>(), "total": total, "limit": limit, "offset": offset})))
 }
 
@@ -452,12 +423,11 @@ async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): E
     let id = ScanId::parse(&id)?;
     fetch_scan(&st, &owner, &id).await?;
     let id = id.to_string();
-    let active: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE scan_id = ? AND status IN ('queued', 'running')").bind(&id).fetch_one(&st.db).await?;
+    let active = jobs::active_on_scan(&st.db, &id).await?;
     if active > 0 {
         return Err(ApiError::new(Code::ScanBusy, "a job on this scan is queued or running; cancel it first"));
     }
-    let jobs: Vec<String> = sqlx::query_scalar("SELECT id FROM jobs WHERE scan_id = ?").bind(&id).fetch_all(&st.db).await?;
-    sqlx::query("DELETE FROM scans WHERE id = ?").bind(&id).execute(&st.db).await?;
+    let job_ids = scans::delete(&st.db, &id).await?;
     // A scan still being prepared: stop its task and let the worker clean up first, so
     // that nothing recreates its files after they are removed.
     if let Some(task) = st.running.get(&id) {
@@ -465,7 +435,7 @@ async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): E
         task.wait_done(Duration::from_secs(10)).await;
     }
     let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
-    for j in jobs {
+    for j in job_ids {
         let _ = tokio::fs::remove_dir_all(st.path(&format!("jobs/{j}"))).await;
     }
     Ok(StatusCode::NO_CONTENT)
@@ -473,12 +443,11 @@ async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner(owner)): E
 
 async fn ready_views(st: &AppState, owner: &str, id: &ScanId) -> ApiResult<(String, Value)> {
     let row = fetch_scan(st, owner, id).await?;
-    let status: String = row.get("status");
-    if status != "ready" {
-        return Err(ApiError::new(Code::ScanNotReady, format!("the scan is {status}")));
+    if row.status != ScanStatus::Ready {
+        return Err(ApiError::new(Code::ScanNotReady, format!("the scan is {}", row.status.as_str())));
     }
-    let views: Value = serde_json::from_str(&row.get::<String, _>("views")).map_err(ApiError::internal)?;
-    Ok((row.get("id"), views))
+    let views: Value = serde_json::from_str(row.views.as_deref().unwrap_or("")).map_err(ApiError::internal)?;
+    Ok((row.id, views))
 }
 
 async fn scan_views(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
@@ -580,7 +549,7 @@ async fn create_job(
         hex::encode(h.finalize())
     };
     if let Some(key) = &idem {
-        if let Some(r) = sqlx::query("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?").bind(&owner).bind(key).fetch_optional(&st.db).await? {
+        if let Some(r) = jobs::by_idempotency_key(&st.db, &owner, key).await? {
             return same_request(&r, &request_sha);
         }
     }
@@ -609,7 +578,7 @@ async fn create_job(
     .await
     .map_err(ApiError::internal)??;
     let super::jobreq::CheckedJob { settings: super::JobSettings { params, segmenter, callback_url: callback }, allowed, prompt: prompt_report } = checked;
-    let points: i64 = sqlx::query_scalar("SELECT COALESCE(points, 0) FROM scans WHERE id = ?").bind(&scan_id).fetch_one(&st.db).await?;
+    let points = scans::points(&st.db, &scan_id).await?;
     let cost = pipeline::budget::estimate(points as u64, Some(n_views), &params);
     let mem_limit = st.config.job_memory_limit_bytes;
     if mem_limit > 0 && cost.bytes > mem_limit as f64 {
@@ -628,8 +597,7 @@ async fn create_job(
             format!("these parameters take about {:.0} s on this scan, more than this server's job limit of {} s", cost.seconds, st.config.job_timeout_secs),
         ));
     }
-    let active: i64 =
-        sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = ? AND status IN ('queued', 'running')").bind(&owner).fetch_one(&st.db).await?;
+    let active = jobs::active_of_owner(&st.db, &owner).await?;
     if active >= st.config.tenant_max_queued_jobs {
         return Err(ApiError::busy(Code::TooManyJobs, format!("this API key has {active} jobs queued or running; retry when some are done"), 10));
     }
@@ -640,27 +608,24 @@ async fn create_job(
     if let Some(url) = callback {
         stored["callback_url"] = json!(url);
     }
-    let res = sqlx::query(
-        "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, prompt_view, request_sha256, created_at, updated_at) \
-         VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)",
-    )
-    .bind(&id)
-    .bind(&owner)
-    .bind(&scan_id)
-    .bind(&idem)
-    .bind(stored.to_string())
-    .bind(allowed.map(|a| json!(a).to_string()))
-    .bind(&prompt_png)
-    .bind(prompt_view as i64)
-    .bind(&request_sha)
-    .bind(now)
-    .bind(now)
-    .execute(&st.db)
-    .await;
+    let (params_json, classes_json) = (stored.to_string(), allowed.map(|a| json!(a).to_string()));
+    let new = jobs::NewJob {
+        id: &id,
+        owner: &owner,
+        scan_id: &scan_id,
+        idempotency_key: idem.as_deref(),
+        params: &params_json,
+        classes: classes_json.as_deref(),
+        prompt: &prompt_png,
+        prompt_view: prompt_view as i64,
+        request_sha256: &request_sha,
+    };
+    let res = jobs::insert(&st.db, &new, now).await;
     if let Err(sqlx::Error::Database(e)) = &res {
         if e.is_unique_violation() {
             // A concurrent retry with the same key won the race: answer with its job.
-            let r = sqlx::query("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?").bind(&owner).bind(&idem).fetch_one(&st.db).await?;
+            let key = idem.as_deref().unwrap_or_default();
+            let r = jobs::by_idempotency_key(&st.db, &owner, key).await?.ok_or_else(|| ApiError::internal("the job of a unique violation is gone"))?;
             return same_request(&r, &request_sha);
         }
     }
@@ -671,8 +636,8 @@ async fn create_job(
 
 /// The job an Idempotency-Key already made: 200 with it when `request_sha` is the same
 /// request, else 422.
-fn same_request(r: &sqlx::sqlite::SqliteRow, request_sha: &str) -> ApiResult<Response> {
-    if r.get::<Option<String>, _>("request_sha256").as_deref() != Some(request_sha) {
+fn same_request(r: &JobRow, request_sha: &str) -> ApiResult<Response> {
+    if r.request_sha256.as_deref() != Some(request_sha) {
         return Err(ApiError::new(
             Code::IdempotencyKeyReused,
             "this Idempotency-Key was used for a different request (scan, prompt, params or classes); use a new key",
@@ -681,34 +646,28 @@ fn same_request(r: &sqlx::sqlite::SqliteRow, request_sha: &str) -> ApiResult<Res
     Ok((StatusCode::OK, Json(job_json(r))).into_response())
 }
 
-pub(super) fn job_json(r: &sqlx::sqlite::SqliteRow) -> Value {
-    let parse = |c: &str| r.get::<Option<String>, _>(c).and_then(|s| serde_json::from_str::<Value>(&s).ok());
+pub(super) fn job_json(r: &JobRow) -> Value {
     json!({
-        "id": r.get::<String, _>("id"),
-        "scan_id": r.get::<String, _>("scan_id"),
-        "status": r.get::<String, _>("status"),
-        "prompt_view": r.get::<i64, _>("prompt_view"),
-        "stage": r.get::<Option<String>, _>("stage"),
-        "progress": r.get::<f64, _>("progress"),
-        "attempts": r.get::<i64, _>("attempts"),
-        "crashes": r.get::<i64, _>("crashes"),
-        "interruptions": r.get::<i64, _>("interruptions"),
-        "created_at": r.get::<i64, _>("created_at"),
-        "started_at": r.get::<Option<i64>, _>("started_at"),
-        "finished_at": r.get::<Option<i64>, _>("finished_at"),
-        "timings": parse("timings"),
-        "error": parse("error"),
-        "summary": parse("summary"),
+        "id": r.id,
+        "scan_id": r.scan_id,
+        "status": r.status.as_str(),
+        "prompt_view": r.prompt_view,
+        "stage": r.stage,
+        "progress": r.progress,
+        "attempts": r.attempts,
+        "crashes": r.crashes,
+        "interruptions": r.interruptions,
+        "created_at": r.created_at,
+        "started_at": r.started_at,
+        "finished_at": r.finished_at,
+        "timings": store::parse_json(&r.timings),
+        "error": store::parse_json(&r.error),
+        "summary": store::parse_json(&r.summary),
     })
 }
 
-async fn fetch_job(st: &AppState, owner: &str, id: &JobId) -> ApiResult<sqlx::sqlite::SqliteRow> {
-    sqlx::query("SELECT * FROM jobs WHERE id = ? AND owner = ?")
-        .bind(id.to_string())
-        .bind(owner)
-        .fetch_optional(&st.db)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job"))
+async fn fetch_job(st: &AppState, owner: &str, id: &JobId) -> ApiResult<JobRow> {
+    jobs::get(&st.db, owner, &id.to_string()).await?.ok_or_else(|| ApiError::not_found("job"))
 }
 
 async fn get_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Json<Value>> {
@@ -718,22 +677,12 @@ async fn get_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Exten
 async fn list_jobs(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Query(p): Query<Page>) -> ApiResult<Json<Value>> {
     let limit = p.limit.unwrap_or(50).clamp(1, 500);
     let offset = p.offset.unwrap_or(0).max(0);
-    if let Some(s) = &p.status {
-        if !["queued", "running", "succeeded", "failed", "cancelled"].contains(&s.as_str()) {
-            return Err(ApiError::new(Code::InvalidStatus, format!("unknown status {s:?}")));
-        }
-    }
+    let status = match &p.status {
+        Some(s) => Some(JobStatus::parse(s).ok_or_else(|| ApiError::new(Code::InvalidStatus, format!("unknown status {s:?}")))?),
+        None => None,
+    };
     let scan = p.scan_id.as_deref().map(ScanId::parse).transpose()?.map(|s| s.to_string());
-    let rows = sqlx::query(
-        "SELECT * FROM jobs WHERE owner = ? AND (?2 IS NULL OR status = ?2) AND (?3 IS NULL OR scan_id = ?3) ORDER BY created_at DESC, id LIMIT ?4 OFFSET ?5",
-    )
-    .bind(&owner)
-    .bind(&p.status)
-    .bind(&scan)
-    .bind(limit)
-    .bind(offset)
-    .fetch_all(&st.db)
-    .await?;
+    let rows = jobs::list(&st.db, &owner, status, scan.as_deref(), limit, offset).await?;
     Ok(Json(json!({"items": rows.iter().map(job_json).collect::<Vec<_>>(), "limit": limit, "offset": offset})))
 }
 
@@ -742,18 +691,9 @@ async fn cancel_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
     let row = fetch_job(&st, &owner, &job).await?;
     let id = job.to_string();
     let now = now_ms();
-    let done = sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ?, updated_at = ? WHERE id = ? AND status = 'queued'")
-        .bind(now)
-        .bind(now)
-        .bind(&id)
-        .execute(&st.db)
-        .await?;
-    if done.rows_affected() == 0 {
-        let r =
-            sqlx::query("UPDATE jobs SET cancel_requested = 1, updated_at = ? WHERE id = ? AND status = 'running'").bind(now).bind(&id).execute(&st.db).await?;
-        if r.rows_affected() == 0 {
-            let status: String = row.get("status");
-            return Err(ApiError::new(Code::JobFinished, format!("the job is already {status}")));
+    if !jobs::cancel_queued(&st.db, &id, now).await? {
+        if !jobs::request_cancel(&st.db, &id, now).await? {
+            return Err(ApiError::new(Code::JobFinished, format!("the job is already {}", row.status.as_str())));
         }
         // The worker also reads the flag every second; this stops the task at once.
         if let Some(task) = st.running.get(&id) {
@@ -766,11 +706,10 @@ async fn cancel_job(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Ex
 
 async fn succeeded_job(st: &AppState, owner: &str, id: &JobId) -> ApiResult<String> {
     let row = fetch_job(st, owner, id).await?;
-    let status: String = row.get("status");
-    if status != "succeeded" {
-        return Err(ApiError::new(Code::JobNotDone, format!("the job is {status}; results exist once it has succeeded")));
+    if row.status != JobStatus::Succeeded {
+        return Err(ApiError::new(Code::JobNotDone, format!("the job is {}; results exist once it has succeeded", row.status.as_str())));
     }
-    Ok(row.get("id"))
+    Ok(row.id)
 }
 
 async fn result_file(
@@ -780,7 +719,7 @@ async fn result_file(
     ext: &'static str,
 ) -> ApiResult<Response> {
     let id = succeeded_job(&st, &owner, &JobId::parse(&id)?).await?;
-    let files: String = sqlx::query_scalar("SELECT files FROM results WHERE job_id = ?").bind(&id).fetch_one(&st.db).await?;
+    let files = jobs::result_files(&st.db, &id).await?;
     let files: Value = serde_json::from_str(&files).map_err(ApiError::internal)?;
     let rel = files[ext]["path"].as_str().ok_or_else(|| ApiError::internal("result file missing"))?;
     let file = tokio::fs::File::open(st.path(rel)).await.map_err(ApiError::internal)?;
@@ -805,18 +744,13 @@ async fn result_file(
 async fn job_mask(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path((id, k)): Path<(String, String)>) -> ApiResult<Response> {
     let id = succeeded_job(&st, &owner, &JobId::parse(&id)?).await?;
     let k: i64 = k.parse().map_err(|_| ApiError::not_found("view"))?;
-    let png: Vec<u8> = sqlx::query_scalar("SELECT png FROM masks WHERE job_id = ? AND view = ?")
-        .bind(&id)
-        .bind(k)
-        .fetch_optional(&st.db)
-        .await?
-        .ok_or_else(|| ApiError::not_found("view"))?;
+    let png = jobs::mask(&st.db, &id, k).await?.ok_or_else(|| ApiError::not_found("view"))?;
     Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }
 
 async fn job_summary(State(st): State<Arc<AppState>>, Extension(Owner(owner)): Extension<Owner>, Path(id): Path<String>) -> ApiResult<Response> {
     let id = succeeded_job(&st, &owner, &JobId::parse(&id)?).await?;
-    let inv: String = sqlx::query_scalar("SELECT inventory FROM results WHERE job_id = ?").bind(&id).fetch_one(&st.db).await?;
+    let inv = jobs::inventory(&st.db, &id).await?;
     Ok(([(header::CONTENT_TYPE, "application/json")], inv).into_response())
 }
 

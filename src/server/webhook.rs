@@ -17,7 +17,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use hmac::Mac;
-use sqlx::Row;
 
 use super::{AppState, Config};
 
@@ -69,8 +68,8 @@ pub fn client() -> reqwest::Client {
 
 /// POST the finished job's JSON to its callback_url, if it has one (in the background).
 pub async fn notify(st: &Arc<AppState>, id: &str) {
-    let Ok(Some(r)) = sqlx::query("SELECT * FROM jobs WHERE id = ?").bind(id).fetch_optional(&st.db).await else { return };
-    let params: serde_json::Value = serde_json::from_str(&r.get::<String, _>("params")).unwrap_or_default();
+    let Ok(Some(r)) = crate::store::jobs::get_any(&st.db, id).await else { return };
+    let params: serde_json::Value = serde_json::from_str(&r.params).unwrap_or_default();
     let Some(raw) = params["callback_url"].as_str() else { return };
     let (Ok(url), Some(secret)) = (check_callback(&st.config, raw), st.config.webhook_secret.clone()) else { return };
     let body = super::routes::job_json(&r).to_string();

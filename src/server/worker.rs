@@ -21,9 +21,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use crate::store::{jobs, queue, scans};
 use anyhow::{Context, Result};
 use serde_json::{json, Value};
-use sqlx::Row;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt};
 use tokio::task::JoinHandle;
 
@@ -117,73 +117,23 @@ const STORING: &str = "storing results";
 /// the job's crash (retried once, then quarantined). After `max_interruptions` the job fails
 /// `worker_lost`, a bound for what no rule foresaw.
 pub async fn recover(st: &AppState) -> Result<()> {
-    let now = now_ms();
     let quarantined =
         json!({"code": "quarantined", "message": "the server stopped twice while storing this job's results: quarantined, not retried"}).to_string();
-    sqlx::query(
-        "UPDATE jobs SET status = 'failed', error = ?, crashes = crashes + 1, lease_until = NULL, finished_at = ?, updated_at = ? \
-         WHERE status = 'running' AND lease_until < ? AND stage = ? AND crashes + 1 >= ?",
-    )
-    .bind(&quarantined)
-    .bind(now)
-    .bind(now)
-    .bind(now)
-    .bind(STORING)
-    .bind(MAX_CRASHES)
-    .execute(&st.db)
-    .await?;
-    sqlx::query(
-        "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, crashes = crashes + 1, updated_at = ? \
-         WHERE status = 'running' AND lease_until < ? AND stage = ?",
-    )
-    .bind(now)
-    .bind(now)
-    .bind(STORING)
-    .execute(&st.db)
-    .await?;
-    let failed = json!({"code": "worker_lost", "message": format!("the server running this job stopped {} times while it ran", st.config.max_interruptions)})
+    let job_lost = json!({"code": "worker_lost", "message": format!("the server running this job stopped {} times while it ran", st.config.max_interruptions)})
         .to_string();
-    sqlx::query(
-        "UPDATE jobs SET status = 'failed', error = ?, interruptions = interruptions + 1, lease_until = NULL, finished_at = ?, updated_at = ? \
-         WHERE status = 'running' AND lease_until < ? AND interruptions + 1 >= ?",
-    )
-    .bind(&failed)
-    .bind(now)
-    .bind(now)
-    .bind(now)
-    .bind(st.config.max_interruptions)
-    .execute(&st.db)
-    .await?;
-    let r = sqlx::query(
-        "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, attempts = MAX(attempts - 1, 0), \
-         interruptions = interruptions + 1, updated_at = ? WHERE status = 'running' AND lease_until < ?",
-    )
-    .bind(now)
-    .bind(now)
-    .execute(&st.db)
-    .await?;
-    if r.rows_affected() > 0 {
-        tracing::info!("re-queued {} job(s) whose server stopped", r.rows_affected());
+    let scan_lost = json!({"code": "worker_lost", "message": "the server preparing this scan stopped repeatedly"}).to_string();
+    let rules = queue::Recovery {
+        storing_stage: STORING,
+        max_crashes: MAX_CRASHES,
+        max_interruptions: st.config.max_interruptions,
+        quarantined: &quarantined,
+        job_lost: &job_lost,
+        scan_lost: &scan_lost,
+    };
+    let requeued = queue::recover(&st.db, now_ms(), &rules).await?;
+    if requeued > 0 {
+        tracing::info!("re-queued {requeued} job(s) whose server stopped");
     }
-    let scan_failed = json!({"code": "worker_lost", "message": "the server preparing this scan stopped repeatedly"}).to_string();
-    sqlx::query(
-        "UPDATE scans SET status = 'failed', error = ?, lease_until = NULL, updated_at = ? \
-         WHERE status = 'preparing' AND lease_until < ? AND interruptions + 1 >= ?",
-    )
-    .bind(&scan_failed)
-    .bind(now)
-    .bind(now)
-    .bind(st.config.max_interruptions)
-    .execute(&st.db)
-    .await?;
-    sqlx::query(
-        "UPDATE scans SET lease_until = NULL, attempts = MAX(attempts - 1, 0), interruptions = interruptions + 1, updated_at = ? \
-         WHERE status = 'preparing' AND lease_until < ?",
-    )
-    .bind(now)
-    .bind(now)
-    .execute(&st.db)
-    .await?;
     Ok(())
 }
 
@@ -227,14 +177,7 @@ pub fn spawn(st: Arc<AppState>) -> Vec<JoinHandle<()>> {
 pub async fn shutdown(st: &AppState, workers: Vec<JoinHandle<()>>, deadline: tokio::time::Instant) {
     let all = futures_util::future::join_all(workers);
     if tokio::time::timeout_at(deadline, all).await.is_err() {
-        let now = now_ms();
-        let _ = sqlx::query("UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, attempts = MAX(attempts - 1, 0), updated_at = ? WHERE status = 'running'")
-            .bind(now)
-            .execute(&st.db)
-            .await;
-        let _ = sqlx::query("UPDATE scans SET lease_until = NULL, attempts = MAX(attempts - 1, 0) WHERE status = 'preparing' AND lease_until IS NOT NULL")
-            .execute(&st.db)
-            .await;
+        let _ = queue::release_all(&st.db, now_ms()).await;
         tracing::warn!("grace period over: running jobs re-queued");
     }
 }
@@ -251,14 +194,14 @@ pub async fn try_execute_next(st: &Arc<AppState>, sched: &mut Scheduler) -> Resu
     for kind in if scan_first { [TaskKind::Prepare, TaskKind::Job] } else { [TaskKind::Job, TaskKind::Prepare] } {
         match kind {
             TaskKind::Prepare => {
-                if let Some(r) = claim_scan(st).await? {
+                if let Some(r) = queue::claim_scan(&st.db, now_ms(), lease_until(st)).await? {
                     sched.jobs_in_a_row = 0;
-                    prepare_scan(st, r.get("id"), r.get("file"), r.get("format")).await?;
+                    prepare_scan(st, r.id, r.file, r.format).await?;
                     return Ok(Outcome::Ran);
                 }
             }
             TaskKind::Job => {
-                if let Some(r) = claim_job(st).await? {
+                if let Some(r) = queue::claim_job(&st.db, now_ms(), lease_until(st)).await? {
                     sched.jobs_in_a_row += 1;
                     run_job(st, r).await?;
                     return Ok(Outcome::Ran);
@@ -270,36 +213,9 @@ pub async fn try_execute_next(st: &Arc<AppState>, sched: &mut Scheduler) -> Resu
     Ok(Outcome::Empty)
 }
 
-async fn claim_scan(st: &AppState) -> Result<Option<sqlx::sqlite::SqliteRow>> {
-    let now = now_ms();
-    let lease = now + (st.config.lease_secs * 1000) as i64;
-    Ok(sqlx::query(
-        "UPDATE scans SET lease_until = ?1, attempts = attempts + 1, claimed_at = ?2, updated_at = ?2 \
-         WHERE id = (SELECT s.id FROM scans s WHERE s.status = 'preparing' AND (s.lease_until IS NULL OR s.lease_until < ?2) \
-                     AND COALESCE(s.not_before, 0) <= ?2 \
-                     ORDER BY (SELECT COALESCE(MAX(t.claimed_at), 0) FROM scans t WHERE t.owner = s.owner), s.created_at LIMIT 1) \
-         RETURNING id, file, format",
-    )
-    .bind(lease)
-    .bind(now)
-    .fetch_optional(&st.db)
-    .await?)
-}
-
-async fn claim_job(st: &AppState) -> Result<Option<sqlx::sqlite::SqliteRow>> {
-    let now = now_ms();
-    let lease = now + (st.config.lease_secs * 1000) as i64;
-    Ok(sqlx::query(
-        "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_until = ?1, started_at = COALESCE(started_at, ?2), claimed_at = ?2, \
-                stage = 'starting', progress = 0, updated_at = ?2 \
-         WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued' AND COALESCE(j.not_before, 0) <= ?2 \
-                     ORDER BY (SELECT COALESCE(MAX(k.claimed_at), 0) FROM jobs k WHERE k.owner = j.owner), j.created_at LIMIT 1) \
-         RETURNING id, scan_id, params, classes, prompt, prompt_view, crashes",
-    )
-    .bind(lease)
-    .bind(now)
-    .fetch_optional(&st.db)
-    .await?)
+/// The end of a lease taken now.
+fn lease_until(st: &AppState) -> i64 {
+    now_ms() + (st.config.lease_secs * 1000) as i64
 }
 
 /// Stage and fraction of a running task, from its progress lines, read by the heartbeat.
@@ -457,23 +373,12 @@ async fn run_task(
 
 /// Renew the lease (and for jobs write the progress); true when a cancel was requested.
 async fn heartbeat(st: &AppState, table: &'static str, id: &str, progress: &JobProgress) -> Result<bool> {
-    let lease = now_ms() + (st.config.lease_secs * 1000) as i64;
+    let lease = lease_until(st);
     if table == "jobs" {
         let (stage, frac) = progress.get();
-        let cancel: Option<i64> = sqlx::query_scalar(
-            "UPDATE jobs SET lease_until = ?, stage = ?, progress = ?, updated_at = ? WHERE id = ? AND status = 'running' RETURNING cancel_requested",
-        )
-        .bind(lease)
-        .bind(stage)
-        .bind(frac)
-        .bind(now_ms())
-        .bind(id)
-        .fetch_optional(&st.db)
-        .await?;
-        Ok(cancel != Some(0))
+        Ok(queue::job_heartbeat(&st.db, id, lease, &stage, frac, now_ms()).await?)
     } else {
-        let r = sqlx::query("UPDATE scans SET lease_until = ? WHERE id = ? AND status = 'preparing'").bind(lease).bind(id).execute(&st.db).await?;
-        Ok(r.rows_affected() == 0)
+        Ok(queue::scan_heartbeat(&st.db, id, lease).await?)
     }
 }
 
@@ -581,7 +486,7 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
     let spec = task_spec(st, TaskKind::Prepare, file, format, &out_dir);
     let limit = Duration::from_secs(st.config.prepare_timeout_secs);
     let ended = run_task(st, "scans", id, &spec, control, limit, &JobProgress::default()).await;
-    let crashes: i64 = sqlx::query_scalar("SELECT crashes FROM scans WHERE id = ?").bind(id).fetch_optional(&st.db).await?.unwrap_or(0);
+    let crashes = scans::crashes(&st.db, id).await?;
     let verdict = match &ended {
         Ok(e) => verdict(e, &out_dir, crashes, "scan preparation", limit).await,
         Err(e) => Verdict::Retry { delay_ms: STORAGE_RETRY_MS, crashed: false, reason: format!("{e:#}") },
@@ -593,80 +498,44 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
             let _ = tokio::fs::remove_dir_all(&views_dir).await;
             tokio::fs::rename(out_dir.join("views"), &views_dir).await.context("cannot move the views into place")?;
             let views_bytes = v["views_bytes"].as_i64().unwrap_or(0);
-            sqlx::query("UPDATE scans SET status = 'ready', points = ?, info = ?, views = ?, views_bytes = ?, lease_until = NULL, updated_at = ? WHERE id = ? AND status = 'preparing'")
-                .bind(v["points"].as_i64().unwrap_or(0))
-                .bind(v["info"].to_string())
-                .bind(v["views"].to_string())
-                .bind(views_bytes)
-                .bind(now)
-                .bind(id)
-                .execute(&st.db)
-                .await?
-                .rows_affected()
+            scans::mark_ready(&st.db, id, v["points"].as_i64().unwrap_or(0), &v["info"].to_string(), &v["views"].to_string(), views_bytes, now).await?
         }
-        Verdict::Failed(code, message) => {
-            sqlx::query("UPDATE scans SET status = 'failed', error = ?, lease_until = NULL, updated_at = ? WHERE id = ? AND status = 'preparing'")
-                .bind(error_json(&code, &message))
-                .bind(now)
-                .bind(id)
-                .execute(&st.db)
-                .await?
-                .rows_affected()
-        }
+        Verdict::Failed(code, message) => scans::mark_failed(&st.db, id, &error_json(&code, &message), now).await?,
         Verdict::Retry { delay_ms, crashed, reason } => {
             tracing::info!("scan {id}: {reason}; retried");
-            sqlx::query(
-                "UPDATE scans SET lease_until = NULL, not_before = ?, crashes = crashes + ?, attempts = MAX(attempts - ?, 0), updated_at = ? WHERE id = ? AND status = 'preparing'",
-            )
-            .bind(now + delay_ms)
-            .bind(crashed as i64)
-            .bind((!crashed) as i64)
-            .bind(now)
-            .bind(id)
-            .execute(&st.db)
-            .await?
-            .rows_affected()
+            scans::retry(&st.db, id, now + delay_ms, crashed, now).await?
         }
         // Its attempt is given back: the scan did nothing wrong.
-        Verdict::Shutdown => sqlx::query("UPDATE scans SET lease_until = NULL, attempts = MAX(attempts - 1, 0) WHERE id = ? AND status = 'preparing'")
-            .bind(id)
-            .execute(&st.db)
-            .await?
-            .rows_affected(),
+        Verdict::Shutdown => scans::give_back(&st.db, id).await?,
         // Deleted while preparing: the route cancelled it.
         Verdict::Cancelled => 1,
     };
     let _ = tokio::fs::remove_dir_all(&out_dir).await;
     if updated == 0 || control.cancel.load(Ordering::SeqCst) {
         // The scan was deleted while it was being prepared: nothing may stay behind.
-        let gone: Option<i64> = sqlx::query_scalar("SELECT 1 FROM scans WHERE id = ?").bind(id).fetch_optional(&st.db).await?;
-        if gone.is_none() {
+        if !scans::exists(&st.db, id).await? {
             let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
         }
     }
     Ok(())
 }
 
-async fn run_job(st: &Arc<AppState>, r: sqlx::sqlite::SqliteRow) -> Result<()> {
-    let id: String = r.get("id");
+async fn run_job(st: &Arc<AppState>, r: queue::ClaimedJob) -> Result<()> {
+    let id = r.id.clone();
     let control = st.running.insert(&id);
     let out = run_job_inner(st, &r, &id, &control).await;
     st.running.remove(&id);
     out
 }
 
-async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str, control: &TaskControl) -> Result<()> {
+async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, control: &TaskControl) -> Result<()> {
     let t0 = Instant::now();
-    let scan_id: String = r.get("scan_id");
-    let params: Value = serde_json::from_str(&r.get::<String, _>("params"))?;
-    let classes: Option<Vec<u8>> = r.get::<Option<String>, _>("classes").map(|c| serde_json::from_str(&c)).transpose()?;
-    let prompt: Vec<u8> = r.get("prompt");
-    let prompt_view: i64 = r.get("prompt_view");
-    let crashes: i64 = r.get("crashes");
-    let scan = sqlx::query("SELECT file, format FROM scans WHERE id = ?").bind(&scan_id).fetch_one(&st.db).await?;
-    let (file, format): (String, Option<String>) = (scan.get("file"), scan.get("format"));
+    let params: Value = serde_json::from_str(&r.params)?;
+    let classes: Option<Vec<u8>> = r.classes.as_deref().map(serde_json::from_str).transpose()?;
+    let (prompt, prompt_view, crashes) = (&r.prompt, r.prompt_view, r.crashes);
+    let (file, format) = scans::file(&st.db, &r.scan_id).await?;
     let out_dir = fresh_dir(st.path(&format!("jobs/{id}.tmp"))).await?;
-    tokio::fs::write(out_dir.join("prompt.png"), &prompt).await?;
+    tokio::fs::write(out_dir.join("prompt.png"), prompt).await?;
     let spec = TaskSpec {
         params: Some(params),
         classes,
@@ -697,24 +566,11 @@ async fn run_job_inner(st: &Arc<AppState>, r: &sqlx::sqlite::SqliteRow, id: &str
             }
         },
         Verdict::Cancelled => {
-            sqlx::query("UPDATE jobs SET status = 'cancelled', lease_until = NULL, finished_at = ?, updated_at = ? WHERE id = ? AND status = 'running'")
-                .bind(now)
-                .bind(now)
-                .bind(id)
-                .execute(&st.db)
-                .await?;
+            jobs::mark_cancelled(&st.db, id, now).await?;
             "cancelled"
         }
         Verdict::Failed(code, message) => {
-            sqlx::query(
-                "UPDATE jobs SET status = 'failed', error = ?, lease_until = NULL, finished_at = ?, updated_at = ? WHERE id = ? AND status = 'running'",
-            )
-            .bind(error_json(&code, &message))
-            .bind(now)
-            .bind(now)
-            .bind(id)
-            .execute(&st.db)
-            .await?;
+            jobs::mark_failed(&st.db, id, &error_json(&code, &message), now).await?;
             "failed"
         }
         Verdict::Retry { delay_ms, crashed, reason } => {
@@ -744,23 +600,13 @@ fn is_sqlite_full(e: &anyhow::Error) -> bool {
 async fn requeue(st: &AppState, id: &str, delay_ms: i64, crashed: bool, reason: &str) -> Result<()> {
     tracing::info!("job {id}: {reason}; re-queued");
     let now = now_ms();
-    sqlx::query(
-        "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, not_before = ?, crashes = crashes + ?, \
-         attempts = MAX(attempts - ?, 0), updated_at = ? WHERE id = ? AND status = 'running'",
-    )
-    .bind(now + delay_ms)
-    .bind(crashed as i64)
-    .bind((!crashed) as i64)
-    .bind(now)
-    .bind(id)
-    .execute(&st.db)
-    .await?;
+    jobs::requeue(&st.db, id, now + delay_ms, crashed, now).await?;
     Ok(())
 }
 
 /// Move a finished job's outputs into place, then point the rows at them in one transaction.
 async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Result<()> {
-    sqlx::query("UPDATE jobs SET stage = ?, updated_at = ? WHERE id = ? AND status = 'running'").bind(STORING).bind(now_ms()).bind(id).execute(&st.db).await?;
+    jobs::set_stage(&st.db, id, STORING, now_ms()).await?;
     let n_masks = o["masks"].as_u64().unwrap_or(0) as usize;
     let mut masks = Vec::with_capacity(n_masks);
     for k in 0..n_masks {
@@ -778,30 +624,18 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
         files[ext]["path"] = json!(rel);
         bytes += files[ext]["bytes"].as_i64().unwrap_or(0);
     }
-    let mut tx = st.db.begin().await?;
-    sqlx::query("DELETE FROM masks WHERE job_id = ?").bind(id).execute(&mut *tx).await?;
-    for (k, png) in masks.iter().enumerate() {
-        sqlx::query("INSERT INTO masks (job_id, view, png) VALUES (?, ?, ?)").bind(id).bind(k as i64).bind(png).execute(&mut *tx).await?;
-    }
-    sqlx::query("INSERT OR REPLACE INTO results (job_id, points, labels, files, inventory, bytes) VALUES (?, ?, ?, ?, ?, ?)")
-        .bind(id)
-        .bind(o["points"].as_i64().unwrap_or(0))
-        .bind(&labels)
-        .bind(files.to_string())
-        .bind(o["inventory"].to_string())
-        .bind(bytes)
-        .execute(&mut *tx)
-        .await?;
-    let now = now_ms();
-    sqlx::query("UPDATE jobs SET status = 'succeeded', stage = 'done', progress = 1, summary = ?, timings = ?, lease_until = NULL, finished_at = ?, updated_at = ? WHERE id = ? AND status = 'running'")
-        .bind(o["summary"].to_string())
-        .bind(o["timings"].to_string())
-        .bind(now)
-        .bind(now)
-        .bind(id)
-        .execute(&mut *tx)
-        .await?;
-    tx.commit().await?;
+    let (files, inventory, summary, timings) = (files.to_string(), o["inventory"].to_string(), o["summary"].to_string(), o["timings"].to_string());
+    let outputs = jobs::Outputs {
+        masks: &masks,
+        points: o["points"].as_i64().unwrap_or(0),
+        labels: &labels,
+        files: &files,
+        inventory: &inventory,
+        bytes,
+        summary: &summary,
+        timings: &timings,
+    };
+    jobs::commit(&st.db, id, &outputs, now_ms()).await?;
     let mut m = st.stage_seconds.lock().expect("metrics lock");
     for stage in ["multiview_projection", "inference_2d", "segmentation_3d", "reading"] {
         if let Some(s) = o["timings"][stage].as_f64() {
