@@ -776,4 +776,25 @@ mod tests {
         in_code.sort();
         assert_eq!(in_doc, in_code);
     }
+
+    #[test]
+    fn the_openapi_document_names_every_failure_code_of_scans_and_jobs() {
+        // The error code's description lists the stable codes; a failed scan's or job's code
+        // is a FailureCode.
+        let doc: Value = serde_yaml_ng::from_str(OPENAPI_YAML).unwrap();
+        fn find(v: &Value) -> Option<String> {
+            match v {
+                Value::String(s) if s.contains("stable:") => Some(s.clone()),
+                Value::Object(m) => m.values().find_map(find),
+                Value::Array(a) => a.iter().find_map(find),
+                _ => None,
+            }
+        }
+        let text = find(&doc).expect("the error code's description");
+        let listed = &text[text.find("stable:").unwrap()..];
+        let codes: Vec<&str> = listed.split(|c: char| !(c.is_ascii_lowercase() || c == '_')).filter(|w| w.contains('_') || w.len() > 3).collect();
+        for code in super::super::task::FailureCode::ALL {
+            assert!(codes.contains(&code.as_str()), "{} is not listed in the OpenAPI document's error codes", code.as_str());
+        }
+    }
 }

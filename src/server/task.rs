@@ -70,10 +70,82 @@ pub struct TaskSpec {
     pub seggpt_model: Option<PathBuf>,
 }
 
+/// Why a scan's preparation or a job failed, as its `error.code` says (the OpenAPI
+/// document's list for failed scans and jobs; a test keeps the two equal).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureCode {
+    /// The disk filled up (the task is retried later, not failed).
+    InsufficientStorage,
+    /// The scan has more points than the server's limit.
+    TooManyPoints,
+    /// The scan cannot be read or is degenerate.
+    InvalidScan,
+    /// The prompt does not fit the scan's view.
+    InvalidPrompt,
+    /// The parameters are invalid.
+    InvalidParams,
+    /// The pipeline reported an error.
+    PipelineFailed,
+    /// The pipeline panicked.
+    PipelinePanicked,
+    /// The task needed more memory than the server allows.
+    OutOfMemory,
+    /// The task ran longer than the server allows.
+    Timeout,
+    /// The task crashed repeatedly and is not retried.
+    Quarantined,
+    /// The server running the task stopped too often.
+    WorkerLost,
+    /// The task ended without a result (a bug).
+    Internal,
+}
+
+impl FailureCode {
+    /// Every code.
+    pub const ALL: [FailureCode; 12] = [
+        FailureCode::InsufficientStorage,
+        FailureCode::TooManyPoints,
+        FailureCode::InvalidScan,
+        FailureCode::InvalidPrompt,
+        FailureCode::InvalidParams,
+        FailureCode::PipelineFailed,
+        FailureCode::PipelinePanicked,
+        FailureCode::OutOfMemory,
+        FailureCode::Timeout,
+        FailureCode::Quarantined,
+        FailureCode::WorkerLost,
+        FailureCode::Internal,
+    ];
+
+    /// The text clients see.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FailureCode::InsufficientStorage => "insufficient_storage",
+            FailureCode::TooManyPoints => "too_many_points",
+            FailureCode::InvalidScan => "invalid_scan",
+            FailureCode::InvalidPrompt => "invalid_prompt",
+            FailureCode::InvalidParams => "invalid_params",
+            FailureCode::PipelineFailed => "pipeline_failed",
+            FailureCode::PipelinePanicked => "pipeline_panicked",
+            FailureCode::OutOfMemory => "out_of_memory",
+            FailureCode::Timeout => "timeout",
+            FailureCode::Quarantined => "quarantined",
+            FailureCode::WorkerLost => "worker_lost",
+            FailureCode::Internal => "internal",
+        }
+    }
+
+    /// The code of a text, if it is one.
+    pub fn parse(s: &str) -> Option<FailureCode> {
+        FailureCode::ALL.into_iter().find(|c| c.as_str() == s)
+    }
+}
+
 /// A classified failure: the code the client sees and a message without server paths.
 #[derive(Debug)]
 struct Failure {
-    code: &'static str,
+    code: FailureCode,
     message: String,
 }
 
@@ -96,7 +168,7 @@ pub fn main(spec_path: &Path) -> Result<()> {
         Ok(v) => (json!({"ok": v}), 0),
         Err(e) => {
             let f = classify(spec.kind, &e);
-            (json!({"error": {"code": f.code, "message": f.message}}), EXIT_ERROR)
+            (json!({"error": {"code": f.code.as_str(), "message": f.message}}), EXIT_ERROR)
         }
     };
     crate::files::write_bytes(&spec.out_dir.join("outcome.json"), outcome.to_string().as_bytes())?;
@@ -254,24 +326,25 @@ fn classify(kind: TaskKind, e: &anyhow::Error) -> Failure {
     let message = scrub_paths(&format!("{e:#}"));
     let storage_full = e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(is_storage_full))
         || e.chain().any(|c| c.downcast_ref::<IoError>().is_some_and(|io| matches!(io, IoError::Io(x) if is_storage_full(x))));
+    use FailureCode as F;
     let code = if storage_full {
-        "insufficient_storage"
+        F::InsufficientStorage
     } else if let Some(io) = e.downcast_ref::<IoError>() {
         match io {
-            IoError::TooManyPoints { .. } => "too_many_points",
-            _ => "invalid_scan",
+            IoError::TooManyPoints { .. } => F::TooManyPoints,
+            _ => F::InvalidScan,
         }
     } else if let Some(p) = e.downcast_ref::<P>() {
         match (p, kind) {
-            (P::Prompt(_), _) => "invalid_prompt",
-            (P::InvalidParams(_), _) => "invalid_params",
-            (P::TooFewPoints { .. } | P::Degenerate(_), TaskKind::Prepare) => "invalid_scan",
-            (P::TooFewPoints { .. } | P::Degenerate(_) | P::Segmenter { .. } | P::Cancelled, _) => "pipeline_failed",
+            (P::Prompt(_), _) => F::InvalidPrompt,
+            (P::InvalidParams(_), _) => F::InvalidParams,
+            (P::TooFewPoints { .. } | P::Degenerate(_), TaskKind::Prepare) => F::InvalidScan,
+            (P::TooFewPoints { .. } | P::Degenerate(_) | P::Segmenter { .. } | P::Cancelled, _) => F::PipelineFailed,
         }
     } else if kind == TaskKind::Prepare {
-        "invalid_scan"
+        F::InvalidScan
     } else {
-        "pipeline_failed"
+        F::PipelineFailed
     };
     Failure { code, message }
 }

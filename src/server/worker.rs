@@ -27,7 +27,7 @@ use serde_json::{json, Value};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt};
 use tokio::task::JoinHandle;
 
-use super::task::{scrub_paths, TaskKind, TaskSpec, EXIT_ERROR};
+use super::task::{scrub_paths, FailureCode, TaskKind, TaskSpec, EXIT_ERROR};
 use super::{now_ms, AppState};
 
 /// Jobs a worker takes in a row while scans wait, before it prepares one scan.
@@ -117,11 +117,9 @@ const STORING: &str = "storing results";
 /// the job's crash (retried once, then quarantined). After `max_interruptions` the job fails
 /// `worker_lost`, a bound for what no rule foresaw.
 pub async fn recover(st: &AppState) -> Result<()> {
-    let quarantined =
-        json!({"code": "quarantined", "message": "the server stopped twice while storing this job's results: quarantined, not retried"}).to_string();
-    let job_lost = json!({"code": "worker_lost", "message": format!("the server running this job stopped {} times while it ran", st.config.max_interruptions)})
-        .to_string();
-    let scan_lost = json!({"code": "worker_lost", "message": "the server preparing this scan stopped repeatedly"}).to_string();
+    let quarantined = error_json(FailureCode::Quarantined, "the server stopped twice while storing this job's results: quarantined, not retried");
+    let job_lost = error_json(FailureCode::WorkerLost, &format!("the server running this job stopped {} times while it ran", st.config.max_interruptions));
+    let scan_lost = error_json(FailureCode::WorkerLost, "the server preparing this scan stopped repeatedly");
     let rules = queue::Recovery {
         storing_stage: STORING,
         max_crashes: MAX_CRASHES,
@@ -383,8 +381,8 @@ async fn heartbeat(st: &AppState, table: &'static str, id: &str, progress: &JobP
 }
 
 /// `{code, message}` of a failed task, with server paths cut from the message.
-fn error_json(code: &str, message: &str) -> String {
-    json!({"code": code, "message": scrub_paths(message)}).to_string()
+fn error_json(code: FailureCode, message: &str) -> String {
+    json!({"code": code.as_str(), "message": scrub_paths(message)}).to_string()
 }
 
 /// How a task ended, as the row sees it.
@@ -392,7 +390,7 @@ enum Verdict {
     /// outcome.json `ok`.
     Ok(Value),
     /// Failed for good with this code and message.
-    Failed(String, String),
+    Failed(FailureCode, String),
     /// Back to the queue: the disk was full (after a delay), or the task crashed once.
     Retry { delay_ms: i64, crashed: bool, reason: String },
     /// Cancelled by the client.
@@ -407,7 +405,7 @@ async fn verdict(ended: &Ended, out_dir: &Path, crashes_before: i64, what: &str,
         Some(Stopped::Cancelled) => return Verdict::Cancelled,
         Some(Stopped::Shutdown) => return Verdict::Shutdown,
         Some(Stopped::TimedOut) => {
-            return Verdict::Failed("timeout".into(), format!("the {what} ran longer than this server's limit of {} s", limit.as_secs()));
+            return Verdict::Failed(FailureCode::Timeout, format!("the {what} ran longer than this server's limit of {} s", limit.as_secs()));
         }
         None => {}
     }
@@ -416,13 +414,13 @@ async fn verdict(ended: &Ended, out_dir: &Path, crashes_before: i64, what: &str,
         if let Some(v) = outcome.as_ref().and_then(|o| o.get("ok")) {
             return Verdict::Ok(v.clone());
         }
-        return Verdict::Failed("internal".into(), format!("the {what} ended without a result"));
+        return Verdict::Failed(FailureCode::Internal, format!("the {what} ended without a result"));
     }
     if ended.status.code() == Some(EXIT_ERROR) {
         if let Some(e) = outcome.as_ref().and_then(|o| o.get("error")) {
-            let code = e["code"].as_str().unwrap_or("pipeline_failed").to_string();
+            let code = e["code"].as_str().and_then(FailureCode::parse).unwrap_or(FailureCode::PipelineFailed);
             let message = e["message"].as_str().unwrap_or("").to_string();
-            if code == "insufficient_storage" {
+            if code == FailureCode::InsufficientStorage {
                 return Verdict::Retry { delay_ms: STORAGE_RETRY_MS, crashed: false, reason: message };
             }
             return Verdict::Failed(code, message);
@@ -430,11 +428,11 @@ async fn verdict(ended: &Ended, out_dir: &Path, crashes_before: i64, what: &str,
     }
     let last_line = |pat: &str| ended.stderr.lines().rev().find(|l| l.contains(pat)).map(str::trim).map(String::from);
     if let Some(line) = last_line("memory allocation of") {
-        return Verdict::Failed("out_of_memory".into(), format!("the {what} needed more memory than this server's limit allows ({line})"));
+        return Verdict::Failed(FailureCode::OutOfMemory, format!("the {what} needed more memory than this server's limit allows ({line})"));
     }
     if ended.status.code() == Some(101) {
         let why = last_line("panicked at").map(|l| ended.stderr.lines().skip_while(|x| x.trim() != l).nth(1).unwrap_or(&l).trim().to_string());
-        return Verdict::Failed("pipeline_panicked".into(), format!("the {what} hit an internal error: {}", why.unwrap_or_else(|| "panic".into())));
+        return Verdict::Failed(FailureCode::PipelinePanicked, format!("the {what} hit an internal error: {}", why.unwrap_or_else(|| "panic".into())));
     }
     let reason = match (ended.signal(), ended.status.code()) {
         (Some(sig), _) => format!("the {what}'s process was ended by signal {sig}"),
@@ -442,7 +440,7 @@ async fn verdict(ended: &Ended, out_dir: &Path, crashes_before: i64, what: &str,
         (None, None) => format!("the {what}'s process ended"),
     };
     if crashes_before + 1 >= MAX_CRASHES {
-        return Verdict::Failed("quarantined".into(), format!("{reason}, {} times: quarantined, not retried", crashes_before + 1));
+        return Verdict::Failed(FailureCode::Quarantined, format!("{reason}, {} times: quarantined, not retried", crashes_before + 1));
     }
     Verdict::Retry { delay_ms: 0, crashed: true, reason }
 }
@@ -500,7 +498,7 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
             let views_bytes = v["views_bytes"].as_i64().unwrap_or(0);
             scans::mark_ready(&st.db, id, v["points"].as_i64().unwrap_or(0), &v["info"].to_string(), &v["views"].to_string(), views_bytes, now).await?
         }
-        Verdict::Failed(code, message) => scans::mark_failed(&st.db, id, &error_json(&code, &message), now).await?,
+        Verdict::Failed(code, message) => scans::mark_failed(&st.db, id, &error_json(code, &message), now).await?,
         Verdict::Retry { delay_ms, crashed, reason } => {
             tracing::info!("scan {id}: {reason}; retried");
             scans::retry(&st.db, id, now + delay_ms, crashed, now).await?
@@ -570,7 +568,7 @@ async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, cont
             "cancelled"
         }
         Verdict::Failed(code, message) => {
-            jobs::mark_failed(&st.db, id, &error_json(&code, &message), now).await?;
+            jobs::mark_failed(&st.db, id, &error_json(code, &message), now).await?;
             "failed"
         }
         Verdict::Retry { delay_ms, crashed, reason } => {
