@@ -8,10 +8,10 @@
 
 pub mod config;
 pub mod error;
+mod http;
 pub mod ids;
 mod inventory;
 pub mod jobreq;
-mod routes;
 pub mod task;
 mod webhook;
 mod worker;
@@ -204,7 +204,7 @@ impl Application {
     pub async fn run_until_stopped(self, stop: impl std::future::Future<Output = ()> + Send + 'static) -> Result<()> {
         let Application { listener, state } = self;
         let workers = worker::spawn(state.clone());
-        let app = routes::router(state.clone());
+        let app = http::router(state.clone());
         let st = state.clone();
         let stopped = Arc::new(tokio::sync::Notify::new());
         let stopped2 = stopped.clone();

@@ -72,7 +72,7 @@ pub async fn notify(st: &Arc<AppState>, id: &str) {
     let params: serde_json::Value = serde_json::from_str(&r.params).unwrap_or_default();
     let Some(raw) = params["callback_url"].as_str() else { return };
     let (Ok(url), Some(secret)) = (check_callback(&st.config, raw), st.config.webhook_secret.clone()) else { return };
-    let body = super::routes::job_json(&r).to_string();
+    let body = super::http::job_json(&r).to_string();
     let (st, id) = (st.clone(), id.to_string());
     tokio::spawn(async move {
         let mut wait = Duration::from_secs(1);
