@@ -78,3 +78,39 @@ fn builtin_refuses_prompts_without_annotation_or_of_the_wrong_size() {
     let e = seg.segment(&mv.views[1], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &small, annotated: true }]).unwrap_err();
     assert!(e.to_string().contains("10x10"), "{e}");
 }
+
+#[test]
+fn a_class_clicked_on_a_few_pixels_is_repeated_until_it_counts() {
+    // View 0's oracle mask with the piers cut to their first 26 annotated pixels (two dots'
+    // worth): without oversampling the forest's leaves hold 26 pier samples against 4000 of
+    // each other class; with `oversample_to` the piers weigh as 1000.
+    let cloud = generate(&SynthParams { points: 200_000, seed: 11, ..Default::default() }, &Silent);
+    let labels = cloud.labels_from("label").unwrap();
+    let mut params = Params::default();
+    params.views.width = 512;
+    params.views.height = 384;
+    let mv = multiview(&cloud, &params, &Silent).unwrap();
+    let truth = oracle_mask(&mv.views[0], &labels);
+    let pier = pipeline::labels::PIER;
+    let mut sparse = truth.clone();
+    let mut kept = 0;
+    for v in sparse.data.iter_mut() {
+        if *v == pier {
+            kept += 1;
+            if kept > 26 {
+                *v = 255;
+            }
+        }
+    }
+    assert!(kept > 200, "the view shows piers: {kept} pixels");
+    let recall = |oversample_to: usize| {
+        let seg =
+            BuiltinSegmenter::new(&cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame, false), BuiltinParams { oversample_to, ..BuiltinParams::default() });
+        let out = seg.segment(&mv.views[0], &[pipeline::infer::Prompt { view: &mv.views[0], mask: &sparse, annotated: true }]).unwrap();
+        let (hit, tot) = out.data.iter().zip(&truth.data).filter(|(_, &t)| t == pier).fold((0, 0), |(h, n), (&p, _)| (h + (p == pier) as usize, n + 1));
+        hit as f64 / tot as f64
+    };
+    let (without, with) = (recall(0), recall(1000));
+    eprintln!("pier recall on view 0: {without:.3} without oversampling, {with:.3} with");
+    assert!(with > without + 0.05, "pier recall {without:.3} -> {with:.3}");
+}

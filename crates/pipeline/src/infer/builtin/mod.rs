@@ -31,6 +31,15 @@ pub struct BuiltinParams {
     pub min_leaf: usize,
     /// Training pixels kept per class (class-balanced subsample of the prompt pixels).
     pub samples_per_class: usize,
+    /// An annotated class with fewer training pixels than this has them repeated up to it
+    /// (0: off), so that a pier clicked with two dots of 13 pixels is not outweighed 150 to 1
+    /// by the deck's `samples_per_class` in every leaf. Predicted masks are not repeated.
+    /// Off by default; 1000 is for sparse prompts (clicks). Measured (docs/quality.md): with
+    /// clicks, tuning beams 87.02 -> 87.66 and suspension 87.65 -> 89.45, report beams 82.76 ->
+    /// 83.93 and suspension 86.31 -> 87.37; with a full mask, tuning beams 97.62 -> 97.49 and
+    /// suspension 91.12 -> 91.55, but report beams 92.64 -> 90.17 (a full mask's small
+    /// classes are small in the view, and repeating them biases the forest towards them).
+    pub oversample_to: usize,
     /// Training share of prompts after the first (predicted masks) relative to the first (the
     /// annotation): their pixels per class are capped at `samples_per_class * secondary_weight`.
     pub secondary_weight: f32,
@@ -58,6 +67,7 @@ impl BuiltinParams {
         check_count("builtin.min_leaf", b.min_leaf, 1, 100_000)?;
         check_count("builtin.samples_per_class", b.samples_per_class, 1, 100_000)?;
         check_range("builtin.secondary_weight", b.secondary_weight, 0.0, 10.0)?;
+        check_count("builtin.oversample_to", b.oversample_to, 0, 100_000)?;
         // More random features than the segmenter has would only repeat the same ones.
         check_count("builtin.features_per_split", b.features_per_split, 1, N_FEATURES + 3)?;
         check_count("builtin.smooth_radius", b.smooth_radius, 0, 16)?;
@@ -74,6 +84,7 @@ impl Default for BuiltinParams {
             max_depth: 16,
             min_leaf: 2,
             samples_per_class: 4000,
+            oversample_to: 0,
             secondary_weight: 0.25,
             features_per_split: 5,
             smooth_radius: 2,
@@ -148,11 +159,13 @@ impl BuiltinSegmenter {
                     (self.params.samples_per_class as f32 * self.params.secondary_weight) as usize
                 };
                 let take = list.len().min(budget.max(1));
+                // A sparsely annotated class is repeated (annotations only; see oversample_to).
+                let n_out = if prompts[pi].annotated { take.max(self.params.oversample_to.min(budget)) } else { take };
                 // Deterministic stride subsample with a random phase.
                 let stride = list.len() as f64 / take as f64;
                 let phase = rng.f64() * stride;
-                for k in 0..take {
-                    let px = list[((phase + k as f64 * stride) as usize).min(list.len() - 1)];
+                for k in 0..n_out {
+                    let px = list[((phase + (k % take) as f64 * stride) as usize).min(list.len() - 1)];
                     self.pixel_features(prompts[pi].view.index[px] as usize, &mut f);
                     x.extend_from_slice(&f);
                     y.push(ci as u8);
