@@ -11,14 +11,20 @@ use pipeline::progress::Silent;
 use pipeline::run::multiview;
 use synth::{generate, SynthParams};
 
-#[test]
-fn builtin_with_fusion_labels_every_view_from_one_annotated_view() {
+/// A 200 000-point beam scan (seed 11), its true labels and its views at 512 x 384.
+fn beam_and_views() -> (pipeline::cloud::PointCloud, Vec<u8>, pipeline::run::Multiview) {
     let cloud = generate(&SynthParams { points: 200_000, seed: 11, ..Default::default() }, &Silent);
     let labels = cloud.labels_from("label").unwrap();
     let mut params = Params::default();
     params.views.width = 512;
     params.views.height = 384;
     let mv = multiview(&cloud, &params, &Silent).unwrap();
+    (cloud, labels, mv)
+}
+
+#[test]
+fn builtin_with_fusion_labels_every_view_from_one_annotated_view() {
+    let (cloud, labels, mv) = beam_and_views();
     let feats = voxel_features(&mv.grid, &mv.frame, false);
     let seg = BuiltinSegmenter::new(&cloud, &mv.grid, feats, BuiltinParams::default());
     let truth: Vec<_> = mv.views.iter().map(|v| oracle_mask(v, &labels)).collect();
@@ -84,12 +90,7 @@ fn a_class_clicked_on_a_few_pixels_is_repeated_until_it_counts() {
     // View 0's oracle mask with the piers cut to their first 26 annotated pixels (two dots'
     // worth): without oversampling the forest's leaves hold 26 pier samples against 4000 of
     // each other class; with `oversample_to` the piers weigh as 1000.
-    let cloud = generate(&SynthParams { points: 200_000, seed: 11, ..Default::default() }, &Silent);
-    let labels = cloud.labels_from("label").unwrap();
-    let mut params = Params::default();
-    params.views.width = 512;
-    params.views.height = 384;
-    let mv = multiview(&cloud, &params, &Silent).unwrap();
+    let (cloud, labels, mv) = beam_and_views();
     let truth = oracle_mask(&mv.views[0], &labels);
     let pier = pipeline::labels::PIER;
     let mut sparse = truth.clone();
