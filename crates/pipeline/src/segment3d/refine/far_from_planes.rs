@@ -29,8 +29,8 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Pro
             continue;
         }
         let q = ctx.points[i];
-        let Some((dist, _)) = model.nearest(l, q) else { continue };
-        if l == PARAPET && model.on_road_level_parapet_plane(ctx, q) {
+        let Some((dist, pl)) = model.nearest(l, q) else { continue };
+        if l == PARAPET && model.is_road_level(ctx, dist, pl) {
             continue;
         }
         if dist > limit {

@@ -119,16 +119,21 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
         stage(ctx, labels, &mut rep, &[("columns", &|l, props, r| columns::propose(ctx, l, props, r))]);
     }
     stage(ctx, labels, &mut rep, &[("compact_parapets", &|l, props, r| compact_parapets::propose(ctx, l, props, r))]);
-    // One cell index for both component passes.
+    // One cell index and one set of components for both component passes.
     let cells = cells::CellIndex::new(points, labels, ctx.adjacency);
     let cells = &cells;
+    // (Classes neither pass judges, other and cables, get none.)
+    let judged = |c: u8| c != crate::labels::OTHER && (!context::LINEAR.contains(&c) || !unsupported::carriers(c).is_empty());
+    let components: Vec<Vec<Vec<cells::Cell>>> =
+        (0..crate::labels::NUM_CLASSES as u8).map(|c| if judged(c) { cells.components(c) } else { Vec::new() }).collect();
+    let components = &components;
     stage(
         ctx,
         labels,
         &mut rep,
         &[
-            ("small_components", &|_, props, r| small_components::propose(cells, p.min_component_points, props, r)),
-            ("unsupported", &|l, props, r| unsupported::propose(cells, l, p.support_reach, props, r)),
+            ("small_components", &|_, props, r| small_components::propose(cells, components, p.min_component_points, props, r)),
+            ("unsupported", &|l, props, r| unsupported::propose(cells, components, l, p.support_reach, props, r)),
         ],
     );
     rep

@@ -63,6 +63,14 @@ pub fn height_at(pl: &Plane, q: Vec3, up: Vec3) -> f32 {
     (pl.d - pl.n.dot(qh)) / pl.n.dot(up)
 }
 
+/// The height over `q` of the bottom `b` taken as a plane parallel to the road `top` through
+/// the bottom's mean height (without a road, that mean height): a girder's underside is a
+/// narrow strip, and its own fit's tilt across the strip, extrapolated a metre aside, is off
+/// by centimetres.
+fn parallel_at(top: Option<&Plane>, b: &Plane, q: Vec3, up: Vec3) -> f32 {
+    top.map_or(b.height, |t| height_at(t, q, up) - (t.height - b.height))
+}
+
 /// The planes of the planar classes and the relations the plane passes use.
 pub struct PlaneModel {
     /// Planes per class id (classes with at least 3 points).
@@ -147,7 +155,7 @@ impl PlaneModel {
             })
             .cloned()
             .collect();
-        let parallel_at = |b: &Plane, q: Vec3| top.as_ref().map_or(b.height, |t| height_at(t, q, up) - (t.height - b.height));
+        let parallel_at = |b: &Plane, q: Vec3| parallel_at(top.as_ref(), b, q, up);
         let bottom_candidates: Vec<&Plane> = deck_planes
             .iter()
             .filter(|pl| {
@@ -223,8 +231,8 @@ impl PlaneModel {
 
     /// The lowest deck bottom over `q`'s footprint cell, as a plane parallel to the road.
     pub fn bottom_at(&self, q: Vec3) -> Option<f32> {
-        let parallel_at = |b: &Plane| self.top.as_ref().map_or(b.height, |t| height_at(t, q, self.up) - (t.height - b.height));
-        self.bottoms_near.get(&self.grid.key(q))?.iter().map(|&k| parallel_at(&self.deck_bottoms[k])).min_by(|a, b| a.total_cmp(b))
+        let near = self.bottoms_near.get(&self.grid.key(q))?;
+        near.iter().map(|&k| parallel_at(self.top.as_ref(), &self.deck_bottoms[k], q, self.up)).min_by(|a, b| a.total_cmp(b))
     }
 
     /// The plane of class `l` nearest to `q` and its distance, when the class has planes.
@@ -236,8 +244,13 @@ impl PlaneModel {
     /// two inlier distances): a parapet's horizontal face is its top, never at road level, so
     /// such a point is road or the foot of a kerb face (the deck-top pass tells them apart).
     pub fn on_road_level_parapet_plane(&self, ctx: &Context, q: Vec3) -> bool {
-        let (Some(t), Some((dist, pl))) = (&self.top, self.nearest(crate::segment3d::refine::context::PARAPET, q)) else { return false };
-        dist <= ctx.inlier && pl.n.dot(self.up).abs() >= ctx.cos_h && (pl.height - t.height).abs() <= 2.0 * ctx.inlier
+        self.nearest(crate::segment3d::refine::context::PARAPET, q).is_some_and(|(dist, pl)| self.is_road_level(ctx, dist, pl))
+    }
+
+    /// Whether a point at `dist` from its nearest parapet plane `pl` lies on it and `pl` is
+    /// horizontal at the road's height (see [`PlaneModel::on_road_level_parapet_plane`]).
+    pub fn is_road_level(&self, ctx: &Context, dist: f32, pl: &Plane) -> bool {
+        self.top.as_ref().is_some_and(|t| dist <= ctx.inlier && pl.n.dot(self.up).abs() >= ctx.cos_h && (pl.height - t.height).abs() <= 2.0 * ctx.inlier)
     }
 }
 

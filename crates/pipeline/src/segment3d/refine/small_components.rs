@@ -3,17 +3,18 @@
 //! sparsely sampled suspender is a string of tiny pieces, whole nonetheless.
 
 use crate::labels::NUM_CLASSES;
-use crate::segment3d::refine::cells::CellIndex;
+use crate::segment3d::refine::cells::{Cell, CellIndex};
 use crate::segment3d::refine::context::{Proposal, Proposals, LINEAR};
 use crate::segment3d::refine::report::RefineReport;
 
-/// Propose re-examining the points of small components; `cells` indexes every point.
-pub fn propose(cells: &CellIndex, min_points: usize, props: &mut Proposals, rep: &mut RefineReport) {
+/// Propose re-examining the points of small components; `cells` indexes every point and
+/// `components[c]` are class `c`'s components in it.
+pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], min_points: usize, props: &mut Proposals, rep: &mut RefineReport) {
     for c in (1..NUM_CLASSES as u8).filter(|c| !LINEAR.contains(c)) {
-        for comp in cells.components(c) {
+        for comp in &components[c as usize] {
             let n: usize = comp.iter().map(|cell| cells.members[cell].len()).sum();
             if n < min_points {
-                for i in cells.points_of(&comp) {
+                for i in cells.points_of(comp) {
                     props.claim(i, Proposal::Reexamine { own: true });
                 }
                 rep.small_components += n;

@@ -10,7 +10,7 @@
 //! claimed (small components) are not judged.
 
 use crate::labels::{Class, NUM_CLASSES, OTHER};
-use crate::segment3d::refine::cells::CellIndex;
+use crate::segment3d::refine::cells::{Cell, CellIndex};
 use crate::segment3d::refine::context::{Proposal, Proposals};
 use crate::segment3d::refine::report::RefineReport;
 
@@ -32,8 +32,9 @@ pub fn carriers(c: u8) -> &'static [u8] {
     }
 }
 
-/// Propose setting unsupported components to other; `cells` indexes every point of `labels`.
-pub fn propose(cells: &CellIndex, labels: &[u8], reach: u32, props: &mut Proposals, rep: &mut RefineReport) {
+/// Propose setting unsupported components to other; `cells` indexes every point of `labels`
+/// and `components[c]` are class `c`'s components in it.
+pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], labels: &[u8], reach: u32, props: &mut Proposals, rep: &mut RefineReport) {
     let mut present = [false; NUM_CLASSES];
     for &l in labels {
         if (l as usize) < NUM_CLASSES {
@@ -45,12 +46,12 @@ pub fn propose(cells: &CellIndex, labels: &[u8], reach: u32, props: &mut Proposa
         if carriers.is_empty() {
             continue;
         }
-        for comp in cells.components(c) {
-            if cells.points_of(&comp).any(|i| props.is_claimed(i)) {
+        for comp in &components[c as usize] {
+            if cells.points_of(comp).any(|i| props.is_claimed(i)) {
                 continue;
             }
             if !comp.iter().any(|cell| cells.touches(*cell, &carriers, reach as i64)) {
-                for i in cells.points_of(&comp) {
+                for i in cells.points_of(comp) {
                     props.claim(i, Proposal::Set(OTHER));
                     rep.unsupported += 1;
                 }
