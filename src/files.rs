@@ -71,7 +71,7 @@ pub fn format_of(path: &Path) -> Result<Format> {
 }
 
 /// Write `cloud` (with optional labels) to `path` atomically.
-pub fn write_cloud(path: &Path, cloud: &PointCloud, labels: Option<&[u8]>, opts: &WriteOptions) -> Result<()> {
+pub fn write_cloud(path: &Path, cloud: &PointCloud, labels: Option<&[pipeline::labels::Label]>, opts: &WriteOptions) -> Result<()> {
     let format = format_of(path)?;
     write_atomic(path, |file| {
         let w = pipeline::io::write(BufWriter::with_capacity(1 << 20, file.try_clone()?), format, cloud, labels, opts)?;

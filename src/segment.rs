@@ -8,7 +8,7 @@ use pipeline::cloud::PointCloud;
 use pipeline::infer::builtin::features::voxel_features;
 use pipeline::infer::{BuiltinSegmenter, Mask, Segmenter};
 use pipeline::io::WriteOptions;
-use pipeline::labels::{histogram, Class, CLASS_NAMES, PALETTE, UNANNOTATED, UNANNOTATED_COLOR};
+use pipeline::labels::{histogram, Class, Label, CLASS_NAMES, OTHER, PALETTE, UNANNOTATED, UNANNOTATED_COLOR};
 use pipeline::params::Params;
 use pipeline::progress::Progress;
 use pipeline::run::{Multiview, Segmentation};
@@ -37,10 +37,10 @@ pub fn load_prompt(path: &Path) -> Result<Mask> {
 pub fn prompt_from_png(bytes: &[u8]) -> Result<Mask> {
     let img = decode_png(bytes).context("not a PNG mask")?;
     let data = if img.channels == 1 {
-        img.data
+        Label::from_ids(&img.data)
     } else {
         let mut unknown = Vec::new();
-        let ids: Vec<u8> = img
+        let ids: Vec<Label> = img
             .data
             .chunks_exact(3)
             .map(|c| {
@@ -49,7 +49,7 @@ pub fn prompt_from_png(bytes: &[u8]) -> Result<Mask> {
                     return UNANNOTATED;
                 }
                 match PALETTE.iter().position(|p| *p == c) {
-                    Some(i) => i as u8,
+                    Some(i) => Label::from_id(i as u8),
                     None => {
                         if unknown.len() < 5 && !unknown.contains(&c) {
                             unknown.push(c);
@@ -69,7 +69,7 @@ pub fn prompt_from_png(bytes: &[u8]) -> Result<Mask> {
 
 /// A mask as an RGB image in the palette.
 pub fn mask_rgb(m: &Mask) -> Vec<u8> {
-    m.data.iter().flat_map(|&c| if (c as usize) < PALETTE.len() { PALETTE[c as usize] } else { UNANNOTATED_COLOR }).collect()
+    m.data.iter().flat_map(|&c| PALETTE.get(c.index()).copied().unwrap_or(UNANNOTATED_COLOR)).collect()
 }
 
 /// Build the requested segmenter for `cloud`.
@@ -99,19 +99,19 @@ pub fn make_segmenter(
     })
 }
 
-/// Parse `--classes deck,pier,...` into ids (other is always allowed).
-pub fn parse_classes(spec: Option<&str>) -> Result<Option<Vec<u8>>> {
+/// Parse `--classes deck,pier,...` into labels (other is always allowed).
+pub fn parse_classes(spec: Option<&str>) -> Result<Option<Vec<Label>>> {
     let Some(spec) = spec else { return Ok(None) };
-    let mut ids = vec![0u8];
+    let mut ids = vec![OTHER];
     for name in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let c = Class::from_name(name).with_context(|| format!("--classes: unknown class {name:?}; known: {}", CLASS_NAMES.join(", ")))?;
-        ids.push(c.id());
+        ids.push(c.label());
     }
     Ok(Some(ids))
 }
 
 /// Per-class point counts as JSON.
-pub fn counts_json(labels: &[u8]) -> serde_json::Value {
+pub fn counts_json(labels: &[Label]) -> serde_json::Value {
     let h = histogram(labels);
     json!(CLASS_NAMES.iter().enumerate().filter(|(i, _)| h[*i] > 0).map(|(i, n)| (n.to_string(), json!(h[i]))).collect::<serde_json::Map<_, _>>())
 }
@@ -126,7 +126,7 @@ pub fn summary_json(
     params: &Params,
     segmenter: &str,
     seconds_total: f64,
-    allowed: Option<&[u8]>,
+    allowed: Option<&[Label]>,
 ) -> serde_json::Value {
     let views: Vec<_> = mv.selection.order.iter().enumerate().map(|(i, &c)| json!({"view": i, "candidate": c, "azimuth_deg": mv.candidates[c].azimuth_deg, "elevation_deg": mv.candidates[c].elevation_deg, "visibility_rate": mv.candidates[c].rate, "tile": mv.candidates[c].tile})).collect();
     let prompts: Vec<(&Mask, &[i32])> = seg.prompt_views.iter().map(|&v| (&seg.masks[v], mv.views[v].index.as_slice())).collect();
@@ -169,7 +169,7 @@ pub fn dump(dir: &Path, cloud: &PointCloud, mv: &Multiview, seg: &Segmentation, 
 }
 
 /// Write the labelled cloud and its summary; both atomically.
-pub fn write_outputs(out: &Path, cloud: &PointCloud, labels: &[u8], summary: &serde_json::Value) -> Result<PathBuf> {
+pub fn write_outputs(out: &Path, cloud: &PointCloud, labels: &[Label], summary: &serde_json::Value) -> Result<PathBuf> {
     let json_path = out.with_extension("json");
     files::write_cloud(out, cloud, Some(labels), &WriteOptions::default())?;
     files::write_bytes(&json_path, serde_json::to_string_pretty(summary)?.as_bytes())?;
@@ -186,7 +186,7 @@ pub fn run_segment(
     params: &Params,
     kind: SegmenterKind,
     onnx: OnnxConfig<'_>,
-    allowed: Option<&[u8]>,
+    allowed: Option<&[Label]>,
     progress: &dyn Progress,
 ) -> Result<(Multiview, Segmentation, serde_json::Value)> {
     let (model, ort_lib, ort_threads) = onnx;

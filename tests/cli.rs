@@ -241,7 +241,7 @@ fn segment_labels_every_point_from_one_annotated_view() {
     let cloud = pipeline::io::read_file(std::fs::File::open(d.join("scan.ply")).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
     let truth = cloud.labels_from("label").unwrap();
     let (h, w, idx) = read_npy_i32(&std::fs::read(d.join("v/view_000_index.npy")).unwrap());
-    let mask: Vec<u8> = idx.iter().map(|&i| if i >= 0 { truth[i as usize] } else { 255 }).collect();
+    let mask: Vec<u8> = idx.iter().map(|&i| if i >= 0 { truth[i as usize].id() } else { 255 }).collect();
     write_gray_png(&d.join("prompt.png"), w as u32, h as u32, &mask);
     let run = bridgeseg(
         &[
@@ -307,7 +307,7 @@ fn segment_labels_every_point_from_one_annotated_view() {
     let n_views = std::fs::read_dir(d.join("v")).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with("_index.npy")).count();
     assert!(n_views >= 3, "{n_views} views");
     let (h2, w2, idx2) = read_npy_i32(&std::fs::read(d.join("v/view_002_index.npy")).unwrap());
-    let mask2: Vec<u8> = idx2.iter().map(|&i| if i >= 0 { truth[i as usize] } else { 255 }).collect();
+    let mask2: Vec<u8> = idx2.iter().map(|&i| if i >= 0 { truth[i as usize].id() } else { 255 }).collect();
     write_gray_png(&d.join("prompt2.png"), w2 as u32, h2 as u32, &mask2);
     let common = ["segment", "scan.ply", "--out", "k.ply", "--params", "p.json", "--json", "--dump", "dump2"];
     let one: serde_json::Value =
@@ -364,7 +364,7 @@ fn segment_runs_the_seggpt_backend_from_a_model_file() {
     let cloud = pipeline::io::read_file(std::fs::File::open(d.join("scan.ply")).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
     let truth = cloud.labels_from("label").unwrap();
     let (h, w, idx) = read_npy_i32(&std::fs::read(d.join("v/view_000_index.npy")).unwrap());
-    write_gray_png(&d.join("prompt.png"), w as u32, h as u32, &idx.iter().map(|&i| if i >= 0 { truth[i as usize] } else { 255 }).collect::<Vec<u8>>());
+    write_gray_png(&d.join("prompt.png"), w as u32, h as u32, &idx.iter().map(|&i| if i >= 0 { truth[i as usize].id() } else { 255 }).collect::<Vec<u8>>());
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/seggpt/tests/fixtures/seggpt-tiny.onnx");
     let lib = lib.to_string_lossy().to_string();
     let seggpt_args = [

@@ -45,7 +45,7 @@ fn start(bin: &Path, data: &Path) -> (Killed, String) {
     (Killed(child), url)
 }
 
-fn labels_of(bytes: &[u8]) -> Option<Vec<u8>> {
+fn labels_of(bytes: &[u8]) -> Option<Vec<pipeline::labels::Label>> {
     let cloud = pipeline::io::read_file(std::io::Cursor::new(bytes.to_vec()), Some("x.ply"), &Default::default()).ok()?;
     cloud.labels_from("label")
 }

@@ -50,7 +50,7 @@ fn main() {
             let voted = pred.iter().filter(|p| p.is_some()).count();
             let mut ious = Vec::new();
             let mut f1s = Vec::new();
-            for c in 1..9u8 {
+            for c in pipeline::labels::Label::components() {
                 let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
                 for (p, &l) in pred.iter().zip(&labels) {
                     let Some(p) = *p else { continue };

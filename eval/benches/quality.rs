@@ -266,9 +266,9 @@ static PROMPT_KIND: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 /// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement.
 /// What one scan's run gives: reports after voting and after refinement, the number of views,
 /// the masks, the views, the share of points no view saw, the voted labels.
-type RunOutput = (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64, Vec<u8>);
+type RunOutput = (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64, Vec<pipeline::labels::Label>);
 
-fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> RunOutput {
+fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], params: &Params) -> RunOutput {
     let mv = multiview(cloud, params, &Silent).expect("views");
     let full = oracle_mask(&mv.views[0], truth);
     // Full mask; sparse clicks (about 5 % of the annotated pixels); boundaries bled by 3 px.
@@ -283,7 +283,13 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[u8], params: &Params) -> Ru
 }
 
 /// Votes -> labels under `rule`, then propagation and refinement with `params`.
-fn relabel(cloud: &pipeline::cloud::PointCloud, mv: &pipeline::run::Multiview, votes: &vote::Votes, rule: VoteRule, params: &Params) -> Vec<u8> {
+fn relabel(
+    cloud: &pipeline::cloud::PointCloud,
+    mv: &pipeline::run::Multiview,
+    votes: &vote::Votes,
+    rule: VoteRule,
+    params: &Params,
+) -> Vec<pipeline::labels::Label> {
     let decided = vote::decide(votes, rule);
     let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, _) = vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);

@@ -7,6 +7,7 @@
 //! `cargo bench -p bridgeseg-pipeline --bench views_study -- [points] [--candidates]`
 
 use pipeline::geometry::Rng;
+use pipeline::labels::{Label, OTHER};
 use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::multiview;
@@ -34,7 +35,7 @@ struct Row {
     count: usize,
 }
 
-fn study(visible: &[Vec<u32>], sets: &[usize], labels: &[u8]) -> Row {
+fn study(visible: &[Vec<u32>], sets: &[usize], labels: &[Label]) -> Row {
     let n = labels.len();
     let mut seen = vec![false; n];
     for &s in sets {
@@ -43,7 +44,7 @@ fn study(visible: &[Vec<u32>], sets: &[usize], labels: &[u8]) -> Row {
         }
     }
     let covered = seen.iter().filter(|&&s| s).count();
-    let comp = seen.iter().zip(labels).filter(|(&s, &l)| s && l > 0).count();
+    let comp = seen.iter().zip(labels).filter(|(&s, &l)| s && l != OTHER).count();
     let ov: Vec<f64> = (0..sets.len()).map(|i| overlap(&visible[sets[i]], &visible[sets[(i + 1) % sets.len()]], n)).collect();
     let m = ov.iter().sum::<f64>() / ov.len().max(1) as f64;
     let v = ov.iter().map(|x| (x - m).powi(2)).sum::<f64>() / ov.len().max(1) as f64;
@@ -120,8 +121,8 @@ fn main() {
         }
         if per_candidate {
             for (c, vis) in mv.candidates.iter().zip(&visible) {
-                let comp = vis.iter().filter(|&&p| labels[p as usize] > 0).count();
-                let classes: Vec<usize> = (1..9).map(|k| vis.iter().filter(|&&p| labels[p as usize] == k).count()).collect();
+                let comp = vis.iter().filter(|&&p| labels[p as usize] != OTHER).count();
+                let classes: Vec<usize> = Label::components().map(|k| vis.iter().filter(|&&p| labels[p as usize] == k).count()).collect();
                 println!(
                     "  cand {:2} az {:5.1} rate {:.3} visible {:7} component {:.3} per-class {:?} {}",
                     c.index,

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use pipeline::cloud::{AttrData, PointCloud};
 use pipeline::io::WriteOptions;
-use pipeline::labels::{histogram, LasClassMap, CLASS_NAMES};
+use pipeline::labels::{LasClassMap, OTHER};
 use serde_json::json;
 use synth::{BridgeKind, SynthParams};
 
@@ -151,9 +151,11 @@ pub(super) fn describe(cloud: &PointCloud, path: &Path, field: &str) -> serde_js
         if let AttrData::U8(codes) = &a.data {
             let map = LasClassMap::default();
             let mut m = serde_json::Map::new();
-            for (code, &n) in histogram(codes).iter().enumerate() {
+            let mut per_code = [0u64; 256];
+            codes.iter().for_each(|&c| per_code[c as usize] += 1);
+            for (code, &n) in per_code.iter().enumerate() {
                 if n > 0 {
-                    let name = map.label(code as u8).filter(|&l| l > 0).map_or_else(|| format!("las_{code}"), |l| CLASS_NAMES[l as usize].to_string());
+                    let name = map.label(code as u8).filter(|&l| l != OTHER).map_or_else(|| format!("las_{code}"), |l| l.to_string());
                     m.insert(name, json!(n));
                 }
             }

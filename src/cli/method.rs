@@ -184,7 +184,7 @@ pub(super) fn prompt_cmd(a: PromptArgs, quiet: bool) -> Result<()> {
             Err(_) => pipeline::labels::UNANNOTATED,
         });
     }
-    files::write_bytes(&a.out, &crate::imageio::encode_png(w, h, 1, &mask)?)?;
+    files::write_bytes(&a.out, &crate::imageio::encode_png(w, h, 1, &pipeline::labels::Label::ids(&mask))?)?;
     println!("wrote {} ({w}x{h}, {} annotated pixels)", a.out.display(), mask.iter().filter(|&&m| m != pipeline::labels::UNANNOTATED).count());
     Ok(())
 }
@@ -297,7 +297,7 @@ pub(super) fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     // The prompt a careful annotator would paint on view 0: every pixel with a point.
     let prompt = pipeline::infer::oracle_mask(&mv.views[0], &truth);
     let prompt_path = a.out.join("prompt.png");
-    files::write_bytes(&prompt_path, &crate::imageio::encode_png(prompt.width, prompt.height, 1, &prompt.data)?)?;
+    files::write_bytes(&prompt_path, &crate::imageio::encode_png(prompt.width, prompt.height, 1, &pipeline::labels::Label::ids(&prompt.data))?)?;
     crate::views::write_views(&a.out.join("views"), &cloud, &mv, &params)?;
     let seg = crate::segment::make_segmenter(crate::segment::SegmenterKind::Builtin, None, None, 1, &cloud, &mv, &params)?;
     let t0 = Instant::now();

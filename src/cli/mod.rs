@@ -21,7 +21,7 @@ use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use pipeline::cloud::{AttrData, PointCloud};
 use pipeline::io::ReadOptions;
-use pipeline::labels::{histogram, LasClassMap, CLASS_NAMES};
+use pipeline::labels::{histogram, Label, LasClassMap, CLASS_NAMES, OTHER};
 use pipeline::params::Params;
 use pipeline::progress::Progress;
 use serde_json::json;
@@ -141,7 +141,7 @@ impl Progress for Bar {
         self.bar.inc(n);
     }
 }
-pub(super) fn class_counts(labels: &[u8]) -> serde_json::Map<String, serde_json::Value> {
+pub(super) fn class_counts(labels: &[Label]) -> serde_json::Map<String, serde_json::Value> {
     let h = histogram(labels);
     let mut m = serde_json::Map::new();
     for (id, &n) in h.iter().enumerate() {
@@ -174,13 +174,13 @@ pub(super) fn load_params(path: Option<&Path>, up: Option<&str>) -> Result<Param
     Ok(params)
 }
 /// Label ids of `cloud` from `field`, or from the LAS classification through the default table.
-pub(super) fn labels_of(cloud: &PointCloud, field: &str, path: &Path) -> Result<Vec<u8>> {
+pub(super) fn labels_of(cloud: &PointCloud, field: &str, path: &Path) -> Result<Vec<Label>> {
     if let Some(l) = cloud.labels_from(field) {
         return Ok(l);
     }
     if let Some(AttrData::U8(codes)) = cloud.attribute("classification").map(|a| &a.data) {
         let map = LasClassMap::default();
-        return Ok(codes.iter().map(|&c| map.label(c).unwrap_or(0)).collect());
+        return Ok(codes.iter().map(|&c| map.label(c).unwrap_or(OTHER)).collect());
     }
     anyhow::bail!("{}: no integer attribute {field:?} with label ids (and no LAS classification)", path.display())
 }

@@ -7,13 +7,13 @@
 //! vertical one.
 
 use pipeline::cloud::PointCloud;
-use pipeline::labels::{Class, NUM_CLASSES};
+use pipeline::labels::Label;
 use serde_json::{json, Value};
 
 /// Inventory of `labels` over `cloud` (world coordinates, metres).
-pub fn inventory(cloud: &PointCloud, labels: &[u8]) -> Value {
+pub fn inventory(cloud: &PointCloud, labels: &[Label]) -> Value {
     let mut classes = Vec::new();
-    for c in 0..NUM_CLASSES as u8 {
+    for c in Label::all() {
         let idx: Vec<usize> = (0..labels.len()).filter(|&i| labels[i] == c).collect();
         if idx.is_empty() {
             continue;
@@ -54,8 +54,8 @@ pub fn inventory(cloud: &PointCloud, labels: &[u8]) -> Value {
         let (length, width, axis) = if eu >= ev { (eu, ev, [ca, sa, 0.0]) } else { (ev, eu, [-sa, ca, 0.0]) };
         let w = |p: [f64; 3]| [o.x + p[0], o.y + p[1], o.z + p[2]];
         classes.push(json!({
-            "id": c,
-            "name": Class::from_id(c).map_or("?", |c| c.name()),
+            "id": c.id(),
+            "name": c.to_string(),
             "points": idx.len(),
             "aabb": {"min": w(lo), "max": w(hi)},
             "obb": {"center": center, "axes": [axis, [-axis[1], axis[0], 0.0], [0.0, 0.0, 1.0]], "extents": [length, width, ez]},
@@ -92,7 +92,7 @@ mod tests {
             attributes: Vec::new(),
             source: pipeline::cloud::SourceInfo::generated(pipeline::cloud::ScalarType::F32),
         };
-        let inv = inventory(&cloud, &vec![1u8; n]);
+        let inv = inventory(&cloud, &vec![pipeline::labels::DECK; n]);
         let d = &inv["classes"][0]["dimensions"];
         assert!((d["length"].as_f64().unwrap() - 20.0).abs() < 1e-3, "{d}");
         assert!((d["width"].as_f64().unwrap() - 4.0).abs() < 1e-3, "{d}");

@@ -10,7 +10,7 @@ pub struct CheckedJob {
     /// The parameters and service-level settings.
     pub settings: JobSettings,
     /// Class ids the prompt may use (`None`: all).
-    pub allowed: Option<Vec<u8>>,
+    pub allowed: Option<Vec<pipeline::labels::Label>>,
     /// What the prompt annotates, with warnings for missing and sparse classes.
     pub prompt: pipeline::run::PromptReport,
 }

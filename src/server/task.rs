@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context, Result};
 use pipeline::io::{ReadOptions, WriteOptions};
+use pipeline::labels::Label;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
@@ -60,7 +61,7 @@ pub struct TaskSpec {
     /// Job: the stored params JSON (pipeline params plus `segmenter`, `callback_url`).
     pub params: Option<Value>,
     /// Job: allowed class ids.
-    pub classes: Option<Vec<u8>>,
+    pub classes: Option<Vec<Label>>,
     /// Job: the prompt PNG.
     pub prompt_file: Option<PathBuf>,
     /// Job: the view the prompt annotates.
@@ -302,10 +303,10 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
         progress.advance(1);
     }
     for (k, m) in result.masks.iter().enumerate() {
-        crate::files::write_bytes(&spec.out_dir.join(format!("mask_{k:03}.png")), &crate::imageio::encode_png(m.width, m.height, 1, &m.data)?)?;
+        crate::files::write_bytes(&spec.out_dir.join(format!("mask_{k:03}.png")), &crate::imageio::encode_png(m.width, m.height, 1, &Label::ids(&m.data))?)?;
     }
     let mut enc = flate2::write::DeflateEncoder::new(Vec::new(), flate2::Compression::fast());
-    enc.write_all(&result.labels)?;
+    enc.write_all(&Label::ids(&result.labels))?;
     crate::files::write_bytes(&spec.out_dir.join("labels.deflate"), &enc.finish()?)?;
     let mut timings = summary["timings"].clone();
     timings["reading"] = json!(t_read);

@@ -529,7 +529,7 @@ async fn run_job(st: &Arc<AppState>, r: queue::ClaimedJob) -> Result<()> {
 async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, control: &TaskControl) -> Result<()> {
     let t0 = Instant::now();
     let params: Value = serde_json::from_str(&r.params)?;
-    let classes: Option<Vec<u8>> = r.classes.as_deref().map(serde_json::from_str).transpose()?;
+    let classes: Option<Vec<pipeline::labels::Label>> = r.classes.as_deref().map(serde_json::from_str).transpose()?;
     let (prompt, prompt_view, crashes) = (&r.prompt, r.prompt_view, r.crashes);
     let (file, format) = scans::file(&st.db, &r.scan_id).await?;
     let out_dir = fresh_dir(st.path(&format!("jobs/{id}.tmp"))).await?;

@@ -141,8 +141,11 @@ pub fn oracle_prompt(scan: &Path, npy: &[u8]) -> Vec<u8> {
     let header = std::str::from_utf8(&npy[10..10 + hl]).unwrap();
     let shape = header.split("'shape': (").nth(1).unwrap().split(')').next().unwrap();
     let dims: Vec<u32> = shape.split(',').filter_map(|s| s.trim().parse().ok()).collect();
-    let mask: Vec<u8> =
-        npy[10 + hl..].chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]])).map(|i| if i < 0 { 255 } else { labels[i as usize] }).collect();
+    let mask: Vec<u8> = npy[10 + hl..]
+        .chunks_exact(4)
+        .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .map(|i| if i < 0 { 255 } else { labels[i as usize].id() })
+        .collect();
     png_gray(dims[1], dims[0], &mask)
 }
 
@@ -176,7 +179,7 @@ pub async fn ready_scan(c: &reqwest::Client, s: &impl App, scan: &Path, key: Opt
     (id.clone(), oracle_prompt(scan, &npy))
 }
 
-pub fn labels_of(bytes: &[u8]) -> Vec<u8> {
+pub fn labels_of(bytes: &[u8]) -> Vec<pipeline::labels::Label> {
     let cloud = pipeline::io::read_file(std::io::Cursor::new(bytes.to_vec()), Some("x.ply"), &Default::default()).unwrap();
     cloud.labels_from("label").unwrap()
 }

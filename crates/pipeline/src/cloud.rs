@@ -21,6 +21,7 @@
 //! Invariant: every per-point vector has `len()` entries, in input order.
 
 use crate::geometry::{Aabb, DVec3, Vec3};
+use crate::labels::Label;
 
 /// Scalar types of stored properties (the PLY and LAS numeric types).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -481,10 +482,10 @@ impl PointCloud {
 
     /// Per-point labels from the attribute `field` (usually "label"), if it exists and holds
     /// integers in 0..=255.
-    pub fn labels_from(&self, field: &str) -> Option<Vec<u8>> {
+    pub fn labels_from(&self, field: &str) -> Option<Vec<Label>> {
         let a = self.attribute(field)?;
         if let AttrData::U8(v) = &a.data {
-            return Some(v.clone());
+            return Some(Label::from_ids(v));
         }
         let (lo, hi) = a.data.min_max()?;
         if lo < 0.0 || hi > 255.0 {
@@ -496,7 +497,7 @@ impl PointCloud {
             if x.fract() != 0.0 {
                 return None;
             }
-            out.push(x as u8);
+            out.push(Label::from_id(x as u8));
         }
         Some(out)
     }
@@ -633,7 +634,7 @@ mod tests {
     fn labels_from_integer_attributes_only() {
         let mut c = tiny();
         c.set_attribute("label", AttrData::I32(vec![1, 8]));
-        assert_eq!(c.labels_from("label"), Some(vec![1, 8]));
+        assert_eq!(c.labels_from("label"), Some(Label::from_ids(&[1, 8])));
         c.set_attribute("label", AttrData::F32(vec![1.5, 8.0]));
         assert_eq!(c.labels_from("label"), None);
         c.set_attribute("label", AttrData::I32(vec![-1, 8]));

@@ -6,26 +6,94 @@
 
 use std::fmt;
 
-/// Label id of everything that is not a bridge component (ground, vegetation, abutments).
-pub const OTHER: u8 = 0;
-/// Label id of [`Class::Deck`].
-pub const DECK: u8 = Class::Deck.id();
-/// Label id of [`Class::Parapet`].
-pub const PARAPET: u8 = Class::Parapet.id();
-/// Label id of [`Class::Pier`].
-pub const PIER: u8 = Class::Pier.id();
-/// Label id of [`Class::PierCap`].
-pub const PIER_CAP: u8 = Class::PierCap.id();
-/// Label id of [`Class::Tower`].
-pub const TOWER: u8 = Class::Tower.id();
-/// Label id of [`Class::Cable`].
-pub const CABLE: u8 = Class::Cable.id();
-/// Label id of [`Class::Suspender`].
-pub const SUSPENDER: u8 = Class::Suspender.id();
-/// Label id of [`Class::Light`].
-pub const LIGHT: u8 = Class::Light.id();
-/// Prompt-mask value for "not annotated".
-pub const UNANNOTATED: u8 = 255;
+/// A point's or a pixel's label.
+///
+/// The type keeps labels apart from the other bytes the pipeline handles (colours, LAS codes,
+/// counts); [`Label::id`] and [`Label::from_id`] are for I/O. Any byte can be held: ground-truth
+/// files may carry ids outside the vocabulary (scored as `id_N`), and prompt masks use
+/// [`UNANNOTATED`]. [`Label::class`] says whether an id is in the vocabulary.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(transparent)]
+#[repr(transparent)]
+pub struct Label(u8);
+
+impl Label {
+    /// The label with this id (any byte; see the type's doc).
+    pub const fn from_id(id: u8) -> Label {
+        Label(id)
+    }
+
+    /// The id, for I/O and for tables indexed by label.
+    pub const fn id(self) -> u8 {
+        self.0
+    }
+
+    /// The id as an index into per-class tables (`[_; NUM_CLASSES]` or `[_; 256]`).
+    pub const fn index(self) -> usize {
+        self.0 as usize
+    }
+
+    /// The class, when the id is in the vocabulary.
+    pub fn class(self) -> Option<Class> {
+        Class::from_id(self.0)
+    }
+
+    /// The labels of a list of ids (a label column read from a file).
+    pub fn from_ids(ids: &[u8]) -> Vec<Label> {
+        ids.iter().map(|&id| Label(id)).collect()
+    }
+
+    /// The ids of a list of labels (to write a label column or a class-id image).
+    pub fn ids(labels: &[Label]) -> Vec<u8> {
+        labels.iter().map(|l| l.0).collect()
+    }
+
+    /// Every label of the vocabulary, [`OTHER`] first.
+    pub fn all() -> impl Iterator<Item = Label> {
+        (0..NUM_CLASSES as u8).map(Label)
+    }
+
+    /// The component labels (every label of the vocabulary but [`OTHER`]).
+    pub fn components() -> impl Iterator<Item = Label> {
+        (1..NUM_CLASSES as u8).map(Label)
+    }
+}
+
+impl From<Class> for Label {
+    fn from(c: Class) -> Label {
+        c.label()
+    }
+}
+
+impl fmt::Display for Label {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.class() {
+            Some(c) => f.write_str(c.name()),
+            None => write!(f, "id_{}", self.0),
+        }
+    }
+}
+
+/// Everything that is not a bridge component (ground, vegetation, abutments).
+pub const OTHER: Label = Class::Other.label();
+/// [`Class::Deck`].
+pub const DECK: Label = Class::Deck.label();
+/// [`Class::Parapet`].
+pub const PARAPET: Label = Class::Parapet.label();
+/// [`Class::Pier`].
+pub const PIER: Label = Class::Pier.label();
+/// [`Class::PierCap`].
+pub const PIER_CAP: Label = Class::PierCap.label();
+/// [`Class::Tower`].
+pub const TOWER: Label = Class::Tower.label();
+/// [`Class::Cable`].
+pub const CABLE: Label = Class::Cable.label();
+/// [`Class::Suspender`].
+pub const SUSPENDER: Label = Class::Suspender.label();
+/// [`Class::Light`].
+pub const LIGHT: Label = Class::Light.label();
+/// Prompt-mask value for "not annotated" (id 255).
+pub const UNANNOTATED: Label = Label(255);
 /// Number of label ids in the vocabulary (0..NUM_CLASSES).
 pub const NUM_CLASSES: usize = 9;
 
@@ -78,9 +146,9 @@ impl Class {
     pub const ALL: [Class; NUM_CLASSES] =
         [Class::Other, Class::Deck, Class::Parapet, Class::Pier, Class::PierCap, Class::Tower, Class::Cable, Class::Suspender, Class::Light];
 
-    /// The label id.
-    pub const fn id(self) -> u8 {
-        self as u8
+    /// The class's label.
+    pub const fn label(self) -> Label {
+        Label(self as u8)
     }
 
     /// The class of a label id, if the id is in the vocabulary.
@@ -128,13 +196,13 @@ impl Default for LasClassMap {
 
 impl LasClassMap {
     /// The LAS code for a label (labels outside the vocabulary map to 1, unclassified).
-    pub fn code(&self, label: u8) -> u8 {
-        self.codes.get(label as usize).copied().unwrap_or(1)
+    pub fn code(&self, label: Label) -> u8 {
+        self.codes.get(label.index()).copied().unwrap_or(1)
     }
 
     /// The label for a LAS code, when the table has it.
-    pub fn label(&self, code: u8) -> Option<u8> {
-        self.codes.iter().position(|&c| c == code).map(|i| i as u8)
+    pub fn label(&self, code: u8) -> Option<Label> {
+        self.codes.iter().position(|&c| c == code).map(|i| Label(i as u8))
     }
 
     /// Override codes from `"parapet=80,pier=81"`. Codes must be unique.
@@ -160,11 +228,11 @@ impl LasClassMap {
     }
 }
 
-/// Points per label id (index = id; ids >= NUM_CLASSES counted in the last slot of a 256 table).
-pub fn histogram(labels: &[u8]) -> [u64; 256] {
+/// Points per label (index = [`Label::index`], every byte id has its slot).
+pub fn histogram(labels: &[Label]) -> [u64; 256] {
     let mut h = [0u64; 256];
     for &l in labels {
-        h[l as usize] += 1;
+        h[l.index()] += 1;
     }
     h
 }
@@ -176,7 +244,8 @@ mod tests {
     #[test]
     fn names_and_ids_round_trip() {
         for c in Class::ALL {
-            assert_eq!(Class::from_id(c.id()), Some(c));
+            assert_eq!(Class::from_id(c.label().id()), Some(c));
+            assert_eq!(c.label().class(), Some(c));
             assert_eq!(Class::from_name(c.name()), Some(c));
         }
         assert_eq!(Class::from_name("Pier-Cap"), Some(Class::PierCap));
@@ -187,13 +256,14 @@ mod tests {
     #[test]
     fn las_table_defaults_and_overrides() {
         let m = LasClassMap::default();
-        assert_eq!(m.code(0), 1);
-        assert_eq!(m.code(1), 17);
-        assert!(Class::ALL[2..].iter().all(|c| m.code(c.id()) >= 64));
-        assert_eq!(m.label(17), Some(1));
+        assert_eq!(m.code(OTHER), 1);
+        assert_eq!(m.code(DECK), 17);
+        assert!(Class::ALL[2..].iter().all(|c| m.code(c.label()) >= 64));
+        assert_eq!(m.label(17), Some(DECK));
         let m = m.with_overrides("parapet=90, light=91").unwrap();
-        assert_eq!(m.code(2), 90);
-        assert_eq!(m.label(91), Some(8));
+        assert_eq!(m.code(PARAPET), 90);
+        assert_eq!(m.label(91), Some(LIGHT));
+        assert_eq!(m.code(UNANNOTATED), 1);
         assert!(LasClassMap::default().with_overrides("pier=17").is_err());
         assert!(LasClassMap::default().with_overrides("girder=80").is_err());
         assert!(LasClassMap::default().with_overrides("pier=300").is_err());

@@ -2,7 +2,7 @@
 //! their mean over the component classes present in the ground truth (class 0, other, is
 //! not a component).
 
-use crate::labels::{Class, NUM_CLASSES};
+use crate::labels::Label;
 
 /// Metrics of one class.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -49,7 +49,7 @@ pub struct Report {
 }
 
 /// Compare `pred` with `truth` (same length, same point order).
-pub fn evaluate(pred: &[u8], truth: &[u8]) -> Report {
+pub fn evaluate(pred: &[Label], truth: &[Label]) -> Report {
     assert_eq!(pred.len(), truth.len(), "prediction and truth must have the same points");
     let mut tp = [0u64; 256];
     let mut fp = [0u64; 256];
@@ -57,13 +57,13 @@ pub fn evaluate(pred: &[u8], truth: &[u8]) -> Report {
     let mut support = [0u64; 256];
     let mut ok = 0u64;
     for (&p, &t) in pred.iter().zip(truth) {
-        support[t as usize] += 1;
+        support[t.index()] += 1;
         if p == t {
-            tp[p as usize] += 1;
+            tp[p.index()] += 1;
             ok += 1;
         } else {
-            fp[p as usize] += 1;
-            fneg[t as usize] += 1;
+            fp[p.index()] += 1;
+            fneg[t.index()] += 1;
         }
     }
     let div = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f64 / b as f64 };
@@ -74,10 +74,10 @@ pub fn evaluate(pred: &[u8], truth: &[u8]) -> Report {
         }
         let pr = div(tp[id], tp[id] + fp[id]);
         let r = div(tp[id], tp[id] + fneg[id]);
-        let name = if id < NUM_CLASSES { Class::from_id(id as u8).map(|c| c.name().to_string()).unwrap_or_default() } else { format!("id_{id}") };
+        let label = Label::from_id(id as u8);
         classes.push(ClassMetrics {
-            id: id as u8,
-            name,
+            id: label.id(),
+            name: label.to_string(),
             support: support[id],
             tp: tp[id],
             fp: fp[id],
@@ -104,12 +104,13 @@ pub fn evaluate(pred: &[u8], truth: &[u8]) -> Report {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::labels::{DECK, TOWER};
 
     #[test]
     fn metrics_follow_the_paper_equations() {
         // truth: 4 deck, 2 pier, 2 other; pred gets 3 deck right, 1 deck as pier, 1 pier as deck.
-        let truth = [1, 1, 1, 1, 3, 3, 0, 0];
-        let pred = [1, 1, 1, 3, 3, 1, 0, 0];
+        let truth = Label::from_ids(&[1, 1, 1, 1, 3, 3, 0, 0]);
+        let pred = Label::from_ids(&[1, 1, 1, 3, 3, 1, 0, 0]);
         let r = evaluate(&pred, &truth);
         let deck = r.classes.iter().find(|c| c.id == 1).unwrap();
         assert_eq!((deck.tp, deck.fp, deck.fn_), (3, 1, 1));
@@ -126,7 +127,7 @@ mod tests {
 
     #[test]
     fn classes_only_predicted_count_as_false_positives_not_in_the_mean() {
-        let r = evaluate(&[5, 1], &[1, 1]);
+        let r = evaluate(&[TOWER, DECK], &[DECK, DECK]);
         assert_eq!(r.classes.len(), 2);
         assert_eq!(r.mean_iou, 0.5, "tower is absent from the truth, so only deck counts");
     }

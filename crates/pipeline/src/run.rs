@@ -11,6 +11,7 @@ use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::geometry::spatial::kdtree::estimate_spacing;
 use crate::geometry::spatial::voxel::VoxelGrid;
+use crate::labels::Label;
 use crate::params::Params;
 use crate::progress::Progress;
 use crate::views::auto_voxel_size;
@@ -172,23 +173,28 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
 /// Check a user's prompt mask against view 0: its size, its values (class ids of the
 /// vocabulary, or `allowed` when given, and 255), and that it annotates at least one pixel
 /// with a point behind it.
-pub fn validate_prompt(mask: &crate::infer::Mask, view0: &View, allowed: Option<&[u8]>) -> Result<()> {
+pub fn validate_prompt(mask: &crate::infer::Mask, view0: &View, allowed: Option<&[Label]>) -> Result<()> {
     validate_prompt_against(mask, view0.width, view0.height, &view0.index, allowed)
 }
 
 /// [`validate_prompt`] against view 0's size and pixel -> point index map (-1: no point).
-pub fn validate_prompt_against(mask: &crate::infer::Mask, width: u32, height: u32, index: &[i32], allowed: Option<&[u8]>) -> Result<()> {
-    use crate::labels::{Class, UNANNOTATED};
+pub fn validate_prompt_against(mask: &crate::infer::Mask, width: u32, height: u32, index: &[i32], allowed: Option<&[Label]>) -> Result<()> {
+    use crate::labels::UNANNOTATED;
     if mask.width != width || mask.height != height {
         return Err(Error::Prompt(format!("the mask is {}x{} but view 0 is {width}x{height} (render it with the same parameters)", mask.width, mask.height)));
     }
-    let mut bad: Vec<u8> =
-        mask.data.iter().copied().filter(|&c| c != UNANNOTATED && Class::from_id(c).is_none_or(|cl| allowed.is_some_and(|a| !a.contains(&cl.id())))).collect();
+    let mut bad: Vec<u8> = mask
+        .data
+        .iter()
+        .copied()
+        .filter(|&c| c != UNANNOTATED && c.class().is_none_or(|cl| allowed.is_some_and(|a| !a.contains(&cl.label()))))
+        .map(Label::id)
+        .collect();
     bad.sort_unstable();
     bad.dedup();
     if !bad.is_empty() {
         let known = match allowed {
-            Some(a) => a.iter().map(|&c| format!("{c} {}", Class::from_id(c).map_or("?", |c| c.name()))).collect::<Vec<_>>().join(", "),
+            Some(a) => a.iter().map(|&c| format!("{} {c}", c.id())).collect::<Vec<_>>().join(", "),
             None => crate::labels::CLASS_NAMES.iter().enumerate().map(|(i, n)| format!("{i} {n}")).collect::<Vec<_>>().join(", "),
         };
         return Err(Error::Prompt(format!("unknown class ids {bad:?}; allowed: {known}, 255 not annotated")));
@@ -226,13 +232,13 @@ pub struct PromptReport {
 }
 
 /// The [`PromptReport`] of `mask` over view 0's index map `index` (-1: no point).
-pub fn prompt_report(mask: &crate::infer::Mask, index: &[i32], allowed: Option<&[u8]>) -> PromptReport {
+pub fn prompt_report(mask: &crate::infer::Mask, index: &[i32], allowed: Option<&[Label]>) -> PromptReport {
     prompt_report_views(&[(mask, index)], allowed)
 }
 
 /// The [`PromptReport`] of several prompts, each a mask over its view's index map: pixels
 /// are summed over the views.
-pub fn prompt_report_views(prompts: &[(&crate::infer::Mask, &[i32])], allowed: Option<&[u8]>) -> PromptReport {
+pub fn prompt_report_views(prompts: &[(&crate::infer::Mask, &[i32])], allowed: Option<&[Label]>) -> PromptReport {
     use crate::labels::{CLASS_NAMES, NUM_CLASSES, UNANNOTATED};
     let mut counts = [0usize; NUM_CLASSES];
     let mut on_points = 0usize;
@@ -242,13 +248,13 @@ pub fn prompt_report_views(prompts: &[(&crate::infer::Mask, &[i32])], allowed: O
                 continue;
             }
             on_points += 1;
-            if c != UNANNOTATED && (c as usize) < NUM_CLASSES {
-                counts[c as usize] += 1;
+            if c != UNANNOTATED && c.class().is_some() {
+                counts[c.index()] += 1;
             }
         }
     }
     let considered: Vec<usize> = match allowed {
-        Some(a) => a.iter().map(|&c| c as usize).filter(|&c| c < NUM_CLASSES).collect(),
+        Some(a) => a.iter().filter(|c| c.class().is_some()).map(|c| c.index()).collect(),
         None => (0..NUM_CLASSES).collect(),
     };
     let pixels = (0..NUM_CLASSES).filter(|&c| counts[c] > 0).map(|c| (CLASS_NAMES[c].to_string(), counts[c])).collect();
@@ -285,7 +291,7 @@ pub struct SegmentTimings {
 #[derive(Clone, Debug)]
 pub struct Segmentation {
     /// One label per input point, in input order.
-    pub labels: Vec<u8>,
+    pub labels: Vec<Label>,
     /// Per-view masks (the prompt views: their prompts).
     pub masks: Vec<crate::infer::Mask>,
     /// The views the user annotated (view 0 unless told otherwise).
@@ -301,7 +307,7 @@ pub struct Segmentation {
     /// What the refinement changed.
     pub refine: crate::segment3d::refine::RefineReport,
     /// The labels after voting and propagation, before refinement (for before/after reports).
-    pub voted: Vec<u8>,
+    pub voted: Vec<Label>,
     /// Stage timings.
     pub timings: SegmentTimings,
 }
@@ -414,18 +420,18 @@ pub fn segment_with_prompts(
 mod tests {
     use super::*;
     use crate::infer::Mask;
-    use crate::labels::UNANNOTATED;
+    use crate::labels::{DECK, OTHER, PARAPET, PIER, UNANNOTATED};
 
     #[test]
     fn the_prompt_report_names_missing_and_sparse_classes() {
         // 200 pixels with points: 120 deck, 10 pier, the rest unannotated; 50 without points.
         let mut data = vec![UNANNOTATED; 250];
         let index: Vec<i32> = (0..250).map(|i| if i < 200 { i } else { -1 }).collect();
-        data[..120].fill(1);
-        data[120..130].fill(3);
-        data[210] = 2; // a parapet pixel without a point does not count
+        data[..120].fill(DECK);
+        data[120..130].fill(PIER);
+        data[210] = PARAPET; // a parapet pixel without a point does not count
         let mask = Mask { width: 25, height: 10, data };
-        let r = prompt_report(&mask, &index, Some(&[0, 1, 2, 3]));
+        let r = prompt_report(&mask, &index, Some(&[OTHER, DECK, PARAPET, PIER]));
         assert_eq!(r.can_contain, vec!["deck", "pier"]);
         assert_eq!(r.missing, vec!["other", "parapet"]);
         assert_eq!(r.few, vec!["pier"]);

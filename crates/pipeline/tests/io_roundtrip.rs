@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use pipeline::cloud::{AttrData, Attribute, Format, PointCloud, ScalarType, SourceInfo};
 use pipeline::geometry::{DVec3, Vec3};
 use pipeline::io::{self, IoError, ReadOptions, WriteOptions};
-use pipeline::labels::LasClassMap;
+use pipeline::labels::{Label, LasClassMap};
 use pipeline::progress::Silent;
 use synth::SynthParams;
 
@@ -23,7 +23,7 @@ fn shared(rel: &str) -> Option<PathBuf> {
     }
 }
 
-fn write_mem(cloud: &PointCloud, format: Format, labels: Option<&[u8]>) -> Vec<u8> {
+fn write_mem(cloud: &PointCloud, format: Format, labels: Option<&[Label]>) -> Vec<u8> {
     io::write(Cursor::new(Vec::new()), format, cloud, labels, &WriteOptions::default()).unwrap_or_else(|e| panic!("writing {format:?}: {e}")).into_inner()
 }
 
@@ -87,7 +87,7 @@ fn ply_round_trip_keeps_every_property_exactly() {
 #[test]
 fn las_round_trip_keeps_attributes_as_extra_bytes() {
     let c = georef_cloud();
-    let labels = [1u8, 2, 8];
+    let labels = Label::from_ids(&[1, 2, 8]);
     for (format, name) in [(Format::Las, "a.las"), (Format::Laz, "a.laz")] {
         let back = read_mem(write_mem(&c, format, Some(&labels)), name);
         let map = LasClassMap::default();
@@ -223,7 +223,8 @@ fn real_laspy_files_read_correctly() {
             AttrData::U8(v) => v.clone(),
             other => panic!("{other:?}"),
         };
-        let h = pipeline::labels::histogram(&codes);
+        let mut h = [0u64; 256];
+        codes.iter().for_each(|&c| h[c as usize] += 1);
         for &(code, n) in e.classes {
             assert_eq!(h[code as usize], n as u64, "{}: class {code}", e.file);
         }
@@ -366,7 +367,7 @@ fn las_keeps_the_crs_every_record_and_the_surveyors_classes() {
     assert_eq!(crs.epsg, Some(25832), "{crs:?}");
     assert!(crs.wkt.as_deref().unwrap().starts_with("PROJCS[\"ETRS89 / UTM zone 32N\""));
     // Labels: three points other, one deck.
-    let labels = [0u8, 0, 0, 1];
+    let labels = Label::from_ids(&[0, 0, 0, 1]);
     for (labels, what, format) in
         [(Some(&labels[..]), "segment", Format::Las), (None, "convert", Format::Las), (Some(&labels[..]), "segment to LAZ", Format::Laz)]
     {

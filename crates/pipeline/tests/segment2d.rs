@@ -6,13 +6,14 @@
 use pipeline::infer::builtin::features::voxel_features;
 use pipeline::infer::fusion::{propagate, PromptStrategy};
 use pipeline::infer::{oracle_mask, pixel_accuracy, BuiltinParams, BuiltinSegmenter, Segmenter};
+use pipeline::labels::{Label, UNANNOTATED};
 use pipeline::params::Params;
 use pipeline::progress::Silent;
 use pipeline::run::multiview;
 use synth::{generate, SynthParams};
 
 /// A 200 000-point beam scan (seed 11), its true labels and its views at 512 x 384.
-fn beam_and_views() -> (pipeline::cloud::PointCloud, Vec<u8>, pipeline::run::Multiview) {
+fn beam_and_views() -> (pipeline::cloud::PointCloud, Vec<Label>, pipeline::run::Multiview) {
     let cloud = generate(&SynthParams { points: 200_000, seed: 11, ..Default::default() }, &Silent);
     let labels = cloud.labels_from("label").unwrap();
     let mut params = Params::default();
@@ -38,9 +39,9 @@ fn builtin_with_fusion_labels_every_view_from_one_annotated_view() {
         let mut hit = [0u64; 256];
         let mut tot = [0u64; 256];
         for (&p, &c) in m.data.iter().zip(&t.data) {
-            if c != 255 {
-                tot[c as usize] += 1;
-                hit[c as usize] += (p == c) as u64;
+            if c != UNANNOTATED {
+                tot[c.index()] += 1;
+                hit[c.index()] += (p == c) as u64;
             }
         }
         let present: Vec<usize> = (0..255).filter(|&c| tot[c] > 0).collect();
@@ -60,9 +61,9 @@ fn builtin_with_fusion_labels_every_view_from_one_annotated_view() {
     let got = seg.classify_points(&prompt, &hidden).unwrap().expect("builtin classifies points");
     let (mut hit, mut tot) = ([0u64; 9], [0u64; 9]);
     for (&i, &g) in hidden.iter().zip(&got) {
-        let c = labels[i as usize] as usize;
+        let c = labels[i as usize].index();
         tot[c] += 1;
-        hit[c] += (g as usize == c) as u64;
+        hit[c] += (g.index() == c) as u64;
     }
     let present: Vec<usize> = (0..9).filter(|&c| tot[c] > 100).collect();
     let recall = present.iter().map(|&c| hit[c] as f64 / tot[c] as f64).sum::<f64>() / present.len() as f64;
@@ -99,7 +100,7 @@ fn a_class_clicked_on_a_few_pixels_is_repeated_until_it_counts() {
         if *v == pier {
             kept += 1;
             if kept > 26 {
-                *v = 255;
+                *v = UNANNOTATED;
             }
         }
     }

@@ -15,7 +15,7 @@ use std::sync::{Mutex, OnceLock};
 use ort::session::Session;
 use ort::value::Tensor;
 use pipeline::infer::{Mask, Prompt, SegmentError, Segmenter};
-use pipeline::labels::UNANNOTATED;
+use pipeline::labels::{Label, UNANNOTATED};
 use pipeline::views::render::View;
 
 use crate::preprocess::{decode, image_tensor, mask_tensor, palette, SIDE};
@@ -168,7 +168,7 @@ impl Segmenter for SegGpt {
             if p.mask.width != p.view.width || p.mask.height != p.view.height {
                 return Err(SegmentError::SizeMismatch { mask_w: p.mask.width, mask_h: p.mask.height, view_w: p.view.width, view_h: p.view.height });
             }
-            let m: Vec<u8> = p.mask.data.iter().map(|&c| if c == UNANNOTATED || c as usize >= NUM_LABELS { 0 } else { c + 1 }).collect();
+            let m: Vec<u8> = p.mask.data.iter().map(|&c| if c == UNANNOTATED || c.index() >= NUM_LABELS { 0 } else { c.id() + 1 }).collect();
             idx_masks.push(m);
         }
         if idx_masks.iter().all(|m| m.iter().all(|&v| v == 0)) {
@@ -180,7 +180,7 @@ impl Segmenter for SegGpt {
             .map(|(p, m)| RawPrompt { rgb: &p.view.rgb, mask: m, width: p.view.width as usize, height: p.view.height as usize })
             .collect();
         let (_, decoded) = self.infer(&target.rgb, target.width as usize, target.height as usize, &raw).map_err(|e| SegmentError::Backend(e.to_string()))?;
-        let data = decoded.iter().zip(&target.index).map(|(&k, &i)| if i < 0 || k == 0 { UNANNOTATED } else { k - 1 }).collect();
+        let data = decoded.iter().zip(&target.index).map(|(&k, &i)| if i < 0 || k == 0 { UNANNOTATED } else { Label::from_id(k - 1) }).collect();
         Ok(Mask { width: target.width, height: target.height, data })
     }
 }

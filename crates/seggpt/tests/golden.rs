@@ -7,6 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
+use pipeline::labels::{Label, UNANNOTATED};
 use seggpt::preprocess::{image_tensor, mask_tensor, palette, SIDE};
 use seggpt::{RawPrompt, SegGpt, NUM_LABELS};
 
@@ -186,13 +187,13 @@ fn segmenter_trait_maps_classes_through_the_palette() {
         normal: vec![pipeline::geometry::Vec3::Z; n],
         visible: Default::default(),
     };
-    let mask = Mask { width: w, height: h, data: (0..n).map(|i| if i % 5 == 0 { 255 } else { (i % 9) as u8 }).collect() };
+    let mask = Mask { width: w, height: h, data: (0..n).map(|i| Label::from_id(if i % 5 == 0 { 255 } else { (i % 9) as u8 })).collect() };
     let out = model.segment(&view, &[Prompt { view: &view, mask: &mask, annotated: true }]).unwrap();
     assert_eq!((out.width, out.height, out.data.len()), (w, h, n));
     for (i, &c) in out.data.iter().enumerate() {
-        assert!(c < 9 || c == 255, "pixel {i}: class {c}");
+        assert!(c.class().is_some() || c == UNANNOTATED, "pixel {i}: class {c}");
         if view.index[i] < 0 {
-            assert_eq!(c, 255, "empty pixels stay unannotated");
+            assert_eq!(c, UNANNOTATED, "empty pixels stay unannotated");
         }
     }
     let empty = Mask::empty(w, h);

@@ -26,7 +26,7 @@ use rayon::prelude::*;
 
 use pipeline::cloud::{AttrData, Attribute, PointCloud, ScalarType, SourceInfo};
 use pipeline::geometry::{DVec3, Rng, Vec3};
-use pipeline::labels::Class;
+use pipeline::labels::{Class, Label};
 use pipeline::progress::Progress;
 
 /// Which family of bridge to build.
@@ -303,7 +303,7 @@ pub struct Solid {
     /// Geometry.
     pub shape: Shape,
     /// True label id.
-    pub label: u8,
+    pub label: Label,
     /// Base colour.
     pub color: [u8; 3],
     /// Laser reflectance in 0..1.
@@ -505,7 +505,7 @@ impl Builder<'_> {
         // Per-solid colour variation, as weathering differs between members.
         let v = self.rng.range(-8.0, 8.0);
         let color = color.map(|c| (c as f64 + v).clamp(0.0, 255.0) as u8);
-        self.solids.push(Solid { shape, label: class.id(), color, reflect });
+        self.solids.push(Solid { shape, label: class.label(), color, reflect });
     }
 
     fn concrete(&mut self, shape: Shape, class: Class) {
@@ -873,7 +873,7 @@ fn with_layout(scene: Scene, layout: Layout) -> Scene {
     }
     // The deck's box: the road is its top.
     let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-    for s in scene.solids.iter().filter(|s| s.label == Class::Deck.id()) {
+    for s in scene.solids.iter().filter(|s| s.label == Class::Deck.label()) {
         let (a, b) = s.shape.bounds();
         lo = lo.min(a);
         hi = hi.max(b);
@@ -896,7 +896,7 @@ fn with_layout(scene: Scene, layout: Layout) -> Scene {
 #[derive(Clone, Copy)]
 struct Sample {
     p: DVec3,
-    label: u8,
+    label: Label,
     color: [u8; 3],
     intensity: u16,
 }
@@ -932,7 +932,7 @@ fn scan_station(scene: &Scene, si: usize, step: f64, params: &SynthParams, keep:
                 let p = st.pos + d * t;
                 let cos_i = (-d.dot(h.normal)).abs().clamp(0.05, 1.0);
                 let (label, base, refl) = if h.solid == usize::MAX {
-                    (Class::Other.id(), GROUND, 0.35f32)
+                    (Class::Other.label(), GROUND, 0.35f32)
                 } else {
                     let s = &scene.solids[h.solid];
                     (s.label, s.color, s.reflect)
@@ -1000,7 +1000,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
         }
     }
     attributes.push(Attribute { name: "intensity".into(), data: AttrData::U16(samples.iter().map(|s| s.intensity).collect()) });
-    attributes.push(Attribute { name: "label".into(), data: AttrData::U8(samples.iter().map(|s| s.label).collect()) });
+    attributes.push(Attribute { name: "label".into(), data: AttrData::U8(samples.iter().map(|s| s.label.id()).collect()) });
     let mut source = SourceInfo::generated(if params.georef { ScalarType::F64 } else { ScalarType::F32 });
     source.detail = format!("synthetic {:?} bridge, seed {}", params.kind, params.seed).to_lowercase();
     source.comments.push(format!(
@@ -1079,10 +1079,10 @@ mod tests {
         assert!((n - 60_000.0).abs() / 60_000.0 < 0.25, "point count {n} far from 60000");
         let h = histogram(&a.labels_from("label").unwrap());
         for c in [Class::Other, Class::Deck, Class::Parapet, Class::Pier, Class::PierCap] {
-            assert!(h[c.id() as usize] > 100, "class {c} has {} points", h[c.id() as usize]);
+            assert!(h[c.label().index()] > 100, "class {c} has {} points", h[c.label().index()]);
         }
         for c in [Class::Tower, Class::Cable, Class::Suspender, Class::Light] {
-            assert_eq!(h[c.id() as usize], 0, "beam bridge has no {c}");
+            assert_eq!(h[c.label().index()], 0, "beam bridge has no {c}");
         }
         let other = generate(&SynthParams { seed: 4, ..p.clone() }, &Silent);
         assert_ne!(a.points.len(), 0);
@@ -1095,9 +1095,9 @@ mod tests {
         let c = generate(&p, &Silent);
         let h = histogram(&c.labels_from("label").unwrap());
         for cl in [Class::Other, Class::Deck, Class::Parapet, Class::Pier, Class::Tower, Class::Cable, Class::Suspender, Class::Light] {
-            assert!(h[cl.id() as usize] > 50, "class {cl} has {} points", h[cl.id() as usize]);
+            assert!(h[cl.label().index()] > 50, "class {cl} has {} points", h[cl.label().index()]);
         }
-        assert_eq!(h[Class::PierCap.id() as usize], 0);
+        assert_eq!(h[Class::PierCap.label().index()], 0);
     }
 
     #[test]

@@ -12,7 +12,7 @@ pub mod prompts;
 
 pub use builtin::{BuiltinParams, BuiltinSegmenter};
 
-use crate::labels::UNANNOTATED;
+use crate::labels::{Label, UNANNOTATED};
 use crate::views::render::View;
 
 /// A class-id mask of a view (row-major, `UNANNOTATED` where unknown or empty).
@@ -22,8 +22,8 @@ pub struct Mask {
     pub width: u32,
     /// Height.
     pub height: u32,
-    /// Class id per pixel.
-    pub data: Vec<u8>,
+    /// Label per pixel.
+    pub data: Vec<Label>,
 }
 
 impl Mask {
@@ -78,14 +78,14 @@ pub trait Segmenter: Send + Sync {
     /// Label the cloud's points `points` directly from `prompts`, for points no view shows;
     /// `None` when the segmenter cannot (it needs an image), and the caller propagates labels
     /// from neighbours instead.
-    fn classify_points(&self, _prompts: &[Prompt<'_>], _points: &[u32]) -> Result<Option<Vec<u8>>, SegmentError> {
+    fn classify_points(&self, _prompts: &[Prompt<'_>], _points: &[u32]) -> Result<Option<Vec<Label>>, SegmentError> {
         Ok(None)
     }
 }
 
 /// The mask a careful annotator would paint on `view`: every pixel with a point takes the
 /// point's true label (`labels` per input point); empty pixels stay unannotated.
-pub fn oracle_mask(view: &View, labels: &[u8]) -> Mask {
+pub fn oracle_mask(view: &View, labels: &[Label]) -> Mask {
     Mask { width: view.width, height: view.height, data: view.index.iter().map(|&i| if i >= 0 { labels[i as usize] } else { UNANNOTATED }).collect() }
 }
 

@@ -100,6 +100,7 @@ pub fn bleed(full: &Mask, radius: u32, seed: u64) -> Mask {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::labels::{DECK, PIER, PIER_CAP};
 
     /// 40 x 20: class 1 on the left half, class 3 on the right, a 2-pixel class-4 stripe at
     /// x = 10..12, and unannotated row 0.
@@ -108,11 +109,11 @@ mod tests {
         for y in 1..20 {
             for x in 0..40 {
                 m.data[y * 40 + x] = if (10..12).contains(&x) {
-                    4
+                    PIER_CAP
                 } else if x < 20 {
-                    1
+                    DECK
                 } else {
-                    3
+                    PIER
                 };
             }
         }
@@ -126,7 +127,7 @@ mod tests {
         let annotated: Vec<usize> = (0..c.data.len()).filter(|&p| c.data[p] != UNANNOTATED).collect();
         assert!(annotated.iter().all(|&p| c.data[p] == f.data[p]), "a click keeps the true class");
         // Regions: class 1 left of the stripe, class 1 right of it, the stripe, class 3.
-        for (x0, x1, class) in [(0, 10, 1), (12, 20, 1), (10, 12, 4), (20, 40, 3)] {
+        for (x0, x1, class) in [(0, 10, DECK), (12, 20, DECK), (10, 12, PIER_CAP), (20, 40, PIER)] {
             assert!(annotated.iter().any(|&p| (x0..x1).contains(&(p % 40)) && c.data[p] == class), "region {x0}..{x1} clicked");
         }
         let share = annotated.len() as f64 / f.data.iter().filter(|&&v| v != UNANNOTATED).count() as f64;
@@ -145,7 +146,7 @@ mod tests {
             // Boundaries at x = 10, 12 and 20: every change lies within 3 px of one.
             assert!([10i64, 12, 20].iter().any(|&e| (x - e).abs() <= 3 || (x - (e - 1)).abs() <= 3), "pixel {p} (x {x}) changed");
         }
-        assert_eq!(b.data[5 * 40 + 30], 3, "far from a boundary nothing changes");
+        assert_eq!(b.data[5 * 40 + 30], PIER, "far from a boundary nothing changes");
         assert_eq!(b.data[0], UNANNOTATED, "unannotated stays so");
         assert_eq!(bleed(&f, 3, 1), b, "deterministic");
     }

@@ -115,7 +115,7 @@ fn class_lookup(map: &crate::labels::LasClassMap) -> Vec<u8> {
     let mut out = Vec::with_capacity(256 * 16);
     for code in 0..=255u8 {
         let name = match map.label(code) {
-            Some(l) if l != crate::labels::OTHER => crate::labels::CLASS_NAMES[l as usize],
+            Some(l) if l != crate::labels::OTHER => crate::labels::CLASS_NAMES[l.index()],
             _ => ASPRS_CLASSES.get(code as usize).copied().unwrap_or(""),
         };
         let mut rec = [0u8; 16];
@@ -484,7 +484,13 @@ const STANDARD: [&str; 17] = [
 ];
 
 /// Write LAS 1.4 (or LAZ when `compress`).
-pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, cloud: &PointCloud, labels: Option<&[u8]>, opts: &WriteOptions, compress: bool) -> Result<W> {
+pub fn write<W: Write + Seek + Send + Sync + 'static>(
+    w: W,
+    cloud: &PointCloud,
+    labels: Option<&[crate::labels::Label]>,
+    opts: &WriteOptions,
+    compress: bool,
+) -> Result<W> {
     let n = cloud.len();
     let fmtname = if compress { "laz" } else { "las" };
     if let Some(l) = labels {

@@ -326,7 +326,13 @@ fn fill_head<R: Read>(br: &mut BufReader<R>) -> Result<Vec<u8>> {
 /// classification through [`WriteOptions::las_classes`]; an input attribute of the same
 /// name is replaced. (`las` needs an owned, seekable, `'static` writer: it patches its
 /// header at the end, which is why the writer is handed back instead of borrowed.)
-pub fn write<W: Write + Seek + Send + Sync + 'static>(w: W, format: Format, cloud: &PointCloud, labels: Option<&[u8]>, opts: &WriteOptions) -> Result<W> {
+pub fn write<W: Write + Seek + Send + Sync + 'static>(
+    w: W,
+    format: Format,
+    cloud: &PointCloud,
+    labels: Option<&[crate::labels::Label]>,
+    opts: &WriteOptions,
+) -> Result<W> {
     match format {
         Format::Ply => ply::write(w, cloud, labels, opts),
         Format::Las => las::write(w, cloud, labels, opts, false),

@@ -659,7 +659,7 @@ fn needs_double(cloud: &PointCloud) -> bool {
 /// Write `cloud` as binary little-endian PLY: x, y, z (double when the input had doubles or
 /// the world coordinates are large, else float), every attribute in its original type, and
 /// `label` (uchar) when `labels` is given (replacing an input attribute of that name).
-pub fn write<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[u8]>, opts: &WriteOptions) -> Result<W> {
+pub fn write<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[crate::labels::Label]>, opts: &WriteOptions) -> Result<W> {
     let mut w = std::io::BufWriter::with_capacity(1 << 20, w);
     if let Some(l) = labels {
         if l.len() != cloud.len() {
@@ -748,6 +748,12 @@ macro_rules! le_bytes {
     )*};
 }
 le_bytes!(i8, u8, i16, u16, i32, u32, i64, u64, f32, f64);
+impl LeBytes for crate::labels::Label {
+    #[inline(always)]
+    fn put(self, out: &mut [u8]) {
+        out[0] = self.id();
+    }
+}
 
 fn put_column<T: LeBytes>(recs: &mut [u8], stride: usize, off: usize, vals: &[T]) {
     for (rec, &v) in recs.chunks_exact_mut(stride).zip(vals) {
@@ -768,6 +774,7 @@ fn sanitize(name: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::labels::Label;
     use std::io::Cursor;
 
     fn read_bytes(b: &[u8]) -> Result<PointCloud> {
@@ -902,7 +909,7 @@ mod tests {
             body.extend_from_slice(&(i as i64 * 1_000_000_007).to_le_bytes());
         }
         let c = read_bytes(&binary("binary_little_endian", props, 1000, &body)).unwrap();
-        let labels: Vec<u8> = (0..1000).map(|i| (i % 9) as u8).collect();
+        let labels: Vec<Label> = (0..1000).map(|i| Label::from_id((i % 9) as u8)).collect();
         let mut out = Vec::new();
         write(&mut out, &c, Some(&labels), &WriteOptions::default()).unwrap();
         let text = String::from_utf8_lossy(&out[..400]).to_string();

@@ -335,7 +335,7 @@ pub fn read_pts<R: BufRead>(r: R, opts: &ReadOptions) -> Result<PointCloud> {
 }
 
 /// Write space-separated text with a header line: x y z, every attribute, then `label`.
-pub fn write_xyz<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[u8]>) -> Result<W> {
+pub fn write_xyz<W: Write>(w: W, cloud: &PointCloud, labels: Option<&[crate::labels::Label]>) -> Result<W> {
     let mut w = std::io::BufWriter::new(w);
     let attrs: Vec<&Attribute> = cloud.attributes.iter().filter(|a| labels.is_none() || a.name != "label").collect();
     let mut head = String::from("x y z");
@@ -396,7 +396,7 @@ mod tests {
         assert_eq!(c.len(), 2);
         let w = c.world(0);
         assert!((w.x - 551234.567).abs() < 1e-3 && (w.y - 5412345.678).abs() < 1e-3, "{w:?}");
-        assert_eq!(c.labels_from("label").unwrap(), vec![3, 1]);
+        assert_eq!(c.labels_from("label").unwrap(), vec![crate::labels::PIER, crate::labels::DECK]);
         let c = xyz("//X Y Z R G B\n1 2 3 4 5 6\n").unwrap();
         assert_eq!(c.color.unwrap()[0], [4, 5, 6]);
     }

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 use crate::geometry::spatial::kdtree::KdTree;
 use crate::geometry::Vec3;
 use crate::infer::Mask;
-use crate::labels::{NUM_CLASSES, OTHER};
+use crate::labels::{Label, NUM_CLASSES, OTHER};
 use crate::views::render::View;
 
 /// How votes become a label.
@@ -127,7 +127,7 @@ pub fn count(points: &[Vec3], views: &[View], masks: &[Mask]) -> Votes {
             for (p, px) in v.visible_pixels(points, at..at + counts.len()) {
                 let p = p as usize - at;
                 visible[p] = visible[p].saturating_add(1);
-                let c = m.data[px as usize] as usize;
+                let c = m.data[px as usize].index();
                 if c < NUM_CLASSES {
                     counts[p][c] = counts[p][c].saturating_add(1);
                 }
@@ -138,7 +138,7 @@ pub fn count(points: &[Vec3], views: &[View], masks: &[Mask]) -> Votes {
 }
 
 /// The label of each point under `rule`, or None when undecided.
-pub fn decide(votes: &Votes, rule: VoteRule) -> Vec<Option<u8>> {
+pub fn decide(votes: &Votes, rule: VoteRule) -> Vec<Option<Label>> {
     votes
         .counts
         .par_iter()
@@ -152,7 +152,7 @@ pub fn decide(votes: &Votes, rule: VoteRule) -> Vec<Option<u8>> {
                 }
                 best = match best {
                     None => Some(k),
-                    Some(b) if c[k] > c[b] || (c[k] == c[b] && b == OTHER as usize) => Some(k),
+                    Some(b) if c[k] > c[b] || (c[k] == c[b] && b == OTHER.index()) => Some(k),
                     keep => keep,
                 };
             }
@@ -161,7 +161,7 @@ pub fn decide(votes: &Votes, rule: VoteRule) -> Vec<Option<u8>> {
                 VoteRule::Ratio { tau } => vis > 0 && c[b] as f32 / vis as f32 >= tau,
                 VoteRule::FixedK { k } => c[b] > k,
             };
-            ok.then_some(b as u8)
+            ok.then_some(Label::from_id(b as u8))
         })
         .collect()
 }
@@ -179,7 +179,7 @@ pub struct Propagation {
 
 /// Label undecided points by the majority of their `k` nearest decided points within
 /// `max_dist`; farther ones become `other`. Decided points keep their label.
-pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32) -> (Vec<u8>, Propagation) {
+pub fn propagate(points: &[Vec3], labels: &[Option<Label>], k: usize, max_dist: f32) -> (Vec<Label>, Propagation) {
     let decided: Vec<usize> = (0..points.len()).filter(|&i| labels[i].is_some()).collect();
     let undecided = points.len() - decided.len();
     if undecided == 0 {
@@ -189,7 +189,7 @@ pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32
     let d2max = max_dist * max_dist;
     let mut todo: Vec<u32> = (0..points.len() as u32).filter(|&i| labels[i as usize].is_none()).collect();
     crate::geometry::spatial::kdtree::spatial_order(points, &mut todo);
-    let found: Vec<(u8, u8)> = todo
+    let found: Vec<(Label, u8)> = todo
         .par_iter()
         .map_init(Vec::new, |buf, &i| {
             tree.knn_expanding(points[i as usize], k.max(1), d2max / 100.0, d2max, |_| true, buf);
@@ -197,7 +197,7 @@ pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32
             let mut any = false;
             for &(d2, j) in buf.iter() {
                 if d2 <= d2max {
-                    hist[labels[decided[j as usize]].expect("decided") as usize] += 1;
+                    hist[labels[decided[j as usize]].expect("decided").index()] += 1;
                     any = true;
                 }
             }
@@ -205,10 +205,10 @@ pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32
                 return (OTHER, 2);
             }
             let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
-            (best as u8, 1)
+            (Label::from_id(best as u8), 1)
         })
         .collect();
-    let mut out: Vec<u8> = labels.iter().map(|l| l.unwrap_or(OTHER)).collect();
+    let mut out: Vec<Label> = labels.iter().map(|l| l.unwrap_or(OTHER)).collect();
     for (&i, &(l, _)) in todo.iter().zip(&found) {
         out[i as usize] = l;
     }
@@ -220,6 +220,7 @@ pub fn propagate(points: &[Vec3], labels: &[Option<u8>], k: usize, max_dist: f32
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::labels::{DECK, PARAPET, PIER};
 
     fn votes(rows: &[([u16; NUM_CLASSES], u16)]) -> Votes {
         Votes { counts: rows.iter().map(|r| r.0).collect(), visible: rows.iter().map(|r| r.1).collect() }
@@ -238,21 +239,22 @@ mod tests {
         tie2[2] = 2;
         tie2[3] = 2; // parapet vs pier tie: the lower id
         let v = votes(&[(a, 4), (b, 4), (tie, 4), (tie2, 4), ([0; NUM_CLASSES], 0)]);
-        assert_eq!(decide(&v, VoteRule::Ratio { tau: 0.5 }), vec![Some(1), None, Some(3), Some(2), None]);
-        assert_eq!(decide(&v, VoteRule::FixedK { k: 0 }), vec![Some(1), Some(1), Some(3), Some(2), None]);
-        assert_eq!(decide(&v, VoteRule::FixedK { k: 2 }), vec![Some(1), None, None, None, None]);
+        assert_eq!(decide(&v, VoteRule::Ratio { tau: 0.5 }), vec![Some(DECK), None, Some(PIER), Some(PARAPET), None]);
+        assert_eq!(decide(&v, VoteRule::FixedK { k: 0 }), vec![Some(DECK), Some(DECK), Some(PIER), Some(PARAPET), None]);
+        assert_eq!(decide(&v, VoteRule::FixedK { k: 2 }), vec![Some(DECK), None, None, None, None]);
     }
 
     #[test]
     fn propagation_fills_from_neighbours_within_the_cap() {
         let pts: Vec<Vec3> = (0..10).map(|i| Vec3::new(i as f32, 0.0, 0.0)).chain([Vec3::new(100.0, 0.0, 0.0)]).collect();
-        let mut labels: Vec<Option<u8>> = vec![Some(1), Some(1), Some(1), None, Some(3), Some(3), Some(3), None, Some(3), Some(3), None];
+        let (d, p) = (Some(DECK), Some(PIER));
+        let mut labels: Vec<Option<Label>> = vec![d, d, d, None, p, p, p, None, p, p, None];
         labels[3] = None;
         let (out, p) = propagate(&pts, &labels, 3, 2.5);
-        assert_eq!(out[0], 1);
-        assert_eq!(out[7], 3, "between pier points");
+        assert_eq!(out[0], DECK);
+        assert_eq!(out[7], PIER, "between pier points");
         assert_eq!(out[10], OTHER, "far from everything: other");
         assert_eq!(p, Propagation { undecided: 3, from_neighbours: 2, beyond_cap: 1 });
-        assert!([1, 3].contains(&out[3]));
+        assert!([DECK, PIER].contains(&out[3]));
     }
 }

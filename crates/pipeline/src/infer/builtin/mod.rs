@@ -15,7 +15,7 @@ use crate::cloud::PointCloud;
 use crate::geometry::spatial::voxel::VoxelGrid;
 use crate::geometry::Rng;
 use crate::infer::{Mask, Prompt, SegmentError, Segmenter};
-use crate::labels::UNANNOTATED;
+use crate::labels::{Label, UNANNOTATED};
 use crate::views::render::View;
 use features::{VoxelFeatures, N_FEATURES, N_GEOM};
 
@@ -101,8 +101,11 @@ impl Default for BuiltinParams {
 struct TrainingSet {
     x: Vec<f32>,
     y: Vec<u8>,
-    classes: Vec<u8>,
+    classes: Vec<Label>,
 }
+
+/// In the per-pixel (class index, confidence) table: the pixel has no point.
+const NO_POINT: u8 = u8::MAX;
 
 /// The builtin segmenter for one cloud (it holds the cloud's per-voxel features).
 pub struct BuiltinSegmenter {
@@ -132,12 +135,12 @@ impl BuiltinSegmenter {
             let mut by_class: Vec<Vec<usize>> = vec![Vec::new(); 256];
             for (px, &c) in pr.mask.data.iter().enumerate() {
                 if c != UNANNOTATED && pr.view.index[px] >= 0 {
-                    by_class[c as usize].push(px);
+                    by_class[c.index()].push(px);
                 }
             }
             lists.push(by_class);
         }
-        let classes: Vec<u8> = (0..255u8).filter(|&c| lists.iter().any(|l| !l[c as usize].is_empty())).collect();
+        let classes: Vec<Label> = (0..255u8).map(Label::from_id).filter(|&c| lists.iter().any(|l| !l[c.index()].is_empty())).collect();
         if classes.is_empty() {
             return Err(SegmentError::NoAnnotation);
         }
@@ -147,7 +150,7 @@ impl BuiltinSegmenter {
         let mut f = vec![0f32; nf];
         for (ci, &c) in classes.iter().enumerate() {
             for (pi, by_class) in lists.iter().enumerate() {
-                let list = &by_class[c as usize];
+                let list = &by_class[c.index()];
                 if list.is_empty() {
                     continue;
                 }
@@ -336,7 +339,7 @@ impl Segmenter for BuiltinSegmenter {
 
     /// The forest of [`Segmenter::segment`], trained on `prompts`, applied to the points'
     /// own features (their voxel's geometry and their colour), without any view.
-    fn classify_points(&self, prompts: &[Prompt<'_>], points: &[u32]) -> Result<Option<Vec<u8>>, SegmentError> {
+    fn classify_points(&self, prompts: &[Prompt<'_>], points: &[u32]) -> Result<Option<Vec<Label>>, SegmentError> {
         let nf = self.n_features();
         let TrainingSet { x, y, classes } = self.training_set(prompts)?;
         if classes.len() == 1 {
@@ -383,7 +386,7 @@ impl Segmenter for BuiltinSegmenter {
                 || (vec![0f32; nf], vec![0f32; n_classes]),
                 |(f, pr), &i| {
                     if i < 0 {
-                        return (UNANNOTATED, 0.0);
+                        return (NO_POINT, 0.0);
                     }
                     self.pixel_features(i as usize, f);
                     forest.predict(f, pr);
@@ -397,7 +400,7 @@ impl Segmenter for BuiltinSegmenter {
         let h = target.height as usize;
         out.data.par_iter_mut().enumerate().for_each(|(px, o)| {
             let (lab, _) = probs[px];
-            if lab == UNANNOTATED {
+            if lab == NO_POINT {
                 return;
             }
             if r == 0 {
@@ -415,7 +418,7 @@ impl Segmenter for BuiltinSegmenter {
                     }
                     let q = yy as usize * w + xx as usize;
                     let (l, c) = probs[q];
-                    if l == UNANNOTATED {
+                    if l == NO_POINT {
                         continue;
                     }
                     if (target.depth[q] - d0).abs() > self.params.smooth_depth_rel * d0 {

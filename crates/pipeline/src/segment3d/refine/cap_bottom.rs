@@ -7,12 +7,13 @@
 //! than `deck_top_tol` above it and cap points more than that below it are re-examined, own
 //! class excluded.
 
+use crate::labels::Label;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PIER, PIER_CAP};
 use crate::segment3d::refine::planes::{height_at, near_cells, PlaneModel};
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining pier points above a cap's bottom and cap points below it.
-pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     if model.cap_bottoms.is_empty() {
         return;
     }

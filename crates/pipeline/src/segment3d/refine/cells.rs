@@ -1,12 +1,13 @@
 //! Points pooled into cubic cells per class, for the component passes' connectivity.
 
+use crate::labels::Label;
 use std::collections::HashMap;
 
 use crate::geometry::spatial::cells::{connected_components, neighbours_26};
 use crate::geometry::Vec3;
 
 /// A cell: (class, x, y, z).
-pub type Cell = (u8, i64, i64, i64);
+pub type Cell = (Label, i64, i64, i64);
 
 /// Points of each class pooled into cubic cells.
 pub struct CellIndex {
@@ -16,16 +17,16 @@ pub struct CellIndex {
 
 impl CellIndex {
     /// Every point's cell of `size` metres.
-    pub fn new(points: &[Vec3], labels: &[u8], size: f32) -> CellIndex {
+    pub fn new(points: &[Vec3], labels: &[Label], size: f32) -> CellIndex {
         Self::build(points, labels, size, |_| true)
     }
 
     /// The index of class `c`'s points only (enough for [`CellIndex::components`] of `c`).
-    pub fn of_class(points: &[Vec3], labels: &[u8], size: f32, c: u8) -> CellIndex {
+    pub fn of_class(points: &[Vec3], labels: &[Label], size: f32, c: Label) -> CellIndex {
         Self::build(points, labels, size, |l| l == c)
     }
 
-    fn build(points: &[Vec3], labels: &[u8], size: f32, keep: impl Fn(u8) -> bool) -> CellIndex {
+    fn build(points: &[Vec3], labels: &[Label], size: f32, keep: impl Fn(Label) -> bool) -> CellIndex {
         let mut members: HashMap<Cell, Vec<u32>> = HashMap::new();
         for (i, (&q, &l)) in points.iter().zip(labels).enumerate() {
             if !keep(l) {
@@ -38,7 +39,7 @@ impl CellIndex {
     }
 
     /// Connected components (26-neighbourhood) of class `c`'s cells, deterministic order.
-    pub fn components(&self, c: u8) -> Vec<Vec<Cell>> {
+    pub fn components(&self, c: Label) -> Vec<Vec<Cell>> {
         let keys: Vec<_> = self.members.keys().copied().filter(|k| k.0 == c).collect();
         connected_components(&keys, move |(c, x, y, z)| neighbours_26((x, y, z)).map(move |(a, b, d)| (c, a, b, d)))
     }
@@ -49,7 +50,7 @@ impl CellIndex {
     }
 
     /// Whether a cell of one of `classes` is within `reach` cells of `cell` (Chebyshev).
-    pub fn touches(&self, cell: Cell, classes: &[u8], reach: i64) -> bool {
+    pub fn touches(&self, cell: Cell, classes: &[Label], reach: i64) -> bool {
         let (_, x, y, z) = cell;
         let r = -reach..=reach;
         classes.iter().any(|&s| r.clone().any(|dx| r.clone().any(|dy| r.clone().any(|dz| self.members.contains_key(&(s, x + dx, y + dy, z + dz))))))

@@ -42,6 +42,7 @@
 //! wall).
 
 use crate::geometry::spatial::cells::{connected_components, neighbours_8};
+use crate::labels::Label;
 use std::collections::HashMap;
 
 use rayon::prelude::*;
@@ -56,7 +57,7 @@ use crate::segment3d::refine::report::RefineReport;
 /// component and each reads the labels the previous ones left (columns side by side share
 /// points near their prisms), so it runs on a copy of the labels and proposes the
 /// differences, and its outside points for re-examination, pier excluded.
-pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let p = ctx.p;
     let cells = CellIndex::of_class(ctx.points, labels, ctx.adjacency, PIER);
     let comps: Vec<Vec<u32>> = cells.components(PIER).iter().map(|comp| cells.points_of(comp).collect()).collect();
@@ -130,7 +131,7 @@ pub struct ColumnReport {
 /// indices), as the refinement's component stage finds them. Returns what changed, and the
 /// pier points of analysed components that lie outside every footprint of their component
 /// (ground at a column's foot, a patch of something else), for the caller to re-examine.
-pub fn apply(points: &[Vec3], labels: &mut [u8], components: &[Vec<u32>], s: &ColumnSettings) -> (ColumnReport, Vec<u32>) {
+pub fn apply(points: &[Vec3], labels: &mut [Label], components: &[Vec<u32>], s: &ColumnSettings) -> (ColumnReport, Vec<u32>) {
     let (pier, cap) = (PIER, PIER_CAP);
     let (e1, e2) = crate::geometry::basis(s.up);
     let flat = |q: Vec3| [q.dot(e1), q.dot(e2)];
@@ -238,7 +239,7 @@ pub fn apply(points: &[Vec3], labels: &mut [u8], components: &[Vec<u32>], s: &Co
 }
 
 /// The height where the cap begins above a column: see the module documentation.
-fn cap_bottom(near: &[(u32, f32, f32)], labels: &[u8], from: f32, s: &ColumnSettings) -> Option<f32> {
+fn cap_bottom(near: &[(u32, f32, f32)], labels: &[Label], from: f32, s: &ColumnSettings) -> Option<f32> {
     let (pier, cap) = (PIER, PIER_CAP);
     let mut slices: HashMap<i64, (usize, usize)> = HashMap::new();
     for &(i, h, d) in near {
@@ -291,13 +292,14 @@ fn clusters_2d(pts: &[[f32; 2]], cell: f32) -> Vec<Vec<[f32; 2]>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::labels::OTHER;
 
     /// A wall pier (2 x 0.8 m, 5 m tall) under a cap (3 x 1.0 m, 1 m tall) as surface
     /// samples; returns points and ground truth.
-    fn pier_and_cap() -> (Vec<Vec3>, Vec<u8>) {
+    fn pier_and_cap() -> (Vec<Vec3>, Vec<Label>) {
         let mut pts = Vec::new();
         let mut lab = Vec::new();
-        let mut boxes = |hx: f32, hy: f32, z0: f32, z1: f32, class: u8, bottom: bool| {
+        let mut boxes = |hx: f32, hy: f32, z0: f32, z1: f32, class: Label, bottom: bool| {
             let step = 0.04;
             let mut z = z0;
             while z <= z1 {
@@ -354,7 +356,7 @@ mod tests {
         }
     }
 
-    fn pier_components(labels: &[u8]) -> Vec<Vec<u32>> {
+    fn pier_components(labels: &[Label]) -> Vec<Vec<u32>> {
         vec![(0..labels.len() as u32).filter(|&i| labels[i as usize] == PIER).collect()]
     }
 
@@ -362,7 +364,7 @@ mod tests {
     fn a_cap_band_voted_pier_goes_back_to_the_cap() {
         let (pts, truth) = pier_and_cap();
         // Votes: the lower 0.4 m of the cap is pier.
-        let mut lab: Vec<u8> = truth.iter().zip(&pts).map(|(&l, q)| if l == PIER_CAP && q.z < 5.4 { PIER } else { l }).collect();
+        let mut lab: Vec<Label> = truth.iter().zip(&pts).map(|(&l, q)| if l == PIER_CAP && q.z < 5.4 { PIER } else { l }).collect();
         let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
         assert!(wrong > 300);
         let comps = pier_components(&lab);
@@ -375,12 +377,12 @@ mod tests {
     #[test]
     fn a_column_top_voted_cap_and_a_face_voted_other_go_back_to_the_pier() {
         let (pts, truth) = pier_and_cap();
-        let mut lab: Vec<u8> = truth
+        let mut lab: Vec<Label> = truth
             .iter()
             .zip(&pts)
             .map(|(&l, q)| match l {
                 l if l == PIER && q.z > 4.6 => PIER_CAP,
-                l if l == PIER && q.y < -0.39 && q.z > 1.0 && q.z < 4.0 => 0,
+                l if l == PIER && q.y < -0.39 && q.z > 1.0 && q.z < 4.0 => OTHER,
                 l => l,
             })
             .collect();
@@ -396,7 +398,7 @@ mod tests {
         let (pts, truth) = pier_and_cap();
         let keep: Vec<usize> = (0..pts.len()).filter(|&i| truth[i] == PIER).collect();
         let pts: Vec<Vec3> = keep.iter().map(|&i| pts[i]).collect();
-        let mut lab: Vec<u8> = keep.iter().map(|&i| truth[i]).collect();
+        let mut lab: Vec<Label> = keep.iter().map(|&i| truth[i]).collect();
         let comps = pier_components(&lab);
         let (rep, _) = apply(&pts, &mut lab, &comps, &settings());
         assert_eq!(rep.with_cap, 0);

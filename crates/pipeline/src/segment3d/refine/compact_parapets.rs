@@ -8,13 +8,13 @@
 //! times longer, so it stays.
 
 use crate::geometry::Vec3;
-use crate::labels::OTHER;
+use crate::labels::{Label, OTHER};
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PARAPET};
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose setting compact parapet components to other.
-pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let p = ctx.p;
     let cells = CellIndex::of_class(ctx.points, labels, p.parapet_cell, PARAPET);
     for comp in cells.components(PARAPET) {

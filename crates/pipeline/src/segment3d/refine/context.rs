@@ -7,15 +7,15 @@ use rayon::prelude::*;
 
 use crate::geometry::spatial::kdtree::KdTree;
 use crate::geometry::Vec3;
-use crate::labels::{NUM_CLASSES, OTHER};
+use crate::labels::{Label, NUM_CLASSES, OTHER};
 use crate::segment3d::refine::params::RefineParams;
 
 pub use crate::labels::{CABLE, DECK, LIGHT, PARAPET, PIER, PIER_CAP, SUSPENDER, TOWER};
 
 /// The classes refined as planes.
-pub const PLANAR: [u8; 5] = [DECK, PARAPET, PIER, PIER_CAP, TOWER];
+pub const PLANAR: [Label; 5] = [DECK, PARAPET, PIER, PIER_CAP, TOWER];
 /// The classes refined as lines.
-pub const LINEAR: [u8; 3] = [CABLE, SUSPENDER, LIGHT];
+pub const LINEAR: [Label; 3] = [CABLE, SUSPENDER, LIGHT];
 
 /// The inputs every pass reads, built once per refinement.
 pub struct Context<'a> {
@@ -83,7 +83,7 @@ impl<'a> Context<'a> {
 }
 
 /// The points labelled `c`, ascending.
-pub fn class_points(labels: &[u8], c: u8) -> Vec<u32> {
+pub fn class_points(labels: &[Label], c: Label) -> Vec<u32> {
     (0..labels.len() as u32).filter(|&i| labels[i as usize] == c).collect()
 }
 
@@ -97,7 +97,7 @@ pub enum Proposal {
         own: bool,
     },
     /// Set this label.
-    Set(u8),
+    Set(Label),
 }
 
 /// The proposals of one stage's passes, at most one per point: the first pass to claim a
@@ -129,8 +129,8 @@ impl Proposals {
             Proposal::Reexamine { own: true } => 1,
             Proposal::Reexamine { own: false } => 2,
             Proposal::Set(l) => {
-                assert!((l as usize) < NUM_CLASSES, "label {l} outside the vocabulary");
-                3 + l
+                assert!(l.class().is_some(), "label {l} outside the vocabulary");
+                3 + l.id()
             }
         };
         true
@@ -144,11 +144,11 @@ impl Proposals {
     /// re-examined point taking the majority label of its `reexamine_k` nearest points that
     /// are not re-examined within `reach` (its own class excluded unless allowed), `other`
     /// when there are none. Returns how many labels changed.
-    pub fn apply(&self, ctx: &Context, labels: &mut [u8]) -> usize {
+    pub fn apply(&self, ctx: &Context, labels: &mut [Label]) -> usize {
         let mut changed = 0;
         for (l, &c) in labels.iter_mut().zip(&self.code) {
-            if c >= 3 && *l != c - 3 {
-                *l = c - 3;
+            if c >= 3 && *l != Label::from_id(c - 3) {
+                *l = Label::from_id(c - 3);
                 changed += 1;
             }
         }
@@ -158,8 +158,8 @@ impl Proposals {
         }
         let cap2 = ctx.reach * ctx.reach;
         let k = ctx.p.reexamine_k;
-        let labels_now: &[u8] = labels;
-        let new: Vec<u8> = todo
+        let labels_now: &[Label] = labels;
+        let new: Vec<Label> = todo
             .par_iter()
             .map_init(Vec::new, |buf, &i| {
                 let own = labels_now[i as usize];
@@ -168,15 +168,15 @@ impl Proposals {
                 let mut hist = [0u32; NUM_CLASSES];
                 for &(d2, j) in buf.iter() {
                     let l = labels_now[j as usize];
-                    if d2 <= cap2 && (l as usize) < NUM_CLASSES && (l != own || own_allowed) {
-                        hist[l as usize] += 1;
+                    if d2 <= cap2 && l.class().is_some() && (l != own || own_allowed) {
+                        hist[l.index()] += 1;
                     }
                 }
                 let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
                 if hist[best] == 0 {
                     OTHER
                 } else {
-                    best as u8
+                    Label::from_id(best as u8)
                 }
             })
             .collect();

@@ -15,6 +15,7 @@
 //! points left alone). What a cap voted deck leaves below the bottom are the cap's upright
 //! faces, which do not trigger it.
 
+use crate::labels::Label;
 use std::collections::{HashMap, HashSet};
 
 use crate::geometry::Vec3;
@@ -33,7 +34,7 @@ pub const UNDERSIDE_MAX_DEG: f32 = 45.0;
 pub const UNDERSIDE_MIN_POINTS: usize = 5;
 
 /// Propose re-examining deck points below the deck's bottom and cap points above it.
-pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let tol = ctx.p.deck_bottom_tol;
     let mut below = Vec::new();
     for (i, &l) in labels.iter().enumerate() {
@@ -74,6 +75,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Pro
 #[cfg(test)]
 mod tests {
     use crate::geometry::Vec3;
+    use crate::labels::Label;
     use crate::segment3d::refine::context::{DECK, PIER, PIER_CAP};
     use crate::segment3d::refine::tests::patch;
     use crate::segment3d::refine::{refine, RefineParams};
@@ -85,7 +87,7 @@ mod tests {
         // y -0.5..0.5, down to z -3). The cap's upper 0.4 m is voted deck.
         let mut pts = Vec::new();
         let mut truth = Vec::new();
-        let mut add = |pts: &mut Vec<Vec3>, lo: Vec3, du: Vec3, dv: Vec3, nu: usize, nv: usize, c: u8| {
+        let mut add = |pts: &mut Vec<Vec3>, lo: Vec3, du: Vec3, dv: Vec3, nu: usize, nv: usize, c: Label| {
             let n = pts.len();
             patch(pts, lo, du, dv, nu, nv);
             truth.resize(truth.len() + pts.len() - n, c);
@@ -126,6 +128,7 @@ mod tests {
 #[cfg(test)]
 mod unusual_tests {
     use crate::geometry::Vec3;
+    use crate::labels::Label;
     use crate::segment3d::refine::context::{DECK, PIER, PIER_CAP};
     use crate::segment3d::refine::tests::patch;
     use crate::segment3d::refine::{refine, RefineParams};
@@ -133,10 +136,10 @@ mod unusual_tests {
     /// Road at z 2 (40 x 8 m, pier line at x 20) over five girders whose underside is at z 1
     /// and, with `haunch`, deepens linearly to z 0.5 over the 4 m either side of the pier; a cap under them (a box from the girders' bottom at the pier down 0.8 m, x 19..21)
     /// on two wall piers. Correctly labelled.
-    fn bridge(haunch: bool) -> (Vec<Vec3>, Vec<u8>) {
+    fn bridge(haunch: bool) -> (Vec<Vec3>, Vec<Label>) {
         let s = 0.1;
         let (mut pts, mut lab) = (Vec::new(), Vec::new());
-        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<u8>, new: Vec<Vec3>, c: u8| {
+        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, new: Vec<Vec3>, c: Label| {
             lab.extend(std::iter::repeat_n(c, new.len()));
             pts.extend(new);
         };
@@ -196,7 +199,7 @@ mod unusual_tests {
         }
         // Under the narrow girders (|y| > 0.8) only the wide one's bottom, taken by its depth,
         // reaches them.
-        let under_narrow = |lab: &[u8]| (0..pts.len()).filter(|&i| truth[i] == PIER_CAP && pts[i].y.abs() > 0.8 && lab[i] != PIER_CAP).count();
+        let under_narrow = |lab: &[Label]| (0..pts.len()).filter(|&i| truth[i] == PIER_CAP && pts[i].y.abs() > 0.8 && lab[i] != PIER_CAP).count();
         let wrong = under_narrow(&lab);
         let mut by_piece = lab.clone();
         refine(&pts, &mut by_piece, Vec3::Z, 0.1, &RefineParams { bottom_by_depth: false, ..RefineParams::default() });

@@ -13,12 +13,13 @@
 //!   is road voted parapet; an upright one is the foot of a kerb or parapet face and stays.
 
 use crate::geometry::Vec3;
+use crate::labels::Label;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, LIGHT, PARAPET};
 use crate::segment3d::refine::planes::PlaneModel;
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining what stands on the road wrongly and road voted parapet.
-pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     if model.top.is_none() {
         return;
     }

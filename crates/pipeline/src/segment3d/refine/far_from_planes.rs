@@ -11,19 +11,19 @@
 //! plane (a curved or haunched soffit, an arch) the pass steps aside for that class
 //! (`far_stepped_aside` counts those points).
 
-use crate::labels::NUM_CLASSES;
+use crate::labels::{Label, NUM_CLASSES};
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PARAPET, PIER, PLANAR};
 use crate::segment3d::refine::planes::PlaneModel;
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining points far from every plane of their class.
-pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let limit = ctx.p.far_factor * ctx.inlier;
     let mut far: Vec<Vec<u32>> = vec![Vec::new(); NUM_CLASSES];
     let mut class_size = [0usize; NUM_CLASSES];
     for (i, &l) in labels.iter().enumerate() {
-        if (l as usize) < NUM_CLASSES {
-            class_size[l as usize] += 1;
+        if l.class().is_some() {
+            class_size[l.index()] += 1;
         }
         if !PLANAR.contains(&l) || l == PIER || props.is_claimed(i as u32) {
             continue;
@@ -34,7 +34,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Pro
             continue;
         }
         if dist > limit {
-            far[l as usize].push(i as u32);
+            far[l.index()].push(i as u32);
         }
     }
     for (c, pts) in far.iter().enumerate() {
@@ -52,13 +52,13 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Pro
 #[cfg(test)]
 mod tests {
     use crate::geometry::Vec3;
-    use crate::labels::OTHER;
+    use crate::labels::{Label, OTHER};
     use crate::segment3d::refine::context::DECK;
     use crate::segment3d::refine::{refine, RefineParams};
 
     /// A deck (road at 8 m over a soffit at `soffit(x)`) over ground, 30 x 10 m at 0.1 m,
     /// correctly labelled.
-    fn deck(soffit: impl Fn(f32) -> f32) -> (Vec<Vec3>, Vec<u8>) {
+    fn deck(soffit: impl Fn(f32) -> f32) -> (Vec<Vec3>, Vec<Label>) {
         let (mut points, mut labels) = (Vec::new(), Vec::new());
         for i in 0..300 {
             let x = i as f32 * 0.1;

@@ -68,13 +68,14 @@ pub use protect::protect;
 pub use report::RefineReport;
 
 use crate::geometry::Vec3;
+use crate::labels::Label;
 use context::{Context, Proposals};
 
 /// A pass as the driver runs it: it reads the labels and proposes.
-type Pass<'a> = (&'static str, &'a dyn Fn(&[u8], &mut Proposals, &mut RefineReport));
+type Pass<'a> = (&'static str, &'a dyn Fn(&[Label], &mut Proposals, &mut RefineReport));
 
 /// Run one stage: every pass that is on proposes, in order, then the proposals are applied.
-fn stage(ctx: &Context, labels: &mut [u8], rep: &mut RefineReport, passes: &[Pass]) {
+fn stage(ctx: &Context, labels: &mut [Label], rep: &mut RefineReport, passes: &[Pass]) {
     let mut props = Proposals::new(labels.len());
     for (name, pass) in passes {
         debug_assert!(PASSES.contains(name), "{name} is not in PASSES");
@@ -86,7 +87,7 @@ fn stage(ctx: &Context, labels: &mut [u8], rep: &mut RefineReport, passes: &[Pas
 }
 
 /// Refine `labels` in place (see the module documentation for the passes and their order).
-pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &RefineParams) -> RefineReport {
+pub fn refine(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> RefineReport {
     let mut rep = RefineReport::default();
     if !p.enabled || points.is_empty() {
         return rep;
@@ -123,9 +124,8 @@ pub fn refine(points: &[Vec3], labels: &mut [u8], up: Vec3, voxel: f32, p: &Refi
     let cells = cells::CellIndex::new(points, labels, ctx.adjacency);
     let cells = &cells;
     // (Classes neither pass judges, other and cables, get none.)
-    let judged = |c: u8| c != crate::labels::OTHER && (!context::LINEAR.contains(&c) || !unsupported::carriers(c).is_empty());
-    let components: Vec<Vec<Vec<cells::Cell>>> =
-        (0..crate::labels::NUM_CLASSES as u8).map(|c| if judged(c) { cells.components(c) } else { Vec::new() }).collect();
+    let judged = |c: Label| c != crate::labels::OTHER && (!context::LINEAR.contains(&c) || !unsupported::carriers(c).is_empty());
+    let components: Vec<Vec<Vec<cells::Cell>>> = Label::all().map(|c| if judged(c) { cells.components(c) } else { Vec::new() }).collect();
     let components = &components;
     stage(
         ctx,
@@ -154,7 +154,7 @@ pub(crate) mod tests {
     }
 
     /// Road (deck) at z 0, 20 x 4 m, with a parapet wall rising from y = 4.
-    pub fn road_and_wall() -> (Vec<Vec3>, Vec<u8>) {
+    pub fn road_and_wall() -> (Vec<Vec3>, Vec<Label>) {
         let mut pts = Vec::new();
         patch(&mut pts, Vec3::new(0.0, 0.0, 0.0), Vec3::X * 0.1, Vec3::Y * 0.1, 200, 40);
         let n_road = pts.len();

@@ -5,12 +5,13 @@
 //! excluded (wing walls beside the approaches, a fence on the bank). Without any deck the
 //! pass steps aside.
 
+use crate::labels::Label;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PARAPET};
 use crate::segment3d::refine::planes::PlaneModel;
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining parapet points off the deck's footprint.
-pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     if !model.has_deck() {
         return;
     }

@@ -9,15 +9,15 @@
 
 use rayon::prelude::*;
 
-use crate::labels::NUM_CLASSES;
+use crate::labels::Label;
 use crate::segment3d::refine::context::{class_points, Context, Proposal, Proposals};
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining each class's outliers.
-pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let (points, p) = (ctx.points, ctx.p);
     let mean_dist = |buf: &[(f32, u32)]| buf.iter().skip(1).map(|e| e.0.sqrt()).sum::<f32>() / p.outlier_k as f32;
-    for c in 1..NUM_CLASSES as u8 {
+    for c in Label::components() {
         let idx = class_points(labels, c);
         if idx.len() <= p.outlier_k + 1 {
             continue;

@@ -6,11 +6,12 @@
 //! battered (tapered) face within `90° − horizontal_deg` of vertical is upright and stays.
 
 use crate::geometry::Vec3;
+use crate::labels::Label;
 use crate::segment3d::refine::context::{class_points, Context, Proposal, Proposals, PIER};
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining pier points on horizontal surfaces.
-pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let pier: Vec<u32> = class_points(labels, PIER).into_iter().filter(|&i| !props.is_claimed(i)).collect();
     let up = ctx.up;
     let flat = ctx.local_normals(&pier, |_| true, |n: Vec3| n.dot(up).abs() >= ctx.cos_h);

@@ -3,6 +3,7 @@
 //! bottoms (girder undersides, a slab's soffit), the pier caps' bottoms, and the deck's
 //! footprint. Built once, from the labels the outlier stage left, before the plane passes.
 
+use crate::labels::Label;
 use std::collections::{HashMap, HashSet};
 
 use crate::geometry::spatial::cells::{connected_components, neighbours_26};
@@ -74,9 +75,9 @@ fn parallel_at(top: Option<&Plane>, b: &Plane, q: Vec3, up: Vec3) -> f32 {
 /// The planes of the planar classes and the relations the plane passes use.
 pub struct PlaneModel {
     /// Planes per class id (classes with at least 3 points).
-    pub planes: HashMap<u8, Vec<Plane>>,
+    pub planes: HashMap<Label, Vec<Plane>>,
     /// (class, planes found), in [`PLANAR`] order, for the report.
-    pub counts: Vec<(u8, usize)>,
+    pub counts: Vec<(Label, usize)>,
     /// The deck top: the highest near-horizontal deck plane holding at least `deck_top_share`
     /// of the deck's sample.
     pub top: Option<Plane>,
@@ -104,27 +105,27 @@ impl PlaneModel {
     /// height is taken as a plane parallel to the deck top through the bottom's mean height:
     /// a girder's underside is a narrow strip, and its own fit's tilt across the strip,
     /// extrapolated a metre aside, is off by centimetres. (Bottoms need a deck top.)
-    pub fn build(ctx: &Context, labels: &[u8]) -> PlaneModel {
+    pub fn build(ctx: &Context, labels: &[Label]) -> PlaneModel {
         let (points, up, p) = (ctx.points, ctx.up, ctx.p);
         let grid = Footprint::new(up, p.footprint_cell);
-        let mut planes: HashMap<u8, Vec<Plane>> = HashMap::new();
+        let mut planes: HashMap<Label, Vec<Plane>> = HashMap::new();
         let mut counts = Vec::new();
         let mut class_size = [0usize; 256];
         for &l in labels {
-            class_size[l as usize] += 1;
+            class_size[l.index()] += 1;
         }
         for &c in &PLANAR {
-            if class_size[c as usize] < 3 {
+            if class_size[c.index()] < 3 {
                 continue;
             }
             let idx = crate::segment3d::refine::context::class_points(labels, c);
-            let found = extract_planes(points, &idx, up, ctx.inlier, p, c as u64);
+            let found = extract_planes(points, &idx, up, ctx.inlier, p, c.id() as u64);
             counts.push((c, found.len()));
             planes.insert(c, found);
         }
         let deck_cells: HashSet<(i64, i64)> = labels.iter().enumerate().filter(|(_, &l)| l == DECK).map(|(i, _)| grid.key(points[i])).collect();
         let deck_planes = planes.get(&DECK).map(|v| v.as_slice()).unwrap_or(&[]);
-        let sample_n = class_size[DECK as usize].min(p.plane_sample_points).max(1);
+        let sample_n = class_size[DECK.index()].min(p.plane_sample_points).max(1);
         let top = deck_planes
             .iter()
             .filter(|pl| pl.n.dot(up).abs() >= ctx.cos_h && pl.support as f32 >= p.deck_top_share * sample_n as f32)
@@ -236,7 +237,7 @@ impl PlaneModel {
     }
 
     /// The plane of class `l` nearest to `q` and its distance, when the class has planes.
-    pub fn nearest(&self, l: u8, q: Vec3) -> Option<(f32, &Plane)> {
+    pub fn nearest(&self, l: Label, q: Vec3) -> Option<(f32, &Plane)> {
         self.planes.get(&l)?.iter().map(|pl| ((pl.n.dot(q) - pl.d).abs(), pl)).min_by(|a, b| a.0.total_cmp(&b.0))
     }
 

@@ -11,13 +11,14 @@
 use crate::geometry::eigen::symmetric_eigen;
 use crate::geometry::pca::covariance;
 use crate::geometry::Vec3;
+use crate::labels::Label;
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, LIGHT};
 use crate::segment3d::refine::planes::PlaneModel;
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose setting to light the points around each pole's axis below its lowest light point.
-pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     if model.top.is_none() {
         return;
     }

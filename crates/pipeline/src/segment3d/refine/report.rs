@@ -1,5 +1,7 @@
 //! What the passes changed, counted per pass.
 
+use crate::labels::Label;
+
 /// Points each rule changed.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RefineReport {
@@ -50,5 +52,5 @@ pub struct RefineReport {
     /// Of all re-examined points, those whose label changed.
     pub changed: usize,
     /// Planes found per class id.
-    pub planes: Vec<(u8, usize)>,
+    pub planes: Vec<(Label, usize)>,
 }

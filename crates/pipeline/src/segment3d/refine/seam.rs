@@ -8,12 +8,13 @@
 //! road level, the other side of the seam, are the deck-top pass's.)
 
 use crate::geometry::Vec3;
+use crate::labels::Label;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK};
 use crate::segment3d::refine::planes::PlaneModel;
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining deck points on upright surfaces just above the road.
-pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     if model.top.is_none() {
         return;
     }

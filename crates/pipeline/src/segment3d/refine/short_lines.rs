@@ -10,6 +10,7 @@
 //! Off by default: it never raised a scan's mean IoU in the tuning set's per-pass ablation
 //! and lowered suspension bridges' by 0.15 on average (docs/quality.md).
 
+use crate::labels::Label;
 use std::collections::HashMap;
 
 use rayon::prelude::*;
@@ -22,7 +23,7 @@ use crate::segment3d::refine::params::RefineParams;
 use crate::segment3d::refine::report::RefineReport;
 
 /// Propose re-examining the points of short linear fragments.
-pub fn propose(ctx: &Context, labels: &[u8], props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let cell = ctx.p.line_cell.unwrap_or(2.0 * ctx.voxel);
     for &c in &LINEAR {
         let idx = class_points(labels, c);

@@ -2,7 +2,7 @@
 //! `adjacency`, 26-connected) are re-examined, own class allowed. Not the linear classes: a
 //! sparsely sampled suspender is a string of tiny pieces, whole nonetheless.
 
-use crate::labels::NUM_CLASSES;
+use crate::labels::Label;
 use crate::segment3d::refine::cells::{Cell, CellIndex};
 use crate::segment3d::refine::context::{Proposal, Proposals, LINEAR};
 use crate::segment3d::refine::report::RefineReport;
@@ -10,8 +10,8 @@ use crate::segment3d::refine::report::RefineReport;
 /// Propose re-examining the points of small components; `cells` indexes every point and
 /// `components[c]` are class `c`'s components in it.
 pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], min_points: usize, props: &mut Proposals, rep: &mut RefineReport) {
-    for c in (1..NUM_CLASSES as u8).filter(|c| !LINEAR.contains(c)) {
-        for comp in &components[c as usize] {
+    for c in Label::components().filter(|c| !LINEAR.contains(c)) {
+        for comp in &components[c.index()] {
             let n: usize = comp.iter().map(|cell| cells.members[cell].len()).sum();
             if n < min_points {
                 for i in cells.points_of(comp) {

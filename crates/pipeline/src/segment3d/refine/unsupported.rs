@@ -9,20 +9,20 @@
 //! has a piece that touches only its anchorage. Components another pass of the stage has
 //! claimed (small components) are not judged.
 
-use crate::labels::{Class, NUM_CLASSES, OTHER};
+use crate::labels::{Class, Label, NUM_CLASSES, OTHER};
 use crate::segment3d::refine::cells::{Cell, CellIndex};
 use crate::segment3d::refine::context::{Proposal, Proposals};
 use crate::segment3d::refine::report::RefineReport;
 
 /// The classes one of which a component of `c` must touch.
-pub fn carriers(c: u8) -> &'static [u8] {
+pub fn carriers(c: Label) -> &'static [Label] {
     use Class::*;
-    const PIER_CAP: &[u8] = &[Pier.id()];
-    const PARAPET: &[u8] = &[Deck.id()];
-    const PIER: &[u8] = &[PierCap.id(), Deck.id(), Tower.id()];
-    const LIGHT: &[u8] = &[Deck.id(), Parapet.id(), Tower.id()];
-    const SUSPENDER: &[u8] = &[Cable.id(), Deck.id()];
-    match Class::from_id(c) {
+    const PIER_CAP: &[Label] = &[Pier.label()];
+    const PARAPET: &[Label] = &[Deck.label()];
+    const PIER: &[Label] = &[PierCap.label(), Deck.label(), Tower.label()];
+    const LIGHT: &[Label] = &[Deck.label(), Parapet.label(), Tower.label()];
+    const SUSPENDER: &[Label] = &[Cable.label(), Deck.label()];
+    match c.class() {
         Some(PierCap) => PIER_CAP,
         Some(Parapet) => PARAPET,
         Some(Pier) => PIER,
@@ -34,19 +34,19 @@ pub fn carriers(c: u8) -> &'static [u8] {
 
 /// Propose setting unsupported components to other; `cells` indexes every point of `labels`
 /// and `components[c]` are class `c`'s components in it.
-pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], labels: &[u8], reach: u32, props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], labels: &[Label], reach: u32, props: &mut Proposals, rep: &mut RefineReport) {
     let mut present = [false; NUM_CLASSES];
     for &l in labels {
-        if (l as usize) < NUM_CLASSES {
-            present[l as usize] = true;
+        if l.class().is_some() {
+            present[l.index()] = true;
         }
     }
-    for c in 1..NUM_CLASSES as u8 {
-        let carriers: Vec<u8> = carriers(c).iter().copied().filter(|&s| present[s as usize]).collect();
+    for c in Label::components() {
+        let carriers: Vec<Label> = carriers(c).iter().copied().filter(|&s| present[s.index()]).collect();
         if carriers.is_empty() {
             continue;
         }
-        for comp in &components[c as usize] {
+        for comp in &components[c.index()] {
             if cells.points_of(comp).any(|i| props.is_claimed(i)) {
                 continue;
             }
@@ -63,7 +63,7 @@ pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], labels: &[u8], 
 #[cfg(test)]
 mod tests {
     use crate::geometry::Vec3;
-    use crate::labels::OTHER;
+    use crate::labels::{Label, OTHER};
     use crate::segment3d::refine::context::{DECK, PIER, PIER_CAP};
     use crate::segment3d::refine::tests::patch;
     use crate::segment3d::refine::{refine, RefineParams};
@@ -73,7 +73,7 @@ mod tests {
         // Deck slab at z 5; a cap block under it on a pier column, a second block on nothing.
         let mut pts = Vec::new();
         let mut lab = Vec::new();
-        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<u8>, from: usize, c: u8| lab.extend(std::iter::repeat_n(c, pts.len() - from));
+        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, from: usize, c: Label| lab.extend(std::iter::repeat_n(c, pts.len() - from));
         let n = pts.len();
         patch(&mut pts, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 300, 40);
         add(&mut pts, &mut lab, n, DECK);
