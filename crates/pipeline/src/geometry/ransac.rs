@@ -17,8 +17,8 @@
 
 use rayon::prelude::*;
 
-use crate::geometry::eigen::symmetric_eigen;
-use crate::geometry::{Mat3, Rng, Vec3};
+use crate::geometry::pca::fit_plane_nondegenerate;
+use crate::geometry::{Rng, Vec3};
 
 /// Points per block of the inlier counter: 3 x 4 KiB of coordinates, in L1 beside the counts.
 pub const BLOCK: usize = 1024;
@@ -109,7 +109,7 @@ pub fn segment_plane(points: &[Vec3], p: &RansacParams) -> Result<PlaneFit, Rans
     let (n0, d0) = planes[best];
     let first = inliers_of(points, n0, d0, p.distance);
     let sel: Vec<Vec3> = first.iter().map(|&i| points[i as usize]).collect();
-    let (normal, d) = fit_least_squares(&sel).unwrap_or((n0, d0));
+    let (normal, d) = fit_plane_nondegenerate(&sel).unwrap_or((n0, d0));
     let inliers = inliers_of(points, normal, d, p.distance);
     let sq: f64 = inliers.iter().map(|&i| ((normal.dot(points[i as usize]) - d) as f64).powi(2)).sum();
     let rmse = (sq / inliers.len().max(1) as f64).sqrt() as f32;
@@ -158,42 +158,26 @@ pub fn inliers_of(points: &[Vec3], n: Vec3, d: f32, distance: f32) -> Vec<u32> {
     points.par_iter().enumerate().filter_map(|(i, q)| ((n.dot(*q) - d).abs() <= distance).then_some(i as u32)).collect()
 }
 
+/// The plane through three points; None when they are (nearly) collinear: the triangle's
+/// doubled area is at most 1e-6 of its longest edge squared (a relative test, so it means
+/// the same at any scale).
+pub fn plane_through(a: Vec3, b: Vec3, c: Vec3) -> Option<(Vec3, f32)> {
+    let n = (b - a).cross(c - a);
+    let len = n.length();
+    let scale = (b - a).length_squared().max((c - a).length_squared()).max((c - b).length_squared());
+    if len.is_nan() || len <= 1e-6 * scale {
+        return None;
+    }
+    let n = n / len;
+    Some((n, n.dot(a)))
+}
+
 /// The plane through a sample: exact through three points, least squares through more.
 fn fit_sample(s: &[Vec3]) -> Option<(Vec3, f32)> {
     if s.len() == 3 {
-        let n = (s[1] - s[0]).cross(s[2] - s[0]);
-        let len = n.length();
-        // Relative test: the triangle's area against its longest edge squared.
-        let scale = (s[1] - s[0]).length_squared().max((s[2] - s[0]).length_squared()).max((s[2] - s[1]).length_squared());
-        if len.is_nan() || len <= 1e-6 * scale {
-            return None;
-        }
-        let n = n / len;
-        return Some((n, n.dot(s[0])));
+        return plane_through(s[0], s[1], s[2]);
     }
-    fit_least_squares(s)
-}
-
-/// Least-squares plane: the normal is the covariance's smallest-eigenvalue eigenvector.
-pub fn fit_least_squares(pts: &[Vec3]) -> Option<(Vec3, f32)> {
-    if pts.len() < 3 {
-        return None;
-    }
-    let c = pts.iter().fold(glam::DVec3::ZERO, |s, q| s + q.as_dvec3()) / pts.len() as f64;
-    let mut m = [[0f64; 3]; 3];
-    for q in pts {
-        let e = q.as_dvec3() - c;
-        for (r, row) in m.iter_mut().enumerate() {
-            for (k, v) in row.iter_mut().enumerate() {
-                *v += e[r] * e[k];
-            }
-        }
-    }
-    let cov = Mat3::from_cols_array_2d(&m.map(|r| r.map(|v| (v / pts.len() as f64) as f32)));
-    let (vals, vecs) = symmetric_eigen(cov);
-    let n = vecs[2].normalize();
-    // A line or a point has two (near) zero eigenvalues: no plane.
-    (n.is_finite() && vals[1] > 1e-12 * vals[0].max(1e-30)).then(|| (n, n.dot(c.as_vec3())))
+    fit_plane_nondegenerate(s)
 }
 
 #[cfg(test)]

@@ -284,15 +284,7 @@ pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &R
             .collect();
         let planes: Vec<(Vec3, f32)> = samples
             .iter()
-            .map(|&(a, b, c)| {
-                let n = (b - a).cross(c - a);
-                let len = n.length();
-                if len < 1e-9 {
-                    return (Vec3::ZERO, f32::INFINITY);
-                }
-                let n = n / len;
-                (n, n.dot(a))
-            })
+            .map(|&(a, b, c)| crate::geometry::ransac::plane_through(a, b, c).unwrap_or((Vec3::ZERO, f32::INFINITY)))
             .collect();
         let counts = crate::geometry::ransac::count_inliers(&rest, &planes, inlier);
         let mut hyp: Vec<(usize, usize, Vec3, f32)> =
