@@ -23,13 +23,15 @@
 //! [`progress`] reports long work; [`error`] is the pipeline's error type.
 //!
 //! Shared by every stage and owned by none: [`geometry`] (vector types, PRNG, boxes, the
-//! symmetric eigen-solver, RANSAC planes, the k-d tree and the voxel grid) and [`labels`]
-//! (the class table). Dependencies point down: `run` → stages → `geometry` / `labels`.
+//! symmetric eigen-solver, PCA and plane fits, RANSAC planes, the k-d tree and the voxel
+//! grid) and [`labels`] (the class table and the [`labels::Label`] type every stage labels
+//! points and pixels with). Dependencies point down: `run` → stages → `geometry` / `labels`.
 //!
 //! The `bridgeseg-synth` crate (`crates/synth`) builds procedural bridges and scans them by
 //! simulated terrestrial laser scanning; it is the project's own test and benchmark data.
 //!
-//! Conventions: metres; +z is up; label ids are those of [`labels`].
+//! Conventions: metres; +z is up; labels are [`labels::Label`]s (their byte ids appear only
+//! in I/O: files, PNG masks, the service's stored rows).
 #![deny(missing_docs)]
 
 pub mod budget;
