@@ -35,6 +35,10 @@ struct Case {
     span: Option<f64>,
     #[serde(default)]
     layout: synth::Layout,
+    #[serde(default)]
+    deck: synth::DeckSection,
+    #[serde(default)]
+    pier: synth::PierStyle,
 }
 
 impl Case {
@@ -47,6 +51,8 @@ impl Case {
             georef: self.georef,
             span: self.span,
             layout: self.layout,
+            deck: self.deck,
+            pier: self.pier,
             ..Default::default()
         }
     }
@@ -61,6 +67,12 @@ impl Case {
         }
         if let Some(l) = self.span {
             s += &format!(" span {l}");
+        }
+        if self.deck != synth::DeckSection::default() {
+            s += &format!(" {:?} deck", self.deck).to_lowercase();
+        }
+        if self.pier != synth::PierStyle::default() {
+            s += &format!(" {:?}", self.pier).to_lowercase();
         }
         if self.layout != synth::Layout::Standard {
             s += &format!(" {:?}", self.layout).to_lowercase();

@@ -46,12 +46,27 @@ pub(super) struct SynthArgs {
     /// Scanner layout: standard, one_bank, few, mobile (along the deck) or uav (top-down).
     #[arg(long, default_value = "standard")]
     pub(super) layout: synth::Layout,
+    /// Beam bridges: deck section, girders (slab on girders) or box (box girder).
+    #[arg(long, default_value = "girders")]
+    pub(super) deck: synth::DeckSection,
+    /// Beam bridges: pier style, columns (1-4 under a cap, drawn by the seed), hammerhead or
+    /// wall (no cap).
+    #[arg(long, default_value = "columns")]
+    pub(super) pier: synth::PierStyle,
     /// Output file; the extension picks the format (.ply, .las, .laz, .xyz).
     #[arg(long, short, default_value = "scan.ply")]
     pub(super) out: PathBuf,
     /// Print the summary as JSON.
     #[arg(long)]
     pub(super) json: bool,
+}
+/// `--deck` and `--pier` shape beam bridges only.
+pub(super) fn check_beam_only(p: &SynthParams) -> Result<()> {
+    anyhow::ensure!(
+        p.kind == BridgeKind::Beam || (p.deck == synth::DeckSection::default() && p.pier == synth::PierStyle::default()),
+        "--deck and --pier shape beam bridges; a suspension bridge has its own deck and tower piers"
+    );
+    Ok(())
 }
 /// A span length for `synth --span`: 5 m to 2 km.
 pub(super) fn parse_span(s: &str) -> Result<f64, String> {
@@ -98,7 +113,10 @@ pub(super) fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
         noise: a.noise,
         span: a.span,
         layout: a.layout,
+        deck: a.deck,
+        pier: a.pier,
     };
+    check_beam_only(&params)?;
     anyhow::ensure!(a.noise >= 0.0 && a.noise.is_finite(), "--noise must be a non-negative number of metres");
     anyhow::ensure!(a.points >= 100, "--points must be at least 100");
     files::format_of(&a.out)?;

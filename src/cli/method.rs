@@ -98,6 +98,12 @@ pub(super) struct DemoArgs {
     /// Scanner layout (see `synth --layout`).
     #[arg(long, default_value = "standard")]
     pub(super) layout: synth::Layout,
+    /// Beam bridges: deck section (see `synth --deck`).
+    #[arg(long, default_value = "girders")]
+    pub(super) deck: synth::DeckSection,
+    /// Beam bridges: pier style (see `synth --pier`).
+    #[arg(long, default_value = "columns")]
+    pub(super) pier: synth::PierStyle,
     /// Pipeline parameters (JSON, any subset; see `Params`).
     #[arg(long)]
     pub(super) params: Option<PathBuf>,
@@ -287,8 +293,11 @@ pub(super) fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
         georef: a.georef,
         span: a.span,
         layout: a.layout,
+        deck: a.deck,
+        pier: a.pier,
         ..Default::default()
     };
+    super::data::check_beam_only(&synth)?;
     let cloud = synth::generate(&synth, &bar);
     let scan = a.out.join("scan.ply");
     files::write_cloud(&scan, &cloud, None, &WriteOptions::default())?;

@@ -75,6 +75,66 @@ pub struct SynthParams {
     /// Where the scanner stands (see [`Layout`]).
     #[serde(default)]
     pub layout: Layout,
+    /// Deck cross-section of a beam bridge (see [`DeckSection`]); suspension bridges have
+    /// their own.
+    #[serde(default)]
+    pub deck: DeckSection,
+    /// Pier style of a beam bridge (see [`PierStyle`]).
+    #[serde(default)]
+    pub pier: PierStyle,
+}
+
+/// Deck cross-section of a beam bridge. Every section keeps the seed's other draws, so
+/// `--deck box` changes only the deck.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DeckSection {
+    /// A slab on 3-6 rectangular girders (the suite's tuning section).
+    #[default]
+    Girders,
+    /// A single-cell box girder: the slab cantilevers out over two inclined webs and a bottom
+    /// slab half the deck's width; the soffit is the narrow bottom slab plus the wings' underside
+    /// one box depth higher, not one plane.
+    Box,
+}
+
+impl std::str::FromStr for DeckSection {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "girders" => Ok(DeckSection::Girders),
+            "box" => Ok(DeckSection::Box),
+            _ => Err(format!("unknown deck section {s:?}; expected girders or box")),
+        }
+    }
+}
+
+/// Pier style of a beam bridge. Every style keeps the seed's other draws.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PierStyle {
+    /// Drawn by the seed: 1-4 round or rectangular columns under a rectangular cap (the
+    /// suite's tuning piers).
+    #[default]
+    Columns,
+    /// One column under a long cap whose underside steps up towards its tips (a cantilevered
+    /// hammerhead, 1.65 times the drawn cap depth), so the cap's bottom is not one plane.
+    Hammerhead,
+    /// A wall nearly the deck's width and no cap: the girders sit on the wall (there is no
+    /// pier cap class in the scan).
+    Wall,
+}
+
+impl std::str::FromStr for PierStyle {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "columns" => Ok(PierStyle::Columns),
+            "hammerhead" => Ok(PierStyle::Hammerhead),
+            "wall" => Ok(PierStyle::Wall),
+            _ => Err(format!("unknown pier style {s:?}; expected columns, hammerhead or wall")),
+        }
+    }
 }
 
 /// Scanner layout: which stations scan the bridge.
@@ -125,6 +185,8 @@ impl Default for SynthParams {
             noise: 0.003,
             span: None,
             layout: Layout::Standard,
+            deck: DeckSection::Girders,
+            pier: PierStyle::Columns,
         }
     }
 }
@@ -512,6 +574,19 @@ impl Builder<'_> {
         self.add(shape, class, CONCRETE, 0.55);
     }
 
+    /// Concrete without the per-solid colour draw, for the variant members, so that the
+    /// seed's later draws (and so the rest of the bridge) stay those of the default.
+    fn concrete_fixed(&mut self, shape: Shape, class: Class) {
+        self.solids.push(Solid { shape, label: class.label(), color: CONCRETE, reflect: 0.55 });
+    }
+
+    /// Consume `n` draws, as the default members a variant replaces would have.
+    fn skip_draws(&mut self, n: usize) {
+        for _ in 0..n {
+            self.rng.f64();
+        }
+    }
+
     /// Railing parapet along x from x0 to x1 at lateral position y, on a deck top at z.
     fn railing(&mut self, x0: f64, x1: f64, y: f64, z: f64, height: f64) {
         let post = self.rng.range(1.5, 2.5);
@@ -544,7 +619,7 @@ impl Builder<'_> {
 }
 
 /// Build a beam bridge along +x from 0 to its length. Returns (solids, ground, stations).
-fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
+fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>, deck: DeckSection, pier: PierStyle) -> Scene {
     let n_spans = rng.int(2, 4) as usize;
     let spans: Vec<f64> = (0..n_spans).map(|_| rng.range(15.0, 30.0)).map(|s| span.map_or(s, |l| l * s / 22.5)).collect();
     let len: f64 = spans.iter().sum();
@@ -562,9 +637,27 @@ fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     b.add(Shape::aabox(DVec3::new(0.0, -width / 2.0 + 0.5, z_top - 0.05), DVec3::new(len, width / 2.0 - 0.5, z_top)), Class::Deck, ASPHALT, 0.25);
     let n_girders = b.rng.int(3, 6) as usize;
     let gw = b.rng.range(0.35, 0.6);
-    for k in 0..n_girders {
-        let y = -width * 0.4 + width * 0.8 * k as f64 / (n_girders - 1) as f64;
-        b.concrete(Shape::aabox(DVec3::new(0.0, y - gw / 2.0, z_soffit), DVec3::new(len, y + gw / 2.0, z_slab)), Class::Deck);
+    match deck {
+        DeckSection::Girders => {
+            for k in 0..n_girders {
+                let y = -width * 0.4 + width * 0.8 * k as f64 / (n_girders - 1) as f64;
+                b.concrete(Shape::aabox(DVec3::new(0.0, y - gw / 2.0, z_soffit), DVec3::new(len, y + gw / 2.0, z_slab)), Class::Deck);
+            }
+        }
+        DeckSection::Box => {
+            b.skip_draws(n_girders);
+            // Bottom slab half the deck's width; webs from its edges up to the slab at 0.6 of
+            // the width, 0.35 m thick.
+            let (wb, wt, t) = (width * 0.5, width * 0.6, 0.35);
+            b.concrete_fixed(Shape::aabox(DVec3::new(0.0, -wb / 2.0, z_soffit), DVec3::new(len, wb / 2.0, z_soffit + 0.25)), Class::Deck);
+            for side in [-1.0, 1.0] {
+                let (lo, hi) = (DVec3::new(0.0, side * wb / 2.0, z_soffit), DVec3::new(0.0, side * wt / 2.0, z_slab));
+                let up = (hi - lo).normalize();
+                let c = DVec3::new(len / 2.0, (lo.y + hi.y) / 2.0 - side * t / 2.0 * up.z, (lo.z + hi.z) / 2.0 + side * t / 2.0 * up.y);
+                let h = DVec3::new(len / 2.0, (hi - lo).length() / 2.0, t / 2.0);
+                b.concrete_fixed(Shape::Box { c, ax: [DVec3::X, up, DVec3::X.cross(up)], h }, Class::Deck);
+            }
+        }
     }
 
     // Parapets.
@@ -601,6 +694,14 @@ fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
             Class::PierCap,
         );
         let z_col = z_soffit - cap_h;
+        if pier != PierStyle::Columns {
+            // The cap and the columns' draws, then the variant, whose members draw nothing.
+            let extra = if n_cols == 1 { 0 } else { n_cols };
+            b.solids.pop();
+            b.skip_draws(n_cols + extra);
+            pier_variant(&mut b, pier, DVec3::new(x, 0.0, 0.0), across, along, z_soffit, cap_len, cap_w, cap_h, round);
+            continue;
+        }
         for k in 0..n_cols {
             let f = if n_cols == 1 { 0.0 } else { -0.5 + k as f64 / (n_cols - 1) as f64 };
             let c = DVec3::new(x, 0.0, 0.0) + across * (f * cap_len * 0.75);
@@ -697,6 +798,38 @@ fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     }
     let ground = (DVec3::new(-margin, -half_w, 0.0), DVec3::new(len + margin, half_w, 0.0));
     Scene::new(b.solids, ground, stations)
+}
+
+/// A hammerhead or wall pier line at `base` (ground level) under a deck soffit at `z_soffit`,
+/// with the drawn cap's length, width and depth (see [`PierStyle`]).
+#[allow(clippy::too_many_arguments)] // the drawn pier line, passed as drawn
+fn pier_variant(b: &mut Builder, style: PierStyle, base: DVec3, across: DVec3, along: DVec3, z_soffit: f64, cap_len: f64, cap_w: f64, cap_h: f64, round: bool) {
+    let boxed = |c: DVec3, h: DVec3| Shape::Box { c, ax: [across, along, DVec3::Z], h };
+    match style {
+        PierStyle::Columns => unreachable!("drawn by beam()"),
+        PierStyle::Hammerhead => {
+            let w = cap_w * 1.2;
+            // The full-length top, then three steps narrowing towards the column.
+            let mut z = z_soffit - cap_h * 0.6;
+            b.concrete_fixed(boxed(DVec3::new(base.x, base.y, z + cap_h * 0.3), DVec3::new(cap_len / 2.0, w / 2.0, cap_h * 0.3)), Class::PierCap);
+            for f in [0.8, 0.6, 0.4] {
+                let hz = cap_h * 0.35 / 2.0;
+                b.concrete_fixed(boxed(DVec3::new(base.x, base.y, z - hz), DVec3::new(cap_len * f / 2.0, w / 2.0, hz)), Class::PierCap);
+                z -= cap_h * 0.35;
+            }
+            if round {
+                b.concrete_fixed(Shape::cyl(DVec3::new(base.x, base.y, -0.5), DVec3::new(base.x, base.y, z), w * 0.4), Class::Pier);
+            } else {
+                b.concrete_fixed(boxed(DVec3::new(base.x, base.y, (z - 0.5) / 2.0), DVec3::new(cap_len * 0.12, w * 0.4, (z + 0.5) / 2.0)), Class::Pier);
+            }
+        }
+        PierStyle::Wall => {
+            b.concrete_fixed(
+                boxed(DVec3::new(base.x, base.y, (z_soffit - 0.5) / 2.0), DVec3::new(cap_len * 0.95 / 2.0, cap_w * 0.35, (z_soffit + 0.5) / 2.0)),
+                Class::Pier,
+            );
+        }
+    }
 }
 
 /// Build a suspension bridge along +x; towers at 0 and the main span.
@@ -860,7 +993,7 @@ fn suspension(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
 pub fn build_scene(params: &SynthParams) -> Scene {
     let mut rng = Rng::derive(params.seed, 0xB1D6E);
     let scene = match params.kind {
-        BridgeKind::Beam => beam(&mut rng, params.clutter, params.span),
+        BridgeKind::Beam => beam(&mut rng, params.clutter, params.span, params.deck, params.pier),
         BridgeKind::Suspension => suspension(&mut rng, params.clutter, params.span),
     };
     with_layout(scene, params.layout)
@@ -1087,6 +1220,38 @@ mod tests {
         let other = generate(&SynthParams { seed: 4, ..p.clone() }, &Silent);
         assert_ne!(a.points.len(), 0);
         assert_ne!(a.points, other.points, "different seeds differ");
+    }
+
+    #[test]
+    fn deck_and_pier_variants_change_only_their_members() {
+        let base = SynthParams { seed: 5, ..Default::default() };
+        let members = |p: &SynthParams, keep: &dyn Fn(Label) -> bool| -> Vec<String> {
+            build_scene(p).solids.iter().filter(|s| keep(s.label)).map(|s| format!("{s:?}")).collect()
+        };
+        let (deck, pier, cap) = (Class::Deck.label(), Class::Pier.label(), Class::PierCap.label());
+        let rest = |l: Label| l != deck && l != pier && l != cap;
+        let default_rest = members(&base, &rest);
+        for (deck_s, pier_s) in [(DeckSection::Box, PierStyle::Columns), (DeckSection::Girders, PierStyle::Hammerhead), (DeckSection::Box, PierStyle::Wall)] {
+            let p = SynthParams { deck: deck_s, pier: pier_s, ..base.clone() };
+            assert_eq!(members(&p, &rest), default_rest, "{deck_s:?}/{pier_s:?}: parapets, abutments and stations are the seed's");
+            assert_eq!(build_scene(&p).stations.len(), build_scene(&base).stations.len());
+        }
+        // Box: one bottom slab and two webs replace the girders; the slab is the same.
+        let boxed = SynthParams { deck: DeckSection::Box, ..base.clone() };
+        let n_deck = |p: &SynthParams| build_scene(p).solids.iter().filter(|s| s.label == deck).count();
+        assert_eq!(n_deck(&boxed), 2 + 3, "slab, surfacing, bottom slab, two webs");
+        // Hammerhead: four cap blocks per pier line, one column; wall: no cap at all.
+        let lines = build_scene(&base).solids.iter().filter(|s| s.label == cap).count();
+        let count = |p: &SynthParams, l: Label| build_scene(p).solids.iter().filter(|s| s.label == l).count();
+        let hammer = SynthParams { pier: PierStyle::Hammerhead, ..base.clone() };
+        assert_eq!((count(&hammer, cap), count(&hammer, pier)), (4 * lines, lines));
+        let wall = SynthParams { pier: PierStyle::Wall, ..base.clone() };
+        assert_eq!((count(&wall, cap), count(&wall, pier)), (0, lines));
+        // Scanned: the box girder's webs and bottom slab are seen from below, the wall
+        // scan has no pier-cap point.
+        let scan = generate(&SynthParams { points: 60_000, deck: DeckSection::Box, pier: PierStyle::Wall, ..base.clone() }, &Silent);
+        let h = histogram(&scan.labels_from("label").unwrap());
+        assert!(h[pier.index()] > 100 && h[deck.index()] > 1000 && h[cap.index()] == 0, "{:?}", &h[..9]);
     }
 
     #[test]

@@ -282,10 +282,8 @@ pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &R
                 (a, b, c)
             })
             .collect();
-        let planes: Vec<(Vec3, f32)> = samples
-            .iter()
-            .map(|&(a, b, c)| crate::geometry::ransac::plane_through(a, b, c).unwrap_or((Vec3::ZERO, f32::INFINITY)))
-            .collect();
+        let planes: Vec<(Vec3, f32)> =
+            samples.iter().map(|&(a, b, c)| crate::geometry::ransac::plane_through(a, b, c).unwrap_or((Vec3::ZERO, f32::INFINITY))).collect();
         let counts = crate::geometry::ransac::count_inliers(&rest, &planes, inlier);
         let mut hyp: Vec<(usize, usize, Vec3, f32)> =
             planes.iter().zip(&counts).enumerate().filter(|(_, (p, _))| p.1.is_finite()).map(|(k, (&(n, d), &c))| (c as usize, k, n, d)).collect();
