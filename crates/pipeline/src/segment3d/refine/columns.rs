@@ -8,7 +8,11 @@
 //!
 //! 1. Per connected pier component (cells of `adjacency`) of height H from `lo` to `hi`, its
 //!    *core* is the points between `lo + 0.1 H` and `hi − 0.25 H` (away from the foot and
-//!    from the disputed top). The core is split into columns by 2D connectivity (cells of
+//!    from the disputed top), and below the height where the component stops being a prism:
+//!    the first slice (`slice` high) of the band's upper half with more than
+//!    `prism_outside` of its points more than `margin` outside the convex hull of the band's
+//!    lower half (a deep cap voted pier above its column, as on a hammerhead, would otherwise
+//!    put the cap's underside into the footprint, and the column would be left alone). The core is split into columns by 2D connectivity (cells of
 //!    `adjacency`, 8-neighbourhood), and each column's footprint is the convex hull of its
 //!    core in the horizontal plane. A scan samples a column's surface, so its points lie on
 //!    that hull's boundary (within noise) whatever the column's shape (wall, round or
@@ -72,6 +76,7 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
         min_width: p.column_min_width,
         clearance: p.column_clearance,
         min_height: p.pier_min_height,
+        prism_outside: p.column_prism_outside,
     };
     let mut after = labels.to_vec();
     let (r, outside) = apply(ctx.points, &mut after, &comps, &settings);
@@ -86,6 +91,27 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
     for i in outside {
         props.claim(i, Proposal::Reexamine { own: false });
     }
+}
+
+/// The top of the core band `core_lo..core_hi` of a component's points (horizontal position,
+/// height): the convex hull of the band's lower half is the column's footprint (the column
+/// is a prism), and the band ends at the bottom of the first slice (`slice` high) of its upper
+/// half with at least 10 points of which more than `share` lie more than `margin` outside
+/// that footprint; `core_hi` when none does (a prism all the way).
+fn prism_top(pts: &[([f32; 2], f32)], core_lo: f32, core_hi: f32, s: &ColumnSettings, share: f32) -> f32 {
+    let mid = 0.5 * (core_lo + core_hi);
+    let lower: Vec<[f32; 2]> = pts.iter().filter(|(_, h)| *h >= core_lo && *h < mid).map(|(f, _)| *f).collect();
+    let Some(hull) = Hull::of(&lower) else { return core_hi };
+    let n = ((core_hi - mid) / s.slice).ceil().max(1.0) as usize;
+    let (mut count, mut outside) = (vec![0usize; n], vec![0usize; n]);
+    for &(f, h) in pts {
+        if h >= mid && h <= core_hi {
+            let k = (((h - mid) / s.slice) as usize).min(n - 1);
+            count[k] += 1;
+            outside[k] += (hull.distance(f) > s.margin) as usize;
+        }
+    }
+    (0..n).find(|&k| count[k] >= 10 && outside[k] as f32 > share * count[k] as f32).map_or(core_hi, |k| mid + k as f32 * s.slice)
 }
 
 /// Settings of the column rule (fields of [`crate::segment3d::refine::RefineParams`]).
@@ -112,6 +138,9 @@ pub struct ColumnSettings {
     pub clearance: f32,
     /// Shortest pier component considered, metres.
     pub min_height: f32,
+    /// The core ends at the first slice of its upper half with more than this share of its
+    /// points outside the lower half's footprint (`None`: the fixed band only).
+    pub prism_outside: Option<f32>,
 }
 
 /// What the rule found and changed.
@@ -147,6 +176,13 @@ pub fn apply(points: &[Vec3], labels: &mut [Label], components: &[Vec<u32>], s: 
             continue;
         }
         let (core_lo, core_hi) = (lo + 0.1 * height, hi - 0.25 * height);
+        let core_hi = match s.prism_outside {
+            Some(share) => {
+                let pts: Vec<([f32; 2], f32)> = comp.iter().map(|&i| points[i as usize]).map(|q| (flat(q), q.dot(s.up))).collect();
+                prism_top(&pts, core_lo, core_hi, s, share)
+            }
+            None => core_hi,
+        };
         let core: Vec<[f32; 2]> = comp
             .iter()
             .map(|&i| points[i as usize])
@@ -297,6 +333,12 @@ mod tests {
     /// A wall pier (2 x 0.8 m, 5 m tall) under a cap (3 x 1.0 m, 1 m tall) as surface
     /// samples; returns points and ground truth.
     fn pier_and_cap() -> (Vec<Vec3>, Vec<Label>) {
+        column_under_cap(5.0, 6.0)
+    }
+
+    /// A 2 x 0.8 m column from 0 to `top` under a 3 x 1 m cap from `top` to `cap_top`, 4 cm
+    /// sampling, the cap's overhanging bottom face included.
+    fn column_under_cap(top: f32, cap_top: f32) -> (Vec<Vec3>, Vec<Label>) {
         let mut pts = Vec::new();
         let mut lab = Vec::new();
         let mut boxes = |hx: f32, hy: f32, z0: f32, z1: f32, class: Label, bottom: bool| {
@@ -336,8 +378,8 @@ mod tests {
                 }
             }
         };
-        boxes(1.0, 0.4, 0.0, 5.0, PIER, false);
-        boxes(1.5, 0.5, 5.0, 6.0, PIER_CAP, true);
+        boxes(1.0, 0.4, 0.0, top, PIER, false);
+        boxes(1.5, 0.5, top, cap_top, PIER_CAP, true);
         (pts, lab)
     }
 
@@ -353,11 +395,32 @@ mod tests {
             min_width: 0.2,
             clearance: 0.5,
             min_height: 1.5,
+            prism_outside: Some(0.25),
         }
     }
 
     fn pier_components(labels: &[Label]) -> Vec<Vec<u32>> {
         vec![(0..labels.len() as u32).filter(|&i| labels[i as usize] == PIER).collect()]
+    }
+
+    #[test]
+    fn a_deep_cap_voted_pier_far_above_its_column_goes_back_to_the_cap() {
+        // A hammerhead-like cap 2 m deep on a 4 m column, its lower 1.4 m voted pier: the
+        // pier component reaches 5.4 m, so the fixed core band (up to hi - 0.25 H = 4.05 m)
+        // takes in the cap's bottom face and no cap bottom is found above it.
+        let (pts, truth) = column_under_cap(4.0, 6.0);
+        let mut lab: Vec<Label> = truth.iter().zip(&pts).map(|(&l, q)| if l == PIER_CAP && q.z < 5.4 { PIER } else { l }).collect();
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let comps = pier_components(&lab);
+        let fixed_band = ColumnSettings { prism_outside: None, ..settings() };
+        let mut by_band = lab.clone();
+        let (rep, _) = apply(&pts, &mut by_band, &comps, &fixed_band);
+        let left = by_band.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(rep.with_cap == 0 && left * 2 > wrong, "the fixed band's footprint holds the cap's underside: {left} of {wrong} wrong, {rep:?}");
+        let (rep, _) = apply(&pts, &mut lab, &comps, &settings());
+        assert_eq!((rep.columns, rep.with_cap), (1, 1), "{rep:?}");
+        let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(left * 20 < wrong, "{left} of {wrong} still wrong: {rep:?}");
     }
 
     #[test]

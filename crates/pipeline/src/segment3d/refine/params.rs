@@ -111,6 +111,11 @@ pub struct RefineParams {
     pub column_margin: f32,
     /// Column rule: slice thickness of the boundary search, metres (`None`: half a voxel).
     pub column_slice: Option<f32>,
+    /// The column rule's core stops where the pier component stops being a prism: at the
+    /// first slice of the core's upper half with more than this share of its points outside
+    /// the footprint of the lower half (`None`: the fixed band `lo + 0.1 H` to `hi - 0.25 H`
+    /// only). See [`crate::segment3d::refine::columns`].
+    pub column_prism_outside: Option<f32>,
     /// Column rule: horizontal reach of the boundary search around a footprint, metres.
     pub column_reach: f32,
     /// Column rule: larger footprints are not columns, square metres.
@@ -177,6 +182,7 @@ impl Default for RefineParams {
             columns: true,
             column_margin: 0.04,
             column_slice: None,
+            column_prism_outside: Some(0.25),
             column_reach: 1.0,
             column_max_area: 60.0,
             column_max_interior: 0.1,
@@ -238,6 +244,7 @@ impl RefineParams {
             ("adjacency", self.adjacency, 0.01, 100.0),
             ("reexamine_max_dist", self.reexamine_max_dist, 1e-3, MAX_LENGTH_M),
             ("column_slice", self.column_slice, 1e-3, 10.0),
+            ("column_prism_outside", self.column_prism_outside, 0.0, 1.0),
         ] {
             if let Some(x) = v {
                 len(name, x, lo, hi)?;
