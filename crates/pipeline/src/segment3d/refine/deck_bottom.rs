@@ -5,7 +5,12 @@
 //! curved soffit has none in the model, and then the pass does nothing there. Deck points
 //! more than `deck_bottom_tol` below the lowest bottom over their footprint cell, and
 //! pier-cap points more than that above it, are re-examined, own class excluded (a cap's top
-//! voted deck under a girder; a girder's underside voted cap).
+//! voted deck under a girder; a girder's underside voted cap). Pier-cap points *on* a bottom
+//! (within the tolerance) are either the deck's underside or the cap's top face beside it (on
+//! girder decks, between the girders). The cap's top has the cap under it; the deck's
+//! underside has air: with `bottom_on_plane`, one with no cap point straight below it (within
+//! a voxel horizontally, [`CAP_TOP_MAX_DEPTH`] down) is re-examined with its own class allowed
+//! (a box girder's bottom slab beside the cap, voted cap).
 //!
 //! The assumption is checked per footprint cell: where deck points below the bottom form an
 //! underside of their own (their local surface faces up or down, within
@@ -17,6 +22,8 @@
 
 use crate::labels::Label;
 use std::collections::{HashMap, HashSet};
+
+use rayon::prelude::*;
 
 use crate::geometry::Vec3;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, PIER_CAP};
@@ -33,10 +40,15 @@ pub const UNDERSIDE_MAX_DEG: f32 = 45.0;
 /// at any scan density the pipeline runs at.
 pub const UNDERSIDE_MIN_POINTS: usize = 5;
 
+/// How far below a cap-labelled point on a deck bottom the cap's own points are looked for,
+/// metres: deeper than the caps the generator builds (hammerheads reach about 2 m).
+pub const CAP_TOP_MAX_DEPTH: f32 = 3.0;
+
 /// Propose re-examining deck points below the deck's bottom and cap points above it.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let tol = ctx.p.deck_bottom_tol;
     let mut below = Vec::new();
+    let mut on_plane = Vec::new();
     for (i, &l) in labels.iter().enumerate() {
         if (l != DECK && l != PIER_CAP) || props.is_claimed(i as u32) {
             continue;
@@ -48,8 +60,34 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
             if props.claim(i as u32, Proposal::Reexamine { own: false }) {
                 rep.deck_bottom += 1;
             }
+        } else if l == PIER_CAP && dh >= -tol && ctx.p.bottom_on_plane {
+            on_plane.push(i as u32);
         } else if l == DECK && dh < -tol {
             below.push(i as u32);
+        }
+    }
+    // Cap points on a bottom: the cap's top face has the cap under it (its bottom face, within
+    // CAP_TOP_MAX_DEPTH, straight below); the deck's underside has air.
+    let under = ctx.p.deck_bottom_tol.max(ctx.voxel);
+    let cap_below = on_plane
+        .par_iter()
+        .map_init(Vec::new, |buf, &i| {
+            let q = ctx.points[i as usize];
+            let h = ctx.height(q);
+            let max2 = CAP_TOP_MAX_DEPTH * CAP_TOP_MAX_DEPTH;
+            let straight_below = |j: u32| {
+                let p = ctx.points[j as usize];
+                let d = p - q;
+                let dz = d.dot(ctx.up);
+                labels[j as usize] == PIER_CAP && ctx.height(p) < h - tol && (d - ctx.up * dz).length_squared() <= under * under
+            };
+            ctx.tree.knn_expanding(q, 1, max2 / 16.0, max2, straight_below, buf);
+            !buf.is_empty()
+        })
+        .collect::<Vec<bool>>();
+    for (&i, cap) in on_plane.iter().zip(cap_below) {
+        if !cap && props.claim(i, Proposal::Reexamine { own: true }) {
+            rep.bottom_on_plane += 1;
         }
     }
     // Cells where the deck goes deeper than its bottom: a lower underside of deck points.
@@ -207,6 +245,39 @@ mod unusual_tests {
         let (left, left_by_piece) = (under_narrow(&lab), under_narrow(&by_piece));
         assert!(wrong > 100 && left * 5 < wrong && r.deck_bottom > 0, "wrong {wrong} -> {left}: {r:?}");
         assert!(left * 2 < left_by_piece, "by the fitted piece alone {left_by_piece} of {wrong} stay wrong, by depth {left}");
+    }
+
+    #[test]
+    fn girder_undersides_voted_cap_beside_the_cap_go_back_to_the_deck_and_the_cap_top_stays() {
+        // The cap's top face is scanned between the girders, on the girders' bottom plane;
+        // the girders' undersides within 0.5 m of the cap are voted cap.
+        let (mut pts, mut truth) = bridge(false);
+        let mut y = -3.4f32;
+        while y <= 3.4 {
+            let between = [(-3.0f32, 0.1f32), (-1.5, 0.1), (0.0, 0.5), (1.5, 0.1), (3.0, 0.1)].iter().all(|&(y0, hw)| (y - y0).abs() > hw + 0.05);
+            if between {
+                for k in 1..20 {
+                    pts.push(Vec3::new(19.0 + 0.1 * k as f32, y, 1.0));
+                    truth.push(PIER_CAP);
+                }
+            }
+            y += 0.1;
+        }
+        let mut lab = truth.clone();
+        let beside = |q: Vec3| q.z < 1.01 && ((18.5..19.0).contains(&q.x) || (21.0..21.5).contains(&q.x));
+        let voted: Vec<usize> = (0..pts.len()).filter(|&i| truth[i] == DECK && beside(pts[i])).collect();
+        for &i in &voted {
+            lab[i] = PIER_CAP;
+        }
+        let cap_top: Vec<usize> = (0..pts.len()).filter(|&i| truth[i] == PIER_CAP && pts[i].z > 0.99).collect();
+        let mut off = lab.clone();
+        refine(&pts, &mut off, Vec3::Z, 0.1, &RefineParams { bottom_on_plane: false, ..RefineParams::default() });
+        let r = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        let wrong = |l: &[Label], set: &[usize]| set.iter().filter(|&&i| l[i] != truth[i]).count();
+        assert!(voted.len() > 40 && cap_top.len() > 200, "{} {}", voted.len(), cap_top.len());
+        assert!(wrong(&off, &voted) * 2 > voted.len(), "without the rule the undersides stay cap: {}", wrong(&off, &voted));
+        assert!(wrong(&lab, &voted) * 5 < voted.len() && r.bottom_on_plane > 0, "{} of {} still cap: {r:?}", wrong(&lab, &voted), voted.len());
+        assert!(wrong(&lab, &cap_top) * 20 < cap_top.len(), "{} of {} cap-top points lost", wrong(&lab, &cap_top), cap_top.len());
     }
 
     #[test]

@@ -68,6 +68,9 @@ pub struct RefineParams {
     /// fitted it to: girder undersides at one depth, split by the pier caps into one strip per
     /// girder and span, are one bottom. See [`crate::segment3d::refine::planes::PlaneModel`].
     pub bottom_by_depth: bool,
+    /// Pier-cap points on a deck bottom (within `deck_bottom_tol`) are re-examined, their own
+    /// class allowed (see [`crate::segment3d::refine::deck_bottom`]).
+    pub bottom_on_plane: bool,
     /// Footprint cell for the deck-top and parapet rules, metres.
     pub footprint_cell: f32,
     /// Points farther than this many inlier distances from every plane are re-examined.
@@ -165,6 +168,7 @@ impl Default for RefineParams {
             deck_top_tol: None,
             deck_bottom_tol: 0.04,
             bottom_by_depth: true,
+            bottom_on_plane: true,
             footprint_cell: 1.0,
             far_factor: 4.0,
             far_max_share: 0.1,

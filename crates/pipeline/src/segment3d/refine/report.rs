@@ -12,6 +12,9 @@ pub struct RefineReport {
     /// there (a haunch).
     #[serde(default)]
     pub bottom_stepped_aside: usize,
+    /// Pier-cap points on a deck bottom re-examined by `deck_bottom`, own class allowed.
+    #[serde(default)]
+    pub bottom_on_plane: usize,
     /// Relabels undone because the point's vote was stronger (see [`super::protect`]).
     #[serde(default)]
     pub protected: usize,
