@@ -67,24 +67,39 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         }
     }
     // Cap points on a bottom: the cap's top face has the cap under it (its bottom face, within
-    // CAP_TOP_MAX_DEPTH, straight below); the deck's underside has air.
+    // CAP_TOP_MAX_DEPTH, straight below); the deck's underside has air. Cap points are pooled
+    // in horizontal cells of `under` so each lookup reads its 3 x 3 cells only.
     let under = ctx.p.deck_bottom_tol.max(ctx.voxel);
-    let cap_below = on_plane
+    let (e1, e2) = crate::geometry::basis(ctx.up);
+    let cell_of = |f: [f32; 2]| ((f[0] / under).floor() as i64, (f[1] / under).floor() as i64);
+    let mut caps: HashMap<(i64, i64), Vec<([f32; 2], f32)>> = HashMap::new();
+    if !on_plane.is_empty() {
+        for (j, &l) in labels.iter().enumerate() {
+            if l == PIER_CAP {
+                let p = ctx.points[j];
+                let f = [p.dot(e1), p.dot(e2)];
+                caps.entry(cell_of(f)).or_default().push((f, ctx.height(p)));
+            }
+        }
+    }
+    let cap_below: Vec<bool> = on_plane
         .par_iter()
-        .map_init(Vec::new, |buf, &i| {
+        .map(|&i| {
             let q = ctx.points[i as usize];
-            let h = ctx.height(q);
-            let max2 = CAP_TOP_MAX_DEPTH * CAP_TOP_MAX_DEPTH;
-            let straight_below = |j: u32| {
-                let p = ctx.points[j as usize];
-                let d = p - q;
-                let dz = d.dot(ctx.up);
-                labels[j as usize] == PIER_CAP && ctx.height(p) < h - tol && (d - ctx.up * dz).length_squared() <= under * under
-            };
-            ctx.tree.knn_expanding(q, 1, max2 / 16.0, max2, straight_below, buf);
-            !buf.is_empty()
+            let (f, h) = ([q.dot(e1), q.dot(e2)], ctx.height(q));
+            let (cx, cy) = cell_of(f);
+            (-1..=1).any(|dx| {
+                (-1..=1).any(|dy| {
+                    caps.get(&(cx + dx, cy + dy)).is_some_and(|v| {
+                        v.iter().any(|&(g, hp)| {
+                            let d2 = (g[0] - f[0]).powi(2) + (g[1] - f[1]).powi(2);
+                            hp < h - tol && d2 <= under * under && d2 + (h - hp).powi(2) <= CAP_TOP_MAX_DEPTH * CAP_TOP_MAX_DEPTH
+                        })
+                    })
+                })
+            })
         })
-        .collect::<Vec<bool>>();
+        .collect();
     for (&i, cap) in on_plane.iter().zip(cap_below) {
         if !cap && props.claim(i, Proposal::Reexamine { own: true }) {
             rep.bottom_on_plane += 1;
