@@ -40,6 +40,9 @@ pub const UNDERSIDE_MAX_DEG: f32 = 45.0;
 /// at any scan density the pipeline runs at.
 pub const UNDERSIDE_MIN_POINTS: usize = 5;
 
+/// A point's horizontal position and height.
+type FlatPoint = ([f32; 2], f32);
+
 /// How far below a cap-labelled point on a deck bottom the cap's own points are looked for,
 /// metres: deeper than the caps the generator builds (hammerheads reach about 2 m).
 pub const CAP_TOP_MAX_DEPTH: f32 = 3.0;
@@ -72,7 +75,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     let under = ctx.p.deck_bottom_tol.max(ctx.voxel);
     let (e1, e2) = crate::geometry::basis(ctx.up);
     let cell_of = |f: [f32; 2]| ((f[0] / under).floor() as i64, (f[1] / under).floor() as i64);
-    let mut caps: HashMap<(i64, i64), Vec<([f32; 2], f32)>> = HashMap::new();
+    let mut caps: HashMap<(i64, i64), Vec<FlatPoint>> = HashMap::new();
     if !on_plane.is_empty() {
         for (j, &l) in labels.iter().enumerate() {
             if l == PIER_CAP {
