@@ -12,7 +12,8 @@
 //!    the first slice (`slice` high) of the band's upper half with more than
 //!    `prism_outside` of its points more than `margin` outside the convex hull of the band's
 //!    lower half (a deep cap voted pier above its column, as on a hammerhead, would otherwise
-//!    put the cap's underside into the footprint, and the column would be left alone). The core is split into columns by 2D connectivity (cells of
+//!    put the cap's underside into the footprint, and the column would be left alone). The
+//!    core is split into columns by 2D connectivity (cells of
 //!    `adjacency`, 8-neighbourhood), and each column's footprint is the convex hull of its
 //!    core in the horizontal plane. A scan samples a column's surface, so its points lie on
 //!    that hull's boundary (within noise) whatever the column's shape (wall, round or

@@ -27,7 +27,7 @@ use rayon::prelude::*;
 
 use crate::geometry::Vec3;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, PIER_CAP};
-use crate::segment3d::refine::planes::{dilated, PlaneModel};
+use crate::segment3d::refine::planes::{dilated, Footprint, PlaneModel};
 use crate::segment3d::refine::report::RefineReport;
 
 /// A surface faces up or down when its normal is within this angle of up: steeper than any
@@ -39,9 +39,6 @@ pub const UNDERSIDE_MAX_DEG: f32 = 45.0;
 /// deck goes deeper: more than noise at a cap's corners, fewer than a metre of haunch holds
 /// at any scan density the pipeline runs at.
 pub const UNDERSIDE_MIN_POINTS: usize = 5;
-
-/// A point's horizontal position and height.
-type FlatPoint = ([f32; 2], f32);
 
 /// How far below a cap-labelled point on a deck bottom the cap's own points are looked for,
 /// metres: deeper than the caps the generator builds (hammerheads reach about 2 m).
@@ -71,17 +68,14 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     }
     // Cap points on a bottom: the cap's top face has the cap under it (its bottom face, within
     // CAP_TOP_MAX_DEPTH, straight below); the deck's underside has air. Cap points are pooled
-    // in horizontal cells of `under` so each lookup reads its 3 x 3 cells only.
+    // in footprint cells of `under` so each lookup reads its 3 x 3 cells only.
     let under = ctx.p.deck_bottom_tol.max(ctx.voxel);
-    let (e1, e2) = crate::geometry::basis(ctx.up);
-    let cell_of = |f: [f32; 2]| ((f[0] / under).floor() as i64, (f[1] / under).floor() as i64);
-    let mut caps: HashMap<(i64, i64), Vec<FlatPoint>> = HashMap::new();
+    let grid = Footprint::new(ctx.up, under);
+    let mut caps: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
     if !on_plane.is_empty() {
         for (j, &l) in labels.iter().enumerate() {
             if l == PIER_CAP {
-                let p = ctx.points[j];
-                let f = [p.dot(e1), p.dot(e2)];
-                caps.entry(cell_of(f)).or_default().push((f, ctx.height(p)));
+                caps.entry(grid.key(ctx.points[j])).or_default().push(j as u32);
             }
         }
     }
@@ -89,18 +83,15 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         .par_iter()
         .map(|&i| {
             let q = ctx.points[i as usize];
-            let (f, h) = ([q.dot(e1), q.dot(e2)], ctx.height(q));
-            let (cx, cy) = cell_of(f);
-            (-1..=1).any(|dx| {
-                (-1..=1).any(|dy| {
-                    caps.get(&(cx + dx, cy + dy)).is_some_and(|v| {
-                        v.iter().any(|&(g, hp)| {
-                            let d2 = (g[0] - f[0]).powi(2) + (g[1] - f[1]).powi(2);
-                            hp < h - tol && d2 <= under * under && d2 + (h - hp).powi(2) <= CAP_TOP_MAX_DEPTH * CAP_TOP_MAX_DEPTH
-                        })
-                    })
-                })
-            })
+            let h = ctx.height(q);
+            let (cx, cy) = grid.key(q);
+            let straight_below = |j: &u32| {
+                let p = ctx.points[*j as usize];
+                let d = p - q;
+                let dz = d.dot(ctx.up);
+                ctx.height(p) < h - tol && (d - ctx.up * dz).length_squared() <= under * under && d.length_squared() <= CAP_TOP_MAX_DEPTH * CAP_TOP_MAX_DEPTH
+            };
+            (-1..=1).any(|dx| (-1..=1).any(|dy| caps.get(&(cx + dx, cy + dy)).is_some_and(|v| v.iter().any(straight_below))))
         })
         .collect();
     for (&i, cap) in on_plane.iter().zip(cap_below) {
