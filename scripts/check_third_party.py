@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Check that third-party readers (plyfile, laspy) read what bridgeseg writes, and that
-bridgeseg reads what a third-party E57 writer (pye57, libE57Format) writes.
+"""Check that third-party readers (plyfile, laspy, IfcOpenShell, geojson) read what bridgeseg
+writes, and that bridgeseg reads what a third-party E57 writer (pye57, libE57Format) writes.
 
 Usage: check_third_party.py PATH/TO/bridgeseg
 
@@ -15,6 +15,12 @@ import subprocess
 import sys
 import tempfile
 
+import logging
+
+import geojson
+import ifcopenshell
+import ifcopenshell.util.placement
+import ifcopenshell.validate
 import laspy
 import numpy as np
 import plyfile
@@ -129,8 +135,80 @@ def main():
         check(np.abs(got - want).max() < 1e-6, f"both scans placed by their poses (max error {np.abs(got - want).max():.2e} m)")
         check(list(np.asarray(p["scan_index"])) == [0, 0, 0, 1, 1, 1], "scan_index per point")
 
+        check_inventory(d)
+
     print(f"third-party checks: {passed} passed, {failed} failed")
     sys.exit(1 if failed else 0)
+
+
+def check_inventory(d):
+    """Segment a georeferenced beam bridge in EPSG:25832 (a LAS with a WKT VLR added by laspy)
+    and read its inventory with IfcOpenShell and the geojson package."""
+    ply = os.path.join(d, "beam.ply")
+    run("synth", "--kind", "beam", "--seed", "2", "--points", "60000", "--georef", "--out", ply)
+    las_path = os.path.join(d, "beam.las")
+    run("convert", ply, las_path)
+    las = laspy.read(las_path)
+    wkt = 'PROJCS["ETRS89 / UTM zone 32N",GEOGCS["ETRS89",DATUM["European_Terrestrial_Reference_System_1989",SPHEROID["GRS 1980",6378137,298.257222101]],PRIMEM["Greenwich",0],UNIT["degree",0.0174532925199433]],PROJECTION["Transverse_Mercator"],PARAMETER["latitude_of_origin",0],PARAMETER["central_meridian",9],PARAMETER["scale_factor",0.9996],PARAMETER["false_easting",500000],PARAMETER["false_northing",0],UNIT["metre",1],AUTHORITY["EPSG","25832"]]'
+    las.header.vlrs.append(laspy.VLR("LASF_Projection", 2112, "OGC WKT", wkt.encode() + b"\0"))
+    las.header.global_encoding.wkt = True
+    las.write(las_path)
+    views = os.path.join(d, "views")
+    run("views", las_path, "--out", views)
+    prompt = os.path.join(d, "prompt.png")
+    run("prompt", ply, os.path.join(views, "view_000_index.npy"), "--out", prompt)
+    out = os.path.join(d, "result.las")
+    run("segment", las_path, "--prompt", prompt, "--out", out)
+    inv = json.load(open(os.path.join(d, "result.inventory.json")))
+    insts = inv["instances"]
+    check(inv["crs"] and inv["crs"]["epsg"] == 25832, "inventory reports the input's CRS (EPSG:25832)")
+    check(len(inv["pier_lines"]) >= 1 and any(i["class"] == "deck" for i in insts), f"{len(inv['pier_lines'])} pier lines, {len(insts)} instances")
+
+    got = laspy.read(out)
+    inst = np.asarray(got["instance"])
+    counts = np.bincount(inst[inst >= 0], minlength=len(insts))
+    check(all(counts[k] == i["points"] for k, i in enumerate(insts)), "laspy: the instance extra dimension matches the inventory's point counts")
+
+    f = ifcopenshell.open(os.path.join(d, "result.inventory.ifc"))
+    check(f.schema_identifier == "IFC4X3_ADD2", f"IfcOpenShell opens the IFC ({f.schema_identifier})")
+    errors = []
+
+    class Collect(logging.Handler):
+        def emit(self, record):
+            errors.append(record.getMessage())
+
+    logger = logging.getLogger("ifc-validate")
+    logger.addHandler(Collect())
+    logger.propagate = False
+    ifcopenshell.validate.validate(f, logger, express_rules=False)
+    check(not errors, f"IfcOpenShell validation: {len(errors)} errors {errors[:1]}")
+    entity = {"pier": ("IfcColumn", "PIERSTEM"), "pier_cap": ("IfcBeam", "PIERCAP"), "deck": ("IfcSlab", "USERDEFINED"), "parapet": ("IfcRailing", "GUARDRAIL")}
+    for cls, (ent, ptype) in entity.items():
+        want = sum(1 for i in insts if i["class"] == cls)
+        have = [e for e in f.by_type(ent) if e.PredefinedType == ptype]
+        check(len(have) == want, f"IFC: {len(have)} {ent}.{ptype} for {want} {cls} instances")
+    check(len(f.by_type("IfcBridge")) == 1 and len(f.by_type("IfcBridgePart")) == len(inv["pier_lines"]) + 1, "IFC: one IfcBridge, a part per pier line and the deck")
+    conv = f.by_type("IfcMapConversion")
+    check(len(conv) == 1 and conv[0].TargetCRS.Name == "EPSG:25832", "IFC: IfcMapConversion to EPSG:25832")
+    e0 = np.array([conv[0].Eastings, conv[0].Northings, conv[0].OrthogonalHeight]) if conv else np.zeros(3)
+    worst = 0.0
+    by_name = {e.Name: e for e in f.by_type("IfcElement")}
+    for i in insts:
+        e = by_name.get(i["id"])
+        if e is None:
+            worst = float("inf")
+            continue
+        m = ifcopenshell.util.placement.get_local_placement(e.ObjectPlacement)
+        bottom = np.array(i["obb"]["center"]) - np.array(i["obb"]["axes"][2]) * i["obb"]["extents"][2] / 2
+        worst = max(worst, np.abs(m[:3, 3] + e0 - bottom).max())
+    check(worst < 1e-3, f"IFC placements + map conversion within 1 mm of the inventory (worst {worst:.2e} m)")
+
+    g = geojson.load(open(os.path.join(d, "result.inventory.geojson")))
+    check(g.is_valid and len(g["features"]) == len(insts), f"GeoJSON valid ({g.errors() if not g.is_valid else 'ok'}), {len(g['features'])} features")
+    check(g.get("crs", {}).get("properties", {}).get("name") == "urn:ogc:def:crs:EPSG::25832", "GeoJSON names EPSG:25832")
+    c = np.array(insts[0]["obb"]["center"][:2])
+    ring = np.array(g["features"][0]["geometry"]["coordinates"][0])
+    check(np.allclose(ring[:4].mean(0), c, atol=1e-3), "GeoJSON footprint centred on the instance's box")
 
 
 if __name__ == "__main__":

@@ -4,9 +4,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use pipeline::cloud::PointCloud;
+use pipeline::cloud::{AttrData, Attribute, PointCloud};
 use pipeline::infer::builtin::features::voxel_features;
 use pipeline::infer::{BuiltinSegmenter, Mask, Segmenter};
+use pipeline::inventory::Inventory;
 use pipeline::io::WriteOptions;
 use pipeline::labels::{histogram, Class, Label, CLASS_NAMES, OTHER, PALETTE, UNANNOTATED, UNANNOTATED_COLOR};
 use pipeline::params::Params;
@@ -168,9 +169,52 @@ pub fn dump(dir: &Path, cloud: &PointCloud, mv: &Multiview, seg: &Segmentation, 
     Ok(())
 }
 
-/// Write the labelled cloud and its summary; both atomically.
-pub fn write_outputs(out: &Path, cloud: &PointCloud, labels: &[Label], summary: &serde_json::Value) -> Result<PathBuf> {
+/// The component inventory of `labels` ([`pipeline::inventory`]), with the per-point
+/// `instance` column (index into its instances, -1 for none) added to `cloud`, replacing an
+/// input attribute of that name (a previous run's).
+pub fn inventory(cloud: &mut PointCloud, labels: &[Label], mv: &Multiview, params: &Params) -> Inventory {
+    let (inv, instance) = pipeline::inventory::build(cloud, labels, mv.frame.up, mv.frame.axis, mv.spacing, &params.inventory);
+    cloud.attributes.retain(|a| a.name != "instance");
+    cloud.attributes.push(Attribute { name: "instance".into(), data: AttrData::I32(instance) });
+    inv
+}
+
+/// Instances per class, for summaries.
+pub fn instance_counts(inv: &Inventory) -> serde_json::Value {
+    let mut m = serde_json::Map::new();
+    for i in &inv.instances {
+        let e = m.entry(i.class.clone()).or_insert(json!(0));
+        *e = json!(e.as_u64().unwrap_or(0) + 1);
+    }
+    json!({"pier_lines": inv.pier_lines.len(), "instances": m})
+}
+
+/// The inventory files beside `out`, named by replacing its extension: `.inventory.json`,
+/// `.inventory.ifc` and `.inventory.geojson`. Each written atomically; `name` names the IFC
+/// project and seeds its GlobalIds.
+pub fn write_inventory(out: &Path, inv: &Inventory, name: &str, origin: pipeline::geometry::DVec3) -> Result<[PathBuf; 3]> {
+    let paths = [out.with_extension("inventory.json"), out.with_extension("inventory.ifc"), out.with_extension("inventory.geojson")];
+    files::write_bytes(&paths[0], serde_json::to_string_pretty(inv)?.as_bytes())?;
+    files::write_bytes(&paths[1], pipeline::inventory::ifc::write(inv, name, origin).as_bytes())?;
+    files::write_bytes(&paths[2], serde_json::to_string(&pipeline::inventory::geojson::write(inv))?.as_bytes())?;
+    Ok(paths)
+}
+
+/// Write the labelled cloud (with its `instance` column), its summary (OUT.json) and its
+/// inventory files; each atomically. Returns the summary's path.
+pub fn write_outputs(
+    out: &Path,
+    cloud: &mut PointCloud,
+    labels: &[Label],
+    mv: &Multiview,
+    params: &Params,
+    summary: &mut serde_json::Value,
+) -> Result<PathBuf> {
     let json_path = out.with_extension("json");
+    let inv = inventory(cloud, labels, mv, params);
+    summary["inventory"] = instance_counts(&inv);
+    let name = out.file_stem().map_or("scan".into(), |s| s.to_string_lossy().to_string());
+    write_inventory(out, &inv, &name, cloud.origin)?;
     files::write_cloud(out, cloud, Some(labels), &WriteOptions::default())?;
     files::write_bytes(&json_path, serde_json::to_string_pretty(summary)?.as_bytes())?;
     Ok(json_path)

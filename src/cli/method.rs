@@ -245,9 +245,9 @@ pub(super) fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
         anyhow::ensure!(!prompts.iter().any(|(w, _)| *w == v), "--prompt-view {v} is given twice");
         prompts.push((v, crate::segment::load_prompt(path)?));
     }
-    let cloud = files::read_cloud(&a.cloud, &a.limits.read_options(), quiet)?;
+    let mut cloud = files::read_cloud(&a.cloud, &a.limits.read_options(), quiet)?;
     let bar = Bar::new(quiet);
-    let (mv, seg, summary) = crate::segment::run_segment(
+    let (mv, seg, mut summary) = crate::segment::run_segment(
         &cloud,
         &prompts,
         &params,
@@ -260,7 +260,7 @@ pub(super) fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
     for w in summary["prompt"]["warnings"].as_array().into_iter().flatten() {
         eprintln!("warning: {}", w.as_str().unwrap_or(""));
     }
-    let json_path = crate::segment::write_outputs(&a.out, &cloud, &seg.labels, &summary)?;
+    let json_path = crate::segment::write_outputs(&a.out, &mut cloud, &seg.labels, &mv, &params, &mut summary)?;
     if let Some(dir) = &a.dump {
         crate::segment::dump(dir, &cloud, &mv, &seg, &params)?;
     }
@@ -268,9 +268,14 @@ pub(super) fn segment_cmd(a: SegmentArgs, quiet: bool) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         println!("labelled {} points with {} views -> {} ({})", cloud.len(), mv.views.len(), a.out.display(), json_path.display());
+        let instances = &summary["inventory"]["instances"];
         for (k, v) in summary["classes"].as_object().expect("object") {
-            println!("  {k:<10} {v}");
+            match instances[k].as_u64() {
+                Some(n) => println!("  {k:<10} {v} points, {n} instance{}", if n == 1 { "" } else { "s" }),
+                None => println!("  {k:<10} {v} points"),
+            }
         }
+        println!("inventory: {} pier lines -> {}", summary["inventory"]["pier_lines"], a.out.with_extension("inventory.{json,ifc,geojson}").display());
         let t = &summary["timings"];
         println!(
             "seconds: multi-view projection {:.2}, 2D inference {:.2}, 3D segmentation {:.2}",
@@ -298,7 +303,7 @@ pub(super) fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
         ..Default::default()
     };
     super::data::check_beam_only(&synth)?;
-    let cloud = synth::generate(&synth, &bar);
+    let mut cloud = synth::generate(&synth, &bar);
     let scan = a.out.join("scan.ply");
     files::write_cloud(&scan, &cloud, None, &WriteOptions::default())?;
     let truth = cloud.labels_from("label").expect("synthetic scans are labelled");
@@ -312,9 +317,9 @@ pub(super) fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     let t0 = Instant::now();
     let result = pipeline::run::segment(&cloud, &mv, seg.as_ref(), &prompt, &params, &|| false, &bar)?;
     bar.bar.finish_and_clear();
-    let summary = crate::segment::summary_json(&cloud, &mv, &result, &params, seg.name(), t0.elapsed().as_secs_f64(), None);
+    let mut summary = crate::segment::summary_json(&cloud, &mv, &result, &params, seg.name(), t0.elapsed().as_secs_f64(), None);
     let out = a.out.join("labelled.ply");
-    crate::segment::write_outputs(&out, &cloud, &result.labels, &summary)?;
+    crate::segment::write_outputs(&out, &mut cloud, &result.labels, &mv, &params, &mut summary)?;
     let report = pipeline::metrics::evaluate(&result.labels, &truth);
     let voted = pipeline::metrics::evaluate(&result.voted, &truth);
     println!(

@@ -331,7 +331,7 @@ pub struct LasRecord {
 }
 
 /// The coordinate reference system a LAS/LAZ input declared.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Crs {
     /// OGC WKT (the LASF_Projection 2112 record), when present.
     pub wkt: Option<String>,

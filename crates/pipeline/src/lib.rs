@@ -17,6 +17,10 @@
 //! 4. [`segment3d`], 3D segmentation (§3.4): back-projection, hard voting and propagation
 //!    ([`segment3d::vote`]), refinement by class geometry ([`segment3d::refine`]).
 //!
+//! After the stages, [`inventory`] splits the labelled points into component instances (pier
+//! lines and their columns and caps, deck spans, parapet runs, towers, cables, suspenders,
+//! lights) and writes them as JSON, IFC 4.3 and GeoJSON.
+//!
 //! [`run`] puts the stages together ([`run::multiview`], [`run::segment`]); [`params`]
 //! aggregates each stage's parameters (range checks in [`checks`]); [`budget`] estimates a
 //! run's memory and time before it starts; [`metrics`] scores labels (Eqs. 11-14);
@@ -40,6 +44,7 @@ pub mod cloud;
 pub mod error;
 pub mod geometry;
 pub mod infer;
+pub mod inventory;
 pub mod io;
 pub mod labels;
 pub mod metrics;

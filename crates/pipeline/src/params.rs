@@ -3,7 +3,7 @@
 //! This module only aggregates: each stage owns its parameters and their checks
 //! ([`crate::views::ViewParams`], [`crate::views::render::RenderParams`],
 //! [`crate::infer::fusion::PromptStrategy`], [`crate::infer::BuiltinParams`],
-//! [`crate::segment3d::vote::VoteParams`], [`crate::segment3d::refine::RefineParams`]).
+//! [`crate::segment3d::vote::VoteParams`], [`crate::segment3d::refine::RefineParams`], [`crate::inventory::InventoryParams`]).
 //! Numbers from the paper appear once, named, with the equation they come from. A params
 //! file (`--params FILE`, JSON) may give any subset: missing fields take their defaults.
 
@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 pub use crate::checks::{check_count, check_range, MAX_LENGTH_M};
 use crate::infer::fusion::PromptStrategy;
 use crate::infer::BuiltinParams;
+use crate::inventory::InventoryParams;
 use crate::segment3d::refine::RefineParams;
 use crate::segment3d::vote::VoteParams;
 use crate::views::render::RenderParams;
@@ -33,6 +34,8 @@ pub struct Params {
     pub vote: VoteParams,
     /// Refinement by class geometry (§3.4.2).
     pub refine: RefineParams,
+    /// The component inventory's instance split (after the method).
+    pub inventory: InventoryParams,
 }
 
 impl Params {
@@ -51,6 +54,7 @@ impl Params {
         self.builtin.validate()?;
         self.vote.validate()?;
         self.refine.validate()?;
+        self.inventory.validate()?;
         Ok(())
     }
 }
