@@ -277,7 +277,36 @@ paths:
   /v1/jobs/{id}/summary:
     parameters: [{$ref: "#/components/parameters/id"}]
     get:
-      summary: component inventory (per class count, AABB and upright OBB in world coordinates, length/width/height)
+      summary: the component inventory (the same document as /inventory, kept for older clients)
       responses:
         "200": {description: inventory JSON}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/inventory:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: >-
+        component inventory: per class (points, AABB, upright OBB, length/width/height) and per
+        instance (pier lines P1..Pn with columns P1.1.. and caps P1.C, deck spans S1.., parapet
+        runs PL/PR, towers T, cables CL/CR, suspenders HL/HR, lights LL/LR: id, class, points,
+        centroid, OBB, dimensions, station, side, pier line, touches, on), world coordinates,
+        the input's CRS; a point's `instance` property in the result files is its index in
+        `instances` (-1 none)
+      responses:
+        "200": {description: inventory JSON, content: {application/json: {}}}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/inventory.ifc:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: the inventory as IFC 4.3 (IFC4X3_ADD2; IfcBridge, IfcBridgeParts, one element per instance with its box and quantities; IfcMapConversion when the scan has a CRS)
+      responses:
+        "200": {description: IFC STEP file, content: {application/x-step: {}}}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/inventory.geojson:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: the inventory's footprints as GeoJSON (one Polygon Feature per instance, the scan's x/y; `crs` names the EPSG code when known)
+      responses:
+        "200": {description: GeoJSON FeatureCollection, content: {application/geo+json: {}}}
+        "404": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}

@@ -189,11 +189,15 @@ pub fn instance_counts(inv: &Inventory) -> serde_json::Value {
     json!({"pier_lines": inv.pier_lines.len(), "instances": m})
 }
 
-/// The inventory files beside `out`, named by replacing its extension: `.inventory.json`,
-/// `.inventory.ifc` and `.inventory.geojson`. Each written atomically; `name` names the IFC
-/// project and seeds its GlobalIds.
-pub fn write_inventory(out: &Path, inv: &Inventory, name: &str, origin: pipeline::geometry::DVec3) -> Result<[PathBuf; 3]> {
-    let paths = [out.with_extension("inventory.json"), out.with_extension("inventory.ifc"), out.with_extension("inventory.geojson")];
+/// The inventory files `BASE.json`, `BASE.ifc` and `BASE.geojson`, each written atomically;
+/// `name` names the IFC project and seeds its GlobalIds.
+pub fn write_inventory(base: &Path, inv: &Inventory, name: &str, origin: pipeline::geometry::DVec3) -> Result<[PathBuf; 3]> {
+    let with = |ext: &str| {
+        let mut p = base.as_os_str().to_owned();
+        p.push(ext);
+        PathBuf::from(p)
+    };
+    let paths = [with(".json"), with(".ifc"), with(".geojson")];
     files::write_bytes(&paths[0], serde_json::to_string_pretty(inv)?.as_bytes())?;
     files::write_bytes(&paths[1], pipeline::inventory::ifc::write(inv, name, origin).as_bytes())?;
     files::write_bytes(&paths[2], serde_json::to_string(&pipeline::inventory::geojson::write(inv))?.as_bytes())?;
@@ -201,7 +205,8 @@ pub fn write_inventory(out: &Path, inv: &Inventory, name: &str, origin: pipeline
 }
 
 /// Write the labelled cloud (with its `instance` column), its summary (OUT.json) and its
-/// inventory files; each atomically. Returns the summary's path.
+/// inventory files (OUT.inventory.json, .ifc, .geojson); each atomically. Returns the
+/// summary's path.
 pub fn write_outputs(
     out: &Path,
     cloud: &mut PointCloud,
@@ -214,7 +219,7 @@ pub fn write_outputs(
     let inv = inventory(cloud, labels, mv, params);
     summary["inventory"] = instance_counts(&inv);
     let name = out.file_stem().map_or("scan".into(), |s| s.to_string_lossy().to_string());
-    write_inventory(out, &inv, &name, cloud.origin)?;
+    write_inventory(&out.with_extension("inventory"), &inv, &name, cloud.origin)?;
     files::write_cloud(out, cloud, Some(labels), &WriteOptions::default())?;
     files::write_bytes(&json_path, serde_json::to_string_pretty(summary)?.as_bytes())?;
     Ok(json_path)

@@ -53,6 +53,20 @@ async fn full_flow_gives_the_labels_of_the_cli_and_every_documented_route_is_rou
     let (_, inv) = json(c.get(format!("{}/v1/jobs/{id}/summary", s.url)).send().await.unwrap()).await;
     let deck = inv["classes"].as_array().unwrap().iter().find(|c| c["name"] == "deck").expect("deck in the inventory").clone();
     assert!(deck["dimensions"]["length"].as_f64().unwrap() > 20.0, "{deck}");
+    // The instance inventory: the same as the CLI's for the same labels, and its exports.
+    let (_, by_instance) = json(c.get(format!("{}/v1/jobs/{id}/inventory", s.url)).send().await.unwrap()).await;
+    assert_eq!(by_instance, inv);
+    let cli_inv: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("cli.inventory.json")).unwrap()).unwrap();
+    let ids = |v: &serde_json::Value| v["instances"].as_array().unwrap().iter().map(|i| i["id"].as_str().unwrap().to_string()).collect::<Vec<_>>();
+    assert_eq!(ids(&inv), ids(&cli_inv));
+    assert!(ids(&inv).iter().any(|i| i == "S1") && !inv["pier_lines"].as_array().unwrap().is_empty(), "{:?}", ids(&inv));
+    let r = c.get(format!("{}/v1/jobs/{id}/inventory.ifc", s.url)).send().await.unwrap();
+    assert_eq!(r.headers()["content-type"], "application/x-step");
+    let ifc = r.text().await.unwrap();
+    assert!(ifc.starts_with("ISO-10303-21;") && ifc.contains("FILE_SCHEMA(('IFC4X3_ADD2'))") && ifc.contains("IFCBRIDGE("), "{}", &ifc[..200.min(ifc.len())]);
+    let (status, gj) = json(c.get(format!("{}/v1/jobs/{id}/inventory.geojson", s.url)).send().await.unwrap()).await;
+    assert_eq!(status, 200);
+    assert_eq!(gj["features"].as_array().unwrap().len(), ids(&inv).len());
     let (_, list) = json(c.get(format!("{}/v1/jobs?status=succeeded&scan_id={scan_id}", s.url)).send().await.unwrap()).await;
     assert_eq!(list["items"].as_array().unwrap().len(), 1);
     let metrics = c.get(format!("{}/metrics", s.url)).send().await.unwrap().text().await.unwrap();

@@ -10,7 +10,6 @@ pub mod config;
 pub mod error;
 mod http;
 pub mod ids;
-mod inventory;
 pub mod jobreq;
 pub mod task;
 mod webhook;

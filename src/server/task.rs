@@ -272,7 +272,8 @@ fn prepare(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     Ok(json!({"points": cloud.len(), "info": info, "views": crate::views::views_json(&cloud, &mv, &params), "views_bytes": views_bytes}))
 }
 
-/// Segment: `out_dir/result.{ply,las,laz}`, `mask_NNN.png`, `labels.deflate`, plus
+/// Segment: `out_dir/result.{ply,las,laz}` (with the `instance` column),
+/// `inventory.{json,ifc,geojson}`, `mask_NNN.png`, `labels.deflate`, plus
 /// `{summary, timings, inventory, points, files}`.
 fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     use pipeline::progress::Progress;
@@ -281,7 +282,7 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     let mask = crate::segment::prompt_from_png(&prompt)?;
     progress.start("reading", 1);
     let t_read = Instant::now();
-    let cloud = read_scan(spec)?;
+    let mut cloud = read_scan(spec)?;
     let t_read = t_read.elapsed().as_secs_f64();
     progress.advance(1);
     let t_all = Instant::now();
@@ -292,8 +293,10 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     let threads = rayon::current_num_threads();
     let seg = crate::segment::make_segmenter(settings.segmenter.kind(), spec.seggpt_model.as_deref(), None, threads, &cloud, &mv, params)?;
     let result = pipeline::run::segment_with_prompts(&cloud, &mv, seg.as_ref(), &[(spec.prompt_view, mask)], params, &|| false, progress)?;
-    let summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64(), spec.classes.as_deref());
-    progress.start("writing", 3);
+    let mut summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64(), spec.classes.as_deref());
+    let inventory = crate::segment::inventory(&mut cloud, &result.labels, &mv, params);
+    summary["inventory"] = crate::segment::instance_counts(&inventory);
+    progress.start("writing", 4);
     let mut files = json!({});
     for ext in ["ply", "las", "laz"] {
         let path = spec.out_dir.join(format!("result.{ext}"));
@@ -302,6 +305,14 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
         files[ext] = json!({"bytes": bytes, "sha256": sha});
         progress.advance(1);
     }
+    // The inventory's IFC and GeoJSON (its JSON goes into the results row).
+    let name = spec.out_dir.file_stem().map_or("job".into(), |n| n.to_string_lossy().to_string());
+    let written = crate::segment::write_inventory(&spec.out_dir.join("inventory"), &inventory, &name, cloud.origin)?;
+    for (ext, path) in [("ifc", &written[1]), ("geojson", &written[2])] {
+        let (bytes, sha) = crate::files::size_and_sha256(path)?;
+        files[ext] = json!({"bytes": bytes, "sha256": sha});
+    }
+    progress.advance(1);
     for (k, m) in result.masks.iter().enumerate() {
         crate::files::write_bytes(&spec.out_dir.join(format!("mask_{k:03}.png")), &crate::imageio::encode_png(m.width, m.height, 1, &Label::ids(&m.data))?)?;
     }
@@ -313,7 +324,7 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     Ok(json!({
         "summary": summary,
         "timings": timings,
-        "inventory": super::inventory::inventory(&cloud, &result.labels),
+        "inventory": inventory,
         "points": cloud.len(),
         "masks": result.masks.len(),
         "files": files,

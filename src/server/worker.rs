@@ -616,9 +616,9 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
     tokio::fs::create_dir_all(&dir).await?;
     let mut files = o["files"].clone();
     let mut bytes = 0i64;
-    for ext in ["ply", "las", "laz"] {
-        let rel = format!("jobs/{id}/result.{ext}");
-        tokio::fs::rename(out_dir.join(format!("result.{ext}")), st.path(&rel)).await?;
+    for (ext, name) in [("ply", "result.ply"), ("las", "result.las"), ("laz", "result.laz"), ("ifc", "inventory.ifc"), ("geojson", "inventory.geojson")] {
+        let rel = format!("jobs/{id}/{name}");
+        tokio::fs::rename(out_dir.join(name), st.path(&rel)).await?;
         files[ext]["path"] = json!(rel);
         bytes += files[ext]["bytes"].as_i64().unwrap_or(0);
     }

@@ -272,20 +272,25 @@ pub(super) async fn result_file(
     let id = succeeded_job(&st, &owner, &JobId::parse(&id)?).await?;
     let files = jobs::result_files(&st.db, &id).await?;
     let files: Value = serde_json::from_str(&files).map_err(ApiError::internal)?;
-    let rel = files[ext]["path"].as_str().ok_or_else(|| ApiError::internal("result file missing"))?;
+    // A job finished before a format existed has no such file.
+    let rel = files[ext]["path"]
+        .as_str()
+        .ok_or_else(|| ApiError::not_found(&format!("{ext} file for this job (it ran before bridgeseg wrote them; run it again)")))?;
     let file = tokio::fs::File::open(st.path(rel)).await.map_err(ApiError::internal)?;
     let len = file.metadata().await.map_err(ApiError::internal)?.len();
     let ct = match ext {
         "ply" => "application/ply",
         "las" => "application/vnd.las",
-        _ => "application/vnd.laszip",
+        "laz" => "application/vnd.laszip",
+        "ifc" => "application/x-step",
+        _ => "application/geo+json",
     };
     let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(file, 1 << 16));
     Ok((
         [
             (header::CONTENT_TYPE, ct.to_string()),
             (header::CONTENT_LENGTH, len.to_string()),
-            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{id}.{ext}\"")),
+            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{id}{}.{ext}\"", if matches!(ext, "ifc" | "geojson") { ".inventory" } else { "" })),
         ],
         body,
     )
