@@ -216,10 +216,12 @@ pub fn write_outputs(
     summary: &mut serde_json::Value,
 ) -> Result<PathBuf> {
     let json_path = out.with_extension("json");
+    let t0 = Instant::now();
     let inv = inventory(cloud, labels, mv, params);
     summary["inventory"] = instance_counts(&inv);
     let name = out.file_stem().map_or("scan".into(), |s| s.to_string_lossy().to_string());
     write_inventory(&out.with_extension("inventory"), &inv, &name, cloud.origin)?;
+    summary["timings"]["inventory"] = json!(t0.elapsed().as_secs_f64());
     files::write_cloud(out, cloud, Some(labels), &WriteOptions::default())?;
     files::write_bytes(&json_path, serde_json::to_string_pretty(summary)?.as_bytes())?;
     Ok(json_path)

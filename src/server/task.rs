@@ -294,8 +294,10 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     let seg = crate::segment::make_segmenter(settings.segmenter.kind(), spec.seggpt_model.as_deref(), None, threads, &cloud, &mv, params)?;
     let result = pipeline::run::segment_with_prompts(&cloud, &mv, seg.as_ref(), &[(spec.prompt_view, mask)], params, &|| false, progress)?;
     let mut summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64(), spec.classes.as_deref());
+    let t_inventory = Instant::now();
     let inventory = crate::segment::inventory(&mut cloud, &result.labels, &mv, params);
     summary["inventory"] = crate::segment::instance_counts(&inventory);
+    summary["timings"]["inventory"] = json!(t_inventory.elapsed().as_secs_f64());
     progress.start("writing", 4);
     let mut files = json!({});
     for ext in ["ply", "las", "laz"] {
