@@ -5,7 +5,6 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use pipeline::cloud::{AttrData, Attribute, PointCloud};
-use pipeline::infer::builtin::features::voxel_features;
 use pipeline::infer::{BuiltinSegmenter, Mask, Segmenter};
 use pipeline::inventory::Inventory;
 use pipeline::io::WriteOptions;
@@ -85,7 +84,7 @@ pub fn make_segmenter(
 ) -> Result<Box<dyn Segmenter>> {
     Ok(match kind {
         SegmenterKind::Builtin => {
-            Box::new(BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame, params.builtin.column_features), params.builtin.clone()))
+            Box::new(BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, mv.spacing, params.builtin.clone()))
         }
         SegmenterKind::Seggpt => {
             let model = model.context("--segmenter seggpt needs --model FILE.onnx (export it with tools/export_seggpt.py)")?;

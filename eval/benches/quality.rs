@@ -13,7 +13,6 @@
 //! The scans are listed in eval/suite.json: a tuning set (change rules while looking at it)
 //! and a report set (run only to report).
 
-use pipeline::infer::builtin::features::voxel_features;
 use pipeline::infer::{oracle_mask, BuiltinSegmenter, Mask};
 use pipeline::metrics::{evaluate, Report};
 use pipeline::params::Params;
@@ -289,7 +288,7 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], p
         "bled" => pipeline::infer::prompts::bleed(&full, 3, 1),
         _ => full,
     };
-    let seg = BuiltinSegmenter::new(cloud, &mv.grid, voxel_features(&mv.grid, &mv.frame, params.builtin.column_features), params.builtin.clone());
+    let seg = BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, mv.spacing, params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
     (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none, out.voted)
 }
