@@ -92,7 +92,7 @@ pub fn views_json(cloud: &PointCloud, mv: &Multiview, params: &Params) -> Value 
             "across": f.across.to_array(),
             "structure_box": {"min": f.box_lo.to_array(), "max": f.box_hi.to_array()},
         },
-        "selection": {"rule": mv.selection.rule, "rate_cv": mv.selection.rate_cv, "fallback": mv.selection.fallback, "candidates": mv.selection.order},
+        "selection": {"rule": mv.selection.rule, "rate_cv": mv.selection.rate_cv, "fallback": mv.selection.fallback, "candidates": mv.selection.order, "structure_length_m": mv.frame.box_hi.x - mv.frame.box_lo.x, "metres_per_pixel": (mv.frame.box_hi.x - mv.frame.box_lo.x) / params.views.width as f32},
         "coverage": pipeline::views::Coverage::of_views(cloud.len(), &mv.views),
         "params": params,
         "views": views,

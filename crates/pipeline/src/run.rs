@@ -88,7 +88,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let t_vox = t0.elapsed().as_secs_f64();
 
     let t1 = Instant::now();
-    let coverage_mode = vp.selection == SelectionMode::Coverage;
+    let coverage_mode = vp.selection.resolve(frame.box_hi.x - frame.box_lo.x, vp) == SelectionMode::Coverage;
     let mut cands = if coverage_mode {
         let mut c = rings(&frame, vp, &vp.coverage_elevations_deg);
         let size = frame.box_hi - frame.box_lo;

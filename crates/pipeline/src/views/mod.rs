@@ -87,12 +87,15 @@ pub struct ViewParams {
     /// Never fewer views than this; if the rule leaves fewer, the highest-rate candidates
     /// spread around the ring are taken (and the fallback is recorded). Paper selection only.
     pub min_views: usize,
-    /// How views are chosen: `paper` (default; §3.2.2: rate threshold and consensus band on
-    /// one ring) or `coverage` ([`coverage`]: several rings and tiles, greedy coverage of the
-    /// structure). Measured on the tuning set (docs/quality.md), coverage leaves at most 3.1 %
-    /// of the points unseen (paper: up to 10.5 % on beams) and gains 0.4 points on suspension
-    /// bridges, but loses 1.3 points on beams (pier caps on two scans): it stays an option
-    /// until the 2D stage is robust to the choice of views.
+    /// How views are chosen: `paper` (§3.2.2: rate threshold and consensus band on one
+    /// ring), `coverage` ([`coverage`]: several rings and tiles, greedy coverage of the
+    /// structure) or `auto` (default: `paper` unless a view of the whole bridge resolves more
+    /// than `auto_max_m_per_px`, then `coverage`). Measured on the tuning set (docs/quality.md,
+    /// 2026-12-16): coverage raises suspension bridges 91.13 -> 93.08 (four of five scans; the
+    /// 500 m one 81.14 -> 89.33) and lowers beams 97.65 -> 94.16 (pier caps). Every tuning
+    /// beam resolves 0.063-0.138 m per pixel in a whole-bridge view and every suspension
+    /// bridge 0.281-0.903, so `auto` (0.2 m, the middle of that gap on a log scale: a 1 m
+    /// railing spans 5 pixels) keeps the paper's views on the first and plans the second.
     pub selection: SelectionMode,
     /// Coverage planning: elevations of the candidate rings, degrees (`elevations_deg` is the
     /// paper selection's).
@@ -113,6 +116,10 @@ pub struct ViewParams {
     pub coverage_min_gain: f32,
     /// Coverage planning: frame each candidate tightly on the structure it sees.
     pub tight_framing: bool,
+    /// `selection = "auto"`: plan by coverage when a view framing the whole structure would
+    /// resolve more than this many metres per pixel along the bridge (structure length /
+    /// `width`; see `selection` for how 0.2 was chosen).
+    pub auto_max_m_per_px: f32,
 }
 
 /// View selection rule.
@@ -123,6 +130,24 @@ pub enum SelectionMode {
     Paper,
     /// Greedy coverage of structure points ([`coverage`]).
     Coverage,
+    /// The paper's rule where it holds, coverage where it does not: the paper's views frame
+    /// the whole bridge in one image, which assumes a thin member (a railing, a suspender)
+    /// still spans pixels. [`SelectionMode::resolve`] checks it: a view that frames the
+    /// structure's length `L` in `views.width` pixels resolves `L / width` metres per pixel;
+    /// above `views.auto_max_m_per_px` the bridge is planned by coverage (tiles close along it).
+    Auto,
+}
+
+impl SelectionMode {
+    /// The rule used for a structure `length` metres long along its axis: `Paper` or
+    /// `Coverage` (never `Auto`).
+    pub fn resolve(self, length: f32, p: &ViewParams) -> SelectionMode {
+        match self {
+            SelectionMode::Auto if length / p.width as f32 > p.auto_max_m_per_px => SelectionMode::Coverage,
+            SelectionMode::Auto => SelectionMode::Paper,
+            m => m,
+        }
+    }
 }
 
 impl Default for ViewParams {
@@ -149,7 +174,7 @@ impl Default for ViewParams {
             similar_cv: 0.1,
             min_views: 3,
             first_view: FirstView::Structure,
-            selection: SelectionMode::Paper,
+            selection: SelectionMode::Auto,
             coverage_elevations_deg: vec![20.0, 45.0, 70.0],
             tile_length: None,
             max_tiles: 8,
@@ -157,6 +182,7 @@ impl Default for ViewParams {
             max_views: 12,
             coverage_min_gain: 0.005,
             tight_framing: true,
+            auto_max_m_per_px: 0.2,
         }
     }
 }
@@ -192,6 +218,7 @@ impl ViewParams {
         }
         check_range("views.voxel_spacing_factor", v.voxel_spacing_factor, 0.1, 100.0)?;
         check_range("views.voxel_max_divisions", v.voxel_max_divisions, 10.0, 10_000.0)?;
+        check_range("views.auto_max_m_per_px", v.auto_max_m_per_px, 1e-4, 100.0)?;
         check_count("views.candidates", v.candidates, 3, 360)?;
         check_elevations("views.elevations_deg", &v.elevations_deg, 1, 16)?;
         check_range("views.distance_factor", v.distance_factor, 0.1, 100.0)?;

@@ -191,3 +191,18 @@ fn auto_size_respects_spacing_and_cell_cap() {
     let d = (huge.size() / l).floor() + Vec3::ONE;
     assert!((d.x as f64) * (d.y as f64) * (d.z as f64) <= MAX_CELLS as f64);
 }
+
+#[test]
+fn auto_selection_keeps_the_papers_views_while_a_whole_bridge_view_resolves_thin_members() {
+    let p = ViewParams::default();
+    assert_eq!(p.selection, SelectionMode::Auto);
+    // 1024 px wide views: a 140 m beam resolves 0.14 m per pixel, a 300 m suspension bridge 0.29.
+    assert_eq!(SelectionMode::Auto.resolve(140.0, &p), SelectionMode::Paper);
+    assert_eq!(SelectionMode::Auto.resolve(300.0, &p), SelectionMode::Coverage);
+    // Wider views resolve more: the same 300 m bridge in 2048 px is 0.15 m per pixel.
+    let wide = ViewParams { width: 2048, ..ViewParams::default() };
+    assert_eq!(SelectionMode::Auto.resolve(300.0, &wide), SelectionMode::Paper);
+    // An explicit rule is kept whatever the length.
+    assert_eq!(SelectionMode::Paper.resolve(900.0, &p), SelectionMode::Paper);
+    assert_eq!(SelectionMode::Coverage.resolve(10.0, &p), SelectionMode::Coverage);
+}
