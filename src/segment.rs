@@ -83,7 +83,7 @@ pub fn make_segmenter(
     params: &Params,
 ) -> Result<Box<dyn Segmenter>> {
     Ok(match kind {
-        SegmenterKind::Builtin => Box::new(BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, mv.spacing, params.builtin.clone())),
+        SegmenterKind::Builtin => Box::new(BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, params.builtin.clone())),
         SegmenterKind::Seggpt => {
             let model = model.context("--segmenter seggpt needs --model FILE.onnx (export it with tools/export_seggpt.py)")?;
             let lib = match ort_lib {

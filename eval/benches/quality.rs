@@ -288,7 +288,7 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], p
         "bled" => pipeline::infer::prompts::bleed(&full, 3, 1),
         _ => full,
     };
-    let seg = BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, mv.spacing, params.builtin.clone());
+    let seg = BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
     (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none, out.voted)
 }

@@ -55,12 +55,6 @@ pub struct BuiltinParams {
     pub seed: u64,
     /// Use the column-context features ([`features`]) besides the local ones.
     pub column_features: bool,
-    /// The voxel grid the features are computed on. 0: the view grid (its voxel is
-    /// `max(3 spacings, diagonal / views.voxel_max_divisions)`, so on a long bridge the cap on
-    /// divisions, there for visibility's cost, makes voxels of a metre or more, and a railing
-    /// shares its voxels, hence its features, with the road's edge). N > 0: a grid of its own
-    /// with voxels of `max(3 spacings, diagonal / N)` when that is finer than the view grid's.
-    pub feature_max_divisions: f32,
 }
 
 impl BuiltinParams {
@@ -79,7 +73,6 @@ impl BuiltinParams {
         check_count("builtin.smooth_radius", b.smooth_radius, 0, 16)?;
         check_range("builtin.smooth_depth_rel", b.smooth_depth_rel, 0.0, 10.0)?;
         check_range("builtin.smooth_normal_dot", b.smooth_normal_dot, -1.0, 1.0)?;
-        check_range("builtin.feature_max_divisions", b.feature_max_divisions, 0.0, 20_000.0)?;
         Ok(())
     }
 }
@@ -99,7 +92,6 @@ impl Default for BuiltinParams {
             smooth_normal_dot: 0.8,
             seed: 7,
             column_features: false,
-            feature_max_divisions: 0.0,
         }
     }
 }
@@ -111,10 +103,6 @@ struct TrainingSet {
     y: Vec<u8>,
     classes: Vec<Label>,
 }
-
-/// A feature grid's voxel is at least this many point spacings (as the view grid's default,
-/// `views.voxel_spacing_factor`), so a voxel's neighbourhood holds enough points for PCA.
-const FEATURE_SPACING_FACTOR: f32 = 3.0;
 
 /// In the per-pixel (class index, confidence) table: the pixel has no point.
 const NO_POINT: u8 = u8::MAX;
@@ -133,21 +121,11 @@ impl BuiltinSegmenter {
         BuiltinSegmenter { point_voxel: grid.point_voxel.clone(), features, color: cloud.color.clone(), params }
     }
 
-    /// Prepare for `cloud` whose view grid is `view_grid` (bridge frame `frame`, median point
-    /// spacing `spacing`): features on the view grid, or on a finer grid of their own
-    /// (`feature_max_divisions`).
-    pub fn prepare(cloud: &PointCloud, view_grid: &VoxelGrid, frame: &crate::views::BridgeFrame, spacing: f32, params: BuiltinParams) -> Self {
-        if params.feature_max_divisions > 0.0 {
-            let diag = cloud.bounds().size().length();
-            let l = (FEATURE_SPACING_FACTOR * spacing).max(diag / params.feature_max_divisions);
-            if l < view_grid.size * 0.95 {
-                let grid = VoxelGrid::build(&cloud.points, l);
-                let features = features::voxel_features(&grid, frame, params.column_features);
-                return Self::new(cloud, &grid, features, params);
-            }
-        }
-        let features = features::voxel_features(view_grid, frame, params.column_features);
-        Self::new(cloud, view_grid, features, params)
+    /// Prepare for `cloud` voxelised as `grid` in the bridge frame `frame`: computes the
+    /// features (the column context when `column_features`).
+    pub fn prepare(cloud: &PointCloud, grid: &VoxelGrid, frame: &crate::views::BridgeFrame, params: BuiltinParams) -> Self {
+        let features = features::voxel_features(grid, frame, params.column_features);
+        Self::new(cloud, grid, features, params)
     }
 
     /// The training set of `prompts` (annotated pixels with a point, class-balanced, see the
