@@ -57,7 +57,12 @@ impl Case {
     }
 
     fn name(&self) -> String {
-        let mut s = format!("{:?} {}", self.kind, self.seed).to_lowercase();
+        let kind = match self.kind {
+            BridgeKind::Beam => "beam",
+            BridgeKind::Suspension => "suspension",
+            BridgeKind::CableStayed => "cable_stayed",
+        };
+        let mut s = format!("{kind} {}", self.seed);
         if self.clutter {
             s += " clutter";
         }
@@ -102,7 +107,10 @@ fn main() {
     let suite_text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/suite.json")).expect("eval/suite.json");
     let mut sets: std::collections::BTreeMap<String, serde_json::Value> = serde_json::from_str(&suite_text).expect("suite.json");
     let suite: Vec<Case> = serde_json::from_value(sets.remove(set).unwrap_or_else(|| panic!("no set {set:?} in eval/suite.json"))).expect("cases");
-    use BridgeKind::{Beam, Suspension};
+    use BridgeKind::{Beam, CableStayed, Suspension};
+    // Families present in the set, in this order (the passes and voting tables keep beam and
+    // suspension columns).
+    let families: Vec<BridgeKind> = [Beam, Suspension, CableStayed].into_iter().filter(|k| suite.iter().any(|c| c.kind == *k)).collect();
     let rules: Vec<(String, VoteRule)> = [0.3f32, 0.4, 0.5, 0.6, 0.7]
         .iter()
         .map(|&tau| (format!("ratio tau={tau}"), VoteRule::Ratio { tau }))
@@ -163,7 +171,7 @@ fn main() {
     }
 
     println!("\n## Before and after refinement (paper Fig. 14): mean over the family's scans, %\n");
-    for kind in [Beam, Suspension] {
+    for &kind in &families {
         let rs: Vec<&(BridgeKind, Report, Report)> = reports.iter().filter(|r| r.0 == kind).collect();
         println!("**{kind:?}** ({} scans)\n", rs.len());
         println!("| class | Pr before | Pr after | R before | R after | IoU before | IoU after | F1 before | F1 after |");
@@ -202,7 +210,7 @@ fn main() {
     println!("## Family means, %\n");
     println!("| family | voted mean | voted min | refined mean | refined min |");
     println!("|---|---|---|---|---|");
-    for kind in [Beam, Suspension] {
+    for &kind in &families {
         let (a, b) = means(&reports, kind, false);
         let (c, d) = means(&reports, kind, true);
         println!("| {kind:?} | {a:.2} | {b:.2} | {c:.2} | {d:.2} |");

@@ -17,7 +17,7 @@ use super::{class_counts, Bar, Limits};
 
 #[derive(Args, Debug)]
 pub(super) struct SynthArgs {
-    /// Bridge family: beam or suspension.
+    /// Bridge family: beam, suspension or cable_stayed.
     #[arg(long, default_value = "beam")]
     pub(super) kind: BridgeKind,
     /// Random seed (same seed, same scan).

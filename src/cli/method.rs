@@ -74,7 +74,7 @@ pub(super) struct SegmentArgs {
 }
 #[derive(Args, Debug)]
 pub(super) struct DemoArgs {
-    /// Bridge family: beam or suspension.
+    /// Bridge family: beam, suspension or cable_stayed.
     #[arg(long, default_value = "beam")]
     pub(super) kind: BridgeKind,
     /// Random seed.

@@ -17,6 +17,13 @@
 //! - [`BridgeKind::Suspension`]: towers standing on piers, parabolic main cables and
 //!   backstays, suspenders, deck, railing parapets, street lights; anchorages, approaches and
 //!   ground are `other`.
+//! - [`BridgeKind::CableStayed`]: a main span of 150-300 m (`--span` up to 600 m) between two
+//!   pylons, H-shaped (two vertical legs, cross beams) or A-shaped (inclined legs meeting above
+//!   the deck), standing on piers; two planes of straight stay cables (labelled cable) fanned
+//!   from anchorages along the pylon head to the deck edges every 8-15 m on both sides of each
+//!   pylon; side spans of 0.35-0.45 of the main span with end piers and, on some seeds, an
+//!   auxiliary pier in each; a streamlined box deck, railing parapets, street lights. No pier
+//!   caps, no suspenders.
 //!
 //! The target point count is met by a calibration pass at a coarse angular step: the hit
 //! count scales with the inverse square of the step.
@@ -31,12 +38,14 @@ use pipeline::progress::Progress;
 
 /// Which family of bridge to build.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "snake_case")]
 pub enum BridgeKind {
     /// Multi-span RC beam/slab bridge.
     Beam,
     /// Suspension bridge.
     Suspension,
+    /// Cable-stayed bridge.
+    CableStayed,
 }
 
 impl std::str::FromStr for BridgeKind {
@@ -45,7 +54,8 @@ impl std::str::FromStr for BridgeKind {
         match s.to_ascii_lowercase().as_str() {
             "beam" => Ok(BridgeKind::Beam),
             "suspension" => Ok(BridgeKind::Suspension),
-            _ => Err(format!("unknown bridge kind {s:?}; expected beam or suspension")),
+            "cable_stayed" | "cable-stayed" | "cablestayed" => Ok(BridgeKind::CableStayed),
+            _ => Err(format!("unknown bridge kind {s:?}; expected beam, suspension or cable_stayed")),
         }
     }
 }
@@ -989,12 +999,200 @@ fn suspension(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     Scene::new(b.solids, ground, stations)
 }
 
+/// A box from `a` to `b` (its long axis), `hx` half-thick along the bridge axis and `hy` across.
+fn member(a: DVec3, b: DVec3, hx: f64, hy: f64) -> Shape {
+    let d = (b - a).normalize();
+    let across = DVec3::X.cross(d).normalize();
+    Shape::Box { c: (a + b) * 0.5, ax: [DVec3::X, d, across], h: DVec3::new(hx, (b - a).length() / 2.0, hy) }
+}
+
+/// Build a cable-stayed bridge along +x: pylons at x = 0 and x = main.
+fn cable_stayed(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
+    let main = span.unwrap_or(rng.range(150.0, 300.0));
+    let side = main * rng.range(0.35, 0.45);
+    let width = rng.range(14.0, 20.0);
+    let depth = rng.range(2.0, 3.0);
+    let z_d = rng.range(15.0, 25.0); // deck top
+    let tower_h = main * rng.range(0.2, 0.25); // pylon above the deck
+    let z_t = z_d + tower_h;
+    let a_frame = rng.chance(0.4);
+    let auxiliary = rng.chance(0.5);
+    let stay_sp = rng.range(8.0, 15.0);
+    let stay_r = rng.range(0.08, 0.15);
+    let plane_y = width / 2.0 - 0.4; // the stays' deck anchorages, just inside the edge
+    let (x_start, x_end) = (-side, main + side);
+    let mut b = Builder { solids: Vec::new(), rng };
+
+    // Deck: a streamlined box with sloped soffit edges, and surfacing.
+    let bottom = width * 0.6;
+    b.add(Shape::aabox(DVec3::new(x_start, -bottom / 2.0, z_d - depth), DVec3::new(x_end, bottom / 2.0, z_d - 0.05)), Class::Deck, [150, 150, 146], 0.5);
+    for s in [-1.0, 1.0] {
+        let (lo, hi) = (DVec3::new(x_start, s * bottom / 2.0, z_d - depth), DVec3::new(x_start, s * width / 2.0, z_d - 0.4));
+        let up = (hi - lo).normalize();
+        let len = x_end - x_start;
+        let c = DVec3::new(x_start + len / 2.0, (lo.y + hi.y) / 2.0, (lo.z + hi.z) / 2.0);
+        b.add(
+            Shape::Box { c, ax: [DVec3::X, up, DVec3::X.cross(up)], h: DVec3::new(len / 2.0, (hi - lo).length() / 2.0, 0.2) },
+            Class::Deck,
+            [150, 150, 146],
+            0.5,
+        );
+        b.add(
+            Shape::aabox(DVec3::new(x_start, s * width / 2.0 - s * 0.8, z_d - 0.45), DVec3::new(x_end, s * width / 2.0, z_d - 0.05)),
+            Class::Deck,
+            [150, 150, 146],
+            0.5,
+        );
+    }
+    b.add(Shape::aabox(DVec3::new(x_start, -width / 2.0 + 0.6, z_d - 0.05), DVec3::new(x_end, width / 2.0 - 0.6, z_d)), Class::Deck, ASPHALT, 0.25);
+
+    // Pylons on piers.
+    let pier_top = z_d - depth - 0.8;
+    let leg_y = width / 2.0 + 1.5; // the legs stand outside the deck
+    let tower_color = if b.rng.chance(0.5) { [190, 186, 176] } else { [168, 172, 178] };
+    let leg = b.rng.range(2.0, 3.2) / 2.0;
+    let head = tower_h * b.rng.range(0.25, 0.35); // the stays' anchorage zone below the top
+    for xt in [0.0, main] {
+        b.concrete(Shape::aabox(DVec3::new(xt - 4.0, -leg_y - 3.0, -1.0), DVec3::new(xt + 4.0, leg_y + 3.0, pier_top)), Class::Pier);
+        if a_frame {
+            // Inclined legs meeting at a head column above the deck.
+            let z_join = z_t - head;
+            for s in [-1.0, 1.0] {
+                let a = DVec3::new(xt, s * leg_y, pier_top);
+                let t = DVec3::new(xt, s * leg, z_join);
+                b.add(member(a, t, leg, leg), Class::Tower, tower_color, 0.5);
+            }
+            b.add(Shape::aabox(DVec3::new(xt - leg, -leg * 1.2, z_join - 1.0), DVec3::new(xt + leg, leg * 1.2, z_t)), Class::Tower, tower_color, 0.5);
+        } else {
+            for s in [-1.0, 1.0] {
+                let y = s * leg_y;
+                b.add(Shape::aabox(DVec3::new(xt - leg, y - leg, pier_top), DVec3::new(xt + leg, y + leg, z_t)), Class::Tower, tower_color, 0.5);
+            }
+            b.add(
+                Shape::aabox(DVec3::new(xt - leg * 0.8, -leg_y, z_t - head - 2.0), DVec3::new(xt + leg * 0.8, leg_y, z_t - head)),
+                Class::Tower,
+                tower_color,
+                0.5,
+            );
+        }
+        // Cross beam under the deck at the pylon (part of the pylon).
+        b.add(Shape::aabox(DVec3::new(xt - leg * 0.8, -leg_y, pier_top), DVec3::new(xt + leg * 0.8, leg_y, z_d - depth)), Class::Tower, tower_color, 0.5);
+
+        // Stays: two planes, fanned from the head to the deck on both sides of the pylon.
+        let n_main = ((main / 2.0 - 12.0) / stay_sp).floor().max(1.0) as usize;
+        let n_side = ((side - 8.0) / stay_sp).floor().max(1.0) as usize;
+        for dir in [-1.0, 1.0] {
+            let towards_main = (xt == 0.0) == (dir > 0.0);
+            let n = if towards_main { n_main } else { n_side };
+            for k in 0..n {
+                let x_deck = xt + dir * (12.0 + stay_sp * k as f64);
+                // The outermost stay is anchored highest.
+                let z_anchor = z_t - 1.0 - (head - 2.0) * (1.0 - (k + 1) as f64 / n as f64);
+                for s in [-1.0, 1.0] {
+                    let y_top = if a_frame { s * leg * 0.8 } else { s * leg_y };
+                    let a = DVec3::new(xt + dir * leg, y_top, z_anchor);
+                    let d = DVec3::new(x_deck, s * plane_y, z_d + 0.3);
+                    let seg = 4.0;
+                    let m = ((d - a).length() / seg).ceil() as usize;
+                    for j in 0..m {
+                        let (p0, p1) = (a + (d - a) * (j as f64 / m as f64), a + (d - a) * ((j + 1) as f64 / m as f64));
+                        b.add(Shape::cyl(p0, p1, stay_r), Class::Cable, [214, 214, 206], 0.45);
+                    }
+                }
+            }
+        }
+    }
+    // End piers, and auxiliary piers in the side spans.
+    let mut pier_xs = vec![x_start + 2.0, x_end - 2.0];
+    if auxiliary {
+        pier_xs.extend([-side * 0.5, main + side * 0.5]);
+    }
+    for xe in pier_xs {
+        for s in [-1.0, 1.0] {
+            b.concrete(Shape::cyl(DVec3::new(xe, s * bottom * 0.3, -0.5), DVec3::new(xe, s * bottom * 0.3, z_d - depth), 1.0), Class::Pier);
+        }
+    }
+    // Approaches at deck level (other).
+    for dir in [-1.0, 1.0] {
+        let x_edge = if dir < 0.0 { x_start } else { x_end };
+        b.add(
+            Shape::aabox(DVec3::new(x_edge.min(x_edge + dir * 30.0), -width / 2.0, -1.0), DVec3::new(x_edge.max(x_edge + dir * 30.0), width / 2.0, z_d)),
+            Class::Other,
+            [84, 80, 76],
+            0.3,
+        );
+    }
+
+    // Railing parapets (inside the stays' anchorages) and street lights on the median side.
+    let ph = b.rng.range(1.0, 1.3);
+    for s in [-1.0, 1.0] {
+        b.railing(x_start, x_end, s * (width / 2.0 - 1.2), z_d - 0.05, ph);
+    }
+    let light_sp = b.rng.range(25.0, 35.0);
+    let pole_h = b.rng.range(8.0, 10.0);
+    let n_l = ((x_end - x_start) / light_sp).floor() as usize;
+    let light_color = [70, 90, 80];
+    for k in 0..n_l {
+        let x = x_start + light_sp * (k as f64 + 0.5);
+        for s in [-1.0, 1.0] {
+            let y = s * (width / 2.0 - 1.8);
+            b.add(Shape::cyl(DVec3::new(x, y, z_d), DVec3::new(x, y, z_d + pole_h), 0.1), Class::Light, light_color, 0.4);
+            let yi = y - s * 1.6;
+            b.add(
+                Shape::aabox(DVec3::new(x - 0.05, y.min(yi), z_d + pole_h - 0.1), DVec3::new(x + 0.05, y.max(yi), z_d + pole_h)),
+                Class::Light,
+                light_color,
+                0.4,
+            );
+            b.add(
+                Shape::aabox(DVec3::new(x - 0.3, yi - 0.15, z_d + pole_h - 0.3), DVec3::new(x + 0.3, yi + 0.15, z_d + pole_h - 0.05)),
+                Class::Light,
+                [200, 200, 190],
+                0.7,
+            );
+        }
+    }
+
+    let margin = 40.0;
+    let half_w = leg_y + margin;
+    if clutter {
+        for _ in 0..b.rng.int(6, 14) {
+            let x = b.rng.range(x_start - 20.0, x_end + 20.0);
+            let sd = if b.rng.chance(0.5) { -1.0 } else { 1.0 };
+            let y = sd * b.rng.range(leg_y + 8.0, half_w - 4.0);
+            b.tree(x, y);
+        }
+        for _ in 0..b.rng.int(2, 6) {
+            let x = b.rng.range(x_start + 5.0, x_end - 5.0);
+            let y = if b.rng.chance(0.5) { -width / 4.0 } else { width / 4.0 };
+            b.vehicle(x, y, z_d, 0.0);
+        }
+    }
+
+    let mut stations = Vec::new();
+    for s in [-1.0, 1.0] {
+        let d = b.rng.range(25.0, 35.0);
+        for k in 0..5 {
+            let x = x_start - 10.0 + (x_end - x_start + 20.0) * k as f64 / 4.0;
+            stations.push(Station { pos: DVec3::new(x, s * (leg_y + d), 1.6), range: 350.0, el_min: (-40f64).to_radians() });
+        }
+    }
+    for k in 0..4 {
+        let x = x_start + (x_end - x_start) * (0.125 + 0.25 * k as f64);
+        let y = if k % 2 == 0 { -width / 5.0 } else { width / 5.0 };
+        stations.push(Station { pos: DVec3::new(x, y, z_d + 1.6), range: 350.0, el_min: (-75f64).to_radians() });
+    }
+    let ground = (DVec3::new(x_start - 30.0 - margin, -half_w, 0.0), DVec3::new(x_end + 30.0 + margin, half_w, 0.0));
+    Scene::new(b.solids, ground, stations)
+}
+
 /// Build the scene for `params` (no scanning).
 pub fn build_scene(params: &SynthParams) -> Scene {
     let mut rng = Rng::derive(params.seed, 0xB1D6E);
     let scene = match params.kind {
         BridgeKind::Beam => beam(&mut rng, params.clutter, params.span, params.deck, params.pier),
         BridgeKind::Suspension => suspension(&mut rng, params.clutter, params.span),
+        BridgeKind::CableStayed => cable_stayed(&mut rng, params.clutter, params.span),
     };
     with_layout(scene, params.layout)
 }
@@ -1141,6 +1339,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
         match params.kind {
             BridgeKind::Beam => "beam",
             BridgeKind::Suspension => "suspension",
+            BridgeKind::CableStayed => "cable_stayed",
         },
         params.seed,
         params.points,
@@ -1263,6 +1462,26 @@ mod tests {
             assert!(h[cl.label().index()] > 50, "class {cl} has {} points", h[cl.label().index()]);
         }
         assert_eq!(h[Class::PierCap.label().index()], 0);
+    }
+
+    #[test]
+    fn cable_stayed_scan_has_stays_pylons_and_no_suspenders_or_caps() {
+        for seed in [1, 4] {
+            let p = SynthParams { kind: BridgeKind::CableStayed, points: 150_000, seed, clutter: true, ..Default::default() };
+            let c = generate(&p, &Silent);
+            let h = histogram(&c.labels_from("label").unwrap());
+            for cl in [Class::Other, Class::Deck, Class::Parapet, Class::Pier, Class::Tower, Class::Cable, Class::Light] {
+                assert!(h[cl.label().index()] > 50, "seed {seed}: class {cl} has {} points", h[cl.label().index()]);
+            }
+            assert_eq!(h[Class::PierCap.label().index()] + h[Class::Suspender.label().index()], 0);
+        }
+        // The stays are straight: every cable solid of a stay is one cylinder chain from a
+        // pylon head down to the deck, so none is below the deck top.
+        let scene = build_scene(&SynthParams { kind: BridgeKind::CableStayed, seed: 1, ..Default::default() });
+        let deck_top = scene.solids.iter().filter(|s| s.label == Class::Deck.label()).map(|s| s.shape.bounds().1.z).fold(f64::NEG_INFINITY, f64::max);
+        let lowest_stay = scene.solids.iter().filter(|s| s.label == Class::Cable.label()).map(|s| s.shape.bounds().0.z).fold(f64::INFINITY, f64::min);
+        assert!(lowest_stay > deck_top - 0.5, "stays reach {lowest_stay} below the deck top {deck_top}");
+        assert_eq!("cable-stayed".parse::<BridgeKind>().unwrap(), BridgeKind::CableStayed);
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The inventory as IFC 4.3 (schema `IFC4X3_ADD2`, STEP physical file, ISO 10303-21).
 //!
-//! Spatial structure: IfcProject > IfcSite > IfcBridge (`SUSPENSION` when the scan has towers
-//! or cables, else `GIRDER`) > IfcBridgePart: one `PIER` part per pier line (its columns and
+//! Spatial structure: IfcProject > IfcSite > IfcBridge (`SUSPENSION` when the scan has
+//! suspenders, else `CABLE_STAYED` when it has towers or cables, else `GIRDER`) > IfcBridgePart: one `PIER` part per pier line (its columns and
 //! caps), one `PYLON` part per tower, and one `DECK` part (spans, parapets, cables,
 //! suspenders, lights: the superstructure). Elements, choosing IFC 4.3's bridge types:
 //!
@@ -12,7 +12,7 @@
 //! | deck (a span) | IfcSlab | USERDEFINED, ObjectType `DECK_SPAN` (IfcSlabTypeEnum has no deck) |
 //! | parapet | IfcRailing | GUARDRAIL |
 //! | tower | IfcColumn | USERDEFINED, ObjectType `PYLON`, in its PYLON part |
-//! | cable | IfcMember | SUSPENSION_CABLE |
+//! | cable | IfcMember | SUSPENSION_CABLE with suspenders in the scan, else STAY_CABLE |
 //! | suspender | IfcMember | SUSPENDER |
 //! | light | IfcLamp | NOTDEFINED |
 //!
@@ -33,9 +33,11 @@ use std::fmt::Write as _;
 use super::{Instance, Inventory};
 use crate::geometry::DVec3;
 
-/// Entity, predefined type and object type of a class's elements.
-fn entity(class: &str) -> Option<(&'static str, &'static str, Option<&'static str>)> {
+/// Entity, predefined type and object type of a class's elements (`suspended`: the bridge has
+/// suspenders, so its cables are main cables, not stays).
+fn entity(class: &str, suspended: bool) -> Option<(&'static str, &'static str, Option<&'static str>)> {
     Some(match class {
+        "cable" if !suspended => ("IFCMEMBER", "STAY_CABLE", None),
         "pier" => ("IFCCOLUMN", "PIERSTEM", None),
         "pier_cap" => ("IFCBEAM", "PIERCAP", None),
         "deck" => ("IFCSLAB", "USERDEFINED", Some("DECK_SPAN")),
@@ -145,12 +147,19 @@ pub fn write(inv: &Inventory, name: &str, origin: DVec3) -> String {
     let site_pl = st.add(format!("IFCLOCALPLACEMENT($,#{world})"));
     let site = st.add(format!("IFCSITE('{}',$,'Site',$,$,#{site_pl},$,$,.ELEMENT.,$,$,$,$,$)", guid(&format!("site {name}"))));
     let bridge_pl = st.add(format!("IFCLOCALPLACEMENT(#{site_pl},#{world})"));
-    let suspension = inv.instances.iter().any(|i| i.class == "tower" || i.class == "cable");
+    let suspended = inv.instances.iter().any(|i| i.class == "suspender");
+    let stayed = inv.instances.iter().any(|i| i.class == "tower" || i.class == "cable");
     let bridge = st.add(format!(
         "IFCBRIDGE('{}',$,{},$,$,#{bridge_pl},$,$,.ELEMENT.,.{}.)",
         guid(&format!("bridge {name}")),
         s(name),
-        if suspension { "SUSPENSION" } else { "GIRDER" }
+        if suspended {
+            "SUSPENSION"
+        } else if stayed {
+            "CABLE_STAYED"
+        } else {
+            "GIRDER"
+        }
     ));
     st.add(format!("IFCRELAGGREGATES('{}',$,$,$,#{project},(#{site}))", guid(&format!("agg project {name}"))));
     st.add(format!("IFCRELAGGREGATES('{}',$,$,$,#{site},(#{bridge}))", guid(&format!("agg site {name}"))));
@@ -164,7 +173,7 @@ pub fn write(inv: &Inventory, name: &str, origin: DVec3) -> String {
     for t in inv.instances.iter().filter(|i| i.class == "tower") {
         parts.push((t.id.clone(), "PYLON", vec![t]));
     }
-    let deck: Vec<&Instance> = inv.instances.iter().filter(|i| i.group.is_none() && i.class != "tower" && entity(&i.class).is_some()).collect();
+    let deck: Vec<&Instance> = inv.instances.iter().filter(|i| i.group.is_none() && i.class != "tower" && entity(&i.class, suspended).is_some()).collect();
     if !deck.is_empty() {
         parts.push(("Deck".to_string(), "DECK", deck));
     }
@@ -175,7 +184,7 @@ pub fn write(inv: &Inventory, name: &str, origin: DVec3) -> String {
         part_ids.push(part);
         let mut elems = Vec::new();
         for inst in members {
-            let Some(e) = element(&mut st, name, inst, pl, body, shift) else { continue };
+            let Some(e) = element(&mut st, name, inst, suspended, pl, body, shift) else { continue };
             elems.push(e);
         }
         if !elems.is_empty() {
@@ -201,8 +210,8 @@ pub fn write(inv: &Inventory, name: &str, origin: DVec3) -> String {
 const MIN_SIZE_M: f64 = 0.001;
 
 /// One element with its box and quantities; `None` for a class with no IFC entity.
-fn element(st: &mut Step, name: &str, inst: &Instance, part_pl: usize, body: usize, shift: DVec3) -> Option<usize> {
-    let (ent, ptype, otype) = entity(&inst.class)?;
+fn element(st: &mut Step, name: &str, inst: &Instance, suspended: bool, part_pl: usize, body: usize, shift: DVec3) -> Option<usize> {
+    let (ent, ptype, otype) = entity(&inst.class, suspended)?;
     let b = &inst.obb;
     let (c, up, xa) = (DVec3::from_array(b.center), DVec3::from_array(b.axes[2]), DVec3::from_array(b.axes[0]));
     let bottom = c - up * (b.extents[2] / 2.0) - shift;
@@ -250,6 +259,51 @@ mod tests {
         assert!("0123".contains(a.chars().next().unwrap()));
         assert_ne!(a, b);
         assert_eq!(a, guid("element P1.1"));
+    }
+
+    fn instance(id: &str, class: &str) -> Instance {
+        Instance {
+            id: id.into(),
+            class: class.into(),
+            label: 0,
+            points: 100,
+            centroid: [0.0; 3],
+            obb: super::super::Obb { center: [1.0, 2.0, 3.0], axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], extents: [4.0, 0.0, 2.0] },
+            dimensions: super::super::Dimensions { length: 4.0, width: 0.0, height: 2.0 },
+            station: [0.0, 4.0],
+            side: None,
+            group: None,
+            touches: Vec::new(),
+            on: Vec::new(),
+        }
+    }
+
+    fn inventory(instances: Vec<Instance>) -> Inventory {
+        Inventory {
+            points: 0,
+            units: "metres".into(),
+            coordinates: String::new(),
+            crs: None,
+            gap: 0.5,
+            classes: Vec::new(),
+            pier_lines: Vec::new(),
+            instances,
+            unassigned: Default::default(),
+        }
+    }
+
+    #[test]
+    fn the_bridge_type_and_cable_type_follow_the_members_found() {
+        let stayed = write(&inventory(vec![instance("T1", "tower"), instance("CL1", "cable"), instance("S1", "deck")]), "x", DVec3::ZERO);
+        assert!(stayed.contains(".CABLE_STAYED.)") && stayed.contains(".STAY_CABLE.)"), "{stayed}");
+        let suspended = write(&inventory(vec![instance("T1", "tower"), instance("CL1", "cable"), instance("HL1", "suspender")]), "x", DVec3::ZERO);
+        assert!(suspended.contains(".SUSPENSION.)") && suspended.contains(".SUSPENSION_CABLE.)") && suspended.contains(".SUSPENDER.)"));
+        let girder = write(&inventory(vec![instance("S1", "deck")]), "x", DVec3::ZERO);
+        assert!(girder.contains(".GIRDER.)") && girder.contains("'DECK_SPAN'"));
+        // A flat box (width 0) is written 1 mm wide: IFC sizes must be positive.
+        assert!(girder.contains("IFCRECTANGLEPROFILEDEF(.AREA.,$,") && girder.contains(",4.000000,0.001000)"), "{girder}");
+        // Without a CRS, placements are the scan's coordinates: the box's bottom centre.
+        assert!(girder.contains("IFCCARTESIANPOINT((1.000000,2.000000,2.000000))"));
     }
 
     #[test]
