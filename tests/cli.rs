@@ -3,6 +3,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+use pipeline::cloud::AttrData;
+
 fn bridgeseg(args: &[&str], dir: &Path) -> Output {
     Command::new(env!("CARGO_BIN_EXE_bridgeseg")).args(args).current_dir(dir).output().expect("run bridgeseg")
 }
@@ -279,6 +281,22 @@ fn segment_labels_every_point_from_one_annotated_view() {
     let miou = r["mean_iou"].as_f64().unwrap();
     // Everything "other" scores 0 here, one class everywhere at most 1/4.
     assert!(miou > 0.6, "mean IoU {miou}: {r}");
+
+    // The inventory beside OUT, the `instance` column indexing it, and the same inventory
+    // from the labelled file alone (`bridgeseg inventory`, e.g. after hand corrections).
+    let inv: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("out.inventory.json")).unwrap()).unwrap();
+    let instances = inv["instances"].as_array().unwrap();
+    assert!(instances.iter().any(|i| i["class"] == "deck") && !inv["pier_lines"].as_array().unwrap().is_empty(), "{inv}");
+    let AttrData::I32(instance) = &labelled.attribute("instance").expect("instance column").data else { panic!("instance is int") };
+    for (k, i) in instances.iter().enumerate() {
+        assert_eq!(instance.iter().filter(|&&x| x == k as i32).count() as u64, i["points"].as_u64().unwrap(), "{}", i["id"]);
+    }
+    assert!(d.join("out.inventory.ifc").exists() && d.join("out.inventory.geojson").exists());
+    std::fs::write(d.join("inv.json"), r#"{"views": {"width": 512, "height": 384}}"#).unwrap();
+    ok(&bridgeseg(&["inventory", "out.ply", "--out", "again.json", "--params", "inv.json"], d), "inventory");
+    let again: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("again.json")).unwrap()).unwrap();
+    assert_eq!(again, inv, "the inventory of the labelled file is the segment run's");
+    assert!(std::fs::read_to_string(d.join("again.ifc")).unwrap().starts_with("ISO-10303-21;") && d.join("again.geojson").exists());
 
     // Bad prompts: a clear error, non-zero exit, nothing written.
     write_gray_png(&d.join("small.png"), 10, 10, &[1u8; 100]);

@@ -194,6 +194,46 @@ pub(super) fn prompt_cmd(a: PromptArgs, quiet: bool) -> Result<()> {
     println!("wrote {} ({w}x{h}, {} annotated pixels)", a.out.display(), mask.iter().filter(|&&m| m != pipeline::labels::UNANNOTATED).count());
     Ok(())
 }
+#[derive(Args, Debug)]
+pub(super) struct InventoryArgs {
+    /// A labelled cloud (a `label` attribute, or LAS classes through the label table).
+    pub(super) cloud: PathBuf,
+    /// Output JSON; the IFC and the GeoJSON are written beside it (`.ifc`, `.geojson`).
+    #[arg(long, short)]
+    pub(super) out: PathBuf,
+    /// Attribute holding label ids.
+    #[arg(long, default_value = "label")]
+    pub(super) field: String,
+    /// JSON parameters file (`inventory`, and `views` for the bridge frame).
+    #[arg(long)]
+    pub(super) params: Option<PathBuf>,
+    #[command(flatten)]
+    pub(super) limits: Limits,
+}
+
+pub(super) fn inventory_cmd(a: InventoryArgs, quiet: bool) -> Result<()> {
+    let params = load_params(a.params.as_deref(), None)?;
+    anyhow::ensure!(a.out.extension().is_some_and(|e| e == "json"), "--out {}: give a .json path (the .ifc and .geojson go beside it)", a.out.display());
+    let cloud = files::read_cloud(&a.cloud, &a.limits.read_options(), quiet)?;
+    let labels = labels_of(&cloud, &a.field, &a.cloud)?;
+    let (inv, _) = pipeline::inventory::build_for_labelled(&cloud, &labels, &params);
+    let name = a.out.file_stem().map_or("scan".into(), |s| s.to_string_lossy().trim_end_matches(".inventory").to_string());
+    let paths = crate::segment::write_inventory(&a.out.with_extension(""), &inv, &name, cloud.origin)?;
+    let counts = crate::segment::instance_counts(&inv);
+    println!(
+        "{} instances in {} pier lines -> {}, {}, {}",
+        inv.instances.len(),
+        inv.pier_lines.len(),
+        paths[0].display(),
+        paths[1].display(),
+        paths[2].display()
+    );
+    for (k, v) in counts["instances"].as_object().expect("object") {
+        println!("  {k:<10} {v}");
+    }
+    Ok(())
+}
+
 pub(super) fn eval(a: EvalArgs, quiet: bool) -> Result<()> {
     let pred = files::read_cloud(&a.pred, &a.limits.read_options(), quiet)?;
     let gt = files::read_cloud(&a.gt, &a.limits.read_options(), quiet)?;

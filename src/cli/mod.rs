@@ -11,7 +11,7 @@ mod data;
 mod method;
 
 use data::{convert, info, synth, ConvertArgs, InfoArgs, SynthArgs};
-use method::{demo, eval, prompt_cmd, segment_cmd, views, DemoArgs, EvalArgs, PromptArgs, SegmentArgs, ViewsArgs};
+use method::{demo, eval, inventory_cmd, prompt_cmd, segment_cmd, views, DemoArgs, EvalArgs, InventoryArgs, PromptArgs, SegmentArgs, ViewsArgs};
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -52,6 +52,9 @@ enum Command {
     Segment(SegmentArgs),
     /// Synthesise a scan, annotate view 0 from its ground truth, segment and evaluate.
     Demo(DemoArgs),
+    /// The component inventory (JSON, IFC 4.3, GeoJSON) of an already labelled cloud, e.g.
+    /// one corrected by hand after `segment`.
+    Inventory(InventoryArgs),
     /// Run the HTTP service (uploads, jobs, results; see README and openapi/openapi.yaml).
     Serve(ServeArgs),
     /// Paint view 0's prompt from a labelled scan, as a careful annotator would (for trying
@@ -105,6 +108,7 @@ pub fn run() -> Result<()> {
         Command::Eval(a) => eval(a, quiet),
         Command::Segment(a) => segment_cmd(a, quiet),
         Command::Demo(a) => demo(a, quiet),
+        Command::Inventory(a) => inventory_cmd(a, quiet),
         Command::Prompt(a) => prompt_cmd(a, quiet),
         Command::RunTask { spec } => crate::server::task::main(&spec),
         Command::Serve(a) => {

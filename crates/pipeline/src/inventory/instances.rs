@@ -77,6 +77,18 @@ impl InventoryParams {
     }
 }
 
+/// The inventory of an already labelled cloud (no views at hand): its bridge frame and point
+/// spacing estimated as the multi-view stage would ([`crate::views::BridgeFrame`] on the
+/// default voxel grid of `params.views`), then [`build`].
+pub fn build_for_labelled(cloud: &PointCloud, labels: &[Label], params: &crate::params::Params) -> (Inventory, Vec<i32>) {
+    use crate::geometry::spatial::{kdtree::estimate_spacing, voxel::VoxelGrid};
+    let bounds = cloud.bounds();
+    let spacing = estimate_spacing(&cloud.points, 200_000).max(bounds.size().length() * 1e-5);
+    let grid = VoxelGrid::build(&cloud.points, crate::views::auto_voxel_size(&bounds, spacing, &params.views));
+    let (frame, _) = crate::views::BridgeFrame::estimate_with_structure(&grid, &bounds, Vec3::from_array(params.views.up));
+    build(cloud, labels, frame.up, frame.axis, spacing, &params.inventory)
+}
+
 /// (axis, across, up): `up` normalised, `axis` made normal to it, `across = up x axis`.
 pub fn orthonormal(up: Vec3, axis: Vec3) -> (Vec3, Vec3, Vec3) {
     let up = up.normalize_or(Vec3::Z);

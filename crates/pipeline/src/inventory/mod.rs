@@ -26,7 +26,7 @@ use crate::cloud::{Crs, PointCloud};
 use crate::geometry::Vec3;
 use crate::labels::Label;
 
-pub use instances::{build, InventoryParams};
+pub use instances::{build, build_for_labelled, InventoryParams};
 
 /// An upright oriented box in world coordinates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
