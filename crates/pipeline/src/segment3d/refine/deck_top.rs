@@ -4,8 +4,9 @@
 //! Assumption: the deck has a road surface, found as the deck top of the [`PlaneModel`] (the
 //! highest near-horizontal deck plane holding at least `deck_top_share` of the deck's
 //! sample). Without one the pass steps aside. Over the deck's footprint:
-//! - deck points more than `deck_top_tol` above the road, and parapet and light points more
-//!   than that below it, are re-examined, own class excluded;
+//! - deck points more than the road tolerance above the road (`PlaneModel::road_tol`: a voxel,
+//!   or less where the road model is more accurate, at least 0.25 m), and parapet and light
+//!   points more than that below it, are re-examined, own class excluded;
 //! - parapet points at the road's height (within `deck_bottom_tol`, a noise bound) or on a
 //!   horizontal parapet plane at the road's height (a parapet's horizontal face is its top,
 //!   never at road level) are re-examined, own class excluded, where their local surface (the
@@ -23,7 +24,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     if model.top.is_none() {
         return;
     }
-    let (points, tol) = (ctx.points, ctx.tol);
+    let (points, tol) = (ctx.points, model.road_tol);
     let mut road_level = Vec::new();
     for (i, &l) in labels.iter().enumerate() {
         if l != DECK && l != PARAPET && l != LIGHT {
