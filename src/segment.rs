@@ -170,7 +170,7 @@ pub fn dump(dir: &Path, cloud: &PointCloud, mv: &Multiview, seg: &Segmentation, 
 /// `instance` column (index into its instances, -1 for none) added to `cloud`, replacing an
 /// input attribute of that name (a previous run's).
 pub fn inventory(cloud: &mut PointCloud, labels: &[Label], mv: &Multiview, params: &Params) -> Inventory {
-    let (inv, instance) = pipeline::inventory::build(cloud, labels, mv.frame.up, mv.frame.axis, mv.spacing, &params.inventory);
+    let (inv, instance) = pipeline::inventory::build(cloud, labels, mv.frame.up, mv.frame.axis, mv.spacing, mv.voxel_size, &params.inventory);
     cloud.attributes.retain(|a| a.name != "instance");
     cloud.attributes.push(Attribute { name: "instance".into(), data: AttrData::I32(instance) });
     inv

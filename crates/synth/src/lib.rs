@@ -626,6 +626,69 @@ impl Builder<'_> {
         let (l, w, h) = (self.rng.range(4.0, 5.0), self.rng.range(1.7, 2.0), self.rng.range(1.4, 1.9));
         self.add(Shape::yawed_box(DVec3::new(x, y, z + h * 0.5 + 0.2), DVec3::new(l * 0.5, w * 0.5, h * 0.5), yaw), Class::Other, c, 0.6);
     }
+
+    /// Street lights every `spacing` along `x` (first at half a spacing), poles `pole_h` high at
+    /// `y = ±inset` (both sides, or the -y side only), arms reaching 1.6 m over the road.
+    fn street_lights(&mut self, x: (f64, f64), spacing: f64, pole_h: f64, inset: f64, both: bool, z_d: f64) {
+        let n_l = ((x.1 - x.0) / spacing).floor() as usize;
+        let light_color = [70, 90, 80];
+        for k in 0..n_l {
+            let xk = x.0 + spacing * (k as f64 + 0.5);
+            for s in [-1.0, 1.0] {
+                if s > 0.0 && !both {
+                    continue;
+                }
+                let y = s * inset;
+                self.add(Shape::cyl(DVec3::new(xk, y, z_d), DVec3::new(xk, y, z_d + pole_h), 0.1), Class::Light, light_color, 0.4);
+                let yi = y - s * 1.6;
+                self.add(
+                    Shape::aabox(DVec3::new(xk - 0.05, y.min(yi), z_d + pole_h - 0.1), DVec3::new(xk + 0.05, y.max(yi), z_d + pole_h)),
+                    Class::Light,
+                    light_color,
+                    0.4,
+                );
+                self.add(
+                    Shape::aabox(DVec3::new(xk - 0.3, yi - 0.15, z_d + pole_h - 0.3), DVec3::new(xk + 0.3, yi + 0.15, z_d + pole_h - 0.05)),
+                    Class::Light,
+                    [200, 200, 190],
+                    0.7,
+                );
+            }
+        }
+    }
+
+    /// Trees beside a long bridge (|y| from `y_in` to `half_w - 4`) and vehicles on its deck.
+    fn clutter(&mut self, x: (f64, f64), y_in: f64, half_w: f64, width: f64, z_d: f64) {
+        for _ in 0..self.rng.int(6, 14) {
+            let xt = self.rng.range(x.0 - 20.0, x.1 + 20.0);
+            let sd = if self.rng.chance(0.5) { -1.0 } else { 1.0 };
+            let y = sd * self.rng.range(y_in, half_w - 4.0);
+            self.tree(xt, y);
+        }
+        for _ in 0..self.rng.int(2, 6) {
+            let xv = self.rng.range(x.0 + 5.0, x.1 - 5.0);
+            let y = if self.rng.chance(0.5) { -width / 4.0 } else { width / 4.0 };
+            self.vehicle(xv, y, z_d, 0.0);
+        }
+    }
+
+    /// Stations of a long bridge: five on each bank 25-35 m beyond `y_edge`, four on the deck.
+    fn long_bridge_stations(&mut self, x: (f64, f64), y_edge: f64, width: f64, z_d: f64) -> Vec<Station> {
+        let mut stations = Vec::new();
+        for s in [-1.0, 1.0] {
+            let d = self.rng.range(25.0, 35.0);
+            for k in 0..5 {
+                let xs = x.0 - 10.0 + (x.1 - x.0 + 20.0) * k as f64 / 4.0;
+                stations.push(Station { pos: DVec3::new(xs, s * (y_edge + d), 1.6), range: 350.0, el_min: (-40f64).to_radians() });
+            }
+        }
+        for k in 0..4 {
+            let xs = x.0 + (x.1 - x.0) * (0.125 + 0.25 * k as f64);
+            let y = if k % 2 == 0 { -width / 5.0 } else { width / 5.0 };
+            stations.push(Station { pos: DVec3::new(xs, y, z_d + 1.6), range: 350.0, el_min: (-75f64).to_radians() });
+        }
+        stations
+    }
 }
 
 /// Build a beam bridge along +x from 0 to its length. Returns (solids, ground, stations).
@@ -940,61 +1003,14 @@ fn suspension(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     let light_sp = b.rng.range(25.0, 35.0);
     let both = b.rng.chance(0.6);
     let pole_h = b.rng.range(8.0, 10.0);
-    let n_l = ((x_end - x_start) / light_sp).floor() as usize;
-    let light_color = [70, 90, 80];
-    for k in 0..n_l {
-        let x = x_start + light_sp * (k as f64 + 0.5);
-        for s in [-1.0, 1.0] {
-            if s > 0.0 && !both {
-                continue;
-            }
-            let y = s * (width / 2.0 - 0.9);
-            b.add(Shape::cyl(DVec3::new(x, y, z_d), DVec3::new(x, y, z_d + pole_h), 0.1), Class::Light, light_color, 0.4);
-            let yi = y - s * 1.6;
-            b.add(
-                Shape::aabox(DVec3::new(x - 0.05, y.min(yi), z_d + pole_h - 0.1), DVec3::new(x + 0.05, y.max(yi), z_d + pole_h)),
-                Class::Light,
-                light_color,
-                0.4,
-            );
-            b.add(
-                Shape::aabox(DVec3::new(x - 0.3, yi - 0.15, z_d + pole_h - 0.3), DVec3::new(x + 0.3, yi + 0.15, z_d + pole_h - 0.05)),
-                Class::Light,
-                [200, 200, 190],
-                0.7,
-            );
-        }
-    }
+    b.street_lights((x_start, x_end), light_sp, pole_h, width / 2.0 - 0.9, both, z_d);
 
     let margin = 40.0;
     let half_w = cable_y + margin;
     if clutter {
-        for _ in 0..b.rng.int(6, 14) {
-            let x = b.rng.range(x_start - 20.0, x_end + 20.0);
-            let sd = if b.rng.chance(0.5) { -1.0 } else { 1.0 };
-            let y = sd * b.rng.range(cable_y + 8.0, half_w - 4.0);
-            b.tree(x, y);
-        }
-        for _ in 0..b.rng.int(2, 6) {
-            let x = b.rng.range(x_start + 5.0, x_end - 5.0);
-            let y = if b.rng.chance(0.5) { -width / 4.0 } else { width / 4.0 };
-            b.vehicle(x, y, z_d, 0.0);
-        }
+        b.clutter((x_start, x_end), cable_y + 8.0, half_w, width, z_d);
     }
-
-    let mut stations = Vec::new();
-    for s in [-1.0, 1.0] {
-        let d = b.rng.range(25.0, 35.0);
-        for k in 0..5 {
-            let x = x_start - 10.0 + (x_end - x_start + 20.0) * k as f64 / 4.0;
-            stations.push(Station { pos: DVec3::new(x, s * (cable_y + d), 1.6), range: 350.0, el_min: (-40f64).to_radians() });
-        }
-    }
-    for k in 0..4 {
-        let x = x_start + (x_end - x_start) * (0.125 + 0.25 * k as f64);
-        let y = if k % 2 == 0 { -width / 5.0 } else { width / 5.0 };
-        stations.push(Station { pos: DVec3::new(x, y, z_d + 1.6), range: 350.0, el_min: (-75f64).to_radians() });
-    }
+    let stations = b.long_bridge_stations((x_start, x_end), cable_y, width, z_d);
     let ground = (DVec3::new(anchor_x[0] - margin, -half_w, 0.0), DVec3::new(anchor_x[1] + margin, half_w, 0.0));
     Scene::new(b.solids, ground, stations)
 }
@@ -1130,58 +1146,14 @@ fn cable_stayed(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     }
     let light_sp = b.rng.range(25.0, 35.0);
     let pole_h = b.rng.range(8.0, 10.0);
-    let n_l = ((x_end - x_start) / light_sp).floor() as usize;
-    let light_color = [70, 90, 80];
-    for k in 0..n_l {
-        let x = x_start + light_sp * (k as f64 + 0.5);
-        for s in [-1.0, 1.0] {
-            let y = s * (width / 2.0 - 1.8);
-            b.add(Shape::cyl(DVec3::new(x, y, z_d), DVec3::new(x, y, z_d + pole_h), 0.1), Class::Light, light_color, 0.4);
-            let yi = y - s * 1.6;
-            b.add(
-                Shape::aabox(DVec3::new(x - 0.05, y.min(yi), z_d + pole_h - 0.1), DVec3::new(x + 0.05, y.max(yi), z_d + pole_h)),
-                Class::Light,
-                light_color,
-                0.4,
-            );
-            b.add(
-                Shape::aabox(DVec3::new(x - 0.3, yi - 0.15, z_d + pole_h - 0.3), DVec3::new(x + 0.3, yi + 0.15, z_d + pole_h - 0.05)),
-                Class::Light,
-                [200, 200, 190],
-                0.7,
-            );
-        }
-    }
+    b.street_lights((x_start, x_end), light_sp, pole_h, width / 2.0 - 1.8, true, z_d);
 
     let margin = 40.0;
     let half_w = leg_y + margin;
     if clutter {
-        for _ in 0..b.rng.int(6, 14) {
-            let x = b.rng.range(x_start - 20.0, x_end + 20.0);
-            let sd = if b.rng.chance(0.5) { -1.0 } else { 1.0 };
-            let y = sd * b.rng.range(leg_y + 8.0, half_w - 4.0);
-            b.tree(x, y);
-        }
-        for _ in 0..b.rng.int(2, 6) {
-            let x = b.rng.range(x_start + 5.0, x_end - 5.0);
-            let y = if b.rng.chance(0.5) { -width / 4.0 } else { width / 4.0 };
-            b.vehicle(x, y, z_d, 0.0);
-        }
+        b.clutter((x_start, x_end), leg_y + 8.0, half_w, width, z_d);
     }
-
-    let mut stations = Vec::new();
-    for s in [-1.0, 1.0] {
-        let d = b.rng.range(25.0, 35.0);
-        for k in 0..5 {
-            let x = x_start - 10.0 + (x_end - x_start + 20.0) * k as f64 / 4.0;
-            stations.push(Station { pos: DVec3::new(x, s * (leg_y + d), 1.6), range: 350.0, el_min: (-40f64).to_radians() });
-        }
-    }
-    for k in 0..4 {
-        let x = x_start + (x_end - x_start) * (0.125 + 0.25 * k as f64);
-        let y = if k % 2 == 0 { -width / 5.0 } else { width / 5.0 };
-        stations.push(Station { pos: DVec3::new(x, y, z_d + 1.6), range: 350.0, el_min: (-75f64).to_radians() });
-    }
+    let stations = b.long_bridge_stations((x_start, x_end), leg_y, width, z_d);
     let ground = (DVec3::new(x_start - 30.0 - margin, -half_w, 0.0), DVec3::new(x_end + 30.0 + margin, half_w, 0.0));
     Scene::new(b.solids, ground, stations)
 }

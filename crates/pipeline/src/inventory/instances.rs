@@ -8,8 +8,11 @@
 //!    (misclassified specks, a few points of a railing seen through foliage): they get no
 //!    instance and are counted in `unassigned`. The gap must be larger than the point
 //!    spacing (else one member shatters) and smaller than the clear distance between members
-//!    (columns of one bent, suspenders): the default is the larger of 0.5 m and four point
-//!    spacings.
+//!    (columns of one bent, suspenders): the default is the largest of 0.5 m, four point
+//!    spacings and the view grid's voxel (on a long bridge the median spacing is the dense
+//!    scan near the stations, and far members are sampled at about the voxel: a 585 m
+//!    cable-stayed scan at 400 000 points has 0.04 m median spacing and 1 m voxels, and at a
+//!    0.5 m gap its pylon piers fell into a dozen pieces each).
 //! 2. **Pier lines.** Columns (pier pieces) that touch the same cap are one line; so are
 //!    columns whose station ranges come within `line_tolerance` of each other (a wall pier,
 //!    a bent whose cap is not labelled). A cap that touches no column joins the line within
@@ -45,7 +48,8 @@ use crate::labels::{self, Label};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct InventoryParams {
-    /// Connection gap, metres (`null`: the larger of 0.5 m and four point spacings).
+    /// Connection gap, metres (`null`: the largest of 0.5 m, four point spacings and the view
+    /// grid's voxel).
     pub gap: Option<f32>,
     /// Fewest points of an instance; smaller pieces are fragments.
     pub min_points: usize,
@@ -71,9 +75,9 @@ impl InventoryParams {
         Ok(())
     }
 
-    /// The gap for a cloud of median spacing `spacing`.
-    pub fn gap_for(&self, spacing: f32) -> f32 {
-        self.gap.unwrap_or((4.0 * spacing).max(0.5))
+    /// The gap for a cloud of median spacing `spacing` whose view grid has voxels of `voxel`.
+    pub fn gap_for(&self, spacing: f32, voxel: f32) -> f32 {
+        self.gap.unwrap_or((4.0 * spacing).max(0.5).max(voxel))
     }
 }
 
@@ -84,9 +88,10 @@ pub fn build_for_labelled(cloud: &PointCloud, labels: &[Label], params: &crate::
     use crate::geometry::spatial::{kdtree::estimate_spacing, voxel::VoxelGrid};
     let bounds = cloud.bounds();
     let spacing = estimate_spacing(&cloud.points, 200_000).max(bounds.size().length() * 1e-5);
-    let grid = VoxelGrid::build(&cloud.points, crate::views::auto_voxel_size(&bounds, spacing, &params.views));
+    let voxel = crate::views::auto_voxel_size(&bounds, spacing, &params.views);
+    let grid = VoxelGrid::build(&cloud.points, voxel);
     let (frame, _) = crate::views::BridgeFrame::estimate_with_structure(&grid, &bounds, Vec3::from_array(params.views.up));
-    build(cloud, labels, frame.up, frame.axis, spacing, &params.inventory)
+    build(cloud, labels, frame.up, frame.axis, spacing, voxel, &params.inventory)
 }
 
 /// (axis, across, up): `up` normalised, `axis` made normal to it, `across = up x axis`.
@@ -197,10 +202,10 @@ fn merge_by_station(mut items: Vec<(usize, (f32, f32))>, tol: f32) -> Vec<Vec<us
 
 /// Build the inventory of `labels` over `cloud`: class summaries and instances, and the
 /// per-point instance index (-1: none). `up` and `axis` are the bridge frame's
-/// ([`crate::views::BridgeFrame`]); `spacing` the median point spacing.
-pub fn build(cloud: &PointCloud, labels: &[Label], up: Vec3, axis: Vec3, spacing: f32, params: &InventoryParams) -> (Inventory, Vec<i32>) {
+/// ([`crate::views::BridgeFrame`]); `spacing` the median point spacing, `voxel` the view grid's.
+pub fn build(cloud: &PointCloud, labels: &[Label], up: Vec3, axis: Vec3, spacing: f32, voxel: f32, params: &InventoryParams) -> (Inventory, Vec<i32>) {
     let (axis, across, up) = orthonormal(up, axis);
-    let gap = params.gap_for(spacing);
+    let gap = params.gap_for(spacing, voxel);
     let q: Vec<Vec3> = cloud.points.iter().map(|p| Vec3::new(p.dot(axis), p.dot(across), p.dot(up))).collect();
     let all = pieces(labels, &q, gap);
     let big: Vec<bool> = all.iter().map(|p| p.points.len() >= params.min_points).collect();
@@ -583,7 +588,7 @@ mod tests {
         for skew in [0f32, 25f32.to_radians()] {
             let (p, l) = two_spans(skew);
             let cloud = cloud_of(p, DVec3::new(1000.0, 2000.0, 0.0));
-            let (inv, per_point) = build(&cloud, &l, Vec3::Z, Vec3::X, 0.25, &InventoryParams { gap: Some(0.5), ..Default::default() });
+            let (inv, per_point) = build(&cloud, &l, Vec3::Z, Vec3::X, 0.25, 0.0, &InventoryParams { gap: Some(0.5), ..Default::default() });
             let ids: Vec<&str> = inv.instances.iter().map(|i| i.id.as_str()).collect();
             assert_eq!(ids, ["P1.1", "P1.2", "P1.C", "S1", "S2", "PL1", "PR1"], "skew {skew}");
             assert_eq!(inv.pier_lines.len(), 1);
@@ -614,7 +619,7 @@ mod tests {
             block(&mut p, &mut l, Vec3::new(x - 0.4, y - 0.4, 0.0), Vec3::new(x + 0.4, y + 0.4, 5.0), 0.25, labels::PIER);
         }
         let cloud = cloud_of(p, DVec3::ZERO);
-        let (inv, _) = build(&cloud, &l, Vec3::Z, Vec3::X, 0.25, &InventoryParams::default());
+        let (inv, _) = build(&cloud, &l, Vec3::Z, Vec3::X, 0.25, 0.0, &InventoryParams::default());
         let lines: Vec<(&str, usize)> = inv.pier_lines.iter().map(|x| (x.id.as_str(), x.columns.len())).collect();
         assert_eq!(lines, [("P1", 2), ("P2", 1)]);
     }
@@ -631,7 +636,7 @@ mod tests {
             }
         }
         let cloud = cloud_of(p, DVec3::ZERO);
-        let (inv, _) = build(&cloud, &l, Vec3::Z, Vec3::X, 0.25, &InventoryParams::default());
+        let (inv, _) = build(&cloud, &l, Vec3::Z, Vec3::X, 0.25, 0.0, &InventoryParams::default());
         let ids: Vec<&str> = inv.instances.iter().map(|i| i.id.as_str()).collect();
         assert_eq!(ids, ["T1", "HL1", "HL2", "HL3", "HR1", "HR2", "HR3"]);
         assert!((inv.instances[0].dimensions.length - 14.0).abs() < 1e-3, "{:?}", inv.instances[0].dimensions);
