@@ -129,6 +129,9 @@ pub fn write(inv: &Inventory, name: &str, origin: DVec3) -> String {
     let world = st.add(format!("IFCAXIS2PLACEMENT3D(#{o},#{z},#{x})"));
     let ctx = st.add(format!("IFCGEOMETRICREPRESENTATIONCONTEXT($,'Model',3,1.E-05,#{world},$)"));
     let body = st.add(format!("IFCGEOMETRICREPRESENTATIONSUBCONTEXT('Body','Model',*,*,*,*,#{ctx},$,.MODEL_VIEW.,$)"));
+    let c2 = st.add("IFCCARTESIANPOINT((0.,0.))".into());
+    let profile_origin = st.add(format!("IFCAXIS2PLACEMENT2D(#{c2},$)"));
+    let shared = Shared { identity: world, z, body, profile_origin };
     let units: Vec<usize> = [".LENGTHUNIT.,$,.METRE.", ".AREAUNIT.,$,.SQUARE_METRE.", ".VOLUMEUNIT.,$,.CUBIC_METRE.", ".PLANEANGLEUNIT.,$,.RADIAN."]
         .iter()
         .map(|u| st.add(format!("IFCSIUNIT(*,{u})")))
@@ -184,7 +187,7 @@ pub fn write(inv: &Inventory, name: &str, origin: DVec3) -> String {
         part_ids.push(part);
         let mut elems = Vec::new();
         for inst in members {
-            let Some(e) = element(&mut st, name, inst, suspended, pl, body, shift) else { continue };
+            let Some(e) = element(&mut st, name, inst, suspended, pl, &shared, shift) else { continue };
             elems.push(e);
         }
         if !elems.is_empty() {
@@ -206,25 +209,32 @@ pub fn write(inv: &Inventory, name: &str, origin: DVec3) -> String {
     out
 }
 
+/// Entities every element's geometry refers to, written once.
+struct Shared {
+    /// The identity placement (origin, +z, +x).
+    identity: usize,
+    /// The +z direction (the extrusion direction).
+    z: usize,
+    /// The Body representation context.
+    body: usize,
+    /// The identity 2D placement of a profile.
+    profile_origin: usize,
+}
+
 /// Thinnest box side written: IFC profile and extrusion sizes must be positive.
 const MIN_SIZE_M: f64 = 0.001;
 
 /// One element with its box and quantities; `None` for a class with no IFC entity.
-fn element(st: &mut Step, name: &str, inst: &Instance, suspended: bool, part_pl: usize, body: usize, shift: DVec3) -> Option<usize> {
+fn element(st: &mut Step, name: &str, inst: &Instance, suspended: bool, part_pl: usize, ids: &Shared, shift: DVec3) -> Option<usize> {
     let (ent, ptype, otype) = entity(&inst.class, suspended)?;
     let b = &inst.obb;
     let (c, up, xa) = (DVec3::from_array(b.center), DVec3::from_array(b.axes[2]), DVec3::from_array(b.axes[0]));
     let bottom = c - up * (b.extents[2] / 2.0) - shift;
     let pl = st.placement(Some(part_pl), bottom, up, xa);
-    let c2 = st.add("IFCCARTESIANPOINT((0.,0.))".into());
-    let p2 = st.add(format!("IFCAXIS2PLACEMENT2D(#{c2},$)"));
     let (l, w, h) = (b.extents[0].max(MIN_SIZE_M), b.extents[1].max(MIN_SIZE_M), b.extents[2].max(MIN_SIZE_M));
-    let prof = st.add(format!("IFCRECTANGLEPROFILEDEF(.AREA.,$,#{p2},{},{})", r(l), r(w)));
-    let o = st.point(DVec3::ZERO);
-    let (z, x) = (st.dir(DVec3::Z), st.dir(DVec3::X));
-    let pos = st.add(format!("IFCAXIS2PLACEMENT3D(#{o},#{z},#{x})"));
-    let solid = st.add(format!("IFCEXTRUDEDAREASOLID(#{prof},#{pos},#{z},{})", r(h)));
-    let rep = st.add(format!("IFCSHAPEREPRESENTATION(#{body},'Body','SweptSolid',(#{solid}))"));
+    let prof = st.add(format!("IFCRECTANGLEPROFILEDEF(.AREA.,$,#{},{},{})", ids.profile_origin, r(l), r(w)));
+    let solid = st.add(format!("IFCEXTRUDEDAREASOLID(#{prof},#{},#{},{})", ids.identity, ids.z, r(h)));
+    let rep = st.add(format!("IFCSHAPEREPRESENTATION(#{},'Body','SweptSolid',(#{solid}))", ids.body));
     let shape = st.add(format!("IFCPRODUCTDEFINITIONSHAPE($,$,(#{rep}))"));
     let otype = otype.map_or("$".to_string(), s);
     let e = st.add(format!(

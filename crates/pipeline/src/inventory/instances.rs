@@ -35,7 +35,7 @@
 //! where they meet its points are higher by more than half a gap (and they are of different
 //! classes), which is how a cap rests on its columns and a span on its caps.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 
 use serde::{Deserialize, Serialize};
 
@@ -210,11 +210,12 @@ pub fn build(cloud: &PointCloud, labels: &[Label], up: Vec3, axis: Vec3, spacing
     let all = pieces(labels, &q, gap);
     let big: Vec<bool> = all.iter().map(|p| p.points.len() >= params.min_points).collect();
     let by_class = |c: Label| -> Vec<usize> { (0..all.len()).filter(|&k| all[k].label == c && big[k]).collect() };
-    let centroid = |k: usize| mean_of(&all[k].points, &q);
+    let centroids: Vec<Vec3> = all.iter().map(|p| mean_of(&p.points, &q)).collect();
+    let centroid = |k: usize| centroids[k];
 
-    // Touching pieces (cells of every big piece), for caps joining columns into lines.
-    let touching = touching_pairs(&all, &big, &q, gap);
-    let touches = |a: usize, b: usize| touching.contains_key(&(a.min(b), a.max(b)));
+    // Touching columns and caps, for caps joining columns into lines.
+    let touching = touching_pairs(&all, |k| big[k] && [labels::PIER, labels::PIER_CAP].contains(&all[k].label), &q, gap);
+    let touches = |a: usize, b: usize| touching.contains(&(a.min(b), a.max(b)));
 
     let mut drafts: Vec<Draft> = Vec::new();
     let mut lines: Vec<PierLine> = Vec::new();
@@ -284,7 +285,7 @@ pub fn build(cloud: &PointCloud, labels: &[Label], up: Vec3, axis: Vec3, spacing
             line.caps.push(id.clone());
             drafts.push(Draft { label: labels::PIER_CAP, points: all[c].points.clone(), id, side: None, group: Some(line_id.clone()) });
         }
-        supports.push(SupportLine::fit(&cols, &caps_of, &all, &q));
+        supports.push(SupportLine::fit(&cols, &caps_of, &all, &centroids, &q));
         line.station = station as f64;
         lines.push(line);
     }
@@ -294,7 +295,7 @@ pub fn build(cloud: &PointCloud, labels: &[Label], up: Vec3, axis: Vec3, spacing
     let mut tower_groups: Vec<Vec<usize>> = tower_groups;
     tower_groups.sort_by(|a, b| station_of(a).total_cmp(&station_of(b)));
     for (n, g) in tower_groups.iter().enumerate() {
-        supports.push(SupportLine::fit(&[], g, &all, &q));
+        supports.push(SupportLine::fit(&[], g, &all, &centroids, &q));
         drafts.push(Draft {
             label: labels::TOWER,
             points: g.iter().flat_map(|&k| all[k].points.iter().copied()).collect(),
@@ -431,33 +432,24 @@ const MAX_SKEW_SLOPE: f32 = 1.732;
 impl SupportLine {
     /// Through the members' centroids; the slope from the columns' centroids when there are
     /// two or more across the bridge, else from the first cap's long horizontal axis, else 0.
-    fn fit(cols: &[usize], caps: &[usize], all: &[Piece], q: &[Vec3]) -> SupportLine {
-        let cs: Vec<Vec3> = cols.iter().chain(caps).map(|&k| mean_of(&all[k].points, q)).collect();
+    fn fit(cols: &[usize], caps: &[usize], all: &[Piece], centroids: &[Vec3], q: &[Vec3]) -> SupportLine {
+        let cs: Vec<Vec3> = cols.iter().chain(caps).map(|&k| centroids[k]).collect();
         let (s0, a0) = (cs.iter().map(|c| c.x).sum::<f32>() / cs.len() as f32, cs.iter().map(|c| c.y).sum::<f32>() / cs.len() as f32);
         let mut slope = 0.0;
-        let col_c: Vec<Vec3> = cols.iter().map(|&k| mean_of(&all[k].points, q)).collect();
+        let col_c: Vec<Vec3> = cols.iter().map(|&k| centroids[k]).collect();
         let spread = col_c.iter().map(|c| (c.y - a0).powi(2)).sum::<f32>();
         if col_c.len() >= 2 && spread > 1.0 {
             let (ms, ma) = (col_c.iter().map(|c| c.x).sum::<f32>() / col_c.len() as f32, col_c.iter().map(|c| c.y).sum::<f32>() / col_c.len() as f32);
             let (sas, saa) = col_c.iter().fold((0.0, 0.0), |(sas, saa), c| (sas + (c.y - ma) * (c.x - ms), saa + (c.y - ma).powi(2)));
             slope = sas / saa.max(1e-6);
         } else if let Some(&cap) = caps.first() {
-            // The cap's long horizontal axis in plan: PCA of (station, across).
-            let p = &all[cap].points;
-            let m = mean_of(p, q);
-            let (mut sxx, mut sxy, mut syy) = (0.0f32, 0.0f32, 0.0f32);
-            for &i in p {
-                let (dx, dy) = (q[i].x - m.x, q[i].y - m.y);
-                sxx += dx * dx;
-                sxy += dx * dy;
-                syy += dy * dy;
-            }
-            // Direction of the larger eigenvector; the cap lies across the bridge, so its
-            // across component dominates when the skew is below 45 degrees.
-            let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+            // The cap's long horizontal axis in plan: PCA of (station, across). Direction of the
+            // larger eigenvector; the cap lies across the bridge, so its across component
+            // dominates when the skew is below 45 degrees.
+            let (_, angle, sxx, syy) = super::plan_pca(all[cap].points.iter().map(|&i| (q[i].x as f64, q[i].y as f64)));
             let (dx, dy) = (angle.cos(), angle.sin());
             if dy.abs() > 1e-3 && syy > sxx {
-                slope = dx / dy;
+                slope = (dx / dy) as f32;
             }
         }
         SupportLine { s0, a0, slope: slope.clamp(-MAX_SKEW_SLOPE, MAX_SKEW_SLOPE) }
@@ -469,17 +461,15 @@ impl SupportLine {
     }
 }
 
-/// Pairs of big pieces (lower index first) whose cells are neighbours.
-fn touching_pairs(all: &[Piece], big: &[bool], q: &[Vec3], gap: f32) -> HashMap<(usize, usize), ()> {
+/// Pairs of the pieces `wanted` (lower index first) whose cells are neighbours.
+fn touching_pairs(all: &[Piece], wanted: impl Fn(usize) -> bool, q: &[Vec3], gap: f32) -> HashSet<(usize, usize)> {
     let mut owner = vec![-1i32; q.len()];
-    for (k, p) in all.iter().enumerate() {
-        if big[k] {
-            for &i in &p.points {
-                owner[i] = k as i32;
-            }
+    for (k, p) in all.iter().enumerate().filter(|(k, _)| wanted(*k)) {
+        for &i in &p.points {
+            owner[i] = k as i32;
         }
     }
-    instance_contacts(&owner, q, gap).into_keys().map(|k| (k, ())).collect()
+    instance_contacts(&owner, q, gap).into_keys().collect()
 }
 
 /// For every pair of owners (lower first) whose cells are neighbours: the mean height of each

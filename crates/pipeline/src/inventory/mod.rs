@@ -159,28 +159,15 @@ pub struct Inventory {
 /// orthogonal), in world coordinates. `idx` must not be empty.
 pub fn upright_box(cloud: &PointCloud, idx: &[usize], axis: Vec3, across: Vec3, up: Vec3) -> (Obb, Dimensions) {
     let (a, b, u) = (axis.as_dvec3(), across.as_dvec3(), up.as_dvec3());
-    let n = idx.len() as f64;
     // Frame coordinates (local, f64), then the horizontal PCA angle.
     let q = |i: usize| {
         let p = cloud.points[i].as_dvec3();
         (p.dot(a), p.dot(b), p.dot(u))
     };
-    let (mut mx, mut my) = (0.0, 0.0);
-    for &i in idx {
+    let ((mx, my), angle, _, _) = plan_pca(idx.iter().map(|&i| {
         let (x, y, _) = q(i);
-        mx += x;
-        my += y;
-    }
-    let (mx, my) = (mx / n, my / n);
-    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    for &i in idx {
-        let (x, y, _) = q(i);
-        let (dx, dy) = (x - mx, y - my);
-        sxx += dx * dx;
-        sxy += dx * dy;
-        syy += dy * dy;
-    }
-    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        (x, y)
+    }));
     let (ca, sa) = (angle.cos(), angle.sin());
     let (mut u0, mut u1, mut v0, mut v1, mut z0, mut z1) =
         (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
@@ -205,6 +192,26 @@ pub fn upright_box(cloud: &PointCloud, idx: &[usize], axis: Vec3, across: Vec3, 
     let (length, width, dl, dw) = if eu >= ev { (eu, ev, d1, d2) } else { (ev, eu, d2, -d1) };
     let obb = Obb { center: center.to_array(), axes: [dl.to_array(), dw.to_array(), u.to_array()], extents: [length, width, ez] };
     (obb, Dimensions { length, width, height: ez })
+}
+
+/// Principal axes of plan coordinates `(x, y)` (at least one): their mean, the angle from x of
+/// the larger-variance axis, and the (unnormalised) variances along x and y.
+pub(crate) fn plan_pca(xy: impl Iterator<Item = (f64, f64)> + Clone) -> ((f64, f64), f64, f64, f64) {
+    let (mut n, mut mx, mut my) = (0.0, 0.0, 0.0);
+    for (x, y) in xy.clone() {
+        n += 1.0;
+        mx += x;
+        my += y;
+    }
+    let (mx, my) = (mx / n, my / n);
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for (x, y) in xy {
+        let (dx, dy) = (x - mx, y - my);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    ((mx, my), 0.5 * (2.0 * sxy).atan2(sxx - syy), sxx, syy)
 }
 
 /// Per-class summaries of `labels` over `cloud` (`other` included), in the frame of `up` and

@@ -58,7 +58,8 @@ pub struct RefineParams {
     pub horizontal_deg: f32,
     /// The deck top must hold at least this share of the deck's sampled points.
     pub deck_top_share: f32,
-    /// Tolerance around the deck top and bottom, metres (`None`: 1 voxel length).
+    /// Tolerance around the deck top and a cap bottom, metres (`None`: 1 voxel length; for the
+    /// deck top the road model's accuracy when that is finer, `PlaneModel::road_tol`).
     pub deck_top_tol: Option<f32>,
     /// Tolerance around the deck's bottom (girder undersides or slab soffit), metres: a
     /// noise bound, since a plane fitted to thousands of points is exact to millimetres.
