@@ -34,6 +34,18 @@ pub fn check_job_request(
     height: u32,
     index: impl FnOnce() -> Result<Vec<i32>, ApiError>,
 ) -> Result<CheckedJob, ApiError> {
+    let (settings, allowed) = check_settings(config, params_text, classes)?;
+    let (mask, index) = check_prompt(prompt_png, "view 0", width, height, index, allowed.as_deref())?;
+    let prompt = pipeline::run::prompt_report(&mask, &index, allowed.as_deref());
+    Ok(CheckedJob { settings, allowed, prompt })
+}
+
+/// Check a request's `params` JSON and `classes`: the settings and the allowed class ids.
+pub fn check_settings(
+    config: &Config,
+    params_text: Option<&str>,
+    classes: Option<&str>,
+) -> Result<(JobSettings, Option<Vec<pipeline::labels::Label>>), ApiError> {
     let pv: serde_json::Value = match params_text {
         Some(t) if !t.trim().is_empty() => serde_json::from_str(t).map_err(|e| ApiError::new(Code::InvalidParams, format!("params is not JSON: {e}")))?,
         _ => serde_json::json!({}),
@@ -50,20 +62,33 @@ pub fn check_job_request(
         super::webhook::check_callback(config, url).map_err(|e| ApiError::new(Code::CallbackNotAllowed, e))?;
     }
     let allowed = crate::segment::parse_classes(classes).map_err(|e| ApiError::new(Code::UnknownClass, format!("{e:#}")))?;
+    Ok((settings, allowed))
+}
+
+/// Check one prompt PNG against its view (`what`, e.g. "view 0", names it in errors; `width`
+/// x `height`; its index map from `index`, read only once the declared size passed): the mask
+/// and the index map.
+pub fn check_prompt(
+    prompt_png: &[u8],
+    what: &str,
+    width: u32,
+    height: u32,
+    index: impl FnOnce() -> Result<Vec<i32>, ApiError>,
+    allowed: Option<&[pipeline::labels::Label]>,
+) -> Result<(pipeline::infer::Mask, Vec<i32>), ApiError> {
     // The declared size first: a 10000 x 10000 prompt is refused before any pixel is decoded.
     match png_size(prompt_png) {
-        None => return Err(ApiError::new(Code::InvalidPrompt, "the prompt is not a PNG image")),
+        None => return Err(ApiError::new(Code::InvalidPrompt, format!("the prompt of {what} is not a PNG image"))),
         Some(size) if size != (width, height) => {
             return Err(ApiError::new(
                 Code::InvalidPrompt,
-                format!("the mask is {}x{} but view 0 is {width}x{height} (render it with the same parameters)", size.0, size.1),
+                format!("the mask is {}x{} but {what} is {width}x{height} (render it with the same parameters)", size.0, size.1),
             ));
         }
         Some(_) => {}
     }
-    let mask = crate::segment::prompt_from_png(prompt_png).map_err(|e| ApiError::new(Code::InvalidPrompt, format!("{e:#}")))?;
+    let mask = crate::segment::prompt_from_png(prompt_png).map_err(|e| ApiError::new(Code::InvalidPrompt, format!("{what}: {e:#}")))?;
     let index = index()?;
-    pipeline::run::validate_prompt_against(&mask, width, height, &index, allowed.as_deref()).map_err(|e| ApiError::new(Code::InvalidPrompt, e.to_string()))?;
-    let prompt = pipeline::run::prompt_report(&mask, &index, allowed.as_deref());
-    Ok(CheckedJob { settings, allowed, prompt })
+    pipeline::run::validate_prompt_against(&mask, width, height, &index, allowed).map_err(|e| ApiError::new(Code::InvalidPrompt, format!("{what}: {e}")))?;
+    Ok((mask, index))
 }

@@ -67,6 +67,9 @@ pub struct TaskSpec {
     /// Job: the view the prompt annotates.
     #[serde(default)]
     pub prompt_view: usize,
+    /// Job: further prompts, (view, PNG file), in the request's order.
+    #[serde(default)]
+    pub extra_prompts: Vec<(usize, PathBuf)>,
     /// Job: the SegGPT model, when the server has one.
     pub seggpt_model: Option<PathBuf>,
 }
@@ -256,6 +259,10 @@ fn prepare(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     progress.start("writing views", 1);
     let views_dir = spec.out_dir.join("views");
     crate::views::write_views(&views_dir, &cloud, &mv, &params)?;
+    // Depth and normals for the web painter's fill-surface tool.
+    for (i, v) in mv.views.iter().enumerate() {
+        crate::files::write_bytes(&views_dir.join(format!("view_{i:03}_surface.bin")), &crate::surface::encode(v))?;
+    }
     // Their size counts against the tenant's storage quota.
     let views_bytes: u64 = std::fs::read_dir(&views_dir)?.map(|e| Ok(e?.metadata()?.len())).sum::<std::io::Result<u64>>()?;
     progress.advance(1);
@@ -278,8 +285,12 @@ fn prepare(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
 fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     use pipeline::progress::Progress;
     let settings = super::JobSettings::from_value(spec.params.clone().unwrap_or_else(|| json!({}))).map_err(|e| anyhow!(e))?;
-    let prompt = std::fs::read(spec.prompt_file.as_ref().context("a job needs a prompt")?).context("cannot read the prompt")?;
-    let mask = crate::segment::prompt_from_png(&prompt)?;
+    let mut prompts = Vec::with_capacity(1 + spec.extra_prompts.len());
+    let first = spec.prompt_file.as_ref().context("a job needs a prompt")?;
+    for (view, file) in std::iter::once((spec.prompt_view, first)).chain(spec.extra_prompts.iter().map(|(v, f)| (*v, f))) {
+        let png = std::fs::read(file).context("cannot read a prompt")?;
+        prompts.push((view, crate::segment::prompt_from_png(&png).with_context(|| format!("the prompt of view {view}"))?));
+    }
     progress.start("reading", 1);
     let t_read = Instant::now();
     let mut cloud = read_scan(spec)?;
@@ -288,11 +299,13 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
     let t_all = Instant::now();
     let params = &settings.params;
     let mv = pipeline::run::multiview(&cloud, params, progress)?;
-    let view = mv.views.get(spec.prompt_view).with_context(|| format!("prompt view {} does not exist ({} views)", spec.prompt_view, mv.views.len()))?;
-    pipeline::run::validate_prompt(&mask, view, spec.classes.as_deref())?;
+    for (v, mask) in &prompts {
+        let view = mv.views.get(*v).with_context(|| format!("prompt view {v} does not exist ({} views)", mv.views.len()))?;
+        pipeline::run::validate_prompt(mask, view, spec.classes.as_deref())?;
+    }
     let threads = rayon::current_num_threads();
     let seg = crate::segment::make_segmenter(settings.segmenter.kind(), spec.seggpt_model.as_deref(), None, threads, &cloud, &mv, params)?;
-    let result = pipeline::run::segment_with_prompts(&cloud, &mv, seg.as_ref(), &[(spec.prompt_view, mask)], params, &|| false, progress)?;
+    let result = pipeline::run::segment_with_prompts(&cloud, &mv, seg.as_ref(), &prompts, params, &|| false, progress)?;
     let mut summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64(), spec.classes.as_deref());
     let t_inventory = Instant::now();
     let inventory = crate::segment::inventory(&mut cloud, &result.labels, &mv, params);
@@ -314,6 +327,11 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
         let (bytes, sha) = crate::files::size_and_sha256(path)?;
         files[ext] = json!({"bytes": bytes, "sha256": sha});
     }
+    // The web page's 3D viewer draws this, not the PLY.
+    let preview = spec.out_dir.join("preview.bin");
+    crate::files::write_bytes(&preview, &crate::preview::encode(&cloud, &result.labels, crate::preview::MAX_POINTS))?;
+    let (bytes, sha) = crate::files::size_and_sha256(&preview)?;
+    files["preview"] = json!({"bytes": bytes, "sha256": sha});
     progress.advance(1);
     for (k, m) in result.masks.iter().enumerate() {
         crate::files::write_bytes(&spec.out_dir.join(format!("mask_{k:03}.png")), &crate::imageio::encode_png(m.width, m.height, 1, &Label::ids(&m.data))?)?;

@@ -234,11 +234,15 @@ const STAGES: [(&str, f64, f64); 7] = [
     ("refining", 0.6, 0.95),
 ];
 
+/// The same for a scan's preparation (reading and the views' visibility dominate).
+const PREPARE_STAGES: [(&str, f64, f64); 5] =
+    [("reading", 0.0, 0.2), ("voxelising", 0.2, 0.3), ("visibility", 0.3, 0.75), ("rendering", 0.75, 0.9), ("writing views", 0.9, 1.0)];
+
 impl JobProgress {
-    fn get(&self) -> (String, f64) {
+    fn get(&self, stages: &[(&str, f64, f64)]) -> (String, f64) {
         let s = self.state.lock().expect("progress lock");
         let frac = if s.1 == 0 { 0.0 } else { (s.2 as f64 / s.1 as f64).min(1.0) };
-        let (lo, hi) = STAGES.iter().find(|x| x.0 == s.0).map_or((0.95, 1.0), |x| (x.1, x.2));
+        let (lo, hi) = stages.iter().find(|x| x.0 == s.0).map_or((0.95, 1.0), |x| (x.1, x.2));
         (s.0.clone(), lo + (hi - lo) * frac)
     }
     /// Apply one `progress STAGE TOTAL DONE` line.
@@ -373,10 +377,11 @@ async fn run_task(
 async fn heartbeat(st: &AppState, table: &'static str, id: &str, progress: &JobProgress) -> Result<bool> {
     let lease = lease_until(st);
     if table == "jobs" {
-        let (stage, frac) = progress.get();
+        let (stage, frac) = progress.get(&STAGES);
         Ok(queue::job_heartbeat(&st.db, id, lease, &stage, frac, now_ms()).await?)
     } else {
-        Ok(queue::scan_heartbeat(&st.db, id, lease).await?)
+        let (stage, frac) = progress.get(&PREPARE_STAGES);
+        Ok(queue::scan_heartbeat(&st.db, id, lease, &stage, frac).await?)
     }
 }
 
@@ -468,6 +473,7 @@ fn task_spec(st: &AppState, kind: TaskKind, file: &str, format: Option<String>, 
         classes: None,
         prompt_file: None,
         prompt_view: 0,
+        extra_prompts: Vec::new(),
         seggpt_model: None,
     }
 }
@@ -534,11 +540,18 @@ async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, cont
     let (file, format) = scans::file(&st.db, &r.scan_id).await?;
     let out_dir = fresh_dir(st.path(&format!("jobs/{id}.tmp"))).await?;
     tokio::fs::write(out_dir.join("prompt.png"), prompt).await?;
+    let mut extra_prompts = Vec::new();
+    for (k, (view, png)) in jobs::extra_prompts(&st.db, id).await?.into_iter().enumerate() {
+        let file = out_dir.join(format!("prompt_{}.png", k + 1));
+        tokio::fs::write(&file, png).await?;
+        extra_prompts.push((view.max(0) as usize, file));
+    }
     let spec = TaskSpec {
         params: Some(params),
         classes,
         prompt_file: Some(out_dir.join("prompt.png")),
         prompt_view: prompt_view.max(0) as usize,
+        extra_prompts,
         seggpt_model: st.config.seggpt_model.clone(),
         ..task_spec(st, TaskKind::Job, &file, format, &out_dir)
     };
@@ -616,7 +629,14 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
     tokio::fs::create_dir_all(&dir).await?;
     let mut files = o["files"].clone();
     let mut bytes = 0i64;
-    for (ext, name) in [("ply", "result.ply"), ("las", "result.las"), ("laz", "result.laz"), ("ifc", "inventory.ifc"), ("geojson", "inventory.geojson")] {
+    for (ext, name) in [
+        ("ply", "result.ply"),
+        ("las", "result.las"),
+        ("laz", "result.laz"),
+        ("ifc", "inventory.ifc"),
+        ("geojson", "inventory.geojson"),
+        ("preview", "preview.bin"),
+    ] {
         let rel = format!("jobs/{id}/{name}");
         tokio::fs::rename(out_dir.join(name), st.path(&rel)).await?;
         files[ext]["path"] = json!(rel);

@@ -57,6 +57,8 @@ pub struct JobRow {
     pub status: JobStatus,
     /// The view the prompt annotates.
     pub prompt_view: i64,
+    /// The views of its further prompts, comma-separated in order (None: one prompt).
+    pub extra_prompt_views: Option<String>,
     /// Current stage while running.
     pub stage: Option<String>,
     /// Progress, 0 to 1.
@@ -85,7 +87,8 @@ pub struct JobRow {
     pub summary: Option<String>,
 }
 
-const COLUMNS: &str = "id, scan_id, status, prompt_view, stage, progress, attempts, crashes, interruptions, params, request_sha256, \
+const COLUMNS: &str = "id, scan_id, status, prompt_view, \
+                       (SELECT group_concat(p.view, ',') FROM (SELECT view FROM job_prompts WHERE job_id = jobs.id ORDER BY ord) p) AS extra_prompt_views, stage, progress, attempts, crashes, interruptions, params, request_sha256, \
                        created_at, started_at, finished_at, timings, error, summary";
 
 /// A new job, stored as `queued`.
@@ -106,6 +109,8 @@ pub struct NewJob<'a> {
     pub prompt: &'a [u8],
     /// The view it annotates.
     pub prompt_view: i64,
+    /// Further prompts: (view, PNG), in the request's order.
+    pub extra_prompts: &'a [(i64, Vec<u8>)],
     /// SHA-256 of the request.
     pub request_sha256: &'a str,
 }
@@ -113,6 +118,7 @@ pub struct NewJob<'a> {
 /// Insert a job. A unique violation means a concurrent request with the same
 /// Idempotency-Key won (see [`by_idempotency_key`]).
 pub async fn insert(db: &Db, j: &NewJob<'_>, now: i64) -> sqlx::Result<()> {
+    let mut tx = db.begin().await?;
     sqlx::query(
         "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, prompt_view, request_sha256, created_at, updated_at) \
          VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)",
@@ -128,9 +134,23 @@ pub async fn insert(db: &Db, j: &NewJob<'_>, now: i64) -> sqlx::Result<()> {
     .bind(j.request_sha256)
     .bind(now)
     .bind(now)
-    .execute(db)
+    .execute(&mut *tx)
     .await?;
-    Ok(())
+    for (ord, (view, png)) in j.extra_prompts.iter().enumerate() {
+        sqlx::query("INSERT INTO job_prompts (job_id, ord, view, png) VALUES (?, ?, ?, ?)")
+            .bind(j.id)
+            .bind(ord as i64)
+            .bind(view)
+            .bind(png)
+            .execute(&mut *tx)
+            .await?;
+    }
+    tx.commit().await
+}
+
+/// The prompts of job `id` after its first: (view, PNG) in the request's order.
+pub async fn extra_prompts(db: &Db, id: &str) -> sqlx::Result<Vec<(i64, Vec<u8>)>> {
+    sqlx::query_as("SELECT view, png FROM job_prompts WHERE job_id = ? ORDER BY ord").bind(id).fetch_all(db).await
 }
 
 /// The job `id` of `owner`.

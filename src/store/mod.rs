@@ -79,7 +79,7 @@ mod tests {
     async fn a_job_is_claimed_once_cancelled_only_while_queued_and_listed_by_status() {
         let dir = tempfile::tempdir().unwrap();
         let db = open(&dir.path().join("t.db")).await.unwrap();
-        let scan = scans::NewScan { id: "s1", owner: "k", format: Some("ply"), file: "scans/s1/scan.ply", bytes: 10, sha256: "ab" };
+        let scan = scans::NewScan { id: "s1", owner: "k", format: Some("ply"), file: "scans/s1/scan.ply", name: None, bytes: 10, sha256: "ab" };
         scans::insert(&db, &scan, 1).await.unwrap();
         assert_eq!(scans::get(&db, "k", "s1").await.unwrap().unwrap().status, ScanStatus::Preparing);
         assert!(scans::get(&db, "other", "s1").await.unwrap().is_none(), "another owner does not see it");
@@ -93,6 +93,7 @@ mod tests {
                 classes: None,
                 prompt: b"png",
                 prompt_view: 0,
+                extra_prompts: &[],
                 request_sha256: "x",
             };
             jobs::insert(&db, &job, t).await.unwrap();

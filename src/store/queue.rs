@@ -81,9 +81,16 @@ pub async fn job_heartbeat(db: &Db, id: &str, lease: i64, stage: &str, progress:
     Ok(cancel != Some(0))
 }
 
-/// Renew a preparing scan's lease; true when it is gone (deleted) or no longer preparing.
-pub async fn scan_heartbeat(db: &Db, id: &str, lease: i64) -> sqlx::Result<bool> {
-    let r = sqlx::query("UPDATE scans SET lease_until = ? WHERE id = ? AND status = 'preparing'").bind(lease).bind(id).execute(db).await?;
+/// Renew a preparing scan's lease and write its progress; true when it is gone (deleted) or
+/// no longer preparing.
+pub async fn scan_heartbeat(db: &Db, id: &str, lease: i64, stage: &str, progress: f64) -> sqlx::Result<bool> {
+    let r = sqlx::query("UPDATE scans SET lease_until = ?, stage = ?, progress = ? WHERE id = ? AND status = 'preparing'")
+        .bind(lease)
+        .bind(stage)
+        .bind(progress)
+        .bind(id)
+        .execute(db)
+        .await?;
     Ok(r.rows_affected() == 0)
 }
 

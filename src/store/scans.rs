@@ -64,9 +64,15 @@ pub struct ScanRow {
     pub created_at: i64,
     /// Last change, unix ms.
     pub updated_at: i64,
+    /// Preparation stage while preparing.
+    pub stage: Option<String>,
+    /// Preparation progress, 0 to 1.
+    pub progress: f64,
+    /// The file name it was uploaded as (`?name=`), if given.
+    pub name: Option<String>,
 }
 
-const COLUMNS: &str = "id, status, format, file, bytes, sha256, points, info, views, error, created_at, updated_at";
+const COLUMNS: &str = "id, status, format, file, bytes, sha256, points, info, views, error, created_at, updated_at, stage, progress, name";
 
 /// A new upload, stored as `preparing`.
 pub struct NewScan<'a> {
@@ -78,6 +84,8 @@ pub struct NewScan<'a> {
     pub format: Option<&'a str>,
     /// Path relative to the data directory.
     pub file: &'a str,
+    /// The file name it was uploaded as.
+    pub name: Option<&'a str>,
     /// Size.
     pub bytes: i64,
     /// SHA-256, hex.
@@ -86,17 +94,20 @@ pub struct NewScan<'a> {
 
 /// Insert an upload.
 pub async fn insert(db: &Db, s: &NewScan<'_>, now: i64) -> sqlx::Result<()> {
-    sqlx::query("INSERT INTO scans (id, owner, status, format, file, bytes, sha256, created_at, updated_at) VALUES (?, ?, 'preparing', ?, ?, ?, ?, ?, ?)")
-        .bind(s.id)
-        .bind(s.owner)
-        .bind(s.format)
-        .bind(s.file)
-        .bind(s.bytes)
-        .bind(s.sha256)
-        .bind(now)
-        .bind(now)
-        .execute(db)
-        .await?;
+    sqlx::query(
+        "INSERT INTO scans (id, owner, status, format, file, name, bytes, sha256, created_at, updated_at) VALUES (?, ?, 'preparing', ?, ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(s.id)
+    .bind(s.owner)
+    .bind(s.format)
+    .bind(s.file)
+    .bind(s.name)
+    .bind(s.bytes)
+    .bind(s.sha256)
+    .bind(now)
+    .bind(now)
+    .execute(db)
+    .await?;
     Ok(())
 }
 

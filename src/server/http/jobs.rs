@@ -40,7 +40,9 @@ pub(super) async fn create_job(
             ApiError::new(Code::InvalidMultipart, e.body_text())
         }
     };
-    let (mut scan_id, mut prompt, mut params_text, mut classes, mut prompt_view) = (None, None, None, None, None::<String>);
+    let (mut scan_id, mut params_text, mut classes) = (None, None, None);
+    // `prompt` and `prompt_view` may repeat: the i-th view number goes with the i-th mask.
+    let (mut prompts, mut prompt_views) = (Vec::<Vec<u8>>::new(), Vec::<String>::new());
     // Past JOB_BODY_LIMIT the rest is read and discarded (up to the route's layer limit,
     // DRAIN_LIMIT more), so that the client reads the 413 instead of a reset connection.
     let (mut total, mut too_large) = (0usize, false);
@@ -60,10 +62,10 @@ pub(super) async fn create_job(
         let text = || String::from_utf8(data.to_vec()).map_err(|_| ApiError::new(Code::InvalidMultipart, format!("field {name} is not UTF-8")));
         match name.as_str() {
             "scan_id" => scan_id = Some(text()?.trim().to_string()),
-            "prompt" => prompt = Some(data.to_vec()),
+            "prompt" => prompts.push(data.to_vec()),
             "params" => params_text = Some(text()?),
             "classes" => classes = Some(text()?),
-            "prompt_view" => prompt_view = Some(text()?),
+            "prompt_view" => prompt_views.push(text()?),
             other => {
                 return Err(ApiError::new(
                     Code::UnknownField,
@@ -76,22 +78,25 @@ pub(super) async fn create_job(
         return Err(ApiError::new(Code::PayloadTooLarge, format!("the job request exceeds {JOB_BODY_LIMIT} bytes")));
     }
     let scan_id = scan_id.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field scan_id is required"))?;
-    let prompt_png =
-        prompt.ok_or_else(|| ApiError::new(Code::MissingField, "multipart field prompt (the mask PNG of view 0, or of prompt_view) is required"))?;
-    let prompt_view: usize = match prompt_view.as_deref().map(str::trim) {
-        None | Some("") => 0,
-        Some(t) => t.parse().map_err(|_| ApiError::new(Code::InvalidPrompt, format!("prompt_view must be a view number (0, 1, ...), got {t:?}")))?,
-    };
+    if prompts.is_empty() {
+        return Err(ApiError::new(Code::MissingField, "multipart field prompt (the mask PNG of view 0, or of prompt_view) is required"));
+    }
+    let prompt_views = parse_prompt_views(&prompt_views, prompts.len())?;
     // What the request asks for: the same Idempotency-Key must come with the same request.
     let request_sha = {
         let mut h = Sha256::new();
-        for part in [scan_id.as_bytes(), params_text.as_deref().unwrap_or("").as_bytes(), classes.as_deref().unwrap_or("").as_bytes(), &prompt_png] {
+        for part in [scan_id.as_bytes(), params_text.as_deref().unwrap_or("").as_bytes(), classes.as_deref().unwrap_or("").as_bytes(), &prompts[0]] {
             h.update((part.len() as u64).to_le_bytes());
             h.update(part);
         }
         // Only when set, so that requests for view 0 hash as they did before the field existed.
-        if prompt_view != 0 {
-            h.update((prompt_view as u64).to_le_bytes());
+        if prompt_views[0] != 0 {
+            h.update((prompt_views[0] as u64).to_le_bytes());
+        }
+        for (v, png) in prompt_views.iter().zip(&prompts).skip(1) {
+            h.update((*v as u64).to_le_bytes());
+            h.update((png.len() as u64).to_le_bytes());
+            h.update(png);
         }
         hex::encode(h.finalize())
     };
@@ -102,33 +107,36 @@ pub(super) async fn create_job(
     }
     let (scan_id, views) = super::scans::ready_views(&st, &owner, &ScanId::parse(&scan_id)?).await?;
     let n_views = views["views"].as_array().map_or(1, |a| a.len());
-    if prompt_view >= n_views {
-        return Err(ApiError::new(
-            Code::InvalidPrompt,
-            format!("prompt_view {prompt_view} does not exist: the scan has {n_views} views, 0 to {}", n_views - 1),
-        ));
+    let mut inputs = Vec::with_capacity(prompts.len());
+    for (&v, png) in prompt_views.iter().zip(&prompts) {
+        if v >= n_views {
+            return Err(ApiError::new(Code::InvalidPrompt, format!("prompt_view {v} does not exist: the scan has {n_views} views, 0 to {}", n_views - 1)));
+        }
+        let view = &views["views"][v];
+        let (width, height) = (view["width"].as_u64().unwrap_or(0) as u32, view["height"].as_u64().unwrap_or(0) as u32);
+        inputs.push((v, png.clone(), width, height, st.path(&format!("scans/{scan_id}/views/view_{v:03}_index.npy"))));
     }
-    let v0 = &views["views"][prompt_view];
-    let (width, height) = (v0["width"].as_u64().unwrap_or(0) as u32, v0["height"].as_u64().unwrap_or(0) as u32);
-    // Parsing and checking the request (the prompt's decoding included) is CPU work: off
-    // the async threads. The prompt's declared size is checked before any pixel is decoded.
-    let index_path = st.path(&format!("scans/{scan_id}/views/view_{prompt_view:03}_index.npy"));
-    let (st2, png) = (st.clone(), prompt_png.clone());
+    // Parsing and checking the request (the prompts' decoding included) is CPU work: off
+    // the async threads. Each prompt's declared size is checked before any pixel is decoded.
+    let st2 = st.clone();
     let (pt, ct) = (params_text.clone(), classes.clone());
-    let checked = tokio::task::spawn_blocking(move || {
-        let index = || {
-            let npy = std::fs::read(&index_path).map_err(ApiError::io)?;
-            crate::imageio::decode_npy_i32(&npy).map(|(_, _, index)| index).ok_or_else(|| ApiError::internal("view 0 index map unreadable"))
-        };
-        crate::server::jobreq::check_job_request(&st2.config, pt.as_deref(), ct.as_deref(), &png, width, height, index)
+    let checked = tokio::task::spawn_blocking(move || -> ApiResult<_> {
+        let (settings, allowed) = crate::server::jobreq::check_settings(&st2.config, pt.as_deref(), ct.as_deref())?;
+        let mut checked = Vec::with_capacity(inputs.len());
+        for (v, png, width, height, index_path) in &inputs {
+            let index = || {
+                let npy = std::fs::read(index_path).map_err(ApiError::io)?;
+                crate::imageio::decode_npy_i32(&npy).map(|(_, _, index)| index).ok_or_else(|| ApiError::internal("a view's index map is unreadable"))
+            };
+            checked.push(crate::server::jobreq::check_prompt(png, &format!("view {v}"), *width, *height, index, allowed.as_deref())?);
+        }
+        let refs: Vec<(&pipeline::infer::Mask, &[i32])> = checked.iter().map(|(m, i)| (m, i.as_slice())).collect();
+        let report = pipeline::run::prompt_report_views(&refs, allowed.as_deref());
+        Ok((settings, allowed, report))
     })
     .await
     .map_err(ApiError::internal)??;
-    let crate::server::jobreq::CheckedJob {
-        settings: crate::server::JobSettings { params, segmenter, callback_url: callback },
-        allowed,
-        prompt: prompt_report,
-    } = checked;
+    let (crate::server::JobSettings { params, segmenter, callback_url: callback }, allowed, prompt_report) = checked;
     let points = scans::points(&st.db, &scan_id).await?;
     let cost = pipeline::budget::estimate(points as u64, Some(n_views), &params);
     let mem_limit = st.config.job_memory_limit_bytes;
@@ -160,6 +168,7 @@ pub(super) async fn create_job(
         stored["callback_url"] = json!(url);
     }
     let (params_json, classes_json) = (stored.to_string(), allowed.map(|a| json!(a).to_string()));
+    let extra: Vec<(i64, Vec<u8>)> = prompt_views.iter().zip(&prompts).skip(1).map(|(&v, p)| (v as i64, p.clone())).collect();
     let new = jobs::NewJob {
         id: &id,
         owner: &owner,
@@ -167,8 +176,9 @@ pub(super) async fn create_job(
         idempotency_key: idem.as_deref(),
         params: &params_json,
         classes: classes_json.as_deref(),
-        prompt: &prompt_png,
-        prompt_view: prompt_view as i64,
+        prompt: &prompts[0],
+        prompt_view: prompt_views[0] as i64,
+        extra_prompts: &extra,
         request_sha256: &request_sha,
     };
     let res = jobs::insert(&st.db, &new, now).await;
@@ -183,6 +193,32 @@ pub(super) async fn create_job(
     res?;
     Ok((StatusCode::ACCEPTED, [(header::LOCATION, format!("/v1/jobs/{id}"))], Json(json!({"id": id, "status": "queued", "prompt": prompt_report})))
         .into_response())
+}
+
+/// The view numbers of a request's `count` prompts from its `prompt_view` fields: none (one
+/// prompt, of view 0) or one per prompt, each a view at most once.
+fn parse_prompt_views(fields: &[String], count: usize) -> ApiResult<Vec<usize>> {
+    if fields.is_empty() && count == 1 {
+        return Ok(vec![0]);
+    }
+    if fields.len() != count {
+        return Err(ApiError::new(
+            Code::InvalidPrompt,
+            format!("{count} prompt fields but {} prompt_view fields: with more than one prompt, give each its view, in the same order", fields.len()),
+        ));
+    }
+    let mut views = Vec::with_capacity(count);
+    for t in fields.iter().map(|t| t.trim()) {
+        let v: usize = match t {
+            "" if count == 1 => 0,
+            _ => t.parse().map_err(|_| ApiError::new(Code::InvalidPrompt, format!("prompt_view must be a view number (0, 1, ...), got {t:?}")))?,
+        };
+        if views.contains(&v) {
+            return Err(ApiError::new(Code::InvalidPrompt, format!("two prompts annotate view {v}: merge them into one mask")));
+        }
+        views.push(v);
+    }
+    Ok(views)
 }
 
 /// The job an Idempotency-Key already made: 200 with it when `request_sha` is the same
@@ -203,6 +239,9 @@ pub(crate) fn job_json(r: &JobRow) -> Value {
         "scan_id": r.scan_id,
         "status": r.status.as_str(),
         "prompt_view": r.prompt_view,
+        "prompt_views": std::iter::once(r.prompt_view)
+            .chain(r.extra_prompt_views.as_deref().unwrap_or("").split(',').filter_map(|v| v.parse::<i64>().ok()))
+            .collect::<Vec<_>>(),
         "stage": r.stage,
         "progress": r.progress,
         "attempts": r.attempts,
@@ -283,6 +322,7 @@ pub(super) async fn result_file(
         "las" => "application/vnd.las",
         "laz" => "application/vnd.laszip",
         "ifc" => "application/x-step",
+        "preview" => "application/octet-stream",
         _ => "application/geo+json",
     };
     let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(file, 1 << 16));
@@ -290,7 +330,14 @@ pub(super) async fn result_file(
         [
             (header::CONTENT_TYPE, ct.to_string()),
             (header::CONTENT_LENGTH, len.to_string()),
-            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{id}{}.{ext}\"", if matches!(ext, "ifc" | "geojson") { ".inventory" } else { "" })),
+            (
+                header::CONTENT_DISPOSITION,
+                match ext {
+                    "ifc" | "geojson" => format!("attachment; filename=\"{id}.inventory.{ext}\""),
+                    "preview" => format!("attachment; filename=\"{id}.preview.bin\""),
+                    _ => format!("attachment; filename=\"{id}.{ext}\""),
+                },
+            ),
         ],
         body,
     )

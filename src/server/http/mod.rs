@@ -5,6 +5,7 @@
 
 mod jobs;
 mod ops;
+mod page;
 mod scans;
 
 pub(super) use jobs::job_json;
@@ -45,6 +46,9 @@ enum Group {
     Api,
     /// Health, metrics, the OpenAPI document: request timeout, no auth.
     Open,
+    /// The web page and its files: request timeout, no auth (they hold no data; the page
+    /// asks for a key when the API wants one).
+    Page,
 }
 
 /// One route: the single source of both the router and the OpenAPI drift test.
@@ -78,11 +82,13 @@ fn routes() -> Vec<Route> {
         route(Streaming, "get", "/v1/jobs/{id}/result.laz", |s, o, p| jobs::result_file(s, o, p, "laz")),
         route(Streaming, "get", "/v1/jobs/{id}/inventory.ifc", |s, o, p| jobs::result_file(s, o, p, "ifc")),
         route(Streaming, "get", "/v1/jobs/{id}/inventory.geojson", |s, o, p| jobs::result_file(s, o, p, "geojson")),
+        route(Streaming, "get", "/v1/jobs/{id}/preview.bin", |s, o, p| jobs::result_file(s, o, p, "preview")),
         route(Api, "get", "/v1/scans/{id}", scans::get_scan),
         route(Api, "delete", "/v1/scans/{id}", scans::delete_scan),
         route(Api, "get", "/v1/scans/{id}/views", scans::scan_views),
         route(Api, "get", "/v1/scans/{id}/views/{k}/image.png", |s, o, p| scans::view_file(s, o, p, "png")),
         route(Api, "get", "/v1/scans/{id}/views/{k}/index.npy", |s, o, p| scans::view_file(s, o, p, "npy")),
+        route(Api, "get", "/v1/scans/{id}/views/{k}/fill", scans::view_fill),
         route(Api, "post", "/v1/jobs", jobs::create_job),
         route(Api, "get", "/v1/jobs", jobs::list_jobs),
         route(Api, "get", "/v1/jobs/{id}", jobs::get_job),
@@ -94,6 +100,8 @@ fn routes() -> Vec<Route> {
         route(Open, "get", "/readyz", ops::readyz),
         route(Open, "get", "/metrics", ops::metrics),
         route(Open, "get", "/openapi.json", ops::openapi),
+        route(Page, "get", "/", page::index),
+        route(Page, "get", "/assets/{file}", page::asset),
     ]
 }
 
@@ -106,7 +114,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         let g = match r.group {
             Group::Streaming => &mut streaming,
             Group::Api => &mut api,
-            Group::Open => &mut open,
+            Group::Open | Group::Page => &mut open,
         };
         // Two methods on one path merge into one method router.
         *g = std::mem::take(g).route(r.path, r.handler);

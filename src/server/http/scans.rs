@@ -24,6 +24,8 @@ use super::{Owner, Page, DRAIN_LIMIT};
 #[derive(Deserialize)]
 pub(super) struct UploadQuery {
     format: Option<String>,
+    /// The file name to show for the scan (at most 200 characters).
+    name: Option<String>,
 }
 
 /// Format hint from `?format=` or Content-Type.
@@ -88,6 +90,10 @@ pub(super) async fn upload_scan(
 ) -> ApiResult<Response> {
     // Every refusal before the body is read says Connection: close (see ApiError::close).
     let format = format_hint(&q, &headers).map_err(ApiError::closing)?;
+    let name = q.name.as_deref().map(str::trim).filter(|n| !n.is_empty()).map(str::to_string);
+    if name.as_ref().is_some_and(|n| n.chars().count() > 200 || n.chars().any(char::is_control)) {
+        return Err(ApiError::new(Code::InvalidRequest, "name must be at most 200 printable characters").closing());
+    }
     let max = st.config.max_upload_bytes;
     let too_big = || ApiError::new(Code::UploadTooLarge, format!("the upload exceeds the limit of {max} bytes")).closing();
     let declared_len = headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<u64>().ok());
@@ -176,7 +182,7 @@ pub(super) async fn upload_scan(
     tokio::fs::rename(&part_path, &dest).await.map_err(ApiError::io)?;
     part.0 = None;
     let now = now_ms();
-    let new = scans::NewScan { id: &id, owner: &owner, format: format.as_deref(), file: &rel, bytes: bytes as i64, sha256: &sha };
+    let new = scans::NewScan { id: &id, owner: &owner, format: format.as_deref(), file: &rel, name: name.as_deref(), bytes: bytes as i64, sha256: &sha };
     let inserted = scans::insert(&st.db, &new, now).await;
     if let Err(e) = inserted {
         let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
@@ -220,6 +226,9 @@ fn scan_json(r: &ScanRow) -> Value {
         "info": store::parse_json(&r.info),
         "views": views.as_ref().and_then(|v| v["views"].as_array()).map(|a| a.len()),
         "error": store::parse_json(&r.error),
+        "name": r.name,
+        "stage": r.stage,
+        "progress": if r.status == ScanStatus::Ready { 1.0 } else { r.progress },
         "created_at": r.created_at,
         "updated_at": r.updated_at,
     })
@@ -287,4 +296,42 @@ pub(super) async fn view_file(
     let (name, ct) = if kind == "png" { (format!("view_{k:03}.png"), "image/png") } else { (format!("view_{k:03}_index.npy"), "application/octet-stream") };
     let bytes = tokio::fs::read(st.path(&format!("scans/{id}/views/{name}"))).await.map_err(ApiError::internal)?;
     Ok(([(header::CONTENT_TYPE, ct)], bytes).into_response())
+}
+
+/// Where the painter's fill-surface tool was clicked.
+#[derive(serde::Deserialize)]
+pub(super) struct FillAt {
+    x: u32,
+    y: u32,
+}
+
+/// The connected surface under pixel (x, y) of view k ([`crate::surface::fill`]), as a
+/// grayscale PNG (255 inside) with its pixel count in `X-Fill-Pixels`.
+pub(super) async fn view_fill(
+    State(st): State<Arc<AppState>>,
+    Extension(Owner(owner)): Extension<Owner>,
+    Path((id, k)): Path<(String, String)>,
+    at: Result<axum::extract::Query<FillAt>, axum::extract::rejection::QueryRejection>,
+) -> ApiResult<Response> {
+    let at = at.map_err(|e| ApiError::new(Code::InvalidRequest, format!("give the pixel as ?x=COLUMN&y=ROW: {}", e.body_text())))?;
+    let (id, views) = ready_views(&st, &owner, &ScanId::parse(&id)?).await?;
+    let n = views["views"].as_array().map_or(0, |a| a.len());
+    let k: usize = k.parse().ok().filter(|&k| k < n).ok_or_else(|| ApiError::not_found("view"))?;
+    let path = st.path(&format!("scans/{id}/views/view_{k:03}_surface.bin"));
+    // A scan prepared before the file existed has none.
+    let bytes =
+        tokio::fs::read(&path).await.map_err(|_| ApiError::not_found("surface of this view (the scan was prepared by an older bridgeseg: upload it again)"))?;
+    let (x, y) = (at.x, at.y);
+    let (png, count) = tokio::task::spawn_blocking(move || -> ApiResult<(Vec<u8>, usize)> {
+        let s = crate::surface::Surface::decode(&bytes).map_err(ApiError::internal)?;
+        if x >= s.width || y >= s.height {
+            return Err(ApiError::new(Code::InvalidRequest, format!("pixel ({x}, {y}) is outside the {}x{} view", s.width, s.height)));
+        }
+        let m = crate::surface::fill(&s, x, y, &crate::surface::FillParams::default());
+        let count = m.iter().filter(|&&v| v != 0).count();
+        Ok((crate::imageio::encode_png(s.width, s.height, 1, &m).map_err(ApiError::internal)?, count))
+    })
+    .await
+    .map_err(ApiError::internal)??;
+    Ok(([(header::CONTENT_TYPE, "image/png".to_string()), (header::HeaderName::from_static("x-fill-pixels"), count.to_string())], png).into_response())
 }
