@@ -62,6 +62,9 @@ components:
         info: {type: [object, "null"], description: "format, bounds (world), properties, warnings"}
         views: {type: [integer, "null"], description: number of selected views}
         error: {oneOf: [{type: "null"}, {type: object}]}
+        name: {type: [string, "null"], description: "the file name given at upload (?name=)"}
+        stage: {type: [string, "null"], description: "preparation stage while preparing (reading, voxelising, visibility, rendering, writing views)"}
+        progress: {type: number, minimum: 0, maximum: 1, description: "preparation progress (1 once ready)"}
         created_at: {type: integer, description: unix ms}
         updated_at: {type: integer}
     Job:
@@ -70,7 +73,8 @@ components:
         id: {type: string, format: uuid}
         scan_id: {type: string, format: uuid}
         status: {type: string, enum: [queued, running, succeeded, failed, cancelled]}
-        prompt_view: {type: integer, description: "the view the prompt annotates"}
+        prompt_view: {type: integer, description: "the view the (first) prompt annotates"}
+        prompt_views: {type: array, items: {type: integer}, description: "the views every prompt annotates, in the request's order"}
         stage: {type: [string, "null"]}
         progress: {type: number, minimum: 0, maximum: 1}
         attempts: {type: integer, description: "runs of this job that counted (interrupted ones are given back)"}
@@ -91,6 +95,20 @@ components:
 security:
   - bearer: []
 paths:
+  /:
+    get:
+      summary: "the web page: upload scans, paint the prompt, run jobs, see the result in 3D (embedded in the binary; uses only this API)"
+      security: []
+      responses:
+        "200": {description: HTML, content: {text/html: {}}}
+  /assets/{file}:
+    parameters: [{name: file, in: path, required: true, schema: {type: string, enum: [app.js, viewer.js, app.css]}}]
+    get:
+      summary: the web page's scripts and style sheet
+      security: []
+      responses:
+        "200": {description: the file, content: {text/javascript: {}, text/css: {}}}
+        "404": {$ref: "#/components/responses/Error"}
   /healthz:
     get:
       summary: the process is up
@@ -124,6 +142,10 @@ paths:
           in: query
           schema: {type: string, enum: [ply, las, laz, e57, xyz, txt, csv, pts]}
           description: overrides Content-Type; otherwise the format is sniffed
+        - name: name
+          in: query
+          schema: {type: string, maxLength: 200}
+          description: the file name to show for the scan (the web page sends the picked file's name)
       requestBody:
         required: true
         content:
@@ -184,6 +206,21 @@ paths:
       responses:
         "200": {description: .npy, content: {application/octet-stream: {}}}
         "404": {$ref: "#/components/responses/Error"}
+  /v1/scans/{id}/views/{k}/fill:
+    parameters:
+      - {$ref: "#/components/parameters/id"}
+      - {$ref: "#/components/parameters/k"}
+      - {name: x, in: query, required: true, schema: {type: integer, minimum: 0}, description: column of the clicked pixel}
+      - {name: y, in: query, required: true, schema: {type: integer, minimum: 0}, description: row of the clicked pixel}
+    get:
+      summary: "the painter's fill-surface tool: the connected surface under pixel (x, y), grown over neighbours that continue its tangent plane and normal (src/surface.rs)"
+      responses:
+        "200":
+          description: "grayscale PNG of the view's size, 255 inside; header X-Fill-Pixels counts them (0 when no point is under the pixel)"
+          content: {image/png: {}}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
   /v1/jobs:
     post:
       summary: segment a ready scan from its annotated view 0
@@ -201,8 +238,8 @@ paths:
               required: [scan_id, prompt]
               properties:
                 scan_id: {type: string, format: uuid}
-                prompt: {type: string, format: binary, description: "mask PNG of view 0 (or of prompt_view): gray class ids (255 = not annotated) or RGB palette"}
-                prompt_view: {type: integer, minimum: 0, description: "the view the prompt annotates (default 0); annotate the view where the piers show"}
+                prompt: {type: string, format: binary, description: "mask PNG of view 0 (or of prompt_view): gray class ids (255 = not annotated) or RGB palette. May repeat: several annotated views, each with its prompt_view"}
+                prompt_view: {type: integer, minimum: 0, description: "the view the prompt annotates (default 0); annotate the view where the piers show. With several prompts, one prompt_view per prompt in the same order, each view at most once"}
                 params: {type: string, description: "JSON: any subset of the pipeline parameters (not views/render), plus segmenter and callback_url"}
                 classes: {type: string, description: "comma-separated class names the prompt may use"}
       responses:
@@ -300,6 +337,19 @@ paths:
       summary: the inventory as IFC 4.3 (IFC4X3_ADD2; IfcBridge, IfcBridgeParts, one element per instance with its box and quantities; IfcMapConversion when the scan has a CRS)
       responses:
         "200": {description: IFC STEP file, content: {application/x-step: {}}}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/preview.bin:
+    parameters: [{$ref: "#/components/parameters/id"}]
+    get:
+      summary: "the labelled cloud decimated for the web page's 3D viewer (at most 1 500 000 points: every ceil(n / 1.5 M)-th in the scan's order)"
+      description: |
+        Little endian: magic `BSPV` (4 bytes); u32 version = 1; u32 n (points in the preview);
+        u32 points in the scan; u32 flags (bit 0: RGB present); u32 reserved; 3 x f64 centre
+        (add it to a position for the scan's coordinates); then n x 3 f32 positions relative
+        to the centre; n u8 class ids; n x 3 u8 RGB when flags bit 0 is set. 48 header bytes.
+      responses:
+        "200": {description: preview, content: {application/octet-stream: {}}}
         "404": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/inventory.geojson:

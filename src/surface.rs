@@ -167,15 +167,42 @@ impl<'a> Surface<'a> {
     }
 }
 
+/// Pixels around a click that may stand for it (a cursor is a few pixels wide).
+const SNAP_RADIUS: i64 = 2;
+
+/// The pixel a click at (x, y) starts from: the pixel within [`SNAP_RADIUS`] that has a normal
+/// and the depth nearest the window's median, so that a click on a stray point (a noise
+/// return in front of the road, whose window fit fails) fills the surface around it. None
+/// when no pixel there has a point.
+fn snap_seed(s: &Surface, x: usize, y: usize) -> Option<usize> {
+    let (w, h) = (s.width as i64, s.height as i64);
+    let window: Vec<usize> = (-SNAP_RADIUS..=SNAP_RADIUS)
+        .flat_map(|dy| (-SNAP_RADIUS..=SNAP_RADIUS).map(move |dx| (x as i64 + dx, y as i64 + dy)))
+        .filter(|&(xq, yq)| xq >= 0 && yq >= 0 && xq < w && yq < h)
+        .map(|(xq, yq)| (yq * w + xq) as usize)
+        .filter(|&j| s.depth(j).is_finite())
+        .collect();
+    let centre = y * s.width as usize + x;
+    if !s.depth(centre).is_finite() {
+        // A click between splats still counts, but not one on the empty sky.
+        window.first()?;
+    }
+    let mut depths: Vec<f32> = window.iter().map(|&j| s.depth(j)).collect();
+    depths.sort_by(f32::total_cmp);
+    let median = *depths.get(depths.len() / 2)?;
+    let has_normal = |j: usize| s.normal(j).iter().map(|c| c * c).sum::<f32>() > 0.25;
+    window.iter().copied().filter(|&j| has_normal(j)).min_by(|&a, &b| (s.depth(a) - median).abs().total_cmp(&(s.depth(b) - median).abs()))
+}
+
 /// The pixels of the surface through pixel (`x`, `y`): one byte per pixel, 255 inside, 0
 /// outside; all 0 when no point is there.
 pub fn fill(s: &Surface, x: u32, y: u32, p: &FillParams) -> Vec<u8> {
     let (w, h) = (s.width as usize, s.height as usize);
     let mut out = vec![0u8; w * h];
-    let seed = y as usize * w + x as usize;
-    if x >= s.width || y >= s.height || !s.depth(seed).is_finite() {
+    if x >= s.width || y >= s.height {
         return out;
     }
+    let Some(seed) = snap_seed(s, x as usize, y as usize) else { return out };
     let cos_max = p.max_angle_deg.to_radians().cos();
     let cos_seed = p.max_seed_angle_deg.to_radians().cos();
     let n_seed = s.normal(seed);
@@ -248,34 +275,48 @@ mod tests {
 
     #[test]
     fn a_fill_covers_a_tilted_plane_and_stops_at_a_face_at_right_angles_and_at_a_depth_jump() {
-        // 40 x 20 px. Columns 0-19: a plane seen at 60 degrees (depth grows along x); columns
-        // 20-29: a wall facing the camera at the same depth where they meet (normal 90
-        // degrees away); columns 30-39: a surface 5 m behind. Row 10 has no points at x 5-8.
-        let (w, h, f) = (40, 20, 100.0);
+        // 50 x 20 px. Columns 0-19: a plane seen at 60 degrees (depth grows along x); columns
+        // 20-29: a wall facing the camera at the same depth where they meet (normal 60
+        // degrees away); columns 30-39: a surface 5 m behind; columns 40-49: nothing. Row 10
+        // has no points at x 5-8.
+        let (w, h, f) = (50, 20, 100.0);
         let tilt = 60f32.to_radians();
         let file = surface_file(w, h, f, |x, y| {
-            if y == 10 && (5..=8).contains(&x) {
+            if (y == 10 && (5..=8).contains(&x)) || x >= 40 {
                 return (f32::INFINITY, [0.0; 3]);
             }
-            // On the plane through (0, 0, 10) with normal (-sin, 0, -cos)... stepped like splats (2 px).
-            let u = (x - x % 2) as f32 + 0.5 - 20.0;
+            // On the plane through (0, 0, 10) with normal (-sin, 0, -cos), stepped like splats (2 px).
+            let u = (x - x % 2) as f32 + 0.5 - 25.0;
             if x < 20 {
                 let z = 10.0 / (1.0 - u / f * tilt.tan());
                 (z, [-tilt.sin(), 0.0, -tilt.cos()])
             } else if x < 30 {
-                (10.0 / (1.0 - (19.5 - 20.0) / f * tilt.tan()), [0.0, 0.0, -1.0])
+                (10.0 / (1.0 - (19.5 - 25.0) / f * tilt.tan()), [0.0, 0.0, -1.0])
             } else {
                 (15.0, [0.0, 0.0, -1.0])
             }
         });
         let s = Surface::decode(&file).unwrap();
-        let m = fill(&s, 2, 2, &FillParams::default());
-        let inside = |x: u32, y: u32| m[(y * w + x) as usize] == 255;
-        assert!((0..20).all(|x| (0..20).all(|y| inside(x, y) == !(y == 10 && (5..=8).contains(&x)))), "the whole tilted plane, not the holes");
-        assert!((20..40).all(|x| (0..20).all(|y| !inside(x, y))), "not the wall at right angles, nor the surface behind");
-        let wall = fill(&s, 25, 5, &FillParams::default());
+        let p = FillParams::default();
+        let m = fill(&s, 2, 2, &p);
+        let inside = |m: &[u8], x: u32, y: u32| m[(y * w + x) as usize] == 255;
+        assert!((0..20).all(|x| (0..20).all(|y| inside(&m, x, y) != (y == 10 && (5..=8).contains(&x)))), "the whole tilted plane, not the holes");
+        assert!((20..50).all(|x| (0..20).all(|y| !inside(&m, x, y))), "not the wall at right angles, nor the surface behind");
+        let wall = fill(&s, 25, 5, &p);
         assert_eq!(wall.iter().filter(|&&v| v == 255).count(), 10 * 20, "the wall alone");
-        assert!(fill(&s, 6, 10, &FillParams::default()).iter().all(|&v| v == 0), "nothing under an empty pixel");
+        // A click between splats counts (it snaps to a pixel with a point); one far from any does not.
+        assert_eq!(fill(&s, 6, 10, &p), m);
+        assert!(fill(&s, 45, 10, &p).iter().all(|&v| v == 0), "nothing under an empty pixel");
         assert!(Surface::decode(&file[..file.len() - 1]).is_err());
+    }
+
+    #[test]
+    fn a_click_on_a_stray_point_fills_the_surface_around_it() {
+        // A flat wall facing the camera at 10 m, one noise return 2 m in front at (10, 10)
+        // without a normal (its window fit failed).
+        let file = surface_file(20, 20, 100.0, |x, y| if (x, y) == (10, 10) { (8.0, [0.0; 3]) } else { (10.0, [0.0, 0.0, -1.0]) });
+        let s = Surface::decode(&file).unwrap();
+        let m = fill(&s, 10, 10, &FillParams::default());
+        assert_eq!(m.iter().filter(|&&v| v == 255).count(), 20 * 20 - 1);
     }
 }

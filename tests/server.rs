@@ -122,6 +122,122 @@ async fn a_job_reports_what_its_prompt_annotates() {
         assert_eq!((code, e["error"]["code"].as_str()), (400, Some("invalid_prompt")), "{e}");
         assert!(e["error"]["message"].as_str().unwrap().contains(want), "{e}");
     }
+
+    // Several prompts (the web page's "correct and rerun"): each checked against its view,
+    // reported together, stored, used; the same pipeline as the CLI's --prompt-view.
+    let npy0 = c.get(format!("{}/v1/scans/{scan_id}/views/0/index.npy", s.url)).send().await.unwrap().bytes().await.unwrap();
+    let prompt0 = oracle_prompt(&dir.path().join("scan_20000.ply"), &npy0);
+    let two = |views: &[&str]| {
+        let mut f = reqwest::multipart::Form::new().text("scan_id", scan_id.clone());
+        for (k, v) in views.iter().enumerate() {
+            let png = if k == 0 { prompt0.clone() } else { prompt1.clone() };
+            f = f.part("prompt", reqwest::multipart::Part::bytes(png).file_name("p.png")).text("prompt_view", v.to_string());
+        }
+        f
+    };
+    let (code, j) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(two(&["0", "1"])).send().await.unwrap()).await;
+    assert_eq!(code, 202, "{j}");
+    let v = wait_for(&c, &s.url, &format!("/v1/jobs/{}", j["id"].as_str().unwrap()), None, &["queued", "running"]).await;
+    assert_eq!(v["status"], "succeeded", "{v}");
+    assert_eq!((v["prompt_view"].clone(), v["prompt_views"].clone()), (serde_json::json!(0), serde_json::json!([0, 1])), "{v}");
+    assert_eq!(v["summary"]["prompt_views"], serde_json::json!([0, 1]), "{v}");
+    let (code, e) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(two(&["1", "1"])).send().await.unwrap()).await;
+    assert_eq!((code, e["error"]["code"].as_str()), (400, Some("invalid_prompt")), "{e}");
+    assert!(e["error"]["message"].as_str().unwrap().contains("two prompts annotate view 1"), "{e}");
+    // A second prompt without its view number is ambiguous.
+    let form = job_form(&scan_id, prompt0.clone()).part("prompt", reqwest::multipart::Part::bytes(prompt1.clone()).file_name("p.png"));
+    let (code, e) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(form).send().await.unwrap()).await;
+    assert_eq!((code, e["error"]["code"].as_str()), (400, Some("invalid_prompt")), "{e}");
+    assert!(e["error"]["message"].as_str().unwrap().contains("2 prompt fields but 0 prompt_view fields"), "{e}");
+    // The second prompt is checked against its own view: view 0's mask as view 1's is refused
+    // only when it does not fit; a wrong-sized one names its view.
+    let small = png_gray(8, 8, &[1; 64]);
+    let form = two(&["0"]).part("prompt", reqwest::multipart::Part::bytes(small).file_name("p.png")).text("prompt_view", "1");
+    let (code, e) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(form).send().await.unwrap()).await;
+    assert_eq!((code, e["error"]["code"].as_str()), (400, Some("invalid_prompt")), "{e}");
+    assert!(e["error"]["message"].as_str().unwrap().contains("view 1 is"), "{e}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_web_page_its_fill_tool_and_its_preview_are_served() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = spawn_app(&dir.path().join("data"), &[]).await;
+    let c = client();
+    // The page with the label table filled in, its files, no CDN.
+    let page = c.get(format!("{}/", s.url)).send().await.unwrap();
+    assert_eq!(page.headers()["content-type"], "text/html; charset=utf-8");
+    let html = page.text().await.unwrap();
+    assert!(html.contains(r#"{"color":[0,158,115],"id":4,"name":"pier_cap"}"#) && !html.contains("__LABELS__"), "{html}");
+    assert!(!html.contains("http://") && !html.contains("https://"), "the page loads nothing from elsewhere");
+    for (f, ct) in [("app.js", "text/javascript; charset=utf-8"), ("viewer.js", "text/javascript; charset=utf-8"), ("app.css", "text/css; charset=utf-8")] {
+        let r = c.get(format!("{}/assets/{f}", s.url)).send().await.unwrap();
+        assert_eq!((r.status().as_u16(), r.headers()["content-type"].to_str().unwrap()), (200, ct));
+    }
+    assert_eq!(c.get(format!("{}/assets/../Cargo.toml", s.url)).send().await.unwrap().status(), 404);
+
+    // A named upload reports its preparation.
+    let scan = synth(dir.path(), 100_000);
+    let r = c.post(format!("{}/v1/scans?format=ply&name=my%20bridge.ply", s.url)).body(std::fs::read(&scan).unwrap()).send().await.unwrap();
+    let (code, up) = json(r).await;
+    assert_eq!(code, 201, "{up}");
+    let scan_id = up["id"].as_str().unwrap().to_string();
+    let v = wait_for(&c, &s.url, &format!("/v1/scans/{scan_id}"), None, &["preparing"]).await;
+    assert_eq!((v["status"].as_str(), v["name"].as_str(), v["progress"].as_f64()), (Some("ready"), Some("my bridge.ply"), Some(1.0)), "{v}");
+    let r = c.post(format!("{}/v1/scans?name={}", s.url, "x".repeat(201))).body(vec![1u8; 10]).send().await.unwrap();
+    assert_eq!(r.status(), 400);
+
+    // Fill: the surface under a pixel with a point, nothing under an empty one, 400 outside.
+    let npy = c.get(format!("{}/v1/scans/{scan_id}/views/0/index.npy", s.url)).send().await.unwrap().bytes().await.unwrap();
+    let (h, w, index) = bridgeseg::imageio::decode_npy_i32(&npy).unwrap();
+    let labels = pipeline::io::read_file(std::fs::File::open(&scan).unwrap(), Some("s.ply"), &Default::default()).unwrap().labels_from("label").unwrap();
+    // The first deck pixel with the most deck pixels within 12 px (a road pixel: the deck's
+    // fascia is a thin band, and coplanar with the parapet's outer face).
+    let is_deck = |i: usize| index[i] >= 0 && labels[index[i] as usize] == pipeline::labels::DECK;
+    let seed = (0..index.len())
+        .filter(|&i| is_deck(i))
+        .min_by_key(|&i| {
+            let (x, y) = ((i % w as usize) as i64, (i / w as usize) as i64);
+            let n = (-12..=12)
+                .flat_map(|dy| (-12..=12).map(move |dx| (x + dx, y + dy)))
+                .filter(|&(x, y)| x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && is_deck((y * w as i64 + x) as usize))
+                .count();
+            (std::cmp::Reverse(n), i)
+        })
+        .unwrap();
+    let (x, y) = (seed % w as usize, seed / w as usize);
+    let r = c.get(format!("{}/v1/scans/{scan_id}/views/0/fill?x={x}&y={y}", s.url)).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let count: usize = r.headers()["x-fill-pixels"].to_str().unwrap().parse().unwrap();
+    let img = bridgeseg::imageio::decode_png(&r.bytes().await.unwrap()).unwrap();
+    assert_eq!((img.width, img.height, img.channels), (w, h, 1));
+    let inside: Vec<usize> = (0..img.data.len()).filter(|&i| img.data[i] == 255).collect();
+    assert_eq!(inside.len(), count);
+    let deck_share = inside.iter().filter(|&&i| is_deck(i)).count() as f64 / count as f64;
+    assert!(count > 500 && deck_share > 0.9, "a click on the road at ({x}, {y}) fills the road: {count} px, {:.0} % deck", 100.0 * deck_share);
+    let empty = index.iter().position(|&i| i < 0).unwrap();
+    let r = c.get(format!("{}/v1/scans/{scan_id}/views/0/fill?x={}&y={}", s.url, empty % w as usize, empty / w as usize)).send().await.unwrap();
+    assert_eq!(r.headers()["x-fill-pixels"], "0");
+    for q in [format!("x={w}&y=0"), "x=1".to_string(), "x=-1&y=2".to_string()] {
+        let (code, e) = json(c.get(format!("{}/v1/scans/{scan_id}/views/0/fill?{q}", s.url)).send().await.unwrap()).await;
+        assert_eq!((code, e["error"]["code"].as_str()), (400, Some("invalid_request")), "{q}: {e}");
+    }
+
+    // The preview: every point (fewer than its limit), with the result's labels.
+    let prompt = oracle_prompt(&scan, &npy);
+    let (_, j) = json(c.post(format!("{}/v1/jobs", s.url)).multipart(job_form(&scan_id, prompt)).send().await.unwrap()).await;
+    let id = j["id"].as_str().unwrap();
+    let v = wait_for(&c, &s.url, &format!("/v1/jobs/{id}"), None, &["queued", "running"]).await;
+    assert_eq!(v["status"], "succeeded", "{v}");
+    let ply = c.get(format!("{}/v1/jobs/{id}/result.ply", s.url)).send().await.unwrap().bytes().await.unwrap();
+    let result = labels_of(&ply);
+    let r = c.get(format!("{}/v1/jobs/{id}/preview.bin", s.url)).send().await.unwrap();
+    assert_eq!(r.headers()["content-type"], "application/octet-stream");
+    let b = r.bytes().await.unwrap();
+    let u32_at = |o: usize| u32::from_le_bytes(b[o..o + 4].try_into().unwrap()) as usize;
+    let n = u32_at(8);
+    assert_eq!((&b[..4], u32_at(4), n, u32_at(12), u32_at(16)), (&b"BSPV"[..], 1, result.len(), result.len(), 1));
+    assert_eq!(b.len(), 48 + 16 * n);
+    assert_eq!(&b[48 + 12 * n..48 + 13 * n], pipeline::labels::Label::ids(&result).as_slice());
 }
 
 #[tokio::test(flavor = "multi_thread")]
