@@ -341,6 +341,16 @@ def run(driver, base, scan, notcloud, truth_pts):
     j2 = json.loads(get(base, f"/v1/jobs/{job2}"))
     check(j2["status"] == "succeeded" and j2["prompt_views"] == [0, k], f"the rerun succeeded with prompts of views {j2['prompt_views']}")
 
+    # Delete the scan that failed, through its row's button and the confirmation.
+    scans = json.loads(get(base, "/v1/scans"))["items"]
+    bad = [x["id"] for x in scans if x["status"] == "failed"]
+    check(len(bad) == 1, "the non-point-cloud upload is listed as failed")
+    driver.find_element(By.CSS_SELECTOR, f'#scans-table tr[data-scan="{bad[0]}"] button').click()
+    WebDriverWait(driver, 10).until(lambda d: d.switch_to.alert).accept()
+    wait(driver, lambda d: not d.find_elements(By.CSS_SELECTOR, f'#scans-table tr[data-scan="{bad[0]}"]'), 20, "the deleted scan's row to go")
+    left = [x["id"] for x in json.loads(get(base, "/v1/scans"))["items"]]
+    check(left == [sid], f"deleting from the page removed the scan on the server ({len(left)} left)")
+
 
 if __name__ == "__main__":
     main()

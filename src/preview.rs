@@ -16,8 +16,10 @@
 //! | n | class id per point (the label table's ids) |
 //! | 3 n | RGB per point, only when flags bit 0 is set |
 //!
-//! Which points: every `ceil(points / max)`-th, in the scan's order (deterministic, so two
-//! previews of one job are identical).
+//! Which points: every `ceil(points / max)`-th of the scan, in a fixed pseudo-random order
+//! (a hash of the point's index; the same for every preview of a job), so that any prefix of
+//! the preview is a uniform sample of the whole bridge: the viewer draws a prefix while the
+//! user orbits and everything when the view rests.
 
 use pipeline::cloud::PointCloud;
 use pipeline::labels::Label;
@@ -33,7 +35,8 @@ pub fn encode(cloud: &PointCloud, labels: &[Label], max_points: usize) -> Vec<u8
     assert_eq!(labels.len(), cloud.len(), "one label per point");
     let n_all = cloud.len();
     let step = n_all.div_ceil(max_points.max(1)).max(1);
-    let picked: Vec<usize> = (0..n_all).step_by(step).collect();
+    let mut picked: Vec<usize> = (0..n_all).step_by(step).collect();
+    picked.sort_by_key(|&i| splitmix64(i as u64));
     let n = picked.len();
     let (lo, hi) = cloud.world_bounds();
     let centre = (lo + hi) * 0.5;
@@ -61,6 +64,14 @@ pub fn encode(cloud: &PointCloud, labels: &[Label], max_points: usize) -> Vec<u8
     out
 }
 
+/// SplitMix64's finaliser: a fixed bijective scramble of the point index.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -85,11 +96,20 @@ mod tests {
         // 10 points, at most 4: every 3rd, so 0, 3, 6, 9.
         assert_eq!((u32_at(4), u32_at(8), u32_at(12), u32_at(16)), (1, 4, 10, 1));
         assert_eq!((f64_at(24), f64_at(32), f64_at(40)), (1004.5, 2.0, 0.0));
-        let x: Vec<f32> = (0..4).map(|k| f32_at(HEADER_BYTES + 12 * k)).collect();
-        assert_eq!(x, vec![-4.5, -1.5, 1.5, 4.5]);
-        let labels_at = HEADER_BYTES + 12 * 4;
-        assert_eq!(&b[labels_at..labels_at + 4], &[0, 0, 0, 0]);
-        assert_eq!(&b[labels_at + 4..], &[0, 0, 255, 3, 0, 255, 6, 0, 255, 9, 0, 255]);
         assert_eq!(b.len(), HEADER_BYTES + 4 * 16);
+        // Each preview point carries its own position, label and colour, in the hashed order.
+        let labels_at = HEADER_BYTES + 12 * 4;
+        let mut seen: Vec<usize> = (0..4)
+            .map(|k| {
+                let i = (f32_at(HEADER_BYTES + 12 * k) + 4.5) as usize;
+                assert_eq!(f32_at(HEADER_BYTES + 12 * k + 4), 0.0, "y about the centre");
+                assert_eq!(b[labels_at + k], (i % 3) as u8);
+                assert_eq!(&b[labels_at + 4 + 3 * k..labels_at + 7 + 3 * k], &[i as u8, 0, 255]);
+                i
+            })
+            .collect();
+        assert_ne!(seen, vec![0, 3, 6, 9], "not in scan order");
+        seen.sort();
+        assert_eq!(seen, vec![0, 3, 6, 9], "every 3rd point");
     }
 }

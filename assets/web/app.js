@@ -29,6 +29,7 @@ const state = {
   promptOrder: [], // views in the order they were first painted (the first is the job's prompt_view)
   indexMaps: new Map(), // view -> Int32Array
   images: new Map(), // view -> ImageBitmap
+  imageUrls: new Map(), // view -> object URL of its PNG
   job: null,
   jobTimer: null,
 };
@@ -178,6 +179,8 @@ zone.addEventListener("drop", (e) => { e.preventDefault(); zone.classList.remove
 
 function resetScan() {
   state.scan = null; state.views = []; state.prompts.clear(); state.promptOrder = []; state.indexMaps.clear(); state.images.clear();
+  for (const u of state.imageUrls.values()) URL.revokeObjectURL(u);
+  state.imageUrls.clear();
   state.job = null;
   clearTimeout(state.jobTimer);
   $("#work").hidden = true;
@@ -218,16 +221,33 @@ async function indexMap(k) {
   return state.indexMaps.get(k);
 }
 
+/** The views' thumbnails (fetched once per scan). */
 function renderGallery() {
   const g = $("#views-gallery");
   g.replaceChildren();
   state.views.forEach((v, k) => {
     const img = el("img", { alt: `view ${k}` });
-    const fig = el("figure", { "data-view": k, class: k === state.view ? "selected" : "", onclick: () => openView(k) }, img,
-      el("figcaption", {}, `view ${k}${state.prompts.has(k) && countAnnotated(k) > 0 ? " ●" : ""}`));
+    const fig = el("figure", { "data-view": k, class: k === state.view ? "selected" : "", onclick: () => openView(k) }, img, el("figcaption", {}, `view ${k}`));
     g.append(fig);
-    api(`/v1/scans/${state.scan.id}/views/${k}/image.png`).then((r) => r.blob()).then((b) => { img.src = URL.createObjectURL(b); }).catch(() => {});
+    viewImageUrl(k).then((u) => { img.src = u; }).catch(() => {});
   });
+  markPainted();
+}
+
+/** Mark the thumbnails of views with a painted prompt. */
+function markPainted() {
+  document.querySelectorAll("#views-gallery figure").forEach((f) => {
+    const k = Number(f.dataset.view);
+    f.querySelector("figcaption").textContent = `view ${k}${countAnnotated(k) > 0 ? " ●" : ""}`;
+  });
+}
+
+async function viewImageUrl(k) {
+  if (!state.imageUrls.has(k)) {
+    const blob = await (await api(`/v1/scans/${state.scan.id}/views/${k}/image.png`)).blob();
+    state.imageUrls.set(k, URL.createObjectURL(blob));
+  }
+  return state.imageUrls.get(k);
 }
 
 function countAnnotated(k) {
@@ -365,7 +385,7 @@ painter.viewport.addEventListener("pointermove", (e) => {
     drag.last = p;
   }
 });
-const endStroke = () => { if (drag && !drag.pan) { renderCounts(); renderGallery(); } drag = null; };
+const endStroke = () => { if (drag && !drag.pan) { renderCounts(); markPainted(); } drag = null; };
 painter.viewport.addEventListener("pointerup", endStroke);
 painter.viewport.addEventListener("pointercancel", endStroke);
 painter.viewport.addEventListener("wheel", (e) => {
@@ -393,13 +413,20 @@ async function fillAt(p) {
   const d = ctx.getImageData(0, 0, bmp.width, bmp.height).data;
   pushUndo();
   const m = promptOf(state.view);
-  let n = 0;
-  for (let i = 0; i < m.length; i++) if (d[4 * i] > 127) { m[i] = painter.cls; n++; }
+  let n = 0, x0 = painter.width, y0 = painter.height, x1 = 0, y1 = 0;
+  const w = painter.width;
+  for (let i = 0; i < m.length; i++) {
+    if (d[4 * i] > 127) {
+      m[i] = painter.cls; n++;
+      const px = i % w, py = (i - px) / w;
+      if (px < x0) x0 = px; if (px > x1) x1 = px; if (py < y0) y0 = py; if (py > y1) y1 = py;
+    }
+  }
+  if (n) drawMask(x0, y0, x1 + 1, y1 + 1);
   const ms = performance.now() - t0;
   $("#fill-info").textContent = n ? `filled ${n.toLocaleString()} px as ${CLASSES[painter.cls].name} in ${ms.toFixed(0)} ms` : "no point under the cursor";
-  drawMask();
   renderCounts();
-  renderGallery();
+  markPainted();
 }
 
 function undo() {
@@ -407,14 +434,14 @@ function undo() {
   if (!u) return;
   painter.redo.push({ view: u.view, mask: promptOf(u.view).slice() });
   state.prompts.set(u.view, u.mask);
-  drawMask(); renderCounts(); renderGallery();
+  drawMask(); renderCounts(); markPainted();
 }
 function redo() {
   const r = painter.redo.pop();
   if (!r) return;
   painter.undo.push({ view: r.view, mask: promptOf(r.view).slice() });
   state.prompts.set(r.view, r.mask);
-  drawMask(); renderCounts(); renderGallery();
+  drawMask(); renderCounts(); markPainted();
 }
 
 function setTool(t) {
@@ -434,7 +461,7 @@ $("#opacity").addEventListener("input", (e) => { painter.maskCanvas.style.opacit
 $("#undo").addEventListener("click", undo);
 $("#redo").addEventListener("click", redo);
 $("#zoom-fit").addEventListener("click", fitView);
-$("#clear-view").addEventListener("click", () => { pushUndo(); promptOf(state.view).fill(UNANNOTATED); drawMask(); renderCounts(); renderGallery(); });
+$("#clear-view").addEventListener("click", () => { pushUndo(); promptOf(state.view).fill(UNANNOTATED); drawMask(); renderCounts(); markPainted(); });
 
 const pal = $("#palette");
 CLASSES.forEach((c) => {
@@ -481,7 +508,7 @@ function renderCounts() {
     if (counts[c.id] === 0) missing.push(c.name);
     else if (counts[c.id] < FEW_PIXELS) few.push(c.name);
     body.append(el("tr", { class: counts[c.id] === 0 ? "missing" : "", "data-class": c.id },
-      el("td", {}, el("span", { class: "swatch", style: `display:inline-block;width:0.8em;height:0.8em;background:rgb(${c.color.join(",")})` }), " ", c.name),
+      el("td", {}, el("span", { class: "swatch", style: `display:inline-block;width:0.8em;height:0.8em;border:1px solid #555;background:rgb(${c.color.join(",")})` }), " ", c.name),
       el("td", { class: "n" }, counts[c.id].toLocaleString())));
   });
   const w = $("#prompt-warnings");
@@ -623,7 +650,7 @@ async function showPreview(id) {
       toggles.querySelectorAll("input").forEach((b) => { if (b.checked) mask |= 1 << Number(b.dataset.class); });
       viewer.setVisible(mask);
     });
-    toggles.append(el("label", {}, box, el("span", { class: "swatch", style: `display:inline-block;width:0.8em;height:0.8em;background:rgb(${c.color.join(",")})` }), c.name));
+    toggles.append(el("label", {}, box, el("span", { class: "swatch", style: `display:inline-block;width:0.8em;height:0.8em;border:1px solid #555;background:rgb(${c.color.join(",")})` }), c.name));
   }
   viewer.setVisible(0xffffffff);
   $("#viewer-info").textContent = `${cloud.n.toLocaleString()} of ${cloud.total.toLocaleString()} points shown; loaded in ${(performance.now() - t0).toFixed(0)} ms`;
@@ -696,7 +723,7 @@ async function correctView(k, id) {
   const m = promptOf(k);
   for (let i = 0; i < ids.length; i++) m[i] = index[i] >= 0 && ids[i] < CLASSES.length ? ids[i] : UNANNOTATED;
   await openView(k);
-  renderGallery();
+  markPainted();
   $("#painter-panel").scrollIntoView({ behavior: "smooth" });
 }
 

@@ -2,6 +2,12 @@
 // three.js for what it does). It draws the decimated preview of GET /v1/jobs/{id}/preview.bin
 // (layout in src/preview.rs and the OpenAPI document): orbit, pan, zoom, colour by class or by
 // RGB, per-class visibility, point size, and picking a point.
+//
+// Level of detail: the preview's points are in a pseudo-random order, so any prefix is a
+// uniform sample of the bridge. While the user orbits, pans or zooms, a prefix is drawn whose
+// size follows the measured frame time (aiming at FRAME_MS); 250 ms after the last input the
+// whole preview is drawn once. A fast GPU draws everything all the time; software GL stays
+// responsive.
 "use strict";
 
 /** Parse a preview.bin ArrayBuffer. */
@@ -19,6 +25,11 @@ function parsePreview(buf) {
   const rgb = flags & 1 ? new Uint8Array(buf, header + 13 * n, 3 * n) : null;
   return { n, total, centre, positions, labels, rgb };
 }
+
+/** Frame time the interactive prefix aims at (30 frames per second). */
+const FRAME_MS = 33;
+/** Input-free time after which the whole preview is drawn. */
+const REST_MS = 250;
 
 const VERTEX = `#version 300 es
 precision highp float;
@@ -95,6 +106,9 @@ class PointViewer {
     this.yaw = -0.8; this.pitch = 0.45; this.distance = 100; this.target = [0, 0, 0];
     this.pending = false;
     this.onPick = null;
+    this.budget = 300000; // points drawn while interacting; adapted to the frame time
+    this.lastFrameMs = 0;
+    this.restTimer = null;
     this.installControls();
   }
 
@@ -142,8 +156,9 @@ class PointViewer {
     return multiply(perspective(0.8, aspect, near, far), lookAt(this.eye(), this.target, [0, 0, 1]));
   }
 
-  /** Draw now (renders are otherwise coalesced into the next animation frame). */
-  draw() {
+  /** Draw now (renders are otherwise coalesced into the next animation frame): `count`
+   * points of the preview's prefix, all of them by default. */
+  draw(count) {
     const gl = this.gl, c = this.canvas;
     const dpr = window.devicePixelRatio || 1;
     const w = Math.round(c.clientWidth * dpr) || c.width, h = Math.round(c.clientHeight * dpr) || c.height;
@@ -162,31 +177,69 @@ class PointViewer {
     this.classes.forEach((cl) => { if (cl.id < 9) for (let k = 0; k < 3; k++) pal[cl.id * 3 + k] = cl.color[k] / 255; });
     gl.uniform3fv(this.u.palette, pal);
     gl.bindVertexArray(this.vao);
-    gl.drawArrays(gl.POINTS, 0, this.cloud.n);
+    gl.drawArrays(gl.POINTS, 0, Math.min(this.cloud.n, count ?? this.cloud.n));
   }
 
+  /** One interactive frame: the adaptive prefix, timed to completion by a 1-pixel read-back
+   * (the draw calls are otherwise queued and their cost never seen), then the budget follows. */
+  interactiveFrame() {
+    const t0 = performance.now();
+    const count = Math.min(this.cloud ? this.cloud.n : 0, this.budget);
+    this.draw(count);
+    this.gl.readPixels(0, 0, 1, 1, this.gl.RGBA, this.gl.UNSIGNED_BYTE, new Uint8Array(4));
+    const ms = performance.now() - t0;
+    this.lastFrameMs = ms;
+    if (count >= this.budget || ms > FRAME_MS) this.budget = Math.max(20000, Math.round(this.budget * Math.min(2, Math.max(0.5, FRAME_MS / Math.max(ms, 1)))));
+    return { count, ms };
+  }
+
+  /** Redraw after an input: the interactive prefix now, everything once the view rests. */
   render() {
     if (this.pending) return;
     this.pending = true;
-    requestAnimationFrame(() => { this.pending = false; this.draw(); });
+    requestAnimationFrame(() => {
+      this.pending = false;
+      this.interactiveFrame();
+      clearTimeout(this.restTimer);
+      this.restTimer = setTimeout(() => requestAnimationFrame(() => this.draw()), REST_MS);
+    });
   }
 
-  /** Frames per second over `seconds` of continuous redraws (for the bench). */
+  /** Frames per second while orbiting for `seconds` (each frame waited for), with the number
+   * of points the adaptive prefix settled at (for the bench). */
   measureFps(seconds) {
     return new Promise((resolve) => {
       let frames = 0;
+      const counts = [];
       const t0 = performance.now();
       const step = () => {
         this.yaw += 0.01;
-        this.draw();
-        this.gl.finish();
+        counts.push(this.interactiveFrame().count);
         frames++;
         const t = performance.now() - t0;
         if (t < seconds * 1000) requestAnimationFrame(step);
-        else resolve(frames / (t / 1000));
+        else {
+          counts.sort((a, b) => a - b);
+          resolve({ fps: frames / (t / 1000), points: counts[counts.length >> 1] });
+        }
       };
       requestAnimationFrame(step);
     });
+  }
+
+  /** Median milliseconds of one full redraw, over `frames` redraws each waited for (a 1-pixel
+   * read-back makes the GPU finish), outside the animation-frame clock (for the bench). */
+  drawTimeMs(frames) {
+    const gl = this.gl, px = new Uint8Array(4), t = [];
+    for (let k = 0; k < frames; k++) {
+      const t0 = performance.now();
+      this.yaw += 0.01;
+      this.draw();
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+      t.push(performance.now() - t0);
+    }
+    t.sort((a, b) => a - b);
+    return t[t.length >> 1];
   }
 
   /** The visible point nearest to canvas pixel (x, y), within 8 px, front-most first. */
