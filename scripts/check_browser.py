@@ -36,7 +36,7 @@ from selenium.webdriver.common.actions.pointer_input import PointerInput
 from selenium.webdriver.common.actions import interaction
 from selenium.webdriver.common.by import By
 from selenium.webdriver.common.keys import Keys
-from selenium.webdriver.support.ui import WebDriverWait
+from selenium.webdriver.support.ui import Select, WebDriverWait
 
 BIN, OUT = sys.argv[1], sys.argv[2]
 KEY = "browser-test-key"
@@ -166,7 +166,10 @@ def main():
             run(driver, base, scan, notcloud, truth_pts)
         finally:
             logs = driver.get_log("browser")
-            errors = [l for l in logs if l["level"] == "SEVERE" and "401" not in l["message"] and "422" not in l["message"]]
+            # The test provokes a 401 (wrong key) and a 400 (an unavailable segmenter) on purpose;
+            # the browser logs those answers as network errors.
+            expected = lambda l: l.get("source") == "network" and re.search(r"status of (400|401)", l["message"])
+            errors = [l for l in logs if l["level"] == "SEVERE" and not expected(l)]
             check(not errors, f"no JavaScript errors in the console {errors[:3]}")
             driver.quit()
             proc.terminate()
@@ -271,6 +274,24 @@ def run(driver, base, scan, notcloud, truth_pts):
         check(driver.execute_script("return countAnnotated(0)") == after, "redo puts it back")
         body.send_keys("b")
 
+    # The eraser takes paint off (then undone); the wheel zooms about the cursor; Fit restores.
+    count = lambda: driver.execute_script("return countAnnotated(0)")
+    before = count()
+    (a, b) = plan[0][2][0]
+    body.send_keys("e")
+    er = ActionBuilder(driver, mouse=PointerInput(interaction.POINTER_MOUSE, "mouse"), duration=0)
+    er.pointer_action.move_to(vp, *offset(a)).pointer_down().move_to(vp, *offset(b)).pointer_up()
+    er.perform()
+    check(count() < before, f"the eraser removed paint ({before} -> {count()} px)")
+    body.send_keys(Keys.CONTROL, "z")
+    check(count() == before, "undo restores the erased stroke")
+    body.send_keys("b")
+    z0 = driver.execute_script("return painter.zoom")
+    driver.execute_script("arguments[0].dispatchEvent(new WheelEvent('wheel', {deltaY: -300, clientX: 300, clientY: 300, bubbles: true, cancelable: true}))", vp)
+    z1 = driver.execute_script("return painter.zoom")
+    driver.find_element(By.ID, "zoom-fit").click()
+    check(z1 > z0 * 1.3 and abs(driver.execute_script("return painter.zoom") - z0) < 1e-6, f"the wheel zooms in ({z0:.3f} -> {z1:.3f}) and Fit restores")
+
     painted = np.frombuffer(bytes(driver.execute_script("return Array.from(state.prompts.get(0))")), dtype=np.uint8).reshape(shape)
     ann = (painted != 255) & (index >= 0)
     classes_view = sorted(set(np.unique(truth)) - {255})
@@ -283,8 +304,22 @@ def run(driver, base, scan, notcloud, truth_pts):
     check(len(rows) == len(PALETTE), "the per-class pixel counts list every class")
     driver.find_element(By.ID, "painter-panel").screenshot(os.path.join(OUT, "painter.png"))
 
+    # A segmenter the server does not have: the refusal is shown.
+    Select(driver.find_element(By.ID, "segmenter")).select_by_value("seggpt")
+    driver.find_element(By.ID, "submit-job").click()
+    wait(driver, lambda d: d.find_element(By.ID, "job-error").is_displayed(), 30, "the refusal of an unavailable segmenter")
+    check("seggpt" in driver.find_element(By.ID, "job-error").text, f"an unavailable segmenter shows the server's message: {driver.find_element(By.ID, 'job-error').text!r}")
+    Select(driver.find_element(By.ID, "segmenter")).select_by_value("builtin")
+    # A job cancelled from the page ends cancelled.
     driver.find_element(By.ID, "submit-job").click()
     wait(driver, lambda d: d.execute_script("return state.job") is not None, 30, "the job to be accepted")
+    cancelled = driver.execute_script("return state.job")
+    driver.find_element(By.ID, "cancel-job").click()
+    wait(driver, lambda d: "cancelled" in d.find_element(By.CSS_SELECTOR, "#job-progress .label").text or "succeeded" in d.find_element(By.CSS_SELECTOR, "#job-progress .label").text, 120, "the cancelled job to end")
+    check(json.loads(get(base, f"/v1/jobs/{cancelled}"))["status"] == "cancelled", "Cancel stops the job (status cancelled)")
+
+    driver.find_element(By.ID, "submit-job").click()
+    wait(driver, lambda d: d.execute_script("return state.job") not in (None, cancelled), 30, "the job to be accepted")
     wait(driver, lambda d: "succeeded" in d.find_element(By.CSS_SELECTOR, "#job-progress .label").text or d.find_element(By.ID, "job-error").is_displayed(), 900, "the job")
     check(not driver.find_element(By.ID, "job-error").is_displayed(), "the job succeeded")
     job = driver.execute_script("return state.job")

@@ -238,10 +238,12 @@ async fn the_web_page_its_fill_tool_and_its_preview_are_served() {
     assert_eq!((&b[..4], u32_at(4), n, u32_at(12), u32_at(16)), (&b"BSPV"[..], 1, result.len(), result.len(), 1));
     assert_eq!(b.len(), 48 + 16 * n);
     // In its shuffled order: the same labels, as many of each.
-    let histogram = |ids: &[u8]| ids.iter().fold([0usize; 256], |mut h, &c| {
-        h[c as usize] += 1;
-        h
-    });
+    let histogram = |ids: &[u8]| {
+        ids.iter().fold([0usize; 256], |mut h, &c| {
+            h[c as usize] += 1;
+            h
+        })
+    };
     assert_eq!(histogram(&b[48 + 12 * n..48 + 13 * n]), histogram(&pipeline::labels::Label::ids(&result)));
 }
 
