@@ -11,9 +11,10 @@ import time
 import urllib.request
 
 import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts"))
+from testlib import chrome  # noqa: E402
 import plyfile
-from selenium import webdriver
-from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.by import By
 from selenium.webdriver.support.ui import WebDriverWait
 
@@ -94,11 +95,7 @@ def run(base, scan):
         server.append(1000 * (time.perf_counter() - t))
     print(f"fill (HTTP round trip, {hd.get('x-fill-pixels', hd.get('X-Fill-Pixels'))} px): median {statistics.median(server):.1f} ms, max {max(server):.1f} ms over {len(server)}")
 
-    opts = webdriver.ChromeOptions()
-    for a in ["--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1600,1300", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]:
-        opts.add_argument(a)
-    opts.binary_location = "/usr/bin/chromium"
-    driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
+    driver = chrome()
     try:
         first = []
         for _ in range(5):

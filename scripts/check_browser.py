@@ -29,8 +29,6 @@ import urllib.request
 import numpy as np
 import plyfile
 from PIL import Image
-from selenium import webdriver
-from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.actions.action_builder import ActionBuilder
 from selenium.webdriver.common.actions.pointer_input import PointerInput
 from selenium.webdriver.common.actions import interaction
@@ -46,19 +44,7 @@ STEP = int(os.environ.get("STEP", 24))
 # The label table (crates/pipeline/src/labels.rs PALETTE).
 PALETTE = [(128, 128, 128), (0, 114, 178), (230, 159, 0), (213, 94, 0), (0, 158, 115), (204, 121, 167), (86, 180, 233), (240, 228, 66), (255, 255, 255)]
 
-passed = 0
-failed = 0
-
-
-def check(cond, what):
-    global passed, failed
-    if cond:
-        passed += 1
-        print(f"  ok    {what}")
-    else:
-        failed += 1
-        print(f"  FAIL  {what}")
-    return cond
+from testlib import check, chrome, finish  # noqa: E402
 
 
 def start_server(data):
@@ -157,11 +143,7 @@ def main():
         with open(notcloud, "w") as f:
             f.write("these are my site notes, not a point cloud\n")
         proc, base = start_server(os.path.join(d, "data"))
-        opts = webdriver.ChromeOptions()
-        for a in ["--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1600,1300", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]:
-            opts.add_argument(a)
-        opts.binary_location = "/usr/bin/chromium"
-        driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
+        driver = chrome()
         try:
             run(driver, base, scan, notcloud, truth_pts)
         finally:
@@ -174,8 +156,7 @@ def main():
             driver.quit()
             proc.terminate()
             proc.wait(timeout=30)
-    print(f"{passed} checks passed, {failed} failed")
-    sys.exit(1 if failed else 0)
+    finish("browser checks")
 
 
 def run(driver, base, scan, notcloud, truth_pts):

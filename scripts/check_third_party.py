@@ -32,18 +32,7 @@ SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 # Label -> LAS classification (crates/pipeline/src/labels.rs, LasClassMap::default).
 LAS_CODE = {0: 1, 1: 17, 2: 64, 3: 65, 4: 66, 5: 67, 6: 68, 7: 69, 8: 70}
 
-passed = 0
-failed = 0
-
-
-def check(cond, what):
-    global passed, failed
-    if cond:
-        passed += 1
-        print(f"  ok    {what}")
-    else:
-        failed += 1
-        print(f"  FAIL  {what}")
+from testlib import check, finish  # noqa: E402
 
 
 def run(*args):
@@ -137,8 +126,7 @@ def main():
 
         check_inventory(d)
 
-    print(f"third-party checks: {passed} passed, {failed} failed")
-    sys.exit(1 if failed else 0)
+    finish("third-party checks")
 
 
 def check_inventory(d):

@@ -18,7 +18,7 @@
 //! by 127; zero where unknown) per pixel.
 
 use anyhow::{bail, Result};
-use pipeline::views::render::View;
+use pipeline::views::render::{pixel_window, View};
 
 const HEADER_BYTES: usize = 20;
 
@@ -82,20 +82,12 @@ pub fn encode(view: &View) -> Vec<u8> {
             if !z.is_finite() {
                 return [0; 3];
             }
-            let (x, y) = ((i % w) as i64, (i / w) as i64);
             let footprint = z / focal;
             let mut pts = Vec::with_capacity(25);
-            for dy in -NORMAL_WINDOW..=NORMAL_WINDOW {
-                for dx in -NORMAL_WINDOW..=NORMAL_WINDOW {
-                    let (xq, yq) = (x + dx, y + dy);
-                    if xq < 0 || yq < 0 || xq >= w as i64 || yq >= h as i64 {
-                        continue;
-                    }
-                    let j = yq as usize * w + xq as usize;
-                    let zq = view.depth[j];
-                    if zq.is_finite() && (zq - z).abs() <= NORMAL_BAND_FOOTPRINTS * footprint * dx.abs().max(dy.abs()).max(1) as f32 {
-                        pts.push(point(j));
-                    }
+            for (dx, dy, j) in pixel_window(w, h, i % w, i / w, NORMAL_WINDOW) {
+                let zq = view.depth[j];
+                if zq.is_finite() && (zq - z).abs() <= NORMAL_BAND_FOOTPRINTS * footprint * dx.abs().max(dy.abs()).max(1) as f32 {
+                    pts.push(point(j));
                 }
             }
             match pipeline::geometry::pca::fit_plane_nondegenerate(&pts) {
@@ -175,13 +167,8 @@ const SNAP_RADIUS: i64 = 2;
 /// return in front of the road, whose window fit fails) fills the surface around it. None
 /// when no pixel there has a point.
 fn snap_seed(s: &Surface, x: usize, y: usize) -> Option<usize> {
-    let (w, h) = (s.width as i64, s.height as i64);
-    let window: Vec<usize> = (-SNAP_RADIUS..=SNAP_RADIUS)
-        .flat_map(|dy| (-SNAP_RADIUS..=SNAP_RADIUS).map(move |dx| (x as i64 + dx, y as i64 + dy)))
-        .filter(|&(xq, yq)| xq >= 0 && yq >= 0 && xq < w && yq < h)
-        .map(|(xq, yq)| (yq * w + xq) as usize)
-        .filter(|&j| s.depth(j).is_finite())
-        .collect();
+    let window: Vec<usize> =
+        pixel_window(s.width as usize, s.height as usize, x, y, SNAP_RADIUS).map(|(_, _, j)| j).filter(|&j| s.depth(j).is_finite()).collect();
     let centre = y * s.width as usize + x;
     if !s.depth(centre).is_finite() {
         // A click between splats still counts, but not one on the empty sky.
@@ -215,37 +202,29 @@ pub fn fill(s: &Surface, x: u32, y: u32, p: &FillParams) -> Vec<u8> {
         let (pi, ni) = (s.point(i), s.normal(i));
         let li = len(ni);
         let footprint = pi[2] / s.focal;
-        let g = p.max_gap_px as i64;
-        for dy in -g..=g {
-            for dx in -g..=g {
-                let (xj, yj) = (xi as i64 + dx, yi as i64 + dy);
-                if (dx == 0 && dy == 0) || xj < 0 || yj < 0 || xj >= w as i64 || yj >= h as i64 {
-                    continue;
-                }
-                let j = yj as usize * w + xj as usize;
-                if out[j] != 0 || !s.depth(j).is_finite() {
-                    continue;
-                }
-                let (pj, nj) = (s.point(j), s.normal(j));
-                let lj = len(nj);
-                let delta = [pj[0] - pi[0], pj[1] - pi[1], pj[2] - pi[2]];
-                let sep = dx.abs().max(dy.abs()) as f32;
-                let tol = p.max_offset_px * footprint * sep;
-                let dist2 = delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2];
-                let continues = if dist2 > (p.max_step_px * footprint * sep).powi(2) {
-                    false
-                } else if li > 0.5 && lj > 0.5 {
-                    let offset = (ni[0] * delta[0] + ni[1] * delta[1] + ni[2] * delta[2]).abs() / li;
-                    let cos = (ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2]) / (li * lj);
-                    let cos_s = if l_seed > 0.5 { (n_seed[0] * nj[0] + n_seed[1] * nj[1] + n_seed[2] * nj[2]) / (l_seed * lj) } else { 1.0 };
-                    offset <= tol && cos >= cos_max && cos_s >= cos_seed
-                } else {
-                    delta[2].abs() <= tol
-                };
-                if continues {
-                    out[j] = 255;
-                    stack.push(j);
-                }
+        for (dx, dy, j) in pixel_window(w, h, xi, yi, p.max_gap_px as i64) {
+            if (dx == 0 && dy == 0) || out[j] != 0 || !s.depth(j).is_finite() {
+                continue;
+            }
+            let (pj, nj) = (s.point(j), s.normal(j));
+            let lj = len(nj);
+            let delta = [pj[0] - pi[0], pj[1] - pi[1], pj[2] - pi[2]];
+            let sep = dx.abs().max(dy.abs()) as f32;
+            let tol = p.max_offset_px * footprint * sep;
+            let dist2 = delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2];
+            let continues = if dist2 > (p.max_step_px * footprint * sep).powi(2) {
+                false
+            } else if li > 0.5 && lj > 0.5 {
+                let offset = (ni[0] * delta[0] + ni[1] * delta[1] + ni[2] * delta[2]).abs() / li;
+                let cos = (ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2]) / (li * lj);
+                let cos_s = if l_seed > 0.5 { (n_seed[0] * nj[0] + n_seed[1] * nj[1] + n_seed[2] * nj[2]) / (l_seed * lj) } else { 1.0 };
+                offset <= tol && cos >= cos_max && cos_s >= cos_seed
+            } else {
+                delta[2].abs() <= tol
+            };
+            if continues {
+                out[j] = 255;
+                stack.push(j);
             }
         }
     }

@@ -117,6 +117,19 @@ impl Iterator for BitIter {
 
 const EMPTY: u64 = u64::MAX;
 
+/// The pixels of a `width` x `height` image within `r` of pixel (`x`, `y`) in x and in y (a
+/// square, clipped at the borders), as (dx, dy, row-major index): the one window walk of the
+/// image-space filters (the builtin segmenter's smoothing, the web painter's normals and fill).
+pub fn pixel_window(width: usize, height: usize, x: usize, y: usize, r: i64) -> impl Iterator<Item = (i64, i64, usize)> {
+    let (x, y) = (x as i64, y as i64);
+    (-r..=r).flat_map(move |dy| {
+        (-r..=r).filter_map(move |dx| {
+            let (xq, yq) = (x + dx, y + dy);
+            (xq >= 0 && yq >= 0 && xq < width as i64 && yq < height as i64).then(|| (dx, dy, yq as usize * width + xq as usize))
+        })
+    })
+}
+
 /// Render `cloud` through `camera`. `spacing` is the cloud's point spacing (metres), `frame`
 /// gives the height axis for the pseudo-colour.
 pub fn render(cloud: &PointCloud, camera: &Camera, spacing: f32, frame: &BridgeFrame, p: &RenderParams) -> View {

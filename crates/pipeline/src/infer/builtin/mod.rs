@@ -414,31 +414,23 @@ impl Segmenter for BuiltinSegmenter {
                 *o = classes[lab as usize];
                 return;
             }
-            let (x0, y0) = ((px % w) as i64, (px / w) as i64);
             let (d0, n0) = (target.depth[px], target.normal[px]);
             let mut votes = [0f32; 256];
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    let (xx, yy) = (x0 + dx, y0 + dy);
-                    if xx < 0 || yy < 0 || xx >= w as i64 || yy >= h as i64 {
-                        continue;
-                    }
-                    let q = yy as usize * w + xx as usize;
-                    let (l, c) = probs[q];
-                    if l == NO_POINT {
-                        continue;
-                    }
-                    if (target.depth[q] - d0).abs() > self.params.smooth_depth_rel * d0 {
-                        continue;
-                    }
-                    if n0 != crate::geometry::Vec3::ZERO
-                        && target.normal[q] != crate::geometry::Vec3::ZERO
-                        && n0.dot(target.normal[q]) < self.params.smooth_normal_dot
-                    {
-                        continue;
-                    }
-                    votes[l as usize] += c;
+            for (_, _, q) in crate::views::render::pixel_window(w, h, px % w, px / w, r) {
+                let (l, c) = probs[q];
+                if l == NO_POINT {
+                    continue;
                 }
+                if (target.depth[q] - d0).abs() > self.params.smooth_depth_rel * d0 {
+                    continue;
+                }
+                if n0 != crate::geometry::Vec3::ZERO
+                    && target.normal[q] != crate::geometry::Vec3::ZERO
+                    && n0.dot(target.normal[q]) < self.params.smooth_normal_dot
+                {
+                    continue;
+                }
+                votes[l as usize] += c;
             }
             let best = (0..n_classes).max_by(|&a, &b| votes[a].total_cmp(&votes[b]).then(b.cmp(&a))).unwrap_or(lab as usize);
             *o = classes[best];
