@@ -342,7 +342,7 @@ paths:
   /v1/jobs/{id}/preview.bin:
     parameters: [{$ref: "#/components/parameters/id"}]
     get:
-      summary: "the labelled cloud decimated for the web page's 3D viewer (at most 1 500 000 points: every ceil(n / 1.5 M)-th in the scan's order)"
+      summary: "the labelled cloud decimated for the web page's 3D viewer (at most 1 500 000 points: every ceil(n / 1.5 M)-th, in a fixed shuffled order so that any prefix is a uniform sample)"
       description: |
         Little endian: magic `BSPV` (4 bytes); u32 version = 1; u32 n (points in the preview);
         u32 points in the scan; u32 flags (bit 0: RGB present); u32 reserved; 3 x f64 centre
