@@ -13,9 +13,11 @@
 //! between neighbours, not against the seed.
 //!
 //! File layout, little endian: magic `BSSF`, version u32 = 1, width u32, height u32, focal
-//! length in pixels f32, then depth f32 per pixel (+inf where empty), then the camera-frame
-//! normal fitted to the depth map ([`encode`]) as 3 x i8 (x right, y down, z forward, scaled
-//! by 127; zero where unknown) per pixel.
+//! length in pixels f32, then deflate-compressed (the splats of one point repeat their depth
+//! and normal: a 1024 x 768 view's 5.5 MB become 0.5-0.7 MB, measured on a 150 000-point beam)
+//! depth f32 per pixel (+inf where empty), then the camera-frame normal fitted to the depth map
+//! ([`encode`]) as 3 x i8 (x right, y down, z forward, scaled by 127; zero where unknown) per
+//! pixel.
 
 use anyhow::{bail, Result};
 use pipeline::views::render::{pixel_window, View};
@@ -100,33 +102,43 @@ pub fn encode(view: &View) -> Vec<u8> {
             }
         })
         .collect();
-    let mut out = Vec::with_capacity(HEADER_BYTES + 7 * n);
+    let mut body = Vec::with_capacity(7 * n);
+    for &z in &view.depth {
+        body.extend_from_slice(&z.to_le_bytes());
+    }
+    body.extend(normals.iter().flat_map(|n| n.map(|c| c as u8)));
+    pack(view.width, view.height, focal, &body)
+}
+
+/// The file of a `width` x `height` view: the header, then `body` (depths, normals) deflated.
+fn pack(width: u32, height: u32, focal: f32, body: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut out = Vec::with_capacity(HEADER_BYTES + body.len() / 8);
     out.extend_from_slice(b"BSSF");
-    for v in [1u32, view.width, view.height] {
+    for v in [1u32, width, height] {
         out.extend_from_slice(&v.to_le_bytes());
     }
     out.extend_from_slice(&focal.to_le_bytes());
-    for &z in &view.depth {
-        out.extend_from_slice(&z.to_le_bytes());
-    }
-    out.extend(normals.iter().flat_map(|n| n.map(|c| c as u8)));
-    out
+    let mut enc = flate2::write::DeflateEncoder::new(out, flate2::Compression::fast());
+    enc.write_all(body).expect("writing to memory");
+    enc.finish().expect("writing to memory")
 }
 
 /// A decoded surface file.
-pub struct Surface<'a> {
+pub struct Surface {
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
     pub height: u32,
     focal: f32,
-    depth: &'a [u8],
-    normal: &'a [u8],
+    /// Depths (4 bytes per pixel), then normals (3 per pixel).
+    body: Vec<u8>,
 }
 
-impl<'a> Surface<'a> {
-    /// Read a surface file (its bytes are borrowed, not copied).
-    pub fn decode(bytes: &'a [u8]) -> Result<Surface<'a>> {
+impl Surface {
+    /// Read a surface file.
+    pub fn decode(bytes: &[u8]) -> Result<Surface> {
+        use std::io::Read;
         if bytes.len() < HEADER_BYTES || &bytes[..4] != b"BSSF" {
             bail!("not a surface file");
         }
@@ -134,19 +146,26 @@ impl<'a> Surface<'a> {
         let (version, width, height) = (u(4), u(8), u(12));
         let focal = f32::from_le_bytes(bytes[16..20].try_into().expect("4 bytes"));
         let n = width as usize * height as usize;
-        if version != 1 || bytes.len() != HEADER_BYTES + 7 * n {
-            bail!("surface file of version {version} with {} bytes does not hold {width}x{height} pixels", bytes.len());
+        if version != 1 || n > 100_000_000 {
+            bail!("surface file of version {version} for {width}x{height} pixels is not readable here");
         }
-        let (depth, normal) = bytes[HEADER_BYTES..].split_at(4 * n);
-        Ok(Surface { width, height, focal, depth, normal })
+        // At most the expected size plus one byte is inflated, so a corrupt file cannot grow
+        // without bound.
+        let mut body = Vec::with_capacity(7 * n);
+        flate2::read::DeflateDecoder::new(&bytes[HEADER_BYTES..]).take(7 * n as u64 + 1).read_to_end(&mut body)?;
+        if body.len() != 7 * n {
+            bail!("surface file holds {} bytes of pixels, not the {} of {width}x{height}", body.len(), 7 * n);
+        }
+        Ok(Surface { width, height, focal, body })
     }
 
     fn depth(&self, i: usize) -> f32 {
-        f32::from_le_bytes(self.depth[4 * i..4 * i + 4].try_into().expect("4 bytes"))
+        f32::from_le_bytes(self.body[4 * i..4 * i + 4].try_into().expect("4 bytes"))
     }
 
     fn normal(&self, i: usize) -> [f32; 3] {
-        let n = &self.normal[3 * i..3 * i + 3];
+        let o = 4 * (self.width as usize * self.height as usize) + 3 * i;
+        let n = &self.body[o..o + 3];
         [n[0] as i8 as f32 / 127.0, n[1] as i8 as f32 / 127.0, n[2] as i8 as f32 / 127.0]
     }
 
@@ -237,19 +256,10 @@ mod tests {
 
     /// A surface file of `w` x `h` pixels from per-pixel (depth, camera-frame normal).
     fn surface_file(w: u32, h: u32, focal: f32, px: impl Fn(u32, u32) -> (f32, [f32; 3])) -> Vec<u8> {
-        let mut b = b"BSSF".to_vec();
-        for v in [1u32, w, h] {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        b.extend_from_slice(&focal.to_le_bytes());
         let all: Vec<(f32, [f32; 3])> = (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).map(|(x, y)| px(x, y)).collect();
-        for (d, _) in &all {
-            b.extend_from_slice(&d.to_le_bytes());
-        }
-        for (_, n) in &all {
-            b.extend(n.iter().map(|c| (c * 127.0).round() as i8 as u8));
-        }
-        b
+        let mut body: Vec<u8> = all.iter().flat_map(|(d, _)| d.to_le_bytes()).collect();
+        body.extend(all.iter().flat_map(|(_, n)| n.map(|c| (c * 127.0).round() as i8 as u8)));
+        pack(w, h, focal, &body)
     }
 
     #[test]
