@@ -40,7 +40,7 @@ BIN, OUT = sys.argv[1], sys.argv[2]
 KEY = "browser-test-key"
 # Strokes: brush diameter and the spacing of the rows and columns they follow, pixels.
 BRUSH = int(os.environ.get("BRUSH", 7))
-STEP = int(os.environ.get("STEP", 24))
+STEP = int(os.environ.get("STEP", 48))
 # The label table (crates/pipeline/src/labels.rs PALETTE).
 PALETTE = [(128, 128, 128), (0, 114, 178), (230, 159, 0), (213, 94, 0), (0, 158, 115), (204, 121, 167), (86, 180, 233), (240, 228, 66), (255, 255, 255)]
 
@@ -87,8 +87,9 @@ def strokes_for(truth, brush):
 
 def strokes_with(truth, brush):
     """Horizontal and vertical strokes inside each class of `truth` (H x W class ids, 255 none):
-    along every 24th row and column, the middle of each run of a class at least 3 brushes long,
-    shrunk by a brush at each end; a class no run reaches gets one dot at its most interior pixel."""
+    along every STEP-th row and column of the class's extent (at least 4 lines across it), the
+    middle of each run of the class at least 2 brushes long, shrunk by half a brush at each end;
+    a class no run reaches gets one dot at its most interior pixel."""
     h, w = truth.shape
     out = []
     r = brush // 2
@@ -278,7 +279,7 @@ def run(driver, base, scan, notcloud, truth_pts):
     classes_view = sorted(set(np.unique(truth)) - {255})
     check(all(((painted == c) & ann).any() for c in classes_view), f"every class of view 0 is painted ({len(classes_view)} classes)")
     share = ann.sum() / on_points
-    check(share < 0.5, f"far fewer pixels than a full mask: {ann.sum()} of {on_points} ({100 * share:.1f} %)")
+    check(share < 0.3, f"far fewer pixels than a full mask: {ann.sum()} of {on_points} ({100 * share:.1f} %)")
     agree = (painted[ann] == truth[ann]).mean()
     check(agree > 0.97, f"the painted pixels carry their true class ({100 * agree:.1f} %)")
     rows = driver.find_elements(By.CSS_SELECTOR, "#counts-table tbody tr")
