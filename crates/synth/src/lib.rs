@@ -672,6 +672,20 @@ impl Builder<'_> {
         }
     }
 
+    /// The end of a long bridge's scene: clutter (when asked) beyond `outer_y` (the
+    /// outermost member's |y|) and on the deck, the stations, and ground from `ground_x`
+    /// widened by the margin.
+    fn finish_long_bridge(mut self, x: (f64, f64), outer_y: f64, width: f64, z_d: f64, clutter: bool, ground_x: (f64, f64)) -> Scene {
+        let margin = 40.0;
+        let half_w = outer_y + margin;
+        if clutter {
+            self.clutter(x, outer_y + 8.0, half_w, width, z_d);
+        }
+        let stations = self.long_bridge_stations(x, outer_y, width, z_d);
+        let ground = (DVec3::new(ground_x.0 - margin, -half_w, 0.0), DVec3::new(ground_x.1 + margin, half_w, 0.0));
+        Scene::new(self.solids, ground, stations)
+    }
+
     /// Stations of a long bridge: five on each bank 25-35 m beyond `y_edge`, four on the deck.
     fn long_bridge_stations(&mut self, x: (f64, f64), y_edge: f64, width: f64, z_d: f64) -> Vec<Station> {
         let mut stations = Vec::new();
@@ -1005,14 +1019,7 @@ fn suspension(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     let pole_h = b.rng.range(8.0, 10.0);
     b.street_lights((x_start, x_end), light_sp, pole_h, width / 2.0 - 0.9, both, z_d);
 
-    let margin = 40.0;
-    let half_w = cable_y + margin;
-    if clutter {
-        b.clutter((x_start, x_end), cable_y + 8.0, half_w, width, z_d);
-    }
-    let stations = b.long_bridge_stations((x_start, x_end), cable_y, width, z_d);
-    let ground = (DVec3::new(anchor_x[0] - margin, -half_w, 0.0), DVec3::new(anchor_x[1] + margin, half_w, 0.0));
-    Scene::new(b.solids, ground, stations)
+    b.finish_long_bridge((x_start, x_end), cable_y, width, z_d, clutter, (anchor_x[0], anchor_x[1]))
 }
 
 /// A box from `a` to `b` (its long axis), `hx` half-thick along the bridge axis and `hy` across.
@@ -1148,14 +1155,7 @@ fn cable_stayed(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
     let pole_h = b.rng.range(8.0, 10.0);
     b.street_lights((x_start, x_end), light_sp, pole_h, width / 2.0 - 1.8, true, z_d);
 
-    let margin = 40.0;
-    let half_w = leg_y + margin;
-    if clutter {
-        b.clutter((x_start, x_end), leg_y + 8.0, half_w, width, z_d);
-    }
-    let stations = b.long_bridge_stations((x_start, x_end), leg_y, width, z_d);
-    let ground = (DVec3::new(x_start - 30.0 - margin, -half_w, 0.0), DVec3::new(x_end + 30.0 + margin, half_w, 0.0));
-    Scene::new(b.solids, ground, stations)
+    b.finish_long_bridge((x_start, x_end), leg_y, width, z_d, clutter, (x_start - 30.0, x_end + 30.0))
 }
 
 /// Build the scene for `params` (no scanning).
