@@ -38,6 +38,10 @@ struct Case {
     deck: synth::DeckSection,
     #[serde(default)]
     pier: synth::PierStyle,
+    #[serde(default)]
+    skew: Option<f64>,
+    #[serde(default)]
+    profile: synth::Profile,
 }
 
 impl Case {
@@ -52,6 +56,8 @@ impl Case {
             layout: self.layout,
             deck: self.deck,
             pier: self.pier,
+            skew: self.skew,
+            profile: self.profile,
             ..Default::default()
         }
     }
@@ -77,6 +83,12 @@ impl Case {
         }
         if self.pier != synth::PierStyle::default() {
             s += &format!(" {:?}", self.pier).to_lowercase();
+        }
+        if let Some(a) = self.skew {
+            s += &format!(" skew {a}");
+        }
+        if self.profile != synth::Profile::Flat {
+            s += &format!(" {:?}", self.profile).to_lowercase();
         }
         if self.layout != synth::Layout::Standard {
             s += &format!(" {:?}", self.layout).to_lowercase();

@@ -53,6 +53,13 @@ pub(super) struct SynthArgs {
     /// wall (no cap).
     #[arg(long, default_value = "columns")]
     pub(super) pier: synth::PierStyle,
+    /// Beam bridges: skew of the pier lines in degrees, 0-45 (default: the seed's draw, square
+    /// or within ±30).
+    #[arg(long, value_parser = parse_skew)]
+    pub(super) skew: Option<f64>,
+    /// Vertical alignment: flat, grade (4 %), crest or sag (±5 % end grades).
+    #[arg(long, default_value = "flat")]
+    pub(super) profile: synth::Profile,
     /// Output file; the extension picks the format (.ply, .las, .laz, .xyz).
     #[arg(long, short, default_value = "scan.ply")]
     pub(super) out: PathBuf,
@@ -60,13 +67,22 @@ pub(super) struct SynthArgs {
     #[arg(long)]
     pub(super) json: bool,
 }
-/// `--deck` and `--pier` shape beam bridges only.
+/// `--deck`, `--pier` and `--skew` shape beam bridges only.
 pub(super) fn check_beam_only(p: &SynthParams) -> Result<()> {
     anyhow::ensure!(
-        p.kind == BridgeKind::Beam || (p.deck == synth::DeckSection::default() && p.pier == synth::PierStyle::default()),
-        "--deck and --pier shape beam bridges; a suspension bridge has its own deck and tower piers"
+        p.kind == BridgeKind::Beam || (p.deck == synth::DeckSection::default() && p.pier == synth::PierStyle::default() && p.skew.is_none()),
+        "--deck, --pier and --skew shape beam bridges; suspension and cable-stayed bridges have their own deck and tower piers"
     );
     Ok(())
+}
+/// A pier-line skew for `synth --skew`: 0 to 45 degrees either way.
+pub(super) fn parse_skew(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if (-45.0..=45.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("skew must be between -45 and 45 degrees, got {v}"))
+    }
 }
 /// A span length for `synth --span`: 5 m to 2 km.
 pub(super) fn parse_span(s: &str) -> Result<f64, String> {
@@ -115,6 +131,8 @@ pub(super) fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
         layout: a.layout,
         deck: a.deck,
         pier: a.pier,
+        skew: a.skew,
+        profile: a.profile,
     };
     check_beam_only(&params)?;
     anyhow::ensure!(a.noise >= 0.0 && a.noise.is_finite(), "--noise must be a non-negative number of metres");

@@ -104,6 +104,12 @@ pub(super) struct DemoArgs {
     /// Beam bridges: pier style (see `synth --pier`).
     #[arg(long, default_value = "columns")]
     pub(super) pier: synth::PierStyle,
+    /// Beam bridges: pier-line skew in degrees (see `synth --skew`).
+    #[arg(long, value_parser = super::data::parse_skew)]
+    pub(super) skew: Option<f64>,
+    /// Vertical alignment (see `synth --profile`).
+    #[arg(long, default_value = "flat")]
+    pub(super) profile: synth::Profile,
     /// Pipeline parameters (JSON, any subset; see `Params`).
     #[arg(long)]
     pub(super) params: Option<PathBuf>,
@@ -340,6 +346,8 @@ pub(super) fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
         layout: a.layout,
         deck: a.deck,
         pier: a.pier,
+        skew: a.skew,
+        profile: a.profile,
         ..Default::default()
     };
     super::data::check_beam_only(&synth)?;

@@ -92,6 +92,69 @@ pub struct SynthParams {
     /// Pier style of a beam bridge (see [`PierStyle`]).
     #[serde(default)]
     pub pier: PierStyle,
+    /// Skew of a beam bridge's pier lines, degrees (0-45): the angle between a pier line and
+    /// the perpendicular to the axis. `None`: the seed's draw (half the seeds square, the
+    /// others within ±30°). The seed's draws are made either way, so only the skew changes.
+    #[serde(default)]
+    pub skew: Option<f64>,
+    /// Vertical alignment of the road (see [`Profile`]); any kind of bridge.
+    #[serde(default)]
+    pub profile: Profile,
+}
+
+/// Vertical alignment: the road's height along the bridge.
+///
+/// The scan is made of the level bridge and every point is then lifted by the profile's
+/// height at its station, fully at and above half the deck's underside height and in
+/// proportion below it down to 0.1 m above the ground (so the ground stays where it is, columns stay vertical and stretch,
+/// caps and everything above move with the deck). Beyond the deck's ends the profile goes on
+/// along its end tangent (the approaches). The scanner's rays were cast in the level scene, so
+/// shadows are those of the level bridge: a small error for grades of a few percent, and the
+/// points' geometry is exact.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Profile {
+    /// Level road (the suite's tuning alignment).
+    #[default]
+    Flat,
+    /// A constant 4 % grade along the whole bridge.
+    Grade,
+    /// A crest curve: a parabola from +5 % to -5 % over the deck's length (the middle is
+    /// 1.25 % of the length above the ends).
+    Crest,
+    /// A sag curve: the crest upside down.
+    Sag,
+}
+
+impl Profile {
+    /// Height added at station `t` in [0, 1] along a deck of length `len` (tangent beyond).
+    fn height(self, t: f64, len: f64) -> f64 {
+        let (g, e) = (0.05, 0.04);
+        let crest = |t: f64| {
+            let tc = t.clamp(0.0, 1.0);
+            // Parabola with slopes ±g at the ends: h(t) = g len t (1 - t), continued by its tangents.
+            g * len * tc * (1.0 - tc) + g * len * (t - tc) * if t > 1.0 { -1.0 } else { 1.0 }
+        };
+        match self {
+            Profile::Flat => 0.0,
+            Profile::Grade => e * len * (t - 0.5),
+            Profile::Crest => crest(t),
+            Profile::Sag => -crest(t),
+        }
+    }
+}
+
+impl std::str::FromStr for Profile {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "flat" => Ok(Profile::Flat),
+            "grade" => Ok(Profile::Grade),
+            "crest" => Ok(Profile::Crest),
+            "sag" => Ok(Profile::Sag),
+            _ => Err(format!("unknown profile {s:?}; expected flat, grade, crest or sag")),
+        }
+    }
 }
 
 /// Deck cross-section of a beam bridge. Every section keeps the seed's other draws, so
@@ -106,6 +169,14 @@ pub enum DeckSection {
     /// slab half the deck's width; the soffit is the narrow bottom slab plus the wings' underside
     /// one box depth higher, not one plane.
     Box,
+    /// A voided slab: one slab as deep as slab and girders together, its flat soffit 0.5 m
+    /// inside the deck edges on each side (the voids are inside the concrete: a scan sees a
+    /// thick solid slab with a wide flat underside and no girders).
+    Voided,
+    /// A haunched slab: as deep as the voided slab over the supports, its soffit curving up
+    /// (a parabola) to 0.6 of that depth higher at mid-span: the underside is curved, not a
+    /// plane.
+    Haunched,
 }
 
 impl std::str::FromStr for DeckSection {
@@ -114,7 +185,9 @@ impl std::str::FromStr for DeckSection {
         match s.to_ascii_lowercase().as_str() {
             "girders" => Ok(DeckSection::Girders),
             "box" => Ok(DeckSection::Box),
-            _ => Err(format!("unknown deck section {s:?}; expected girders or box")),
+            "voided" => Ok(DeckSection::Voided),
+            "haunched" => Ok(DeckSection::Haunched),
+            _ => Err(format!("unknown deck section {s:?}; expected girders, box, voided or haunched")),
         }
     }
 }
@@ -197,6 +270,8 @@ impl Default for SynthParams {
             layout: Layout::Standard,
             deck: DeckSection::Girders,
             pier: PierStyle::Columns,
+            skew: None,
+            profile: Profile::Flat,
         }
     }
 }
@@ -706,7 +781,8 @@ impl Builder<'_> {
 }
 
 /// Build a beam bridge along +x from 0 to its length. Returns (solids, ground, stations).
-fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>, deck: DeckSection, pier: PierStyle) -> Scene {
+fn beam(rng: &mut Rng, p: &SynthParams) -> Scene {
+    let (clutter, span, deck, pier) = (p.clutter, p.span, p.deck, p.pier);
     let n_spans = rng.int(2, 4) as usize;
     let spans: Vec<f64> = (0..n_spans).map(|_| rng.range(15.0, 30.0)).map(|s| span.map_or(s, |l| l * s / 22.5)).collect();
     let len: f64 = spans.iter().sum();
@@ -745,6 +821,36 @@ fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>, deck: DeckSection, pier
                 b.concrete_fixed(Shape::Box { c, ax: [DVec3::X, up, DVec3::X.cross(up)], h }, Class::Deck);
             }
         }
+        DeckSection::Voided => {
+            b.skip_draws(n_girders);
+            let hw = width / 2.0 - 0.5;
+            b.concrete_fixed(Shape::aabox(DVec3::new(0.0, -hw, z_soffit), DVec3::new(len, hw, z_slab)), Class::Deck);
+        }
+        DeckSection::Haunched => {
+            b.skip_draws(n_girders);
+            let hw = width / 2.0 - 0.5;
+            let rise = 0.6 * (z_slab - z_soffit);
+            // Per span, segments of about 1 m whose undersides are the parabola's chords.
+            let mut x0 = 0.0;
+            for s in &spans {
+                let n = s.ceil().max(4.0) as usize;
+                let soffit = |k: usize| {
+                    let t = k as f64 / n as f64;
+                    DVec3::new(x0 + s * t, 0.0, z_soffit + rise * 4.0 * t * (1.0 - t))
+                };
+                for k in 0..n {
+                    let (a, e) = (soffit(k), soffit(k + 1));
+                    let dir = (e - a).normalize();
+                    let up = dir.cross(DVec3::Y);
+                    // Deep enough to reach into the slab above its lowest end.
+                    let depth = z_slab - a.z.max(e.z) + 0.1;
+                    let c = (a + e) * 0.5 + up * (depth / 2.0);
+                    let h = DVec3::new((e - a).length() / 2.0 + 0.01, hw, depth / 2.0);
+                    b.concrete_fixed(Shape::Box { c, ax: [dir, DVec3::Y, up], h }, Class::Deck);
+                }
+                x0 += s;
+            }
+        }
     }
 
     // Parapets.
@@ -761,7 +867,8 @@ fn beam(rng: &mut Rng, clutter: bool, span: Option<f64>, deck: DeckSection, pier
     }
 
     // Pier lines at the interior supports.
-    let skew = if b.rng.chance(0.5) { b.rng.range(-30f64, 30.0).to_radians() } else { 0.0 };
+    let drawn = if b.rng.chance(0.5) { b.rng.range(-30f64, 30.0) } else { 0.0 };
+    let skew = p.skew.unwrap_or(drawn).to_radians();
     let n_cols = b.rng.int(1, 4) as usize;
     let round = b.rng.chance(0.5);
     let cap_h = b.rng.range(0.7, 1.2);
@@ -1162,7 +1269,7 @@ fn cable_stayed(rng: &mut Rng, clutter: bool, span: Option<f64>) -> Scene {
 pub fn build_scene(params: &SynthParams) -> Scene {
     let mut rng = Rng::derive(params.seed, 0xB1D6E);
     let scene = match params.kind {
-        BridgeKind::Beam => beam(&mut rng, params.clutter, params.span, params.deck, params.pier),
+        BridgeKind::Beam => beam(&mut rng, params),
         BridgeKind::Suspension => suspension(&mut rng, params.clutter, params.span),
         BridgeKind::CableStayed => cable_stayed(&mut rng, params.clutter, params.span),
     };
@@ -1254,6 +1361,27 @@ fn scan_station(scene: &Scene, si: usize, step: f64, params: &SynthParams, keep:
     (hits, samples)
 }
 
+/// Lift the level scan's points to `profile` (see [`Profile`]): along x over the deck's
+/// extent, fully from half the deck's underside height up.
+fn lift_to_profile(scene: &Scene, profile: Profile, samples: &mut [Sample]) {
+    if profile == Profile::Flat {
+        return;
+    }
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for s in scene.solids.iter().filter(|s| s.label == Class::Deck.label()) {
+        let (a, b) = s.shape.bounds();
+        lo = lo.min(a);
+        hi = hi.max(b);
+    }
+    let len = (hi.x - lo.x).max(1.0);
+    // Points up to 0.1 m above the ground (its range noise) stay put.
+    let (z_keep, z_rigid) = (0.1, (lo.z * 0.5).max(0.5));
+    for sm in samples {
+        let share = ((sm.p.z - z_keep) / (z_rigid - z_keep)).clamp(0.0, 1.0);
+        sm.p.z += profile.height((sm.p.x - lo.x) / len, len) * share;
+    }
+}
+
 /// World offset and yaw for a seed: bridges point anywhere, and georeferenced ones sit at
 /// UTM-like coordinates.
 fn placement(params: &SynthParams) -> (DVec3, f64) {
@@ -1286,6 +1414,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
         progress.advance(1);
     }
 
+    lift_to_profile(&scene, params.profile, &mut samples);
     let (s, c) = yaw.sin_cos();
     let origin = pipeline::cloud::origin_for(offset);
     let shift = offset - origin;
@@ -1307,7 +1436,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
     let mut source = SourceInfo::generated(if params.georef { ScalarType::F64 } else { ScalarType::F32 });
     source.detail = format!("synthetic {:?} bridge, seed {}", params.kind, params.seed).to_lowercase();
     source.comments.push(format!(
-        "bridgeseg synth kind={} seed={} points={} clutter={} georef={} color={} noise={} span={} layout={:?}",
+        "bridgeseg synth kind={} seed={} points={} clutter={} georef={} color={} noise={} span={} layout={:?} deck={:?} pier={:?} skew={} profile={:?}",
         match params.kind {
             BridgeKind::Beam => "beam",
             BridgeKind::Suspension => "suspension",
@@ -1320,7 +1449,11 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
         params.color,
         params.noise,
         params.span.map_or("default".to_string(), |s| s.to_string()),
-        params.layout
+        params.layout,
+        params.deck,
+        params.pier,
+        params.skew.map_or("default".to_string(), |s| s.to_string()),
+        params.profile
     ));
     let mut cloud = PointCloud { origin, points, color: None, intensity: None, attributes, source };
     cloud.derive_views();
@@ -1402,7 +1535,13 @@ mod tests {
         let (deck, pier, cap) = (Class::Deck.label(), Class::Pier.label(), Class::PierCap.label());
         let rest = |l: Label| l != deck && l != pier && l != cap;
         let default_rest = members(&base, &rest);
-        for (deck_s, pier_s) in [(DeckSection::Box, PierStyle::Columns), (DeckSection::Girders, PierStyle::Hammerhead), (DeckSection::Box, PierStyle::Wall)] {
+        for (deck_s, pier_s) in [
+            (DeckSection::Box, PierStyle::Columns),
+            (DeckSection::Girders, PierStyle::Hammerhead),
+            (DeckSection::Box, PierStyle::Wall),
+            (DeckSection::Voided, PierStyle::Columns),
+            (DeckSection::Haunched, PierStyle::Hammerhead),
+        ] {
             let p = SynthParams { deck: deck_s, pier: pier_s, ..base.clone() };
             assert_eq!(members(&p, &rest), default_rest, "{deck_s:?}/{pier_s:?}: parapets, abutments and stations are the seed's");
             assert_eq!(build_scene(&p).stations.len(), build_scene(&base).stations.len());
@@ -1411,6 +1550,15 @@ mod tests {
         let boxed = SynthParams { deck: DeckSection::Box, ..base.clone() };
         let n_deck = |p: &SynthParams| build_scene(p).solids.iter().filter(|s| s.label == deck).count();
         assert_eq!(n_deck(&boxed), 2 + 3, "slab, surfacing, bottom slab, two webs");
+        // Voided: one deep slab; haunched: segments whose undersides rise from the supports to
+        // mid-span, none of them reaching below the girders' bottom.
+        let voided = SynthParams { deck: DeckSection::Voided, ..base.clone() };
+        assert_eq!(n_deck(&voided), 2 + 1);
+        let haunched = build_scene(&SynthParams { deck: DeckSection::Haunched, ..base.clone() });
+        let soffits: Vec<f64> = haunched.solids.iter().filter(|s| s.label == deck).map(|s| s.shape.bounds().0.z).collect();
+        let (lo, hi) = soffits.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &z| (a.min(z), b.max(z)));
+        let girders_bottom = build_scene(&base).solids.iter().filter(|s| s.label == deck).map(|s| s.shape.bounds().0.z).fold(f64::INFINITY, f64::min);
+        assert!(soffits.len() > 20 && lo > girders_bottom - 0.02 && hi - lo > 0.4, "{} segments, soffit {lo}..{hi}, girders {girders_bottom}", soffits.len());
         // Hammerhead: four cap blocks per pier line, one column; wall: no cap at all.
         let lines = build_scene(&base).solids.iter().filter(|s| s.label == cap).count();
         let count = |p: &SynthParams, l: Label| build_scene(p).solids.iter().filter(|s| s.label == l).count();
@@ -1423,6 +1571,45 @@ mod tests {
         let scan = generate(&SynthParams { points: 60_000, deck: DeckSection::Box, pier: PierStyle::Wall, ..base.clone() }, &Silent);
         let h = histogram(&scan.labels_from("label").unwrap());
         assert!(h[pier.index()] > 100 && h[deck.index()] > 1000 && h[cap.index()] == 0, "{:?}", &h[..9]);
+    }
+
+    #[test]
+    fn skew_and_profile_change_the_pier_lines_and_the_heights_only() {
+        let base = SynthParams { seed: 6, points: 40_000, color: false, ..Default::default() };
+        // Skew: the cap's first axis turns by the asked angle; everything but piers and caps stays.
+        let skewed = SynthParams { skew: Some(45.0), ..base.clone() };
+        let cap_axis = build_scene(&skewed)
+            .solids
+            .iter()
+            .find_map(|s| match (&s.shape, s.label == Class::PierCap.label()) {
+                (Shape::Box { ax, .. }, true) => Some(ax[0]),
+                _ => None,
+            })
+            .unwrap();
+        assert!((cap_axis.x.abs() - 45f64.to_radians().sin()).abs() < 1e-9, "{cap_axis:?}");
+        let other: Vec<String> = build_scene(&base).solids.iter().filter(|s| s.label == Class::Deck.label()).map(|s| format!("{s:?}")).collect();
+        let other_skewed: Vec<String> = build_scene(&skewed).solids.iter().filter(|s| s.label == Class::Deck.label()).map(|s| format!("{s:?}")).collect();
+        assert_eq!(other, other_skewed);
+        // Profile: the same points (x, y) with the deck lifted by the crest and the ground kept.
+        let flat = generate(&base, &Silent);
+        let crest = generate(&SynthParams { profile: Profile::Crest, ..base.clone() }, &Silent);
+        assert_eq!(flat.len(), crest.len());
+        let labels = flat.labels_from("label").unwrap();
+        let (mut ground_moved, mut lifts) = (0, Vec::new());
+        for ((a, b), l) in flat.points.iter().zip(&crest.points).zip(&labels) {
+            assert!((a.x - b.x).abs() < 1e-4 && (a.y - b.y).abs() < 1e-4);
+            if a.z.abs() < 0.05 && (b.z - a.z).abs() > 1e-4 {
+                ground_moved += 1;
+            }
+            if *l == Class::Deck.label() {
+                lifts.push(b.z - a.z);
+            }
+        }
+        assert_eq!(ground_moved, 0, "the ground stays");
+        let max = lifts.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        assert!(max > 0.3 && lifts.iter().all(|&d| d > -0.01), "deck lifted by 0..{max}");
+        assert_eq!("sag".parse::<Profile>().unwrap(), Profile::Sag);
+        assert!("hilly".parse::<Profile>().is_err());
     }
 
     #[test]
