@@ -8,7 +8,7 @@
 //!    reusing each scan's 2D masks;
 //! 4. the downsampling stress test (paper Table 11) on one beam scan.
 //!
-//! `cargo bench -p bridgeseg-eval --bench quality -- [points] [--set tuning|report] [--prompt full|clicks|bled] [--passes] [--no-stress] [--no-ablation] [--params FILE]`
+//! `cargo bench -p bridgeseg-eval --bench quality -- [points] [--set tuning|report] [--prompt full|clicks|bled] [--passes] [--no-stress] [--no-ablation] [--params FILE] [--only "beam 14,beam 16"]`
 //!
 //! The scans are listed in eval/suite.json: a tuning set (change rules while looking at it)
 //! and a report set (run only to report).
@@ -42,6 +42,8 @@ struct Case {
     skew: Option<f64>,
     #[serde(default)]
     profile: synth::Profile,
+    #[serde(default)]
+    abutment: synth::Abutment,
 }
 
 impl Case {
@@ -58,6 +60,7 @@ impl Case {
             pier: self.pier,
             skew: self.skew,
             profile: self.profile,
+            abutment: self.abutment,
             ..Default::default()
         }
     }
@@ -90,6 +93,9 @@ impl Case {
         if self.profile != synth::Profile::Flat {
             s += &format!(" {:?}", self.profile).to_lowercase();
         }
+        if self.abutment != synth::Abutment::default() {
+            s += &format!(" {:?} abutments", self.abutment).to_lowercase();
+        }
         if self.layout != synth::Layout::Standard {
             s += &format!(" {:?}", self.layout).to_lowercase();
         }
@@ -118,7 +124,14 @@ fn main() {
     PROMPT_KIND.set(prompt_kind.clone()).expect("once");
     let suite_text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/suite.json")).expect("eval/suite.json");
     let mut sets: std::collections::BTreeMap<String, serde_json::Value> = serde_json::from_str(&suite_text).expect("suite.json");
-    let suite: Vec<Case> = serde_json::from_value(sets.remove(set).unwrap_or_else(|| panic!("no set {set:?} in eval/suite.json"))).expect("cases");
+    let mut suite: Vec<Case> = serde_json::from_value(sets.remove(set).unwrap_or_else(|| panic!("no set {set:?} in eval/suite.json"))).expect("cases");
+    // `--only "beam 14,beam 16"`: those scans of the set (by name up to a space), each with
+    // its classes and, with --passes, each pass's change on it.
+    let only: Option<Vec<String>> = args.iter().position(|a| a == "--only").map(|k| args[k + 1].split(',').map(|s| s.trim().to_string()).collect());
+    if let Some(names) = &only {
+        suite.retain(|c| names.iter().any(|n| c.name() == *n || c.name().starts_with(&format!("{n} "))));
+        assert!(!suite.is_empty(), "--only {names:?} names no scan of the {set} set");
+    }
     use BridgeKind::{Beam, CableStayed, Suspension};
     // Families present in the set, in this order (the passes and voting tables keep beam and
     // suspension columns).
@@ -155,6 +168,16 @@ fn main() {
             lowest.name,
             lowest.iou * 100.0
         );
+        if only.is_some() {
+            let per_class: Vec<String> = refined
+                .classes
+                .iter()
+                .zip(&voted.classes)
+                .filter(|(m, _)| m.support > 0)
+                .map(|(m, v)| format!("{} {:.1}->{:.1} (P {:.1} R {:.1})", m.name, v.iou * 100.0, m.iou * 100.0, m.precision * 100.0, m.recall * 100.0))
+                .collect();
+            println!("|  | classes voted->refined: {} |", per_class.join(", "));
+        }
         if passes_on {
             let t = std::time::Instant::now();
             let mut base = voted_labels.clone();
@@ -171,7 +194,11 @@ fn main() {
                 }
                 let mut l = voted_labels.clone();
                 pipeline::segment3d::refine::refine(&cloud.points, &mut l, mv.frame.up, mv.voxel_size, &rp);
-                pass_delta[k].push((case.kind, (evaluate(&l, &truth).mean_iou - base_iou) * 100.0));
+                let delta = (evaluate(&l, &truth).mean_iou - base_iou) * 100.0;
+                if only.is_some() && delta.abs() >= 0.05 {
+                    println!("|  | {pass} toggled: {delta:+.2} |");
+                }
+                pass_delta[k].push((case.kind, delta));
             }
         }
         let votes = vote::count(&cloud.points, &mv.views, &masks);

@@ -60,6 +60,10 @@ pub(super) struct SynthArgs {
     /// Vertical alignment: flat, grade (4 %), crest or sag (±5 % end grades).
     #[arg(long, default_value = "flat")]
     pub(super) profile: synth::Profile,
+    /// Beam bridges: abutments, seat (girders on a seat) or integral (the deck's end cast
+    /// into the end wall).
+    #[arg(long, default_value = "seat")]
+    pub(super) abutment: synth::Abutment,
     /// Output file; the extension picks the format (.ply, .las, .laz, .xyz).
     #[arg(long, short, default_value = "scan.ply")]
     pub(super) out: PathBuf,
@@ -67,11 +71,11 @@ pub(super) struct SynthArgs {
     #[arg(long)]
     pub(super) json: bool,
 }
-/// `--deck`, `--pier` and `--skew` shape beam bridges only.
+/// `--deck`, `--pier`, `--skew` and `--abutment` shape beam bridges only.
 pub(super) fn check_beam_only(p: &SynthParams) -> Result<()> {
     anyhow::ensure!(
-        p.kind == BridgeKind::Beam || (p.deck == synth::DeckSection::default() && p.pier == synth::PierStyle::default() && p.skew.is_none()),
-        "--deck, --pier and --skew shape beam bridges; suspension and cable-stayed bridges have their own deck and tower piers"
+        p.kind == BridgeKind::Beam || (p.deck == synth::DeckSection::default() && p.pier == synth::PierStyle::default() && p.skew.is_none() && p.abutment == synth::Abutment::default()),
+        "--deck, --pier, --skew and --abutment shape beam bridges; suspension and cable-stayed bridges have their own deck and tower piers"
     );
     Ok(())
 }
@@ -133,6 +137,7 @@ pub(super) fn synth(a: SynthArgs, quiet: bool) -> Result<()> {
         pier: a.pier,
         skew: a.skew,
         profile: a.profile,
+        abutment: a.abutment,
     };
     check_beam_only(&params)?;
     anyhow::ensure!(a.noise >= 0.0 && a.noise.is_finite(), "--noise must be a non-negative number of metres");

@@ -110,6 +110,10 @@ pub(super) struct DemoArgs {
     /// Vertical alignment (see `synth --profile`).
     #[arg(long, default_value = "flat")]
     pub(super) profile: synth::Profile,
+    /// Beam bridges: abutments, seat (girders on a seat) or integral (the deck's end cast
+    /// into the end wall).
+    #[arg(long, default_value = "seat")]
+    pub(super) abutment: synth::Abutment,
     /// Pipeline parameters (JSON, any subset; see `Params`).
     #[arg(long)]
     pub(super) params: Option<PathBuf>,
@@ -348,6 +352,7 @@ pub(super) fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
         pier: a.pier,
         skew: a.skew,
         profile: a.profile,
+        abutment: a.abutment,
         ..Default::default()
     };
     super::data::check_beam_only(&synth)?;

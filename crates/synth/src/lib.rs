@@ -100,6 +100,34 @@ pub struct SynthParams {
     /// Vertical alignment of the road (see [`Profile`]); any kind of bridge.
     #[serde(default)]
     pub profile: Profile,
+    /// Abutments of a beam bridge (see [`Abutment`]).
+    #[serde(default)]
+    pub abutment: Abutment,
+}
+
+/// How a beam bridge's deck ends on its abutments.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Abutment {
+    /// The girders sit on a seat: a thin wall under the deck's end, up to the girders' bottom
+    /// (the suite's tuning abutments).
+    #[default]
+    Seat,
+    /// Integral: the deck's end is cast into a 1 m thick end wall (other) that rises to the
+    /// slab's underside, so the girders come out of the wall's face with no joint and the
+    /// deck/abutment boundary runs across continuous concrete.
+    Integral,
+}
+
+impl std::str::FromStr for Abutment {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "seat" => Ok(Abutment::Seat),
+            "integral" => Ok(Abutment::Integral),
+            _ => Err(format!("unknown abutment {s:?}; expected seat or integral")),
+        }
+    }
 }
 
 /// Vertical alignment: the road's height along the bridge.
@@ -272,6 +300,7 @@ impl Default for SynthParams {
             pier: PierStyle::Columns,
             skew: None,
             profile: Profile::Flat,
+            abutment: Abutment::Seat,
         }
     }
 }
@@ -931,7 +960,11 @@ fn beam(rng: &mut Rng, p: &SynthParams) -> Scene {
     for (x0, dir) in [(0.0, -1.0), (len, 1.0)] {
         // Abutment wall under the deck end, then the approach embankment behind it.
         let joint = x0 + dir * 0.05;
-        b.concrete(Shape::aabox(DVec3::new(joint, -aw / 2.0, -0.5), DVec3::new(x0 - dir * 0.3, aw / 2.0, z_soffit)), Class::Other);
+        let (wall_in, wall_top) = match p.abutment {
+            Abutment::Seat => (0.3, z_soffit),
+            Abutment::Integral => (1.0, z_slab),
+        };
+        b.concrete(Shape::aabox(DVec3::new(joint, -aw / 2.0, -0.5), DVec3::new(x0 - dir * wall_in, aw / 2.0, wall_top)), Class::Other);
         let wing = b.rng.range(6.0, 10.0);
         for side in [-1.0, 1.0] {
             b.concrete(
@@ -1436,7 +1469,7 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
     let mut source = SourceInfo::generated(if params.georef { ScalarType::F64 } else { ScalarType::F32 });
     source.detail = format!("synthetic {:?} bridge, seed {}", params.kind, params.seed).to_lowercase();
     source.comments.push(format!(
-        "bridgeseg synth kind={} seed={} points={} clutter={} georef={} color={} noise={} span={} layout={:?} deck={:?} pier={:?} skew={} profile={:?}",
+        "bridgeseg synth kind={} seed={} points={} clutter={} georef={} color={} noise={} span={} layout={:?} deck={:?} pier={:?} skew={} profile={:?} abutment={:?}",
         match params.kind {
             BridgeKind::Beam => "beam",
             BridgeKind::Suspension => "suspension",
@@ -1453,7 +1486,8 @@ pub fn generate(params: &SynthParams, progress: &dyn Progress) -> PointCloud {
         params.deck,
         params.pier,
         params.skew.map_or("default".to_string(), |s| s.to_string()),
-        params.profile
+        params.profile,
+        params.abutment
     ));
     let mut cloud = PointCloud { origin, points, color: None, intensity: None, attributes, source };
     cloud.derive_views();
@@ -1609,6 +1643,14 @@ mod tests {
         let max = lifts.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
         assert!(max > 0.3 && lifts.iter().all(|&d| d > -0.01), "deck lifted by 0..{max}");
         assert_eq!("sag".parse::<Profile>().unwrap(), Profile::Sag);
+        // Integral abutments: the end walls rise to the slab and reach 1 m into the span; the
+        // deck is the same.
+        let integral = build_scene(&SynthParams { abutment: Abutment::Integral, ..base.clone() });
+        let deck_of = |sc: &Scene| sc.solids.iter().filter(|s| s.label == Class::Deck.label()).map(|s| format!("{s:?}")).collect::<Vec<_>>();
+        assert_eq!(deck_of(&integral), other);
+        let slab_bottom = build_scene(&base).solids[0].shape.bounds().0.z;
+        let wall = integral.solids.iter().find(|s| s.label == Class::Other.label()).unwrap().shape.bounds();
+        assert!((wall.1.z - slab_bottom).abs() < 1e-9 && (wall.1.x - 1.0).abs() < 1e-9, "{wall:?}");
         assert!("hilly".parse::<Profile>().is_err());
     }
 

@@ -89,6 +89,51 @@ mod tests {
     }
 
     #[test]
+    fn a_road_on_a_crest_is_left_alone_and_its_errors_are_fixed() {
+        // Valid but unusual: a 60 m road on a ±5 % crest (0.75 m higher in the middle) with a
+        // parapet wall along it; a strip of the wall mislabelled deck, a strip of the road by
+        // the wall mislabelled parapet.
+        let crest = |x: f32| 0.05 * 60.0 * (x / 60.0) * (1.0 - x / 60.0);
+        let (mut pts, mut truth) = (Vec::new(), Vec::new());
+        for i in 0..600 {
+            let x = i as f32 * 0.1;
+            for j in 0..40 {
+                pts.push(Vec3::new(x, j as f32 * 0.1, crest(x)));
+                truth.push(DECK);
+            }
+            for k in 1..=10 {
+                pts.push(Vec3::new(x, 4.0, crest(x) + k as f32 * 0.1));
+                truth.push(PARAPET);
+            }
+        }
+        let mut lab = truth.clone();
+        for (i, q) in pts.iter().enumerate() {
+            if q.x > 25.0 && q.x < 28.0 {
+                if truth[i] == PARAPET && q.z > crest(q.x) + 0.5 {
+                    lab[i] = DECK;
+                }
+                if truth[i] == DECK && q.y > 3.75 {
+                    lab[i] = PARAPET;
+                }
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        // Road and wall points outside the planted strip that lose their class.
+        let road_lost = |l: &[crate::labels::Label]| (0..pts.len()).filter(|&i| l[i] != truth[i] && (pts[i].x <= 25.0 || pts[i].x >= 28.0)).count();
+        let mut with = lab.clone();
+        let r = refine(&pts, &mut with, Vec3::Z, 0.1, &only("deck_top"));
+        let left = with.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(wrong > 100 && left * 5 < wrong, "wrong {wrong} -> {left}: {r:?}");
+        assert_eq!(road_lost(&with), 0, "{r:?}");
+        // The plane alone takes the wall at the crest's ends (or the road in its middle) for
+        // something below (above) the road.
+        let mut without = lab.clone();
+        let plane_only = crate::segment3d::refine::RefineParams { road_profile: false, ..only("deck_top") };
+        refine(&pts, &mut without, Vec3::Z, 0.1, &plane_only);
+        assert!(road_lost(&without) > 500, "{} points lost without the profile", road_lost(&without));
+    }
+
+    #[test]
     fn a_kerb_standing_on_the_road_is_left_alone() {
         // Valid but unusual: a 0.15 m kerb face (parapet-labelled, upright) rising from the
         // road beside a wall; its foot is at the road's height but its surface is upright.

@@ -58,6 +58,7 @@ pub mod planes;
 pub mod pole_extended;
 mod protect;
 mod report;
+pub mod road;
 pub mod seam;
 pub mod short_lines;
 pub mod small_components;

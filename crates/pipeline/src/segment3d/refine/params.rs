@@ -72,6 +72,14 @@ pub struct RefineParams {
     /// Pier-cap points on a deck bottom (within `deck_bottom_tol`) are re-examined, their own
     /// class allowed (see [`crate::segment3d::refine::deck_bottom`]).
     pub bottom_on_plane: bool,
+    /// The road is the deck-top plane plus a profile along the bridge where the deck's heights
+    /// depart from that plane (a crest, a sag, a grade the plane does not follow), see
+    /// [`crate::segment3d::refine::road`]; off: the plane alone.
+    pub road_profile: bool,
+    /// Station bin of the road profile, metres: a road's grade changes by at most hundredths of
+    /// a percent per metre, so 2 m bins follow any vertical curve and still hold hundreds of
+    /// points each.
+    pub road_bin: f32,
     /// Footprint cell for the deck-top and parapet rules, metres.
     pub footprint_cell: f32,
     /// Points farther than this many inlier distances from every plane are re-examined.
@@ -170,6 +178,8 @@ impl Default for RefineParams {
             deck_bottom_tol: 0.04,
             bottom_by_depth: true,
             bottom_on_plane: true,
+            road_profile: true,
+            road_bin: 2.0,
             footprint_cell: 1.0,
             far_factor: 4.0,
             far_max_share: 0.1,
@@ -222,6 +232,7 @@ impl RefineParams {
         // Cells: under 1 cm a cell holds at most one point and the cell tables grow with
         // the cloud's volume; over 100 m one cell holds a whole span.
         len("footprint_cell", self.footprint_cell, 0.01, 100.0)?;
+        len("road_bin", self.road_bin, 0.1, 100.0)?;
         len("parapet_cell", self.parapet_cell, 0.01, 100.0)?;
         len("far_factor", self.far_factor, 1e-3, 1000.0)?;
         len("far_max_share", self.far_max_share, 0.0, 1.0)?;

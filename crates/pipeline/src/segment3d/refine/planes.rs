@@ -10,6 +10,7 @@ use crate::geometry::spatial::cells::{connected_components, neighbours_26};
 use crate::geometry::{Rng, Vec3};
 use crate::segment3d::refine::context::{Context, DECK, PIER_CAP, PLANAR};
 use crate::segment3d::refine::params::RefineParams;
+use crate::segment3d::refine::road::RoadProfile;
 
 /// A plane n·p = d with |n| = 1.
 #[derive(Clone, Debug)]
@@ -45,6 +46,11 @@ impl Footprint {
     pub fn key(&self, q: Vec3) -> (i64, i64) {
         ((q.dot(self.e1) / self.cell).floor() as i64, (q.dot(self.e2) / self.cell).floor() as i64)
     }
+
+    /// The centre of cell `key`, at height 0.
+    pub fn centre(&self, key: (i64, i64)) -> Vec3 {
+        self.e1 * ((key.0 as f32 + 0.5) * self.cell) + self.e2 * ((key.1 as f32 + 0.5) * self.cell)
+    }
 }
 
 /// The cells within one cell (Chebyshev) of `cells`: `near_cells(cells, k)` is
@@ -64,12 +70,42 @@ pub fn height_at(pl: &Plane, q: Vec3, up: Vec3) -> f32 {
     (pl.d - pl.n.dot(qh)) / pl.n.dot(up)
 }
 
-/// The height over `q` of the bottom `b` taken as a plane parallel to the road `top` through
-/// the bottom's mean height (without a road, that mean height): a girder's underside is a
-/// narrow strip, and its own fit's tilt across the strip, extrapolated a metre aside, is off
-/// by centimetres.
-fn parallel_at(top: Option<&Plane>, b: &Plane, q: Vec3, up: Vec3) -> f32 {
-    top.map_or(b.height, |t| height_at(t, q, up) - (t.height - b.height))
+/// The road: the deck-top plane and, where the road is not that plane, its profile.
+struct Road<'a> {
+    top: Option<&'a Plane>,
+    profile: Option<&'a RoadProfile>,
+    grid: Footprint,
+    up: Vec3,
+}
+
+impl Road<'_> {
+    /// The road's height over `q`.
+    fn at(&self, q: Vec3) -> Option<f32> {
+        self.top.map(|t| height_at(t, q, self.up) + self.profile.map_or(0.0, |p| p.at(q)))
+    }
+
+    /// The road's mean height over the footprint of plane `pl` (the top's mean height when the
+    /// road is one plane).
+    fn over(&self, pl: &Plane) -> Option<f32> {
+        let t = self.top?;
+        match self.profile {
+            Some(_) if !pl.cells.is_empty() => {
+                Some(pl.cells.iter().map(|&c| self.at(self.grid.centre(c)).unwrap_or(t.height)).sum::<f32>() / pl.cells.len() as f32)
+            }
+            _ => Some(t.height),
+        }
+    }
+
+    /// The height over `q` of the bottom `b` taken as a surface parallel to the road through
+    /// the bottom's mean height (without a road, that mean height): a girder's underside is a
+    /// narrow strip, and its own fit's tilt across the strip, extrapolated a metre aside, is
+    /// off by centimetres.
+    fn parallel_at(&self, b: &Plane, depth: Option<f32>, q: Vec3) -> f32 {
+        match (self.at(q), depth) {
+            (Some(h), Some(d)) => h - d,
+            _ => b.height,
+        }
+    }
 }
 
 /// The planes of the planar classes and the relations the plane passes use.
@@ -81,10 +117,13 @@ pub struct PlaneModel {
     /// The deck top: the highest near-horizontal deck plane holding at least `deck_top_share`
     /// of the deck's sample.
     pub top: Option<Plane>,
+    /// The road's profile where the road is not the top plane (`refine.road_profile`,
+    /// [`RoadProfile`]).
+    pub profile: Option<RoadProfile>,
     /// Horizontal pier-cap planes with most of the cap's points above them.
     pub cap_bottoms: Vec<Plane>,
-    /// The deck's bottoms (see [`PlaneModel::build`]).
-    deck_bottoms: Vec<Plane>,
+    /// The deck's bottoms (see [`PlaneModel::build`]) and each one's depth below the road.
+    deck_bottoms: Vec<(Plane, Option<f32>)>,
     /// Footprint cell -> the bottoms whose cells are within one cell of it.
     bottoms_near: HashMap<(i64, i64), Vec<usize>>,
     /// Footprint cells holding a deck point.
@@ -156,6 +195,8 @@ impl PlaneModel {
             .filter(|pl| pl.n.dot(up).abs() >= ctx.cos_h && pl.support as f32 >= p.deck_top_share * sample_n as f32)
             .max_by(|a, b| a.height.total_cmp(&b.height))
             .cloned();
+        let profile = top.as_ref().filter(|_| p.road_profile).and_then(|t| RoadProfile::fit(ctx, labels, t, p.road_bin));
+        let road = Road { top: top.as_ref(), profile: profile.as_ref(), grid, up };
         let tol = ctx.tol;
         let cap_bottoms: Vec<Plane> = planes
             .get(&PIER_CAP)
@@ -181,21 +222,22 @@ impl PlaneModel {
             })
             .cloned()
             .collect();
-        let parallel_at = |b: &Plane, q: Vec3| parallel_at(top.as_ref(), b, q, up);
+        let depth = |b: &Plane| road.over(b).map(|h| h - b.height);
         let bottom_candidates: Vec<&Plane> = deck_planes
             .iter()
             .filter(|pl| {
                 // Horizontal, and below the road by more than the deck-top tolerance (not
-                // the road itself). Its own tilt is not used (see `parallel_at`).
-                let Some(t) = &top else { return false };
-                if pl.n.dot(up).abs() < ctx.cos_h || pl.height > t.height - tol {
+                // the road itself). Its own tilt is not used (see `Road::parallel_at`).
+                let Some(road_h) = road.over(pl) else { return false };
+                if pl.n.dot(up).abs() < ctx.cos_h || pl.height > road_h - tol {
                     return false;
                 }
                 let near = dilated(&pl.cells);
                 let (mut above, mut below) = (0usize, 0usize);
+                let d = depth(pl);
                 for (i, &l) in labels.iter().enumerate().step_by(7) {
                     if l == DECK && near.contains(&grid.key(points[i])) {
-                        let dh = points[i].dot(up) - parallel_at(pl, points[i]);
+                        let dh = points[i].dot(up) - road.parallel_at(pl, d, points[i]);
                         if dh > p.deck_bottom_tol {
                             above += 1;
                         } else if dh < -p.deck_bottom_tol {
@@ -220,11 +262,11 @@ impl PlaneModel {
         // at its depth below the road: RANSAC's connectivity test keeps one connected piece
         // per plane, and girder undersides at one depth are split by the caps into a strip per
         // girder and span, most of them under the plane's minimum support.
-        let mut deck_bottoms = deck_bottoms;
+        let mut deck_bottoms: Vec<(Plane, Option<f32>)> = deck_bottoms.into_iter().map(|b| (depth(&b), b)).map(|(d, b)| (b, d)).collect();
         if p.bottom_by_depth && top.is_some() {
-            for b in deck_bottoms.iter_mut() {
+            for (b, d) in deck_bottoms.iter_mut() {
                 for (i, &l) in labels.iter().enumerate() {
-                    if l == DECK && (points[i].dot(up) - parallel_at(b, points[i])).abs() <= p.deck_bottom_tol {
+                    if l == DECK && (points[i].dot(up) - road.parallel_at(b, *d, points[i])).abs() <= p.deck_bottom_tol {
                         b.cells.insert(grid.key(points[i]));
                     }
                 }
@@ -232,25 +274,25 @@ impl PlaneModel {
         }
         // One lookup per point instead of nine per point and bottom.
         let mut bottoms_near: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
-        for (k, b) in deck_bottoms.iter().enumerate() {
+        for (k, (b, _)) in deck_bottoms.iter().enumerate() {
             for c in dilated(&b.cells) {
                 bottoms_near.entry(c).or_default().push(k);
             }
         }
         // The road model's accuracy: the deck's heights about the top, within the inlier band.
         // An explicit `deck_top_tol` is the user's.
-        let road_tol = top.as_ref().filter(|_| p.deck_top_tol.is_none()).map_or(ctx.tol, |t| {
+        let road_tol = top.as_ref().filter(|_| p.deck_top_tol.is_none()).map_or(ctx.tol, |_| {
             let dh: Vec<f32> = labels
                 .iter()
                 .enumerate()
                 .step_by(3)
                 .filter(|(_, &l)| l == DECK)
-                .map(|(i, _)| points[i].dot(up) - height_at(t, points[i], up))
+                .map(|(i, _)| points[i].dot(up) - road.at(points[i]).expect("a top"))
                 .filter(|dh| dh.abs() <= ctx.inlier)
                 .collect();
             robust_spread(dh).map_or(ctx.tol, |s| s.max(ROAD_TOL_FLOOR_M).min(ctx.tol))
         });
-        PlaneModel { planes, counts, top, cap_bottoms, deck_bottoms, bottoms_near, deck_cells, grid, road_tol, up }
+        PlaneModel { planes, counts, top, profile, cap_bottoms, deck_bottoms, bottoms_near, deck_cells, grid, road_tol, up }
     }
 
     /// Whether the footprint cell of `q` or one of its 8 neighbours holds a deck point.
@@ -263,15 +305,21 @@ impl PlaneModel {
         !self.deck_cells.is_empty()
     }
 
-    /// The road's height over `q`, when there is a deck top.
-    pub fn road_at(&self, q: Vec3) -> Option<f32> {
-        self.top.as_ref().map(|t| height_at(t, q, self.up))
+    fn road(&self) -> Road<'_> {
+        Road { top: self.top.as_ref(), profile: self.profile.as_ref(), grid: self.grid, up: self.up }
     }
 
-    /// The lowest deck bottom over `q`'s footprint cell, as a plane parallel to the road.
+    /// The road's height over `q`, when there is a deck top (its plane, plus its profile where
+    /// it has one).
+    pub fn road_at(&self, q: Vec3) -> Option<f32> {
+        self.road().at(q)
+    }
+
+    /// The lowest deck bottom over `q`'s footprint cell, as a surface parallel to the road.
     pub fn bottom_at(&self, q: Vec3) -> Option<f32> {
         let near = self.bottoms_near.get(&self.grid.key(q))?;
-        near.iter().map(|&k| parallel_at(self.top.as_ref(), &self.deck_bottoms[k], q, self.up)).min_by(|a, b| a.total_cmp(b))
+        let road = self.road();
+        near.iter().map(|&k| road.parallel_at(&self.deck_bottoms[k].0, self.deck_bottoms[k].1, q)).min_by(|a, b| a.total_cmp(b))
     }
 
     /// The plane of class `l` nearest to `q` and its distance, when the class has planes.
@@ -289,7 +337,7 @@ impl PlaneModel {
     /// Whether a point at `dist` from its nearest parapet plane `pl` lies on it and `pl` is
     /// horizontal at the road's height (see [`PlaneModel::on_road_level_parapet_plane`]).
     pub fn is_road_level(&self, ctx: &Context, dist: f32, pl: &Plane) -> bool {
-        self.top.as_ref().is_some_and(|t| dist <= ctx.inlier && pl.n.dot(self.up).abs() >= ctx.cos_h && (pl.height - t.height).abs() <= 2.0 * ctx.inlier)
+        self.road().over(pl).is_some_and(|road_h| dist <= ctx.inlier && pl.n.dot(self.up).abs() >= ctx.cos_h && (pl.height - road_h).abs() <= 2.0 * ctx.inlier)
     }
 }
 
