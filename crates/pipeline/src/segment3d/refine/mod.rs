@@ -134,7 +134,7 @@ pub fn refine(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &R
         &mut rep,
         &[
             ("small_components", &|_, props, r| small_components::propose(cells, components, p.min_component_points, props, r)),
-            ("unsupported", &|l, props, r| unsupported::propose(cells, components, l, p.support_reach, props, r)),
+            ("unsupported", &|l, props, r| unsupported::propose(cells, components, l, p.support_reach, p.support_min_share, props, r)),
         ],
     );
     rep

@@ -110,6 +110,10 @@ pub struct RefineParams {
     /// Component stage: a component touches a carrying class when one of its cells is within
     /// this many cells of a carrier's (1: adjacent; more tolerates scan gaps at joints).
     pub support_reach: u32,
+    /// Component stage: a carrier is a component holding at least this share of the carried
+    /// component's points (0: any carrier point counts), so a few mislabelled points cannot
+    /// carry a wrong component (see [`crate::segment3d::refine::unsupported`]).
+    pub support_min_share: f32,
     /// Component stage: a pier component spanning less height than this, metres, is
     /// re-examined.
     pub pier_min_height: f32,
@@ -194,6 +198,7 @@ impl Default for RefineParams {
             min_component_points: 5,
             pier_min_height: 1.5,
             support_reach: 2,
+            support_min_share: 0.05,
             columns: true,
             column_margin: 0.04,
             column_slice: None,
@@ -277,6 +282,9 @@ impl RefineParams {
         count("max_planes", self.max_planes, 0, 256)?;
         count("plane_sample_points", self.plane_sample_points, 3, 10_000_000)?;
         count("min_component_points", self.min_component_points, 0, 1_000_000_000)?;
+        if !(0.0..=1.0).contains(&self.support_min_share) {
+            return Err(format!("refine.support_min_share must be in [0, 1], got {}", self.support_min_share));
+        }
         if self.support_reach > 64 {
             return Err(format!("refine.support_reach must be in 0..=64, got {}", self.support_reach));
         }

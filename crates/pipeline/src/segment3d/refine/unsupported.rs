@@ -8,6 +8,12 @@
 //! alone) the class is left alone. Cables have no such rule: a backstay broken by a scan gap
 //! has a piece that touches only its anchorage. Components another pass of the stage has
 //! claimed (small components) are not judged.
+//!
+//! A carrier is a component, not a few points: the touching component of the carrier class
+//! must hold at least `support_min_share` of the carried component's points. Without this a
+//! few mislabelled points carry a whole wrong component, and two wrong components carry each
+//! other (measured on tuning beam 17, integral abutments: an abutment's face voted pier cap,
+//! 1 612 points, stood on 25 of its own points voted pier, which stood on the "cap").
 
 use crate::labels::{Class, Label, NUM_CLASSES, OTHER};
 use crate::segment3d::refine::cells::{Cell, CellIndex};
@@ -34,31 +40,76 @@ pub fn carriers(c: Label) -> &'static [Label] {
 
 /// Propose setting unsupported components to other; `cells` indexes every point of `labels`
 /// and `components[c]` are class `c`'s components in it.
-pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], labels: &[Label], reach: u32, props: &mut Proposals, rep: &mut RefineReport) {
+pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], labels: &[Label], reach: u32, min_share: f32, props: &mut Proposals, rep: &mut RefineReport) {
     let mut present = [false; NUM_CLASSES];
     for &l in labels {
         if l.class().is_some() {
             present[l.index()] = true;
         }
     }
-    for c in Label::components() {
-        let carriers: Vec<Label> = carriers(c).iter().copied().filter(|&s| present[s.index()]).collect();
-        if carriers.is_empty() {
-            continue;
-        }
-        for comp in &components[c.index()] {
-            if cells.points_of(comp).any(|i| props.is_claimed(i)) {
-                continue;
-            }
-            if !comp.iter().any(|cell| cells.touches(*cell, &carriers, reach as i64)) {
-                for i in cells.points_of(comp) {
-                    props.claim(i, Proposal::Set(OTHER));
-                    rep.unsupported += 1;
-                }
+    // Every cell of a component -> that component's points.
+    let mut size_of: std::collections::HashMap<Cell, usize> = std::collections::HashMap::new();
+    if min_share > 0.0 {
+        for comps in components {
+            for comp in comps {
+                let n = cells.points_of(comp).count();
+                size_of.extend(comp.iter().map(|&cell| (cell, n)));
             }
         }
     }
+    let r = reach as i64;
+    let mut removed: std::collections::HashSet<Cell> = std::collections::HashSet::new();
+    // With the share, a component set to other stops carrying: judged again until nothing
+    // changes (a fragment carried only by a wrong component goes with it).
+    let rounds = if min_share > 0.0 { MAX_ROUNDS } else { 1 };
+    for _ in 0..rounds {
+        let mut changed = false;
+        for c in Label::components() {
+            let carriers: Vec<Label> = carriers(c).iter().copied().filter(|&s| present[s.index()]).collect();
+            if carriers.is_empty() {
+                continue;
+            }
+            for comp in &components[c.index()] {
+                if cells.points_of(comp).any(|i| props.is_claimed(i)) {
+                    continue;
+                }
+                let supported = if min_share > 0.0 {
+                    let need = (min_share * cells.points_of(comp).count() as f32).ceil() as usize;
+                    comp.iter().any(|&(_, x, y, z)| {
+                        carriers.iter().any(|&s| {
+                            (-r..=r).any(|dx| {
+                                (-r..=r).any(|dy| {
+                                    (-r..=r).any(|dz| {
+                                        let cell = (s, x + dx, y + dy, z + dz);
+                                        // A class without components (cables) carries by any cell.
+                                        cells.members.contains_key(&cell) && !removed.contains(&cell) && size_of.get(&cell).is_none_or(|&n| n >= need)
+                                    })
+                                })
+                            })
+                        })
+                    })
+                } else {
+                    comp.iter().any(|cell| cells.touches(*cell, &carriers, r))
+                };
+                if !supported {
+                    for i in cells.points_of(comp) {
+                        props.claim(i, Proposal::Set(OTHER));
+                        rep.unsupported += 1;
+                    }
+                    removed.extend(comp.iter().copied());
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
 }
+
+/// Rounds of the support judgement with `support_min_share` (a chain of wrong components is
+/// rarely longer than a cap, its fragment and a fragment of that).
+const MAX_ROUNDS: usize = 4;
 
 #[cfg(test)]
 mod tests {
@@ -96,5 +147,39 @@ mod tests {
         assert_eq!(rep.unsupported, 100);
         // The deck is untouched.
         assert!(before.iter().zip(&lab).filter(|(b, _)| **b == DECK).all(|(b, a)| a == b));
+    }
+
+    #[test]
+    fn a_wall_voted_pier_cap_on_a_few_points_voted_pier_is_not_carried() {
+        // An abutment face (4 m high, 10 m long) voted pier cap beside a 2 m strip of 20 of its
+        // points voted pier; they touch only each other. A real cap on a real column stays.
+        let (mut pts, mut lab) = (Vec::new(), Vec::new());
+        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, from: usize, c: Label| lab.extend(std::iter::repeat_n(c, pts.len() - from));
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 400, 40);
+        add(&mut pts, &mut lab, n, DECK);
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(0.0, -0.5, 0.5), Vec3::Y * 0.1, Vec3::Z * 0.1, 50, 40);
+        add(&mut pts, &mut lab, n, PIER_CAP);
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(0.0, -0.7, 0.1), Vec3::Y * 0.1, Vec3::Z * 0.1, 1, 20);
+        add(&mut pts, &mut lab, n, PIER);
+        // The real pier line at x 30: cap block on a column.
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(30.0, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 10, 10);
+        add(&mut pts, &mut lab, n, PIER_CAP);
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(30.3, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 4, 40);
+        add(&mut pts, &mut lab, n, PIER);
+        let only = crate::segment3d::refine::tests::only("unsupported");
+        let mut with = lab.clone();
+        refine(&pts, &mut with, Vec3::Z, 0.1, &only);
+        let wall: Vec<Label> = (0..pts.len()).filter(|&i| pts[i].x < 1.0 && pts[i].z < 4.8).map(|i| with[i]).collect();
+        assert!(wall.iter().all(|&l| l == OTHER), "{:?}", wall.iter().filter(|&&l| l != OTHER).count());
+        assert!((0..pts.len()).filter(|&i| pts[i].x > 29.0 && pts[i].z < 5.0).all(|i| with[i] == lab[i]), "the real cap and column stay");
+        // Without the share the two carry each other.
+        let mut without = lab.clone();
+        refine(&pts, &mut without, Vec3::Z, 0.1, &RefineParams { support_min_share: 0.0, ..only });
+        assert!((0..pts.len()).filter(|&i| pts[i].x < 1.0 && pts[i].z < 4.8).all(|i| without[i] == lab[i]));
     }
 }
