@@ -37,6 +37,10 @@ const SAMPLE_POINTS: usize = 200_000;
 /// the scan, the deck's end) carry the prediction.
 const MIN_BIN_POINTS: usize = 8;
 
+/// Deck points a bin holds on average at least (it grows beyond `road_bin` where the deck is
+/// sparse): with a tenth of them on the road, enough for [`MIN_BIN_POINTS`].
+const POINTS_PER_BIN: usize = 200;
+
 /// Sub-bins of the band for the road's layer.
 const LAYERS: usize = 10;
 
@@ -49,12 +53,22 @@ const DENSE_SHARE: f32 = 0.5;
 /// inlier distance of the road.
 const MIN_GAIN: f32 = 1.2;
 
-/// Fitted bins the prediction's line is fitted to (the last ones, within twice as many bins).
+/// Share of the deck a profile may leave above the road (what the votes put on the deck that
+/// stands on it: a railing's foot, a lamp's base); a soffit taken for the road leaves most of
+/// the deck above it.
+const MAX_ABOVE_SHARE: f32 = 0.02;
+
+/// Fitted bins the prediction's line is fitted to (the last ones, within [`PREDICT_REACH`]
+/// bins).
 /// Few, because a line extrapolated from the middle of its window misses a curve by half the
 /// curvature times the square of the distance: a ±5 % crest over 60 m curves by 0.17 % per
 /// metre, and a line through the last 3 bins of 2 m is off by about 1.5 cm one bin ahead
 /// (through the last 8, by 25 cm).
 const PREDICT_BINS: usize = 3;
+
+/// Farthest bin back the prediction looks for fitted bins: across a stretch where the road was
+/// not seen (a bin with too few road points) the grade is carried on, not lost.
+const PREDICT_REACH: usize = 12;
 
 /// The road's height as the deck-top plane plus `r[k]` at station bin `k`.
 #[derive(Clone, Debug)]
@@ -90,6 +104,9 @@ impl RoadProfile {
             lo = lo.min(q.dot(axis));
             hi = hi.max(q.dot(axis));
         }
+        // Bins long enough to hold [`POINTS_PER_BIN`] deck points on average: a long bridge
+        // scanned from the ground has a few road points per metre among its soffit's.
+        let bin = bin.max((hi - lo) * POINTS_PER_BIN as f32 / sample.len() as f32);
         let n_bins = (((hi - lo) / bin).floor() as usize + 1).min(1_000_000);
         // Per bin: (station from the bin's centre, height above the plane).
         let mut bins: Vec<Vec<(f32, f32)>> = vec![Vec::new(); n_bins];
@@ -130,25 +147,42 @@ impl RoadProfile {
         if let Some(v) = fit_bin(&bins[seed], predict(&r, &fitted, seed, side, bin)) {
             r[seed] = v;
         }
-        let departs = r.iter().zip(&fitted).any(|(v, &f)| f && v.abs() > band);
-        if !departs {
-            return None;
+        let departs = |r: &[f32], fitted: &[bool]| r.iter().zip(fitted).any(|(v, &f)| f && v.abs() > band);
+        let mut candidates = Vec::new();
+        if departs(&r, &fitted) {
+            candidates.push(RoadProfile { axis, s0: lo, bin, r });
         }
-        let profile = RoadProfile { axis, s0: lo, bin, r };
-        // Evidence: the profile must hold more of the deck on the road than the plane does
-        // (a fifth more, [`MIN_GAIN`]) without putting more of it above the road (more than a
-        // band above): a profile that tracked its way down to a soffit holds many points too,
-        // with the whole deck above it.
-        let (mut on_plane, mut on_profile, mut above_plane, mut above_profile) = (0usize, 0usize, 0usize, 0usize);
-        for q in &sample {
-            let dh = q.dot(up) - height_at(top, *q, up);
-            let dp = dh - profile.at(*q);
-            on_plane += (dh.abs() <= band) as usize;
-            on_profile += (dp.abs() <= band) as usize;
-            above_plane += (dh > band) as usize;
-            above_profile += (dp > band) as usize;
+        // The second candidate, for decks whose road is seen in few places (a long bridge
+        // scanned from the ground): one parabola along the whole deck (a vertical curve is
+        // one), grown from the plane.
+        let all: Vec<(f32, f32)> = bins.iter().enumerate().flat_map(|(k, b)| b.iter().map(move |&(ds, dh)| ((k as f32 + 0.5) * bin + ds, dh))).collect();
+        if let Some(c) = grow_parabola(&all, (hi - lo) * 0.5, band) {
+            let r: Vec<f32> = (0..n_bins).map(|k| c.at((k as f32 + 0.5) * bin)).collect();
+            if departs(&r, &vec![true; n_bins]) {
+                candidates.push(RoadProfile { axis, s0: lo, bin, r });
+            }
         }
-        (on_profile as f32 >= MIN_GAIN * on_plane as f32 && above_profile <= above_plane).then_some(profile)
+        // Evidence: a profile must hold more of the deck on the road than the plane does (a
+        // fifth more, [`MIN_GAIN`]) without putting more of it above the road (more than a band
+        // above) than the plane does or [`MAX_ABOVE_SHARE`] of the deck: a profile that tracked
+        // its way down to a soffit holds many points too, with the whole deck above it. Of
+        // those that pass, the one holding most.
+        let count = |prof: Option<&RoadProfile>| -> (usize, usize) {
+            let (mut on, mut above) = (0usize, 0usize);
+            for q in &sample {
+                let dh = q.dot(up) - height_at(top, *q, up) - prof.map_or(0.0, |p| p.at(*q));
+                on += (dh.abs() <= band) as usize;
+                above += (dh > band) as usize;
+            }
+            (on, above)
+        };
+        let (on_plane, above_plane) = count(None);
+        candidates
+            .into_iter()
+            .map(|c| (count(Some(&c)), c))
+            .filter(|((on, above), _)| *on as f32 >= MIN_GAIN * on_plane as f32 && *above <= above_plane.max((MAX_ABOVE_SHARE * sample.len() as f32) as usize))
+            .max_by_key(|((on, _), _)| *on)
+            .map(|(_, c)| c)
     }
 
     /// The correction at `q`: linear between bin centres, the end bins' values beyond.
@@ -167,12 +201,80 @@ impl RoadProfile {
     }
 }
 
+/// A parabola in station: `a + b t + c t²` with `t` the station from the deck's middle over its
+/// half-length.
+#[derive(Clone, Copy, Debug)]
+struct Parabola {
+    coef: [f64; 3],
+    mid: f32,
+    half: f32,
+}
+
+impl Parabola {
+    fn at(&self, s: f32) -> f32 {
+        let t = ((s - self.mid) / self.half) as f64;
+        (self.coef[0] + self.coef[1] * t + self.coef[2] * t * t) as f32
+    }
+}
+
+/// Rounds of [`grow_parabola`]: each takes the points within the band of the last fit.
+const GROW_ROUNDS: usize = 12;
+
+/// The parabola through heights `(station, dh)` grown from `dh = 0`: least squares on the points
+/// within `band` of the current curve, round after round while that set grows. `None` with fewer
+/// than 30 points.
+fn grow_parabola(pts: &[(f32, f32)], half: f32, band: f32) -> Option<Parabola> {
+    let mut c = Parabola { coef: [0.0; 3], mid: half, half: half.max(1e-3) };
+    let mut last = 0usize;
+    for _ in 0..GROW_ROUNDS {
+        let (mut m, mut v, mut n) = ([[0f64; 3]; 3], [0f64; 3], 0usize);
+        for &(s, dh) in pts {
+            if (dh - c.at(s)).abs() > band {
+                continue;
+            }
+            let t = ((s - c.mid) / c.half) as f64;
+            let f = [1.0, t, t * t];
+            for i in 0..3 {
+                for j in 0..3 {
+                    m[i][j] += f[i] * f[j];
+                }
+                v[i] += f[i] * dh as f64;
+            }
+            n += 1;
+        }
+        if n < 30 || n <= last {
+            break;
+        }
+        last = n;
+        c.coef = solve3(m, v)?;
+    }
+    (last >= 30).then_some(c)
+}
+
+/// Solve the 3x3 system `m x = v` (Cramer's rule; `None` when singular).
+fn solve3(m: [[f64; 3]; 3], v: [f64; 3]) -> Option<[f64; 3]> {
+    let det = |a: [[f64; 3]; 3]| a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0]) + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+    let d = det(m);
+    if d.abs() < 1e-12 {
+        return None;
+    }
+    let mut x = [0f64; 3];
+    for (k, xk) in x.iter_mut().enumerate() {
+        let mut a = m;
+        for i in 0..3 {
+            a[i][k] = v[i];
+        }
+        *xk = det(a) / d;
+    }
+    Some(x)
+}
+
 /// The height predicted for bin `k` from the fitted bins before it (in direction `dir`): the
-/// least-squares line through the last [`PREDICT_BINS`] fitted bins within twice as many bins,
+/// least-squares line through the last [`PREDICT_BINS`] fitted bins within [`PREDICT_REACH`],
 /// its grade clamped at [`MAX_GRADE`]; one fitted bin: its value; none: the last value.
 /// Returns (height at the bin's centre, grade along the axis).
 fn predict(r: &[f32], fitted: &[bool], k: usize, dir: isize, bin: f32) -> (f32, f32) {
-    let pts: Vec<(f32, f32)> = (1..=2 * PREDICT_BINS as isize)
+    let pts: Vec<(f32, f32)> = (1..=PREDICT_REACH as isize)
         .filter_map(|j| {
             let i = k as isize - dir * j;
             (i >= 0 && (i as usize) < r.len() && fitted[i as usize]).then(|| (-(j as f32) * bin, r[i as usize]))
