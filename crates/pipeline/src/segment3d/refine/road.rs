@@ -13,9 +13,16 @@
 //! below never enters the band; the deck's other horizontal faces within the band, a box's
 //! top beside the surfacing, outrigger beams, are below the road). Where every fitted bin lies
 //! within the inlier distance of the plane the assumption holds and the profile steps aside
-//! (the plane alone is the road, labels as before); it also steps aside unless it holds a
-//! fifth more of the deck within the inlier distance of the road than the plane does, with no
-//! more of the deck above the road.
+//! (the plane alone is the road, labels as before).
+//!
+//! A second candidate is one parabola along the whole deck (a vertical curve is one), grown
+//! from the plane by least squares on the deck points within the band, round after round: the
+//! tracking needs road points in most bins, and a long deck scanned from the ground has a few
+//! per bin among its soffit's. Of the candidates that depart from the plane, the one holding
+//! most of the deck on the road is used, and only with evidence: a fifth more of the deck
+//! within the inlier distance of the road than the plane holds, and no more of it above the
+//! road than the plane leaves or 2 % of the deck (a candidate that tracked its way down to a
+//! soffit holds many points too, with the whole deck above it).
 //!
 //! The cross-fall is the plane's (one tilt across the whole deck); a superelevation that
 //! changes along the bridge is not modelled.
