@@ -91,6 +91,10 @@ fn user_errors_exit_non_zero_with_a_message_and_write_nothing() {
         (vec!["convert", "short.ply", "out.ply"], "body holds 2"),
         (vec!["convert", "bad.xyz", "out.obj"], "unknown output extension"),
         (vec!["synth", "--points", "10", "--out", "s.ply"], "at least 100"),
+        (vec!["synth", "--skew", "50", "--out", "s.ply"], "between -45 and 45"),
+        (vec!["synth", "--kind", "suspension", "--skew", "10", "--out", "s.ply"], "shape beam bridges"),
+        (vec!["synth", "--kind", "cable_stayed", "--abutment", "integral", "--out", "s.ply"], "shape beam bridges"),
+        (vec!["synth", "--profile", "hilly", "--out", "s.ply"], "expected flat, grade, crest or sag"),
     ] {
         let out = bridgeseg(&args, d);
         assert!(!out.status.success(), "{args:?} should fail");

@@ -74,7 +74,11 @@ pub(super) struct SynthArgs {
 /// `--deck`, `--pier`, `--skew` and `--abutment` shape beam bridges only.
 pub(super) fn check_beam_only(p: &SynthParams) -> Result<()> {
     anyhow::ensure!(
-        p.kind == BridgeKind::Beam || (p.deck == synth::DeckSection::default() && p.pier == synth::PierStyle::default() && p.skew.is_none() && p.abutment == synth::Abutment::default()),
+        p.kind == BridgeKind::Beam
+            || (p.deck == synth::DeckSection::default()
+                && p.pier == synth::PierStyle::default()
+                && p.skew.is_none()
+                && p.abutment == synth::Abutment::default()),
         "--deck, --pier, --skew and --abutment shape beam bridges; suspension and cable-stayed bridges have their own deck and tower piers"
     );
     Ok(())
