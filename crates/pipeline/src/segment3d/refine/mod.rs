@@ -54,6 +54,7 @@ pub mod off_deck;
 pub mod outliers;
 mod params;
 pub mod pier_horizontal;
+pub mod plane;
 pub mod planes;
 pub mod pole_extended;
 mod protect;

@@ -30,7 +30,7 @@
 use crate::geometry::{principal_axis_2d, Vec3};
 use crate::labels::Label;
 use crate::segment3d::refine::context::{Context, DECK};
-use crate::segment3d::refine::planes::{height_at, Plane};
+use crate::segment3d::refine::plane::{height_at, Plane};
 
 /// Steepest grade a road's profile is tracked with: highways stay under 6-8 %, and a bin whose
 /// deck heights would imply more is noise or something that is not the road.
@@ -338,7 +338,7 @@ fn road_layer(dh: &[f32], pred: f32, band: f32) -> Option<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::segment3d::refine::planes::Plane;
+    use crate::segment3d::refine::plane::Plane;
     use crate::segment3d::refine::RefineParams;
 
     fn flat_plane() -> Plane {
