@@ -155,7 +155,7 @@ fn main() {
         let t = std::time::Instant::now();
         let cloud = generate(&case.synth(points), &Silent);
         let truth = cloud.labels_from("label").expect("labelled");
-        let (voted, refined, views, masks, mv, none, voted_labels) = run(&cloud, &truth, &params);
+        let (voted, refined, views, masks, mv, none, voted_labels, refined_labels) = run(&cloud, &truth, &params);
         let secs = t.elapsed().as_secs_f64();
         let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
         let name = case.name();
@@ -177,6 +177,7 @@ fn main() {
                 .map(|(m, v)| format!("{} {:.1}->{:.1} (P {:.1} R {:.1})", m.name, v.iou * 100.0, m.iou * 100.0, m.precision * 100.0, m.recall * 100.0))
                 .collect();
             println!("|  | classes voted->refined: {} |", per_class.join(", "));
+            println!("|  | refined errors: {} |", confusions(&refined_labels, &truth).join("; "));
         }
         if passes_on {
             let t = std::time::Instant::now();
@@ -301,7 +302,7 @@ fn main() {
             let cloud = full.select(&idx);
             let truth = cloud.labels_from("label").expect("labelled");
             match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&cloud, &truth, &params))) {
-                Ok((voted, refined, views, _, _, _, _)) => {
+                Ok((voted, refined, views, _, _, _, _, _)) => {
                     let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
                     println!(
                         "| 1/{n} | {} | {views} | {:.2} | {:.2} | {} {:.2} |",
@@ -324,7 +325,8 @@ static PROMPT_KIND: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 /// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement.
 /// What one scan's run gives: reports after voting and after refinement, the number of views,
 /// the masks, the views, the share of points no view saw, the voted labels.
-type RunOutput = (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64, Vec<pipeline::labels::Label>);
+/// (voted report, refined report, views, masks, the views, share seen by no view, voted labels, refined labels).
+type RunOutput = (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64, Vec<pipeline::labels::Label>, Vec<pipeline::labels::Label>);
 
 fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], params: &Params) -> RunOutput {
     let mv = multiview(cloud, params, &Silent).expect("views");
@@ -337,7 +339,35 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], p
     };
     let seg = BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
-    (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none, out.voted)
+    (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none, out.voted, out.labels)
+}
+
+/// Where each class's errors go, for the classes below 95 % IoU: "parapet: 8.1 % as deck, 2.0 % as
+/// other; from other 3.2 %" (shares of the class's true points; "from" counts points of other
+/// classes labelled as it, as a share of its true points too).
+fn confusions(pred: &[pipeline::labels::Label], truth: &[pipeline::labels::Label]) -> Vec<String> {
+    let mut m = [[0u64; 9]; 9];
+    for (&p, &t) in pred.iter().zip(truth) {
+        m[(t.id() as usize).min(8)][(p.id() as usize).min(8)] += 1;
+    }
+    let mut out = Vec::new();
+    for c in 1..9 {
+        let support: u64 = m[c].iter().sum();
+        let fp: u64 = (0..9).filter(|&t| t != c).map(|t| m[t][c]).sum();
+        let iou = m[c][c] as f64 / (support + fp).max(1) as f64;
+        if support == 0 || iou >= 0.95 {
+            continue;
+        }
+        let pct = |k: u64| k as f64 * 100.0 / support as f64;
+        let mut to: Vec<(usize, u64)> = (0..9).filter(|&p| p != c && m[c][p] > 0).map(|p| (p, m[c][p])).collect();
+        to.sort_by_key(|&(_, k)| std::cmp::Reverse(k));
+        let mut from: Vec<(usize, u64)> = (0..9).filter(|&t| t != c && m[t][c] > 0).map(|t| (t, m[t][c])).collect();
+        from.sort_by_key(|&(_, k)| std::cmp::Reverse(k));
+        let to: Vec<String> = to.iter().take(3).map(|&(p, k)| format!("{:.1} % as {}", pct(k), CLASS_NAMES[p])).collect();
+        let from: Vec<String> = from.iter().take(3).map(|&(t, k)| format!("{} {:.1} %", CLASS_NAMES[t], pct(k))).collect();
+        out.push(format!("{}: {}; from {}", CLASS_NAMES[c], to.join(", "), from.join(", ")));
+    }
+    out
 }
 
 /// Votes -> labels under `rule`, then propagation and refinement with `params`.
