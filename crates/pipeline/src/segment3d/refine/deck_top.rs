@@ -5,8 +5,8 @@
 //! highest near-horizontal deck plane holding at least `deck_top_share` of the deck's
 //! sample). Without one the pass steps aside. Over the deck's footprint:
 //! - deck points more than the road tolerance above the road (`PlaneModel::road_tol`: a voxel,
-//!   or less where the road model is more accurate, at least 0.25 m), and parapet and light
-//!   points more than that below it, are re-examined, own class excluded;
+//!   or less where the road model is more accurate, at least `road_tol_floor`), and parapet
+//!   and light points more than that below it, are re-examined, own class excluded;
 //! - parapet points at the road's height (within `deck_bottom_tol`, a noise bound) or on a
 //!   horizontal parapet plane at the road's height (a parapet's horizontal face is its top,
 //!   never at road level) are re-examined, own class excluded, where their local surface (the
@@ -149,5 +149,53 @@ mod tests {
         let lost: Vec<f32> = (n0..pts.len()).filter(|&i| lab[i] != PARAPET).map(|i| pts[i].z).collect();
         assert!(lost.iter().all(|&z| z < 0.04), "kerb points lost at {lost:?}: {r:?}");
         assert_eq!(lab[..n0], truth[..n0], "{r:?}");
+    }
+
+    #[test]
+    fn a_kerb_top_voted_deck_goes_back_to_the_parapet() {
+        // Road (deck) at z 0, 20 x 20 m; at its edge a kerb 0.2 m high and 0.2 m wide with a
+        // wall on it (parapet), at 0.1 m spacing. The kerb's top is voted deck along the whole
+        // bridge: within a voxel (0.3 m) of the road, but above it by more than the road
+        // model's accuracy.
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::new(0.0, 0.0, 0.0), Vec3::X * 0.1, Vec3::Y * 0.1, 200, 198);
+        let n_road = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 19.8, 0.2), Vec3::X * 0.1, Vec3::Y * 0.1, 200, 2);
+        let n_kerb = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 20.0, 0.25), Vec3::X * 0.1, Vec3::Z * 0.1, 200, 10);
+        let truth: Vec<_> = (0..pts.len()).map(|i| if i < n_road { DECK } else { PARAPET }).collect();
+        let mut lab = truth.clone();
+        lab[n_road..n_kerb].fill(DECK);
+        let mut fixed = lab.clone();
+        let r = refine(&pts, &mut fixed, Vec3::Z, 0.3, &only("deck_top"));
+        let parapet = fixed[n_road..n_kerb].iter().filter(|&&l| l == PARAPET).count();
+        assert!(fixed[n_road..n_kerb].iter().all(|&l| l != DECK) && parapet * 10 >= (n_kerb - n_road) * 9, "{parapet} of {} parapet: {r:?}", n_kerb - n_road);
+        assert!(fixed[..n_road] == truth[..n_road] && fixed[n_kerb..] == truth[n_kerb..], "road and wall stay: {r:?}");
+        // The floor before 2026-12-17 (0.25 m) keeps the kerb's top on the road.
+        let mut old = lab.clone();
+        refine(&pts, &mut old, Vec3::Z, 0.3, &RefineParams { road_tol_floor: 0.25, ..only("deck_top") });
+        assert_eq!(old, lab);
+    }
+
+    #[test]
+    fn a_crowned_road_in_a_superelevation_transition_is_left_alone() {
+        // Valid but unusual: a 10 m carriageway whose crossfall turns along 40 m from a crown
+        // (2.5 % to each edge) to one-way 2.5 %: no plane holds it, heights depart from the
+        // best one by up to 0.12 m, more than the floor (5 cm); the spread says so.
+        let mut pts = Vec::new();
+        for i in 0..400 {
+            let x = i as f32 * 0.1;
+            let t = x / 40.0;
+            for j in 0..100 {
+                let y = j as f32 * 0.1 - 5.0;
+                let crown = -0.025 * y.abs();
+                let oneway = -0.025 * y;
+                pts.push(Vec3::new(x, y, (1.0 - t) * crown + t * oneway));
+            }
+        }
+        let truth = vec![DECK; pts.len()];
+        let mut lab = truth.clone();
+        let r = refine(&pts, &mut lab, Vec3::Z, 0.2, &only("deck_top"));
+        assert_eq!(lab, truth, "{r:?}");
     }
 }

@@ -80,6 +80,13 @@ pub struct RefineParams {
     /// a percent per metre, so 2 m bins follow any vertical curve and still hold hundreds of
     /// points each.
     pub road_bin: f32,
+    /// Smallest tolerance around the road for the deck-top pass, metres (`PlaneModel::road_tol`
+    /// is the road model's measured accuracy, four robust standard deviations of the deck's
+    /// heights about it, at least this): half the lowest kerb (0.1 m). The spread measures the
+    /// scan's noise and a crown or crossfall the road model does not follow, so the floor only
+    /// has to keep a kerb's top, a parapet's foot or a vehicle's sill off the road. 0.25 is the
+    /// rule before 2026-12-17 (a floor meant to hold a crossfall, which the spread measures).
+    pub road_tol_floor: f32,
     /// Footprint cell for the deck-top and parapet rules, metres.
     pub footprint_cell: f32,
     /// Points farther than this many inlier distances from every plane are re-examined.
@@ -184,6 +191,7 @@ impl Default for RefineParams {
             bottom_on_plane: true,
             road_profile: true,
             road_bin: 2.0,
+            road_tol_floor: 0.05,
             footprint_cell: 1.0,
             far_factor: 4.0,
             far_max_share: 0.1,
@@ -238,6 +246,7 @@ impl RefineParams {
         // the cloud's volume; over 100 m one cell holds a whole span.
         len("footprint_cell", self.footprint_cell, 0.01, 100.0)?;
         len("road_bin", self.road_bin, 0.1, 100.0)?;
+        len("road_tol_floor", self.road_tol_floor, 1e-3, 10.0)?;
         len("parapet_cell", self.parapet_cell, 0.01, 100.0)?;
         len("far_factor", self.far_factor, 1e-3, 1000.0)?;
         len("far_max_share", self.far_max_share, 0.0, 1.0)?;

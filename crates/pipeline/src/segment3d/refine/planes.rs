@@ -76,19 +76,16 @@ pub struct PlaneModel {
     pub grid: Footprint,
     /// Height tolerance around the road for the deck-top pass, metres: `ctx.tol` (a voxel),
     /// or less where the road model is better than that: four robust standard deviations of
-    /// the deck's heights about the road plane (its points within the RANSAC inlier distance),
-    /// at least [`ROAD_TOL_FLOOR_M`]. On long bridges a voxel is a metre and a parapet (about
-    /// 1 m high) would lie within "a voxel of the road" nearly whole; a tolerance below the
-    /// road model's own accuracy would take road for something standing on it, so where the
-    /// deck's heights spread about the plane (a road that is not one plane, a poor fit) the
-    /// tolerance grows back to the voxel.
+    /// the deck's heights about the road (its points within the RANSAC inlier distance), at
+    /// least `refine.road_tol_floor`. On long bridges a voxel is a metre and a parapet (about
+    /// 1 m high) would lie within "a voxel of the road" nearly whole, and a kerb's top
+    /// (0.1-0.25 m) within any tolerance of decimetres; a tolerance below the road model's own
+    /// accuracy would take road for something standing on it, so where the deck's heights
+    /// spread about the road (a crown or a crossfall the plane does not follow, a rough or
+    /// noisy surface, a poor fit) the tolerance grows with the spread, back to the voxel.
     pub road_tol: f32,
     up: Vec3,
 }
-
-/// Smallest road tolerance, metres: a road's crossfall over half a carriageway (2.5 % of 5 m)
-/// is 0.13 m, and the tuning beams' voxels are 0.15-0.27 m at 400 000 points.
-pub const ROAD_TOL_FLOOR_M: f32 = 0.25;
 
 /// Four robust standard deviations (1.4826 x the median absolute deviation) of `dh`.
 fn robust_spread(mut dh: Vec<f32>) -> Option<f32> {
@@ -223,7 +220,7 @@ impl PlaneModel {
                 bottoms_near.entry(c).or_default().push(k);
             }
         }
-        // The road model's accuracy: the deck's heights about the top, within the inlier band.
+        // The road model's accuracy: the deck's heights about the road, within the inlier band.
         // An explicit `deck_top_tol` is the user's.
         let road_tol = top.as_ref().filter(|_| p.deck_top_tol.is_none()).map_or(ctx.tol, |_| {
             let dh: Vec<f32> = labels
@@ -234,7 +231,7 @@ impl PlaneModel {
                 .map(|(i, _)| points[i].dot(up) - road.at(points[i]).expect("a top"))
                 .filter(|dh| dh.abs() <= ctx.inlier)
                 .collect();
-            robust_spread(dh).map_or(ctx.tol, |s| s.max(ROAD_TOL_FLOOR_M).min(ctx.tol))
+            robust_spread(dh).map_or(ctx.tol, |s| s.max(p.road_tol_floor).min(ctx.tol))
         });
         PlaneModel { planes, counts, top, profile, cap_bottoms, deck_bottoms, bottoms_near, deck_cells, grid, road_tol, up }
     }

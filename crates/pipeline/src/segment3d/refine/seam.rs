@@ -41,15 +41,16 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
 mod tests {
     use crate::geometry::Vec3;
     use crate::segment3d::refine::context::{DECK, PARAPET};
-    use crate::segment3d::refine::tests::road_and_wall;
-    use crate::segment3d::refine::{refine, RefineParams};
+    use crate::segment3d::refine::refine;
+    use crate::segment3d::refine::tests::{only, road_and_wall};
 
     #[test]
     fn a_parapet_foot_voted_deck_just_above_the_road_goes_back_to_the_parapet() {
         let (pts, truth) = road_and_wall();
-        // The wall's lowest 0.3 m: within the deck-top tolerance of one voxel (30 cm), so only
-        // the seam rule (an upright surface above the road) sees it. The first row, in the
-        // corner with the road, has no clear local orientation and may stay.
+        // The wall's lowest 0.3 m, within a voxel (30 cm) of the road: the seam rule alone (an
+        // upright surface above the road; the deck-top pass, whose tolerance is the road
+        // model's accuracy, takes it too). The first row, in the corner with the road, has no
+        // clear local orientation and may stay.
         let mut lab = truth.clone();
         for (i, q) in pts.iter().enumerate() {
             if truth[i] == PARAPET && q.z < 0.35 && q.x > 3.0 && q.x < 15.0 {
@@ -57,7 +58,7 @@ mod tests {
             }
         }
         let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
-        let rep = refine(&pts, &mut lab, Vec3::Z, 0.3, &RefineParams::default());
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.3, &only("seam"));
         let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
         assert!(wrong > 300 && left * 2 < wrong && rep.seam > 0, "wrong {wrong} -> {left}: {rep:?}");
     }
