@@ -18,7 +18,10 @@
 //! goes deeper there than the bottom (a haunched girder near its pier, a dropped slab), and
 //! the pass steps aside in that cell and its 8 neighbours (`bottom_stepped_aside` counts the
 //! points left alone). What a cap voted deck leaves below the bottom are the cap's upright
-//! faces, which do not trigger it.
+//! faces, which do not trigger it, and its top face, which would: a deck's underside has air
+//! below it, a cap's top has the cap, so with `underside_over_air` a facing point with cap
+//! points straight below it (as for `bottom_on_plane`) does not count. A haunch deepest over
+//! its cap still counts in the cells beside the cap, whose 8 neighbours cover the cap's.
 
 use crate::labels::Label;
 use std::collections::{HashMap, HashSet};
@@ -72,40 +75,40 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     let under = ctx.p.deck_bottom_tol.max(ctx.voxel);
     let grid = Footprint::new(ctx.up, under);
     let mut caps: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
-    if !on_plane.is_empty() {
+    if !on_plane.is_empty() || !below.is_empty() {
         for (j, &l) in labels.iter().enumerate() {
             if l == PIER_CAP {
                 caps.entry(grid.key(ctx.points[j])).or_default().push(j as u32);
             }
         }
     }
-    let cap_below: Vec<bool> = on_plane
-        .par_iter()
-        .map(|&i| {
-            let q = ctx.points[i as usize];
-            let h = ctx.height(q);
-            let (cx, cy) = grid.key(q);
-            let straight_below = |j: &u32| {
-                let p = ctx.points[*j as usize];
-                let d = p - q;
-                let dz = d.dot(ctx.up);
-                ctx.height(p) < h - tol && (d - ctx.up * dz).length_squared() <= under * under && d.length_squared() <= CAP_TOP_MAX_DEPTH * CAP_TOP_MAX_DEPTH
-            };
-            (-1..=1).any(|dx| (-1..=1).any(|dy| caps.get(&(cx + dx, cy + dy)).is_some_and(|v| v.iter().any(straight_below))))
-        })
-        .collect();
+    let cap_straight_below = |i: u32| {
+        let q = ctx.points[i as usize];
+        let h = ctx.height(q);
+        let (cx, cy) = grid.key(q);
+        let straight_below = |j: &u32| {
+            let p = ctx.points[*j as usize];
+            let d = p - q;
+            let dz = d.dot(ctx.up);
+            ctx.height(p) < h - tol && (d - ctx.up * dz).length_squared() <= under * under && d.length_squared() <= CAP_TOP_MAX_DEPTH * CAP_TOP_MAX_DEPTH
+        };
+        (-1..=1).any(|dx| (-1..=1).any(|dy| caps.get(&(cx + dx, cy + dy)).is_some_and(|v| v.iter().any(straight_below))))
+    };
+    let cap_below: Vec<bool> = on_plane.par_iter().map(|&i| cap_straight_below(i)).collect();
     for (&i, cap) in on_plane.iter().zip(cap_below) {
         if !cap && props.claim(i, Proposal::Reexamine { own: true }) {
             rep.bottom_on_plane += 1;
         }
     }
-    // Cells where the deck goes deeper than its bottom: a lower underside of deck points.
+    // Cells where the deck goes deeper than its bottom: a lower underside of deck points, not
+    // a cap's top voted deck (with `underside_over_air`: the cap straight below it).
     let cos = UNDERSIDE_MAX_DEG.to_radians().cos();
     let up = ctx.up;
     let facing = ctx.local_normals(&below, |j| labels[j as usize] == DECK, |n: Vec3| n.dot(up).abs() >= cos);
+    let over_cap: Vec<bool> = below.par_iter().zip(&facing).map(|(&i, &f)| f && ctx.p.underside_over_air && cap_straight_below(i)).collect();
     let mut per_cell: HashMap<(i64, i64), usize> = HashMap::new();
-    for (&i, f) in below.iter().zip(&facing) {
-        if *f {
+    for ((&i, f), cap) in below.iter().zip(&facing).zip(over_cap) {
+        if *f && !cap {
             *per_cell.entry(model.grid.key(ctx.points[i as usize])).or_default() += 1;
         }
     }
@@ -124,7 +127,7 @@ mod tests {
     use crate::geometry::Vec3;
     use crate::labels::Label;
     use crate::segment3d::refine::context::{DECK, PIER, PIER_CAP};
-    use crate::segment3d::refine::tests::patch;
+    use crate::segment3d::refine::tests::{only, patch};
     use crate::segment3d::refine::{refine, RefineParams};
 
     #[test]
@@ -169,6 +172,56 @@ mod tests {
         assert!(wrong > 200 && left * 5 < wrong && rep.deck_bottom > 0, "wrong {wrong} -> {left}: {rep:?}");
         let girder_bottom_kept = (0..pts.len()).filter(|&i| truth[i] == DECK && pts[i].z < 1.01).all(|i| lab[i] == DECK);
         assert!(girder_bottom_kept, "{rep:?}");
+    }
+
+    #[test]
+    fn a_cap_top_face_voted_deck_is_not_taken_for_a_deeper_deck() {
+        // A slab: road at z 2 and soffit at z 1 (20 x 8 m, the soffit hidden over the cap); a
+        // cap under it (x 9..11, y -3..3, z 0.2..0.9) whose top and bottom faces are scanned.
+        // The cap's upper 0.35 m is voted deck on its third at y < -1.5, top face included:
+        // the face, horizontal and below the soffit, looks like a deeper underside, but it has
+        // the cap (its bottom face) under it.
+        let s = 0.1;
+        let (mut pts, mut truth) = (Vec::new(), Vec::new());
+        let mut add = |lo: Vec3, du: Vec3, dv: Vec3, nu: usize, nv: usize, c: Label| {
+            let n = pts.len();
+            patch(&mut pts, lo, du, dv, nu, nv);
+            truth.resize(truth.len() + pts.len() - n, c);
+        };
+        add(Vec3::new(0.0, -4.0, 2.0), Vec3::X * s, Vec3::Y * s, 200, 80, DECK);
+        add(Vec3::new(0.0, -4.0, 1.0), Vec3::X * s, Vec3::Y * s, 90, 80, DECK);
+        add(Vec3::new(11.1, -4.0, 1.0), Vec3::X * s, Vec3::Y * s, 89, 80, DECK);
+        for x in [9.0, 11.0] {
+            add(Vec3::new(x, -3.0, 0.2), Vec3::Y * s, Vec3::Z * s, 61, 8, PIER_CAP);
+        }
+        for y in [-3.0, 3.0] {
+            add(Vec3::new(9.0 + s, y, 0.2), Vec3::X * s, Vec3::Z * s, 19, 8, PIER_CAP);
+        }
+        for z in [0.2, 0.9] {
+            add(Vec3::new(9.1, -2.9, z), Vec3::X * s, Vec3::Y * s, 19, 59, PIER_CAP);
+        }
+        for y in [-0.5, 0.5] {
+            add(Vec3::new(9.5, y, -3.0), Vec3::X * s, Vec3::Z * s, 11, 32, PIER);
+        }
+        let mut lab = truth.clone();
+        for (i, q) in pts.iter().enumerate() {
+            if truth[i] == PIER_CAP && q.z > 0.55 && q.y < -1.5 {
+                lab[i] = DECK;
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let mut fixed = lab.clone();
+        let rep = refine(&pts, &mut fixed, Vec3::Z, 0.1, &only("deck_bottom"));
+        let left = fixed.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        // What is left: the top face's middle, farther than the re-examination's reach (5
+        // voxels) from any cap point not re-examined, becomes other; none stays deck.
+        let still_deck = (0..pts.len()).filter(|&i| truth[i] == PIER_CAP && fixed[i] == DECK).count();
+        assert!(wrong > 300 && left * 3 < wrong && still_deck == 0, "wrong {wrong} -> {left} ({still_deck} deck): {rep:?}");
+        // Counting the cap's top as an underside steps aside over the whole cap.
+        let mut old = lab.clone();
+        let r = refine(&pts, &mut old, Vec3::Z, 0.1, &RefineParams { underside_over_air: false, ..only("deck_bottom") });
+        let left_old = old.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert!(left_old * 2 > wrong && r.bottom_stepped_aside > 0, "wrong {wrong} -> {left_old} without: {r:?}");
     }
 }
 

@@ -72,6 +72,10 @@ pub struct RefineParams {
     /// Pier-cap points on a deck bottom (within `deck_bottom_tol`) are re-examined, their own
     /// class allowed (see [`crate::segment3d::refine::deck_bottom`]).
     pub bottom_on_plane: bool,
+    /// The deck-bottom pass's check for a deck going deeper than its bottom counts only
+    /// undersides with no cap straight below them (a cap's top voted deck is not a deeper
+    /// deck); see [`crate::segment3d::refine::deck_bottom`].
+    pub underside_over_air: bool,
     /// The road is the deck-top plane plus a profile along the bridge where the deck's heights
     /// depart from that plane (a crest, a sag, a grade the plane does not follow), see
     /// [`crate::segment3d::refine::road`]; off: the plane alone.
@@ -189,6 +193,7 @@ impl Default for RefineParams {
             deck_bottom_tol: 0.04,
             bottom_by_depth: true,
             bottom_on_plane: true,
+            underside_over_air: true,
             road_profile: true,
             road_bin: 2.0,
             road_tol_floor: 0.05,
