@@ -36,6 +36,22 @@ use pipeline::geometry::{DVec3, Rng, Vec3};
 use pipeline::labels::{Class, Label};
 use pipeline::progress::Progress;
 
+/// `FromStr` for a choice enum: case-insensitive, `-` read as `_`, and an error that names
+/// what was parsed and the choices.
+macro_rules! choice_from_str {
+    ($ty:ident, $what:literal, $expected:literal, { $($pat:pat => $variant:ident,)+ }) => {
+        impl std::str::FromStr for $ty {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, String> {
+                match s.to_ascii_lowercase().replace('-', "_").as_str() {
+                    $($pat => Ok($ty::$variant),)+
+                    _ => Err(format!(concat!("unknown ", $what, " {:?}; expected ", $expected), s)),
+                }
+            }
+        }
+    };
+}
+
 /// Which family of bridge to build.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -48,17 +64,11 @@ pub enum BridgeKind {
     CableStayed,
 }
 
-impl std::str::FromStr for BridgeKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "beam" => Ok(BridgeKind::Beam),
-            "suspension" => Ok(BridgeKind::Suspension),
-            "cable_stayed" | "cable-stayed" | "cablestayed" => Ok(BridgeKind::CableStayed),
-            _ => Err(format!("unknown bridge kind {s:?}; expected beam, suspension or cable_stayed")),
-        }
-    }
-}
+choice_from_str!(BridgeKind, "bridge kind", "beam, suspension or cable_stayed", {
+    "beam" => Beam,
+    "suspension" => Suspension,
+    "cable_stayed" | "cablestayed" => CableStayed,
+});
 
 /// Parameters of a synthetic scan.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -119,16 +129,10 @@ pub enum Abutment {
     Integral,
 }
 
-impl std::str::FromStr for Abutment {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "seat" => Ok(Abutment::Seat),
-            "integral" => Ok(Abutment::Integral),
-            _ => Err(format!("unknown abutment {s:?}; expected seat or integral")),
-        }
-    }
-}
+choice_from_str!(Abutment, "abutment", "seat or integral", {
+    "seat" => Seat,
+    "integral" => Integral,
+});
 
 /// Vertical alignment: the road's height along the bridge.
 ///
@@ -172,18 +176,12 @@ impl Profile {
     }
 }
 
-impl std::str::FromStr for Profile {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "flat" => Ok(Profile::Flat),
-            "grade" => Ok(Profile::Grade),
-            "crest" => Ok(Profile::Crest),
-            "sag" => Ok(Profile::Sag),
-            _ => Err(format!("unknown profile {s:?}; expected flat, grade, crest or sag")),
-        }
-    }
-}
+choice_from_str!(Profile, "profile", "flat, grade, crest or sag", {
+    "flat" => Flat,
+    "grade" => Grade,
+    "crest" => Crest,
+    "sag" => Sag,
+});
 
 /// Deck cross-section of a beam bridge. Every section keeps the seed's other draws, so
 /// `--deck box` changes only the deck.
@@ -207,18 +205,12 @@ pub enum DeckSection {
     Haunched,
 }
 
-impl std::str::FromStr for DeckSection {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "girders" => Ok(DeckSection::Girders),
-            "box" => Ok(DeckSection::Box),
-            "voided" => Ok(DeckSection::Voided),
-            "haunched" => Ok(DeckSection::Haunched),
-            _ => Err(format!("unknown deck section {s:?}; expected girders, box, voided or haunched")),
-        }
-    }
-}
+choice_from_str!(DeckSection, "deck section", "girders, box, voided or haunched", {
+    "girders" => Girders,
+    "box" => Box,
+    "voided" => Voided,
+    "haunched" => Haunched,
+});
 
 /// Pier style of a beam bridge. Every style keeps the seed's other draws.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -236,17 +228,11 @@ pub enum PierStyle {
     Wall,
 }
 
-impl std::str::FromStr for PierStyle {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "columns" => Ok(PierStyle::Columns),
-            "hammerhead" => Ok(PierStyle::Hammerhead),
-            "wall" => Ok(PierStyle::Wall),
-            _ => Err(format!("unknown pier style {s:?}; expected columns, hammerhead or wall")),
-        }
-    }
-}
+choice_from_str!(PierStyle, "pier style", "columns, hammerhead or wall", {
+    "columns" => Columns,
+    "hammerhead" => Hammerhead,
+    "wall" => Wall,
+});
 
 /// Scanner layout: which stations scan the bridge.
 ///
@@ -270,19 +256,13 @@ pub enum Layout {
     Uav,
 }
 
-impl std::str::FromStr for Layout {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().replace('-', "_").as_str() {
-            "standard" => Ok(Layout::Standard),
-            "one_bank" => Ok(Layout::OneBank),
-            "few" => Ok(Layout::Few),
-            "mobile" => Ok(Layout::Mobile),
-            "uav" => Ok(Layout::Uav),
-            _ => Err(format!("unknown layout {s:?}; expected standard, one_bank, few, mobile or uav")),
-        }
-    }
-}
+choice_from_str!(Layout, "layout", "standard, one_bank, few, mobile or uav", {
+    "standard" => Standard,
+    "one_bank" => OneBank,
+    "few" => Few,
+    "mobile" => Mobile,
+    "uav" => Uav,
+});
 
 impl Default for SynthParams {
     fn default() -> Self {
