@@ -324,8 +324,7 @@ static PROMPT_KIND: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
 /// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement.
 /// What one scan's run gives: reports after voting and after refinement, the number of views,
-/// the masks, the views, the share of points no view saw, the voted labels.
-/// (voted report, refined report, views, masks, the views, share seen by no view, voted labels, refined labels).
+/// the masks, the views, the share of points no view saw, the voted and the refined labels.
 type RunOutput = (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64, Vec<pipeline::labels::Label>, Vec<pipeline::labels::Label>);
 
 fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], params: &Params) -> RunOutput {

@@ -75,7 +75,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     let under = ctx.p.deck_bottom_tol.max(ctx.voxel);
     let grid = Footprint::new(ctx.up, under);
     let mut caps: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
-    if !on_plane.is_empty() || !below.is_empty() {
+    if !on_plane.is_empty() || (ctx.p.underside_over_air && !below.is_empty()) {
         for (j, &l) in labels.iter().enumerate() {
             if l == PIER_CAP {
                 caps.entry(grid.key(ctx.points[j])).or_default().push(j as u32);
