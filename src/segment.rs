@@ -151,6 +151,8 @@ pub fn summary_json(
             "segmentation_3d": seg.timings.voting + seg.timings.refine,
             "voting": seg.timings.voting,
             "refinement": seg.timings.refine,
+            "voting_steps": seg.timings.voting_steps,
+            "refinement_steps": seg.timings.refine_steps,
             "total": seconds_total,
         },
     })

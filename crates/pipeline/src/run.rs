@@ -285,6 +285,11 @@ pub struct SegmentTimings {
     pub voting: f64,
     /// Refinement (§3.4.2).
     pub refine: f64,
+    /// Voting's steps: `count` (back-projection), `decide`, `unseen` (the segmenter's own
+    /// prediction, when `vote.unseen` asks for it), `propagate`, in wall seconds.
+    pub voting_steps: Vec<(String, f64)>,
+    /// Refinement's steps ([`crate::segment3d::refine::StepTimings`]).
+    pub refine_steps: crate::segment3d::refine::StepTimings,
 }
 
 /// Result of [`segment`].
@@ -367,8 +372,16 @@ pub fn segment_with_prompts(
     }
     let t1 = Instant::now();
     progress.start("voting", 1);
+    let mut vsteps = Vec::new();
+    let mut step = |name: &str, since: &mut Instant| {
+        vsteps.push((name.to_string(), since.elapsed().as_secs_f64()));
+        *since = Instant::now();
+    };
+    let mut since = Instant::now();
     let votes = crate::segment3d::vote::count(&cloud.points, &mv.views, &masks);
+    step("count", &mut since);
     let mut decided = crate::segment3d::vote::decide(&votes, params.vote.rule);
+    step("decide", &mut since);
     let mut classified = 0;
     if params.vote.unseen == crate::segment3d::vote::UnseenRule::Classifier {
         let unseen: Vec<u32> = (0..cloud.len() as u32).filter(|&i| votes.visible[i as usize] == 0).collect();
@@ -382,11 +395,13 @@ pub fn segment_with_prompts(
                 classified = unseen.len();
             }
         }
+        step("unseen", &mut since);
     }
     let n_decided = decided.iter().filter(|d| d.is_some()).count() - classified;
     let coverage = crate::views::Coverage::from_counts(&votes.visible);
     let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, propagation) = crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
+    step("propagate", &mut since);
     progress.advance(1);
     let t_vote = t1.elapsed().as_secs_f64();
     if cancelled() {
@@ -395,13 +410,13 @@ pub fn segment_with_prompts(
     let t2 = Instant::now();
     progress.start("refining", 1);
     let voted = labels.clone();
-    let mut refine = crate::segment3d::refine::refine(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    let (mut refine, refine_steps) = crate::segment3d::refine::refine_timed(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
     if let Some(share) = params.refine.protect_share {
         refine.protected = crate::segment3d::refine::protect(&mut labels, &voted, &votes, share, params.refine.protect_min_views);
         refine.changed = refine.changed.saturating_sub(refine.protected);
     }
     progress.advance(1);
-    let timings = SegmentTimings { inference: t_inf, voting: t_vote, refine: t2.elapsed().as_secs_f64() };
+    let timings = SegmentTimings { inference: t_inf, voting: t_vote, refine: t2.elapsed().as_secs_f64(), voting_steps: vsteps, refine_steps };
     Ok(Segmentation {
         labels,
         masks,

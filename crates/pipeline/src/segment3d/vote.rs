@@ -191,22 +191,25 @@ pub fn propagate(points: &[Vec3], labels: &[Option<Label>], k: usize, max_dist: 
     crate::geometry::spatial::kdtree::spatial_order(points, &mut todo);
     let found: Vec<(Label, u8)> = todo
         .par_iter()
-        .map_init(Vec::new, |buf, &i| {
-            tree.knn_expanding(points[i as usize], k.max(1), d2max / 100.0, d2max, |_| true, buf);
-            let mut hist = [0u32; NUM_CLASSES];
-            let mut any = false;
-            for &(d2, j) in buf.iter() {
-                if d2 <= d2max {
-                    hist[labels[decided[j as usize]].expect("decided").index()] += 1;
-                    any = true;
+        .map_init(
+            || (Vec::new(), None),
+            |(buf, prev), &i| {
+                tree.knn_chained(points[i as usize], k.max(1), d2max / 100.0, d2max, |_| true, prev, buf);
+                let mut hist = [0u32; NUM_CLASSES];
+                let mut any = false;
+                for &(d2, j) in buf.iter() {
+                    if d2 <= d2max {
+                        hist[labels[decided[j as usize]].expect("decided").index()] += 1;
+                        any = true;
+                    }
                 }
-            }
-            if !any {
-                return (OTHER, 2);
-            }
-            let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
-            (Label::from_id(best as u8), 1)
-        })
+                if !any {
+                    return (OTHER, 2);
+                }
+                let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+                (Label::from_id(best as u8), 1)
+            },
+        )
         .collect();
     let mut out: Vec<Label> = labels.iter().map(|l| l.unwrap_or(OTHER)).collect();
     for (&i, &(l, _)) in todo.iter().zip(&found) {

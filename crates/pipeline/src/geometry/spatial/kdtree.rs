@@ -21,28 +21,53 @@ struct Node {
     b: u32,
 }
 
+/// The bounding box of a node's points.
+#[derive(Clone, Copy, Debug)]
+struct Bounds {
+    lo: Vec3,
+    hi: Vec3,
+}
+
+impl Bounds {
+    /// Squared distance from `q` to the box (0 inside).
+    #[inline]
+    fn d2(&self, q: Vec3) -> f32 {
+        let d = (self.lo - q).max(q - self.hi).max(Vec3::ZERO);
+        d.length_squared()
+    }
+}
+
 /// The tree.
 #[derive(Clone, Debug)]
 pub struct KdTree {
     nodes: Vec<Node>,
+    /// Each node's bounding box (of its points, tighter than its cell: a query beside a
+    /// surface does not visit every leaf whose cell reaches out from the surface).
+    boxes: Vec<Bounds>,
     pts: Vec<Vec3>,
     idx: Vec<u32>,
 }
 
-/// Build the subtree over `pts` (each point with its original index) into nodes; `offset`
-/// is the position of `pts[0]` in the whole tree's point array.
-fn build_rec(pts: &mut [(Vec3, u32)], offset: usize) -> Vec<Node> {
-    let n = pts.len();
-    if n <= LEAF {
-        return vec![Node { split: 0.0, axis: 3, a: offset as u32, b: (offset + n) as u32 }];
-    }
+/// The bounding box of `pts`.
+fn bounds(pts: &[(Vec3, u32)]) -> Bounds {
     let mut lo = Vec3::splat(f32::INFINITY);
     let mut hi = Vec3::splat(f32::NEG_INFINITY);
-    for p in pts.iter() {
+    for p in pts {
         lo = lo.min(p.0);
         hi = hi.max(p.0);
     }
-    let e = hi - lo;
+    Bounds { lo, hi }
+}
+
+/// Build the subtree over `pts` (each point with its original index) into nodes and their
+/// boxes; `offset` is the position of `pts[0]` in the whole tree's point array.
+fn build_rec(pts: &mut [(Vec3, u32)], offset: usize) -> (Vec<Node>, Vec<Bounds>) {
+    let n = pts.len();
+    let b = bounds(pts);
+    if n <= LEAF {
+        return (vec![Node { split: 0.0, axis: 3, a: offset as u32, b: (offset + n) as u32 }], vec![b]);
+    }
+    let e = b.hi - b.lo;
     let axis = if e.x >= e.y && e.x >= e.z {
         0
     } else if e.y >= e.z {
@@ -55,7 +80,7 @@ fn build_rec(pts: &mut [(Vec3, u32)], offset: usize) -> Vec<Node> {
     pts.select_nth_unstable_by(mid, |a, b| a.0[axis].total_cmp(&b.0[axis]).then(a.1.cmp(&b.1)));
     let split = pts[mid].0[axis];
     let (lp, rp) = pts.split_at_mut(mid);
-    let (left, right) =
+    let ((left, lbox), (right, rbox)) =
         if n > 50_000 { rayon::join(|| build_rec(lp, offset), || build_rec(rp, offset + mid)) } else { (build_rec(lp, offset), build_rec(rp, offset + mid)) };
     // Layout: [this, left subtree..., right subtree...]; child indices are relative to this.
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
@@ -72,16 +97,24 @@ fn build_rec(pts: &mut [(Vec3, u32)], offset: usize) -> Vec<Node> {
     nodes.extend(shift(left, 1));
     let lr = 1 + nodes.len() as u32 - 1;
     nodes.extend(shift(right, lr));
-    nodes
+    let mut boxes = Vec::with_capacity(nodes.len());
+    boxes.push(b);
+    boxes.extend(lbox);
+    boxes.extend(rbox);
+    (nodes, boxes)
 }
 
 impl KdTree {
     /// Build over `points` (indices in queries refer to this slice).
     pub fn build(points: &[Vec3]) -> KdTree {
         let mut both: Vec<(Vec3, u32)> = points.iter().enumerate().map(|(i, &p)| (p, i as u32)).collect();
-        let nodes = if points.is_empty() { vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }] } else { build_rec(&mut both, 0) };
+        let (nodes, boxes) = if points.is_empty() {
+            (vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }], vec![Bounds { lo: Vec3::splat(f32::INFINITY), hi: Vec3::splat(f32::NEG_INFINITY) }])
+        } else {
+            build_rec(&mut both, 0)
+        };
         let (pts, idx) = both.into_iter().unzip();
-        KdTree { nodes, pts, idx }
+        KdTree { nodes, boxes, pts, idx }
     }
 
     /// Number of points.
@@ -115,14 +148,15 @@ impl KdTree {
             return;
         }
         let mut worst = max_d2;
-        // Incremental distance to each node's cell (Arya & Mount): per axis, how far q lies
-        // outside the cell; the sum of squares is a tight lower bound, so a search with a
-        // large cap does not visit every cell that merely straddles one split plane.
-        let mut stack: [(u32, f32, [f32; 3]); 64] = [(0, 0.0, [0.0; 3]); 64];
+        // Lower bound of a node's distances: the distance to its points' bounding box.
+        // Children are visited nearer side of the split first (the order, and with it how
+        // ties go, does not depend on the cap).
+        let mut stack: [(u32, f32); 64] = [(0, 0.0); 64];
+        stack[0] = (0, self.boxes[0].d2(q));
         let mut sp = 1usize;
         while sp > 0 {
             sp -= 1;
-            let (ni, d2min, off) = stack[sp];
+            let (ni, d2min) = stack[sp];
             if d2min > worst {
                 continue;
             }
@@ -143,18 +177,18 @@ impl KdTree {
                 }
                 continue;
             }
-            let ax = nd.axis as usize;
-            let diff = q[ax] - nd.split;
+            let diff = q[nd.axis as usize] - nd.split;
             let (near, far) = if diff < 0.0 { (nd.a, nd.b) } else { (nd.b, nd.a) };
-            let fd = d2min - off[ax] * off[ax] + diff * diff;
+            let fd = self.boxes[far as usize].d2(q);
             if fd <= worst && sp < 63 {
-                let mut o = off;
-                o[ax] = diff.abs();
-                stack[sp] = (far, fd, o);
+                stack[sp] = (far, fd);
                 sp += 1;
             }
-            stack[sp] = (near, d2min, off);
-            sp += 1;
+            let nd2 = self.boxes[near as usize].d2(q);
+            if nd2 <= worst {
+                stack[sp] = (near, nd2);
+                sp += 1;
+            }
         }
     }
 
@@ -171,6 +205,109 @@ impl KdTree {
             }
             cap = (cap * 16.0).min(max_d2);
         }
+    }
+
+    /// [`KdTree::knn_expanding`] for a sequence of nearby queries: the same answer, mostly in
+    /// one tight search per query instead of several. `prev` carries the previous query and
+    /// its k-th distance from one call to the next (start with `None`). By the triangle
+    /// inequality the previous query's `k` neighbours all lie within `d_k(prev) + |q - prev|`
+    /// of `q`, so a search capped there finds `k` points. The answer does not depend on the
+    /// cap: a capped search that finds `k` points has found the `k` nearest (any nearer point
+    /// is within the cap too; ties go the same way, the visiting order does not depend on the
+    /// cap), and one that finds fewer widens as [`KdTree::knn_expanding`] does. Queries made
+    /// in spatial order ([`spatial_order`], [`KdTree::order`]) keep the cap tight.
+    #[allow(clippy::too_many_arguments)]
+    pub fn knn_chained(
+        &self,
+        q: Vec3,
+        k: usize,
+        first_d2: f32,
+        max_d2: f32,
+        keep: impl Fn(u32) -> bool + Copy,
+        prev: &mut Option<(Vec3, f32)>,
+        out: &mut Vec<(f32, u32)>,
+    ) {
+        // A relative margin for rounding: a cap a little above the bound changes nothing.
+        const MARGIN: f32 = 1.0 + 1e-4;
+        let cap = match *prev {
+            Some((p, dk)) => {
+                let b = (dk + (q - p).length()) * MARGIN;
+                (b * b).min(max_d2)
+            }
+            None => first_d2.min(max_d2),
+        };
+        self.knn_filtered(q, k, cap, keep, out);
+        if out.len() < k && cap < max_d2 {
+            self.knn_expanding(q, k, (cap * 16.0).min(max_d2), max_d2, keep, out);
+        }
+        *prev = (out.len() >= k && k > 0).then(|| (q, out[k - 1].0.sqrt()));
+    }
+
+    /// The original indices of the points in the tree's storage order: a spatial order
+    /// (each leaf's points together, neighbouring leaves mostly close in memory).
+    pub fn order(&self) -> &[u32] {
+        &self.idx
+    }
+
+    /// The points at positions `r` of [`KdTree::order`].
+    pub fn points_at(&self, r: std::ops::Range<usize>) -> &[Vec3] {
+        &self.pts[r]
+    }
+
+    /// The tree's points in groups of nearby points: the subtrees of at most `max` points
+    /// (the largest such; a smaller tree is one group), each as (its range of positions in
+    /// [`KdTree::order`], its points' bounding box `lo`, `hi`).
+    pub fn groups(&self, max: usize) -> Vec<(std::ops::Range<usize>, Vec3, Vec3)> {
+        let mut out = Vec::new();
+        if self.pts.is_empty() {
+            return out;
+        }
+        // A node's range follows from its parent's: build_rec splits n points at n / 2.
+        let mut stack = vec![(0u32, 0..self.pts.len())];
+        while let Some((ni, r)) = stack.pop() {
+            let nd = &self.nodes[ni as usize];
+            if nd.axis == 3 || r.len() <= max {
+                let b = self.boxes[ni as usize];
+                out.push((r, b.lo, b.hi));
+                continue;
+            }
+            let mid = r.start + r.len() / 2;
+            stack.push((nd.b, mid..r.end));
+            stack.push((nd.a, r.start..mid));
+        }
+        out
+    }
+
+    /// Whether every point in the box `lo`..`hi` widened by `r` on every side passes `pass`,
+    /// given its position in [`KdTree::order`] (a per-point array permuted into that order is
+    /// read sequentially); stops at the first that does not.
+    pub fn all_near_box(&self, lo: Vec3, hi: Vec3, r: f32, pass: impl Fn(usize) -> bool) -> bool {
+        let (lo, hi) = (lo - Vec3::splat(r), hi + Vec3::splat(r));
+        let mut stack = [0u32; 64];
+        let mut sp = 1usize;
+        while sp > 0 {
+            sp -= 1;
+            let ni = stack[sp];
+            let b = self.boxes[ni as usize];
+            if b.lo.cmpgt(hi).any() || b.hi.cmplt(lo).any() {
+                continue;
+            }
+            let nd = &self.nodes[ni as usize];
+            if nd.axis == 3 {
+                for i in nd.a as usize..nd.b as usize {
+                    let p = self.pts[i];
+                    if p.cmpge(lo).all() && p.cmple(hi).all() && !pass(i) {
+                        return false;
+                    }
+                }
+                continue;
+            }
+            // Depth is at most 64 (median splits halve the points).
+            stack[sp] = nd.b;
+            stack[sp + 1] = nd.a;
+            sp += 2;
+        }
+        true
     }
 
     /// Indices of all points within `r` of `q` (unordered). `out` is cleared and reused.
@@ -232,10 +369,18 @@ pub fn spatial_order(points: &[Vec3], idx: &mut [u32]) {
         x = (x | x << 4) & 0x10c30c30c30c30c3;
         (x | x << 2) & 0x1249249249249249
     }
-    idx.par_sort_unstable_by_key(|&i| {
-        let c = (points[i as usize] - lo) * scale;
-        (spread(c.x as u64) | spread(c.y as u64) << 1 | spread(c.z as u64) << 2, i)
-    });
+    // Keys computed once, not in every comparison.
+    let mut keyed: Vec<(u64, u32)> = idx
+        .par_iter()
+        .map(|&i| {
+            let c = (points[i as usize] - lo) * scale;
+            (spread(c.x as u64) | spread(c.y as u64) << 1 | spread(c.z as u64) << 2, i)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    for (d, (_, i)) in idx.iter_mut().zip(keyed) {
+        *d = i;
+    }
 }
 
 /// Median point spacing (nearest-neighbour distance) of `points`, estimated on a
@@ -340,6 +485,66 @@ mod tests {
         assert!((s - 0.05).abs() < 0.005, "full-sample spacing {s}");
         let s = estimate_spacing(&pts, 10_000);
         assert!((s - 0.05).abs() < 0.02, "subsampled spacing {s}");
+    }
+
+    #[test]
+    fn chained_queries_equal_independent_ones_ties_and_empty_regions_included() {
+        // A regular grid (many equal distances) with a hole, and random points; queries in
+        // spatial order and in random order, some caps so tight that fewer than k are found.
+        let mut pts = Vec::new();
+        for i in 0..60 {
+            for j in 0..40 {
+                if !(20..35).contains(&i) {
+                    pts.push(Vec3::new(i as f32 * 0.1, j as f32 * 0.1, 0.0));
+                }
+            }
+        }
+        pts.extend(cloud(2000, 5));
+        let tree = KdTree::build(&pts);
+        let mut r = Rng::new(6);
+        let mut queries: Vec<Vec3> = (0..1500).map(|_| Vec3::new(r.range(-1.0, 7.0) as f32, r.range(-1.0, 5.0) as f32, r.range(-0.5, 0.5) as f32)).collect();
+        queries.extend((0..300).map(|k| Vec3::new(0.05 * (k % 60) as f32, 0.1 * (k / 60) as f32, 0.0)));
+        let mut ordered: Vec<u32> = (0..queries.len() as u32).collect();
+        spatial_order(&queries, &mut ordered);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for order in [ordered, (0..queries.len() as u32).collect()] {
+            for (k, max_d2, keep_every) in [(8, f32::INFINITY, 1u32), (5, 0.3, 1), (12, 4.0, 3)] {
+                let keep = |i: u32| i % keep_every == 0;
+                let mut prev = None;
+                for &qi in &order {
+                    let q = queries[qi as usize];
+                    tree.knn_chained(q, k, max_d2 / 100.0, max_d2, keep, &mut prev, &mut a);
+                    tree.knn_filtered(q, k, max_d2, keep, &mut b);
+                    assert_eq!(a, b, "query {qi}, k {k}, cap {max_d2}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn groups_cover_the_points_once_and_the_box_test_sees_every_near_point() {
+        let pts = cloud(3000, 8);
+        let tree = KdTree::build(&pts);
+        let groups = tree.groups(24);
+        let mut seen = vec![0u8; pts.len()];
+        for (r, lo, hi) in &groups {
+            assert!(r.len() <= 24 && !r.is_empty());
+            for &i in &tree.order()[r.clone()] {
+                seen[i as usize] += 1;
+                let p = pts[i as usize];
+                assert!(p.cmpge(*lo).all() && p.cmple(*hi).all(), "a group's box holds its points");
+            }
+        }
+        assert!(seen.iter().all(|&s| s == 1), "every point in exactly one group");
+        // The box test against brute force: is any point within the widened box odd-indexed?
+        let mut r = Rng::new(9);
+        for case in 0..200 {
+            let c = Vec3::new(r.range(-10.0, 10.0) as f32, r.range(-5.0, 5.0) as f32, r.range(0.0, 2.0) as f32);
+            let (lo, hi, w) = (c - Vec3::splat(0.2), c + Vec3::splat(0.3), 0.05 * (case % 7) as f32);
+            let brute = pts.iter().enumerate().all(|(i, p)| i % 2 == 0 || !(p.cmpge(lo - Vec3::splat(w)).all() && p.cmple(hi + Vec3::splat(w)).all()));
+            assert_eq!(tree.all_near_box(lo, hi, w, |pos| tree.order()[pos] % 2 == 0), brute, "case {case}");
+        }
+        assert_eq!(KdTree::build(&pts[..5]).groups(24).len(), 1);
     }
 
     #[test]

@@ -76,34 +76,55 @@ use context::{Context, Proposals};
 /// A pass as the driver runs it: it reads the labels and proposes.
 type Pass<'a> = (&'static str, &'a dyn Fn(&[Label], &mut Proposals, &mut RefineReport));
 
+/// Wall seconds of each step of one refinement, in the order run: every pass's proposing by
+/// its name, each stage's applying as `apply:<first pass>`, and the shared structures
+/// (`context`: the k-d tree; `planes`: the plane model; `cells`: the component cells).
+/// Not part of [`RefineReport`], which is deterministic.
+pub type StepTimings = Vec<(String, f64)>;
+
+/// Time `f` into `t` under `name`.
+fn timed<R>(t: &mut StepTimings, name: &str, f: impl FnOnce() -> R) -> R {
+    let t0 = std::time::Instant::now();
+    let r = f();
+    t.push((name.to_string(), t0.elapsed().as_secs_f64()));
+    r
+}
+
 /// Run one stage: every pass that is on proposes, in order, then the proposals are applied.
-fn stage(ctx: &Context, labels: &mut [Label], rep: &mut RefineReport, passes: &[Pass]) {
+fn stage(ctx: &Context, labels: &mut [Label], rep: &mut RefineReport, t: &mut StepTimings, passes: &[Pass]) {
     let mut props = Proposals::new(labels.len());
     for (name, pass) in passes {
         debug_assert!(PASSES.contains(name), "{name} is not in PASSES");
         if ctx.on(name) {
-            pass(labels, &mut props, rep);
+            timed(t, name, || pass(labels, &mut props, rep));
         }
     }
-    rep.changed += props.apply(ctx, labels);
+    rep.changed += timed(t, &format!("apply:{}", passes[0].0), || props.apply(ctx, labels));
 }
 
 /// Refine `labels` in place (see the module documentation for the passes and their order).
 pub fn refine(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> RefineReport {
+    refine_timed(points, labels, up, voxel, p).0
+}
+
+/// [`refine`], also returning how long each step took.
+pub fn refine_timed(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> (RefineReport, StepTimings) {
     let mut rep = RefineReport::default();
+    let mut t = StepTimings::new();
     if !p.enabled || points.is_empty() {
-        return rep;
+        return (rep, t);
     }
-    let ctx = Context::new(points, up, voxel, p);
+    let ctx = timed(&mut t, "context", || Context::new(points, up, voxel, p));
     let ctx = &ctx;
-    stage(ctx, labels, &mut rep, &[("outliers", &|l, props, r| outliers::propose(ctx, l, props, r))]);
-    let model = planes::PlaneModel::build(ctx, labels);
+    stage(ctx, labels, &mut rep, &mut t, &[("outliers", &|l, props, r| outliers::propose(ctx, l, props, r))]);
+    let model = timed(&mut t, "planes", || planes::PlaneModel::build(ctx, labels));
     rep.planes = model.counts.clone();
     let model = &model;
     stage(
         ctx,
         labels,
         &mut rep,
+        &mut t,
         &[
             ("deck_top", &|l, props, r| deck_top::propose(ctx, model, l, props, r)),
             ("deck_bottom", &|l, props, r| deck_bottom::propose(ctx, model, l, props, r)),
@@ -114,31 +135,34 @@ pub fn refine(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &R
             ("seam", &|l, props, r| seam::propose(ctx, model, l, props, r)),
         ],
     );
-    stage(ctx, labels, &mut rep, &[("short_lines", &|l, props, r| short_lines::propose(ctx, l, props, r))]);
+    stage(ctx, labels, &mut rep, &mut t, &[("short_lines", &|l, props, r| short_lines::propose(ctx, l, props, r))]);
     // The road is the deck top found before the plane passes relabelled.
-    stage(ctx, labels, &mut rep, &[("pole_extended", &|l, props, r| pole_extended::propose(ctx, model, l, props, r))]);
-    stage(ctx, labels, &mut rep, &[("low_piers", &|l, props, r| low_piers::propose(ctx, l, props, r))]);
+    stage(ctx, labels, &mut rep, &mut t, &[("pole_extended", &|l, props, r| pole_extended::propose(ctx, model, l, props, r))]);
+    stage(ctx, labels, &mut rep, &mut t, &[("low_piers", &|l, props, r| low_piers::propose(ctx, l, props, r))]);
     if p.columns {
-        stage(ctx, labels, &mut rep, &[("columns", &|l, props, r| columns::propose(ctx, l, props, r))]);
+        stage(ctx, labels, &mut rep, &mut t, &[("columns", &|l, props, r| columns::propose(ctx, l, props, r))]);
     }
-    stage(ctx, labels, &mut rep, &[("compact_parapets", &|l, props, r| compact_parapets::propose(ctx, l, props, r))]);
+    stage(ctx, labels, &mut rep, &mut t, &[("compact_parapets", &|l, props, r| compact_parapets::propose(ctx, l, props, r))]);
     // One cell index and one set of components for both component passes.
-    let cells = cells::CellIndex::new(points, labels, ctx.adjacency);
-    let cells = &cells;
     // (Classes neither pass judges, other and cables, get none.)
     let judged = |c: Label| c != crate::labels::OTHER && (!context::LINEAR.contains(&c) || !unsupported::carriers(c).is_empty());
-    let components: Vec<Vec<Vec<cells::Cell>>> = Label::all().map(|c| if judged(c) { cells.components(c) } else { Vec::new() }).collect();
-    let components = &components;
+    let (cells, components) = timed(&mut t, "cells", || {
+        let cells = cells::CellIndex::new(points, labels, ctx.adjacency);
+        let components: Vec<Vec<Vec<cells::Cell>>> = Label::all().map(|c| if judged(c) { cells.components(c) } else { Vec::new() }).collect();
+        (cells, components)
+    });
+    let (cells, components) = (&cells, &components);
     stage(
         ctx,
         labels,
         &mut rep,
+        &mut t,
         &[
             ("small_components", &|_, props, r| small_components::propose(cells, components, p.min_component_points, props, r)),
             ("unsupported", &|l, props, r| unsupported::propose(cells, components, l, p.support_reach, p.support_min_share, props, r)),
         ],
     );
-    rep
+    (rep, t)
 }
 
 #[cfg(test)]

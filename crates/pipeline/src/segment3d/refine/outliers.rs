@@ -9,6 +9,7 @@
 
 use rayon::prelude::*;
 
+use crate::geometry::Vec3;
 use crate::labels::Label;
 use crate::segment3d::refine::context::{class_points, Context, Proposal, Proposals};
 use crate::segment3d::refine::report::RefineReport;
@@ -17,26 +18,41 @@ use crate::segment3d::refine::report::RefineReport;
 pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let (points, p) = (ctx.points, ctx.p);
     let mean_dist = |buf: &[(f32, u32)]| buf.iter().skip(1).map(|e| e.0.sqrt()).sum::<f32>() / p.outlier_k as f32;
+    let pure = pure_points(ctx, labels, p.outlier_k + 1);
     for c in Label::components() {
         let idx = class_points(labels, c);
         if idx.len() <= p.outlier_k + 1 {
             continue;
         }
         // Own-class neighbours by a filtered query of the one tree; a point whose nearest
-        // points are all of its class has the same neighbours in both, ratio 1.
-        let ratio: Vec<f32> = idx
+        // points are all of its class has the same neighbours in both, ratio 1. Queries go
+        // in the tree's (spatial) order, each search capped from the previous one's answer
+        // ([`KdTree::knn_chained`]: the same neighbours); the ratios are then put back in
+        // point order, so the statistics below sum in the same order as ever.
+        let first = ctx.voxel * ctx.voxel;
+        let order: Vec<u32> = ctx.tree.order().iter().copied().filter(|&i| labels[i as usize] == c).collect();
+        let mut by_point: Vec<(u32, f32)> = order
             .par_iter()
-            .map_init(Vec::new, |buf, &i| {
-                let q = points[i as usize];
-                ctx.tree.knn(q, p.outlier_k + 1, buf);
-                if buf.iter().all(|e| labels[e.1 as usize] == c) {
-                    return 1.0;
-                }
-                let d_all = mean_dist(buf).max(1e-6);
-                ctx.tree.knn_filtered(q, p.outlier_k + 1, f32::INFINITY, |j| labels[j as usize] == c, buf);
-                mean_dist(buf) / d_all
-            })
+            .map_init(
+                || (Vec::new(), None, None),
+                |(buf, prev_all, prev_own), &i| {
+                    if pure[i as usize] {
+                        return (i, 1.0);
+                    }
+                    let q = points[i as usize];
+                    ctx.tree.knn_chained(q, p.outlier_k + 1, first, f32::INFINITY, |_| true, prev_all, buf);
+                    if buf.iter().all(|e| labels[e.1 as usize] == c) {
+                        return (i, 1.0);
+                    }
+                    let d_all = mean_dist(buf).max(1e-6);
+                    ctx.tree.knn_chained(q, p.outlier_k + 1, first, f32::INFINITY, |j| labels[j as usize] == c, prev_own, buf);
+                    (i, mean_dist(buf) / d_all)
+                },
+            )
             .collect();
+        by_point.par_sort_unstable_by_key(|e| e.0);
+        debug_assert!(by_point.iter().map(|e| e.0).eq(idx.iter().copied()));
+        let ratio: Vec<f32> = by_point.into_iter().map(|e| e.1).collect();
         let mu = ratio.iter().map(|&m| m as f64).sum::<f64>() / ratio.len() as f64;
         let var = ratio.iter().map(|&m| (m as f64 - mu).powi(2)).sum::<f64>() / ratio.len() as f64;
         let limit = (mu + p.outlier_alpha as f64 * var.sqrt()).max(p.outlier_min_ratio as f64) as f32;
@@ -47,6 +63,62 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
         }
     }
 }
+
+/// Per point, whether its `k` nearest points (itself included) are certainly all of its
+/// class, found without a query for most points: the tree's points in groups of at least `k`
+/// (at most [`GROUP_MAX`]); each point of a group has its `k` nearest within `d`, the largest
+/// distance of a group point to its `k`-th nearest in the group ([`kth_within`]), so when
+/// every point in the group's box widened by `d` has the group's one label, so have every
+/// group point's `k` nearest. Where that does not hold the point is queried as before: the
+/// answer is the same.
+fn pure_points(ctx: &Context, labels: &[Label], k: usize) -> Vec<bool> {
+    let mut pure = vec![false; labels.len()];
+    let order = ctx.tree.order();
+    // The labels in the tree's order: the box test reads them sequentially.
+    let by_pos: Vec<Label> = order.par_iter().map(|&i| labels[i as usize]).collect();
+    let flags: Vec<(std::ops::Range<usize>, bool)> = ctx
+        .tree
+        .groups(GROUP_MAX.max(2 * k))
+        .into_par_iter()
+        .map(|(r, lo, hi)| {
+            let l0 = by_pos[r.start];
+            let ok = r.len() >= k
+                && l0 != crate::labels::OTHER
+                && l0.class().is_some()
+                && by_pos[r.clone()].iter().all(|&l| l == l0)
+                && ctx.tree.all_near_box(lo, hi, kth_within(ctx.tree.points_at(r.clone()), k), |pos| by_pos[pos] == l0);
+            (r, ok)
+        })
+        .collect();
+    for (r, ok) in flags {
+        if ok {
+            for &i in &order[r] {
+                pure[i as usize] = true;
+            }
+        }
+    }
+    pure
+}
+
+/// The largest over `pts` of each point's distance to its `k`-th nearest among `pts` (itself
+/// the first): a bound on every point's distance to its `k`-th nearest in the whole scan.
+fn kth_within(pts: &[Vec3], k: usize) -> f32 {
+    let mut d = Vec::with_capacity(pts.len());
+    let mut worst = 0.0f32;
+    for &q in pts {
+        d.clear();
+        d.extend(pts.iter().map(|&p| (p - q).length_squared()));
+        let (_, kth, _) = d.select_nth_unstable_by(k - 1, f32::total_cmp);
+        worst = worst.max(*kth);
+    }
+    worst.sqrt()
+}
+
+/// Most points in a group of [`pure_points`]: small groups have small boxes (fewer points
+/// to check around them), large ones fewer walks down the tree. The pass on a 5M-point beam
+/// scan (bench/segment, 2026-12-17): 16: 1.22 s, 32: 1.02, 64: 0.89, 128: 1.06, 256: 1.43;
+/// without groups 2.4 s.
+const GROUP_MAX: usize = 64;
 
 #[cfg(test)]
 mod tests {
