@@ -103,22 +103,28 @@ pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame, columns: bool) -> V
             m
         })
         .collect();
-    let lookup = |c: [i64; 3]| -> Option<usize> {
-        if (0..3).any(|a| c[a] < 0 || c[a] >= grid.dims[a] as i64) {
-            return None;
-        }
-        let key = grid.key([c[0] as u32, c[1] as u32, c[2] as u32]);
-        grid.keys.binary_search(&key).ok()
-    };
+    // Sum over the (2r+1)^3 block: keys run x fastest, so each (y, z) row of the block is
+    // one run of consecutive occupied keys, found with one binary search (the same voxels,
+    // summed in the same order as visiting every cell: dz, dy, then dx ascending).
     let neighbourhood = |v: usize, r: i64| -> Moments {
         let c = grid.coords(grid.keys[v]);
+        let (x0, x1) = ((c[0] as i64 - r).max(0) as u32, (c[0] as i64 + r).min(grid.dims[0] as i64 - 1) as u32);
         let mut m = Moments::default();
         for dz in -r..=r {
+            let z = c[2] as i64 + dz;
+            if z < 0 || z >= grid.dims[2] as i64 {
+                continue;
+            }
             for dy in -r..=r {
-                for dx in -r..=r {
-                    if let Some(u) = lookup([c[0] as i64 + dx, c[1] as i64 + dy, c[2] as i64 + dz]) {
-                        m.add(&moments[u]);
-                    }
+                let y = c[1] as i64 + dy;
+                if y < 0 || y >= grid.dims[1] as i64 {
+                    continue;
+                }
+                let (lo, hi) = (grid.key([x0, y as u32, z as u32]), grid.key([x1, y as u32, z as u32]));
+                let mut u = grid.keys.partition_point(|&k| k < lo);
+                while u < grid.keys.len() && grid.keys[u] <= hi {
+                    m.add(&moments[u]);
+                    u += 1;
                 }
             }
         }
