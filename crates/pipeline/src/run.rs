@@ -399,6 +399,9 @@ pub fn segment_with_prompts(
     }
     let n_decided = decided.iter().filter(|d| d.is_some()).count() - classified;
     let coverage = crate::views::Coverage::from_counts(&votes.visible);
+    // The vote counts (18 bytes a point) are needed later only to protect votes; freed
+    // before propagation otherwise, which is where a run's memory peaks.
+    let votes = params.refine.protect_share.is_some().then_some(votes);
     let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, propagation) = crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
     step("propagate", &mut since);
@@ -411,8 +414,8 @@ pub fn segment_with_prompts(
     progress.start("refining", 1);
     let voted = labels.clone();
     let (mut refine, refine_steps) = crate::segment3d::refine::refine_timed(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
-    if let Some(share) = params.refine.protect_share {
-        refine.protected = crate::segment3d::refine::protect(&mut labels, &voted, &votes, share, params.refine.protect_min_views);
+    if let (Some(share), Some(votes)) = (params.refine.protect_share, &votes) {
+        refine.protected = crate::segment3d::refine::protect(&mut labels, &voted, votes, share, params.refine.protect_min_views);
         refine.changed = refine.changed.saturating_sub(refine.protected);
     }
     progress.advance(1);

@@ -180,12 +180,12 @@ pub struct Propagation {
 /// Label undecided points by the majority of their `k` nearest decided points within
 /// `max_dist`; farther ones become `other`. Decided points keep their label.
 pub fn propagate(points: &[Vec3], labels: &[Option<Label>], k: usize, max_dist: f32) -> (Vec<Label>, Propagation) {
-    let decided: Vec<usize> = (0..points.len()).filter(|&i| labels[i].is_some()).collect();
+    let decided: Vec<u32> = (0..points.len() as u32).filter(|&i| labels[i as usize].is_some()).collect();
     let undecided = points.len() - decided.len();
     if undecided == 0 {
         return (labels.iter().map(|l| l.expect("decided")).collect(), Propagation { undecided: 0, from_neighbours: 0, beyond_cap: 0 });
     }
-    let tree = KdTree::build(&decided.iter().map(|&i| points[i]).collect::<Vec<_>>());
+    let tree = KdTree::build_subset(points, &decided);
     let d2max = max_dist * max_dist;
     let mut todo: Vec<u32> = (0..points.len() as u32).filter(|&i| labels[i as usize].is_none()).collect();
     crate::geometry::spatial::kdtree::spatial_order(points, &mut todo);
@@ -199,7 +199,7 @@ pub fn propagate(points: &[Vec3], labels: &[Option<Label>], k: usize, max_dist: 
                 let mut any = false;
                 for &(d2, j) in buf.iter() {
                     if d2 <= d2max {
-                        hist[labels[decided[j as usize]].expect("decided").index()] += 1;
+                        hist[labels[decided[j as usize] as usize].expect("decided").index()] += 1;
                         any = true;
                     }
                 }

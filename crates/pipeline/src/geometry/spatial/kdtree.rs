@@ -107,8 +107,18 @@ fn build_rec(pts: &mut [(Vec3, u32)], offset: usize) -> (Vec<Node>, Vec<Bounds>)
 impl KdTree {
     /// Build over `points` (indices in queries refer to this slice).
     pub fn build(points: &[Vec3]) -> KdTree {
-        let mut both: Vec<(Vec3, u32)> = points.iter().enumerate().map(|(i, &p)| (p, i as u32)).collect();
-        let (nodes, boxes) = if points.is_empty() {
+        Self::build_pairs(points.iter().enumerate().map(|(i, &p)| (p, i as u32)).collect())
+    }
+
+    /// Build over the points `points[subset[k]]`: the tree [`KdTree::build`] makes of them
+    /// gathered into a slice (indices in queries are positions `k` in `subset`), without
+    /// gathering them.
+    pub fn build_subset(points: &[Vec3], subset: &[u32]) -> KdTree {
+        Self::build_pairs(subset.iter().enumerate().map(|(k, &i)| (points[i as usize], k as u32)).collect())
+    }
+
+    fn build_pairs(mut both: Vec<(Vec3, u32)>) -> KdTree {
+        let (nodes, boxes) = if both.is_empty() {
             (vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }], vec![Bounds { lo: Vec3::splat(f32::INFINITY), hi: Vec3::splat(f32::NEG_INFINITY) }])
         } else {
             build_rec(&mut both, 0)

@@ -25,34 +25,24 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
             continue;
         }
         // Own-class neighbours by a filtered query of the one tree; a point whose nearest
-        // points are all of its class has the same neighbours in both, ratio 1. Queries go
-        // in the tree's (spatial) order, each search capped from the previous one's answer
-        // ([`KdTree::knn_chained`]: the same neighbours); the ratios are then put back in
-        // point order, so the statistics below sum in the same order as ever.
-        let first = ctx.voxel * ctx.voxel;
-        let order: Vec<u32> = ctx.tree.order().iter().copied().filter(|&i| labels[i as usize] == c).collect();
-        let mut by_point: Vec<(u32, f32)> = order
+        // points are all of its class has the same neighbours in both, ratio 1 (known without
+        // a query for most points: `pure`).
+        let ratio: Vec<f32> = idx
             .par_iter()
-            .map_init(
-                || (Vec::new(), None, None),
-                |(buf, prev_all, prev_own), &i| {
-                    if pure[i as usize] {
-                        return (i, 1.0);
-                    }
-                    let q = points[i as usize];
-                    ctx.tree.knn_chained(q, p.outlier_k + 1, first, f32::INFINITY, |_| true, prev_all, buf);
-                    if buf.iter().all(|e| labels[e.1 as usize] == c) {
-                        return (i, 1.0);
-                    }
-                    let d_all = mean_dist(buf).max(1e-6);
-                    ctx.tree.knn_chained(q, p.outlier_k + 1, first, f32::INFINITY, |j| labels[j as usize] == c, prev_own, buf);
-                    (i, mean_dist(buf) / d_all)
-                },
-            )
+            .map_init(Vec::new, |buf, &i| {
+                if pure[i as usize] {
+                    return 1.0;
+                }
+                let q = points[i as usize];
+                ctx.tree.knn(q, p.outlier_k + 1, buf);
+                if buf.iter().all(|e| labels[e.1 as usize] == c) {
+                    return 1.0;
+                }
+                let d_all = mean_dist(buf).max(1e-6);
+                ctx.tree.knn_filtered(q, p.outlier_k + 1, f32::INFINITY, |j| labels[j as usize] == c, buf);
+                mean_dist(buf) / d_all
+            })
             .collect();
-        by_point.par_sort_unstable_by_key(|e| e.0);
-        debug_assert!(by_point.iter().map(|e| e.0).eq(idx.iter().copied()));
-        let ratio: Vec<f32> = by_point.into_iter().map(|e| e.1).collect();
         let mu = ratio.iter().map(|&m| m as f64).sum::<f64>() / ratio.len() as f64;
         let var = ratio.iter().map(|&m| (m as f64 - mu).powi(2)).sum::<f64>() / ratio.len() as f64;
         let limit = (mu + p.outlier_alpha as f64 * var.sqrt()).max(p.outlier_min_ratio as f64) as f32;
