@@ -217,47 +217,8 @@ enum Node {
     Leaf { probs: Vec<f32> },
 }
 
-/// A grown tree laid out for prediction: 16-byte nodes (a leaf's class distribution in one
-/// array per tree, not a separate allocation per leaf), so a walk down stays in cache.
-struct Tree {
-    nodes: Vec<Flat>,
-    probs: Vec<f32>,
-}
-
-/// A node of a [`Tree`]: `feature` [`LEAF`] marks a leaf, whose distribution starts at
-/// `left` in the tree's `probs`.
-#[derive(Clone, Copy)]
-struct Flat {
-    feature: u16,
-    threshold: f32,
-    left: u32,
-    right: u32,
-}
-
-/// The `feature` of a leaf in [`Flat`].
-const LEAF: u16 = u16::MAX;
-
-impl Tree {
-    fn from_nodes(nodes: Vec<Node>) -> Tree {
-        let mut probs = Vec::new();
-        let nodes = nodes
-            .into_iter()
-            .map(|nd| match nd {
-                Node::Split { feature, threshold, left, right } => Flat { feature, threshold, left, right },
-                Node::Leaf { probs: p } => {
-                    let at = probs.len() as u32;
-                    probs.extend(p);
-                    Flat { feature: LEAF, threshold: 0.0, left: at, right: 0 }
-                }
-            })
-            .collect();
-        Tree { nodes, probs }
-    }
-}
-
 struct Forest {
-    trees: Vec<Tree>,
-    n_classes: usize,
+    trees: Vec<Vec<Node>>,
 }
 
 fn gini(counts: &[u32], n: u32) -> f32 {
@@ -353,22 +314,26 @@ impl Forest {
                 let mut idx: Vec<u32> = (0..y.len() as u32).collect();
                 let mut nodes = Vec::new();
                 grow(&Train { x, nf, y, n_classes, p }, &mut idx, 0, &mut rng, &mut nodes);
-                Tree::from_nodes(nodes)
+                nodes
             })
             .collect();
-        Forest { trees, n_classes }
+        Forest { trees }
     }
 
     fn predict(&self, f: &[f32], probs: &mut [f32]) {
         probs.iter_mut().for_each(|p| *p = 0.0);
         for t in &self.trees {
-            let mut nd = t.nodes[0];
-            while nd.feature != LEAF {
-                nd = t.nodes[if f[nd.feature as usize] < nd.threshold { nd.left } else { nd.right } as usize];
-            }
-            let lp = &t.probs[nd.left as usize..nd.left as usize + self.n_classes];
-            for (a, b) in probs.iter_mut().zip(lp) {
-                *a += b;
+            let mut n = 0usize;
+            loop {
+                match &t[n] {
+                    Node::Split { feature, threshold, left, right } => n = if f[*feature as usize] < *threshold { *left as usize } else { *right as usize },
+                    Node::Leaf { probs: lp } => {
+                        for (a, b) in probs.iter_mut().zip(lp) {
+                            *a += b;
+                        }
+                        break;
+                    }
+                }
             }
         }
     }
