@@ -112,10 +112,43 @@ const GROUP_MAX: usize = 64;
 
 #[cfg(test)]
 mod tests {
+    use super::pure_points;
     use crate::geometry::Vec3;
-    use crate::segment3d::refine::context::{DECK, PIER};
-    use crate::segment3d::refine::refine;
+    use crate::segment3d::refine::context::{Context, DECK, PARAPET, PIER};
     use crate::segment3d::refine::tests::{only, patch};
+    use crate::segment3d::refine::{refine, RefineParams};
+
+    #[test]
+    fn a_point_taken_as_pure_has_only_its_own_class_among_its_nearest() {
+        // A jittered slab, deck with a parapet band across it and scattered parapet points in
+        // one corner (mixed neighbourhoods), in scan-like rows.
+        let mut pts = Vec::new();
+        let mut labels = Vec::new();
+        let mut r = crate::geometry::Rng::new(3);
+        for i in 0..240 {
+            for j in 0..60 {
+                let q = Vec3::new(i as f32 * 0.05, j as f32 * 0.2, r.range(-0.01, 0.01) as f32);
+                let l = if (5.0..5.3).contains(&q.x) || (q.x < 1.5 && q.y < 2.0 && r.f64() < 0.1) { PARAPET } else { DECK };
+                pts.push(q);
+                labels.push(l);
+            }
+        }
+        let p = RefineParams::default();
+        let ctx = Context::new(&pts, Vec3::Z, 0.1, &p);
+        let k = p.outlier_k + 1;
+        let pure = pure_points(&ctx, &labels, k);
+        let mut buf = Vec::new();
+        for (i, &is) in pure.iter().enumerate() {
+            if is {
+                ctx.tree.knn(pts[i], k, &mut buf);
+                assert!(buf.iter().all(|e| labels[e.1 as usize] == labels[i]), "point {i} at {:?}", pts[i]);
+            }
+        }
+        let share = pure.iter().filter(|&&b| b).count() as f64 / pts.len() as f64;
+        assert!(share > 0.5, "most of the slab is one class: {share}");
+        let corner = (0..pts.len()).filter(|&i| pts[i].x < 1.0 && pts[i].y < 1.5);
+        assert!(corner.clone().all(|i| !pure[i]), "the mixed corner needs its searches");
+    }
 
     #[test]
     fn a_few_pier_points_inside_the_deck_are_relabelled_and_a_sparse_far_pier_is_not() {
