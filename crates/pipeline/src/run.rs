@@ -14,6 +14,7 @@ use crate::geometry::spatial::voxel::VoxelGrid;
 use crate::labels::Label;
 use crate::params::Params;
 use crate::progress::Progress;
+use crate::segment3d::{timed, StepTimings};
 use crate::views::auto_voxel_size;
 use crate::views::candidates::rings;
 use crate::views::coverage::{frame_tightly, in_view, select_coverage, tile_candidates};
@@ -287,9 +288,9 @@ pub struct SegmentTimings {
     pub refine: f64,
     /// Voting's steps: `count` (back-projection), `decide`, `unseen` (the segmenter's own
     /// prediction, when `vote.unseen` asks for it), `propagate`, in wall seconds.
-    pub voting_steps: Vec<(String, f64)>,
-    /// Refinement's steps ([`crate::segment3d::refine::StepTimings`]).
-    pub refine_steps: crate::segment3d::refine::StepTimings,
+    pub voting_steps: StepTimings,
+    /// Refinement's steps ([`crate::segment3d::refine::refine_timed`]).
+    pub refine_steps: StepTimings,
 }
 
 /// Result of [`segment`].
@@ -372,30 +373,25 @@ pub fn segment_with_prompts(
     }
     let t1 = Instant::now();
     progress.start("voting", 1);
-    let mut vsteps = Vec::new();
-    let mut step = |name: &str, since: &mut Instant| {
-        vsteps.push((name.to_string(), since.elapsed().as_secs_f64()));
-        *since = Instant::now();
-    };
-    let mut since = Instant::now();
-    let votes = crate::segment3d::vote::count(&cloud.points, &mv.views, &masks);
-    step("count", &mut since);
-    let mut decided = crate::segment3d::vote::decide(&votes, params.vote.rule);
-    step("decide", &mut since);
+    let mut vsteps = StepTimings::new();
+    let votes = timed(&mut vsteps, "count", || crate::segment3d::vote::count(&cloud.points, &mv.views, &masks));
+    let mut decided = timed(&mut vsteps, "decide", || crate::segment3d::vote::decide(&votes, params.vote.rule));
     let mut classified = 0;
     if params.vote.unseen == crate::segment3d::vote::UnseenRule::Classifier {
-        let unseen: Vec<u32> = (0..cloud.len() as u32).filter(|&i| votes.visible[i as usize] == 0).collect();
-        let annotated: Vec<crate::infer::Prompt> =
-            prompts.iter().map(|(v, m)| crate::infer::Prompt { view: &mv.views[*v], mask: m, annotated: true }).collect();
-        if !unseen.is_empty() {
-            if let Some(labels) = seg.classify_points(&annotated, &unseen).map_err(|e| Error::Segmenter { view: prompts[0].0, message: e.to_string() })? {
-                for (&i, l) in unseen.iter().zip(labels) {
-                    decided[i as usize] = Some(l);
+        timed(&mut vsteps, "unseen", || -> Result<()> {
+            let unseen: Vec<u32> = (0..cloud.len() as u32).filter(|&i| votes.visible[i as usize] == 0).collect();
+            let annotated: Vec<crate::infer::Prompt> =
+                prompts.iter().map(|(v, m)| crate::infer::Prompt { view: &mv.views[*v], mask: m, annotated: true }).collect();
+            if !unseen.is_empty() {
+                if let Some(labels) = seg.classify_points(&annotated, &unseen).map_err(|e| Error::Segmenter { view: prompts[0].0, message: e.to_string() })? {
+                    for (&i, l) in unseen.iter().zip(labels) {
+                        decided[i as usize] = Some(l);
+                    }
+                    classified = unseen.len();
                 }
-                classified = unseen.len();
             }
-        }
-        step("unseen", &mut since);
+            Ok(())
+        })?;
     }
     let n_decided = decided.iter().filter(|d| d.is_some()).count() - classified;
     let coverage = crate::views::Coverage::from_counts(&votes.visible);
@@ -403,8 +399,8 @@ pub fn segment_with_prompts(
     // before propagation otherwise, which is where a run's memory peaks.
     let votes = params.refine.protect_share.is_some().then_some(votes);
     let cap = params.vote.cap(mv.voxel_size);
-    let (mut labels, propagation) = crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
-    step("propagate", &mut since);
+    let (mut labels, propagation) =
+        timed(&mut vsteps, "propagate", || crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap));
     progress.advance(1);
     let t_vote = t1.elapsed().as_secs_f64();
     if cancelled() {

@@ -71,24 +71,11 @@ pub use report::RefineReport;
 
 use crate::geometry::Vec3;
 use crate::labels::Label;
+use crate::segment3d::{timed, StepTimings};
 use context::{Context, Proposals};
 
 /// A pass as the driver runs it: it reads the labels and proposes.
 type Pass<'a> = (&'static str, &'a dyn Fn(&[Label], &mut Proposals, &mut RefineReport));
-
-/// Wall seconds of each step of one refinement, in the order run: every pass's proposing by
-/// its name, each stage's applying as `apply:<first pass>`, and the shared structures
-/// (`context`: the k-d tree; `planes`: the plane model; `cells`: the component cells).
-/// Not part of [`RefineReport`], which is deterministic.
-pub type StepTimings = Vec<(String, f64)>;
-
-/// Time `f` into `t` under `name`.
-fn timed<R>(t: &mut StepTimings, name: &str, f: impl FnOnce() -> R) -> R {
-    let t0 = std::time::Instant::now();
-    let r = f();
-    t.push((name.to_string(), t0.elapsed().as_secs_f64()));
-    r
-}
 
 /// Run one stage: every pass that is on proposes, in order, then the proposals are applied.
 fn stage(ctx: &Context, labels: &mut [Label], rep: &mut RefineReport, t: &mut StepTimings, passes: &[Pass]) {
@@ -107,7 +94,10 @@ pub fn refine(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &R
     refine_timed(points, labels, up, voxel, p).0
 }
 
-/// [`refine`], also returning how long each step took.
+/// [`refine`], also returning how long each step took: every pass's proposing by its name,
+/// each stage's applying as `apply:<first pass>`, and the shared structures (`context`: the
+/// k-d tree; `planes`: the plane model; `cells`: the component cells). Not part of
+/// [`RefineReport`], which is deterministic.
 pub fn refine_timed(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> (RefineReport, StepTimings) {
     let mut rep = RefineReport::default();
     let mut t = StepTimings::new();
