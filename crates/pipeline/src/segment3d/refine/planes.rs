@@ -321,15 +321,15 @@ pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &R
             .filter(|h| h.0 >= min_support)
             .map(|&(_, _, n, d)| {
                 let inl: Vec<usize> = (0..rest.len()).filter(|&i| (n.dot(rest[i]) - d).abs() <= inlier).collect();
-                largest_piece(&rest, &inl, cell)
+                (largest_piece(&rest, &inl, cell), (n, d))
             })
-            .max_by(|a, b| a.len().cmp(&b.len()).then(std::cmp::Ordering::Greater));
-        let Some(piece) = best else { break };
+            .max_by(|a, b| a.0.len().cmp(&b.0.len()).then(std::cmp::Ordering::Greater));
+        let Some((piece, hyp_plane)) = best else { break };
         if piece.len() < min_support {
             break;
         }
         let inl: Vec<Vec3> = piece.iter().map(|&i| rest[i]).collect();
-        let Some((n, d)) = crate::geometry::pca::fit_plane(&inl) else { break };
+        let Some((n, d)) = crate::geometry::pca::fit_plane_trimmed(&inl, Some(hyp_plane)) else { break };
         let height = inl.iter().map(|q| q.dot(up)).sum::<f32>() / inl.len() as f32;
         let cells = inl.iter().map(|&q| grid.key(q)).collect();
         out.push(Plane { n, d, support: inl.len(), height, cells });
