@@ -178,6 +178,34 @@ mod tests {
     }
 
     #[test]
+    fn a_kerb_top_along_a_long_deck_is_not_taken_into_the_road_plane() {
+        // A level road 400 m x 10 m at 0.5 m, a parapet wall along its edge (y 10.4, from 0.25
+        // to 1 m) and, over the last 150 m, the kerb's top (0.2 m up) and the wall's foot row
+        // (0.5 m) voted deck: 7 % of the deck, inside the half-metre RANSAC band of a 1 m
+        // voxel. Their plain fit tilts the road across by 0.012, the road's tolerance grows to
+        // 0.2 m and the kerb's top lies within it; the trimmed fit keeps the road level, the
+        // tolerance is its floor and both rows stand above it.
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::ZERO, Vec3::X * 0.5, Vec3::Y * 0.5, 800, 20);
+        let n_road = pts.len();
+        patch(&mut pts, Vec3::new(250.0, 10.1, 0.2), Vec3::X * 0.25, Vec3::Y, 600, 1);
+        let n_kerb = pts.len();
+        patch(&mut pts, Vec3::new(250.0, 10.4, 0.5), Vec3::X * 0.25, Vec3::Y, 600, 1);
+        let n_wrong = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 10.4, 0.25), Vec3::X * 0.25, Vec3::Z * 0.25, 1600, 4);
+        let mut lab: Vec<_> = (0..pts.len()).map(|i| if i < n_wrong { DECK } else { PARAPET }).collect();
+        let before = lab.clone();
+        let r = refine(&pts, &mut lab, Vec3::Z, 1.0, &only("deck_top"));
+        let parapet = lab[n_road..n_wrong].iter().filter(|&&l| l == PARAPET).count();
+        assert!(parapet * 10 >= (n_wrong - n_road) * 9, "{parapet} of {} points parapet: {r:?}", n_wrong - n_road);
+        assert!(lab[..n_road] == before[..n_road] && lab[n_wrong..] == before[n_wrong..], "road and wall stay: {r:?}");
+        let mut plain = before.clone();
+        refine(&pts, &mut plain, Vec3::Z, 1.0, &RefineParams { plane_trim: false, ..only("deck_top") });
+        let kept = plain[n_road..n_kerb].iter().filter(|&&l| l == DECK).count();
+        assert!(kept * 2 > n_kerb - n_road, "with the plain fit the kerb's top stays on the road ({kept} deck)");
+    }
+
+    #[test]
     fn a_crowned_road_in_a_superelevation_transition_is_left_alone() {
         // Valid but unusual: a 10 m carriageway whose crossfall turns along 40 m from a crown
         // (2.5 % to each edge) to one-way 2.5 %: no plane holds it, heights depart from the

@@ -76,6 +76,11 @@ pub struct RefineParams {
     /// undersides with no cap straight below them (a cap's top voted deck is not a deeper
     /// deck); see [`crate::segment3d::refine::deck_bottom`].
     pub underside_over_air: bool,
+    /// Each RANSAC plane is refitted by least trimmed squares where its piece is one surface
+    /// with a few outliers ([`crate::geometry::pca::fit_plane_trimmed`]); off: the plain
+    /// least-squares fit of the piece. A kerb's top inside the half-metre band of a 500 m road
+    /// tilted its plain fit by 0.002, decimetres at the ends.
+    pub plane_trim: bool,
     /// The road is the deck-top plane plus a profile along the bridge where the deck's heights
     /// depart from that plane (a crest, a sag, a grade the plane does not follow), see
     /// [`crate::segment3d::refine::road`]; off: the plane alone.
@@ -194,6 +199,7 @@ impl Default for RefineParams {
             bottom_by_depth: true,
             bottom_on_plane: true,
             underside_over_air: true,
+            plane_trim: true,
             road_profile: true,
             road_bin: 2.0,
             road_tol_floor: 0.05,

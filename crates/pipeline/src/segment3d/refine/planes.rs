@@ -329,7 +329,8 @@ pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &R
             break;
         }
         let inl: Vec<Vec3> = piece.iter().map(|&i| rest[i]).collect();
-        let Some((n, d)) = crate::geometry::pca::fit_plane_trimmed(&inl, Some(hyp_plane)) else { break };
+        let fit = if p.plane_trim { crate::geometry::pca::fit_plane_trimmed(&inl, Some(hyp_plane)) } else { crate::geometry::pca::fit_plane(&inl) };
+        let Some((n, d)) = fit else { break };
         let height = inl.iter().map(|q| q.dot(up)).sum::<f32>() / inl.len() as f32;
         let cells = inl.iter().map(|&q| grid.key(q)).collect();
         out.push(Plane { n, d, support: inl.len(), height, cells });
