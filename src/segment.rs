@@ -247,8 +247,11 @@ pub fn run_segment(
         pipeline::run::validate_prompt(prompt, view, allowed).with_context(|| format!("the prompt of view {v}"))?;
     }
     let threads = ort_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
+    let t_setup = Instant::now();
     let seg = make_segmenter(kind, model, ort_lib, threads, cloud, &mv, params)?;
+    let setup = t_setup.elapsed().as_secs_f64();
     let result = pipeline::run::segment_with_prompts(cloud, &mv, seg.as_ref(), prompts, params, &|| false, progress)?;
-    let summary = summary_json(cloud, &mv, &result, params, seg.name(), t0.elapsed().as_secs_f64(), allowed);
+    let mut summary = summary_json(cloud, &mv, &result, params, seg.name(), t0.elapsed().as_secs_f64(), allowed);
+    summary["timings"]["segmenter_setup"] = json!(setup);
     Ok((mv, result, summary))
 }

@@ -274,7 +274,7 @@ fn segment_labels_every_point_from_one_annotated_view() {
     assert!(summary["prompt"]["can_contain"].as_array().unwrap().iter().any(|c| c == "deck"), "{}", summary["prompt"]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(stderr.contains("warning: not annotated in the prompt") && stderr.contains("light"), "{stderr}");
-    assert!(summary["timings"]["inference_2d"].as_f64().is_some(), "{summary}");
+    assert!(summary["timings"]["inference_2d"].as_f64().is_some() && summary["timings"]["segmenter_setup"].as_f64().is_some_and(|s| s > 0.0), "{summary}");
     assert!(d.join("out.json").exists() && d.join("dump/prompt_000.png").exists() && d.join("dump/mask_001.png").exists());
     let labelled = pipeline::io::read_file(std::fs::File::open(d.join("out.ply")).unwrap(), Some("out.ply"), &Default::default()).unwrap();
     assert_eq!(labelled.len(), cloud.len());

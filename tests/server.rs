@@ -27,7 +27,7 @@ async fn full_flow_gives_the_labels_of_the_cli_and_every_documented_route_is_rou
     let id = job["id"].as_str().unwrap();
     let done = wait_for(&c, &s.url, &format!("/v1/jobs/{id}"), None, &["queued", "running"]).await;
     assert_eq!(done["status"], "succeeded", "{done}");
-    assert!(done["timings"]["inference_2d"].as_f64().unwrap() > 0.0, "{done}");
+    assert!(done["timings"]["inference_2d"].as_f64().unwrap() > 0.0 && done["timings"]["segmenter_setup"].as_f64().unwrap() > 0.0, "{done}");
     let ply = c.get(format!("{}/v1/jobs/{id}/result.ply", s.url)).send().await.unwrap().bytes().await.unwrap();
     let served = labels_of(&ply);
 

@@ -151,6 +151,8 @@ fn main() {
     // Per refinement pass: (family, mean IoU with the pass off - with every pass on) per scan.
     let mut pass_delta: Vec<Vec<(BridgeKind, f64)>> = vec![Vec::new(); pipeline::segment3d::refine::PASSES.len()];
     let mut refine_secs: Vec<f64> = Vec::new();
+    // Per refinement pass: its proposing's seconds, summed over the scans.
+    let mut pass_secs: Vec<f64> = vec![0.0; pipeline::segment3d::refine::PASSES.len()];
     for case in &suite {
         let t = std::time::Instant::now();
         let cloud = generate(&case.synth(points), &Silent);
@@ -182,8 +184,11 @@ fn main() {
         if passes_on {
             let t = std::time::Instant::now();
             let mut base = voted_labels.clone();
-            pipeline::segment3d::refine::refine(&cloud.points, &mut base, mv.frame.up, mv.voxel_size, &params.refine);
+            let (_, steps) = pipeline::segment3d::refine::refine_timed(&cloud.points, &mut base, mv.frame.up, mv.voxel_size, &params.refine);
             refine_secs.push(t.elapsed().as_secs_f64());
+            for (k, pass) in pipeline::segment3d::refine::PASSES.iter().enumerate() {
+                pass_secs[k] += steps.iter().filter(|(name, _)| name == pass).map(|(_, s)| s).sum::<f64>();
+            }
             let base_iou = evaluate(&base, &truth).mean_iou;
             for (k, pass) in pipeline::segment3d::refine::PASSES.iter().enumerate() {
                 // Toggle the pass: off when the parameters run it, on when they skip it.
@@ -260,18 +265,20 @@ fn main() {
         let secs = refine_secs.iter().sum::<f64>() / refine_secs.len().max(1) as f64;
         println!("## Refinement passes: mean IoU change when the pass is toggled (points), per family: mean / worst scan / best scan\n");
         println!("Each pass the parameters run is switched off (a positive change: the pass costs accuracy there); each they skip (marked *) is switched on. Whole refinement: {secs:.2} s per scan on average.\n");
-        println!("| pass | beam mean | beam worst | beam best | suspension mean | suspension worst | suspension best |");
-        println!("|---|---|---|---|---|---|---|");
+        // One column triple per family in the set, then the pass's own time (its proposing; the
+        // stage's applying and the shared context, planes and cells are not any one pass's).
+        let head: String = families.iter().map(|f| format!(" {f:?} mean | {f:?} worst | {f:?} best |")).collect();
+        println!("| pass |{head} proposing s per scan |");
+        println!("|---|{}---|", "---|---|---|".repeat(families.len()));
         for (k, pass) in pipeline::segment3d::refine::PASSES.iter().enumerate() {
             let fam = |kind: BridgeKind| {
                 let v: Vec<f64> = pass_delta[k].iter().filter(|d| d.0 == kind).map(|d| d.1).collect();
                 let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
                 (mean, v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max))
             };
-            let (bm, bw, bb) = fam(Beam);
-            let (sm, sw, sb) = fam(Suspension);
+            let cols: String = families.iter().map(|&f| fam(f)).map(|(m, w, b)| format!(" {m:+.2} | {w:+.2} | {b:+.2} |")).collect();
             let mark = if params.refine.off.iter().any(|o| o == pass) { " *" } else { "" };
-            println!("| {pass}{mark} | {bm:+.2} | {bw:+.2} | {bb:+.2} | {sm:+.2} | {sw:+.2} | {sb:+.2} |");
+            println!("| {pass}{mark} |{cols} {:.3} |", pass_secs[k] / refine_secs.len().max(1) as f64);
         }
         println!();
     }

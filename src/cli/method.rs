@@ -366,11 +366,14 @@ pub(super) fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     let prompt_path = a.out.join("prompt.png");
     files::write_bytes(&prompt_path, &crate::imageio::encode_png(prompt.width, prompt.height, 1, &pipeline::labels::Label::ids(&prompt.data))?)?;
     crate::views::write_views(&a.out.join("views"), &cloud, &mv, &params)?;
+    let t_setup = Instant::now();
     let seg = crate::segment::make_segmenter(crate::segment::SegmenterKind::Builtin, None, None, 1, &cloud, &mv, &params)?;
+    let setup = t_setup.elapsed().as_secs_f64();
     let t0 = Instant::now();
     let result = pipeline::run::segment(&cloud, &mv, seg.as_ref(), &prompt, &params, &|| false, &bar)?;
     bar.bar.finish_and_clear();
     let mut summary = crate::segment::summary_json(&cloud, &mv, &result, &params, seg.name(), t0.elapsed().as_secs_f64(), None);
+    summary["timings"]["segmenter_setup"] = json!(setup);
     let out = a.out.join("labelled.ply");
     crate::segment::write_outputs(&out, &mut cloud, &result.labels, &mv, &params, &mut summary)?;
     let report = pipeline::metrics::evaluate(&result.labels, &truth);

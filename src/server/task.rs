@@ -304,9 +304,12 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
         pipeline::run::validate_prompt(mask, view, spec.classes.as_deref())?;
     }
     let threads = rayon::current_num_threads();
+    let t_setup = Instant::now();
     let seg = crate::segment::make_segmenter(settings.segmenter.kind(), spec.seggpt_model.as_deref(), None, threads, &cloud, &mv, params)?;
+    let setup = t_setup.elapsed().as_secs_f64();
     let result = pipeline::run::segment_with_prompts(&cloud, &mv, seg.as_ref(), &prompts, params, &|| false, progress)?;
     let mut summary = crate::segment::summary_json(&cloud, &mv, &result, params, seg.name(), t_all.elapsed().as_secs_f64(), spec.classes.as_deref());
+    summary["timings"]["segmenter_setup"] = serde_json::json!(setup);
     let t_inventory = Instant::now();
     let inventory = crate::segment::inventory(&mut cloud, &result.labels, &mv, params);
     summary["inventory"] = crate::segment::instance_counts(&inventory);
