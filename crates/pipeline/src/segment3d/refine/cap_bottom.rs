@@ -6,6 +6,10 @@
 //! there. Within such a face's footprint (its cells and their neighbours), pier points more
 //! than `deck_top_tol` above it and cap points more than that below it are re-examined, own
 //! class excluded.
+//!
+//! Off by default since 2026-12-17 (`refine.off`): in the tuning set's per-pass ablation at
+//! that day's defaults it moved no family's mean by more than 0.01 points (docs/quality.md,
+//! "the passes at 2026-12-17's defaults"); it stays for scans that make the error it fixes.
 
 use crate::labels::Label;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PIER, PIER_CAP};

@@ -6,6 +6,10 @@
 //! `parapet_min_elongation` times as long as wide are something standing on the deck (a
 //! vehicle, a kiosk), and become `other`. A curved parapet is wide across its chord but many
 //! times longer, so it stays.
+//!
+//! Off by default since 2026-12-17 (`refine.off`): in the tuning set's per-pass ablation at
+//! that day's defaults it moved no family's mean by more than 0.01 points (docs/quality.md,
+//! "the passes at 2026-12-17's defaults"); it stays for scans that make the error it fixes.
 
 use crate::geometry::Vec3;
 use crate::labels::{Label, OTHER};
@@ -72,7 +76,10 @@ mod tests {
         truth.resize(pts.len(), OTHER);
         let mut lab = truth.clone();
         lab[n0..].fill(PARAPET);
-        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
+        // Every pass but short_lines (the pass is off by default since 2026-12-17: the suite never
+        // made this error).
+        let every = RefineParams { off: vec!["short_lines".into()], ..RefineParams::default() };
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &every);
         let vehicle_parapet = lab[n0..].iter().filter(|&&l| l == PARAPET).count();
         let wall_kept = (0..n0).filter(|&i| truth[i] == PARAPET && lab[i] == PARAPET).count();
         let wall = truth[..n0].iter().filter(|&&l| l == PARAPET).count();

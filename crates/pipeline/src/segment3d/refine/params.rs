@@ -33,9 +33,12 @@ pub struct RefineParams {
     /// Fewest views that must have seen a point for its vote to be protected.
     pub protect_min_views: u16,
     /// Passes switched off, by name (see [`PASSES`]), for ablations and for scans where a
-    /// pass's assumption does not hold. Default: `short_lines`, which never raised a scan's
-    /// mean IoU in the tuning set's per-pass ablation and lowered suspension bridges' by 0.15
-    /// on average (docs/quality.md); `[]` switches it back on.
+    /// pass's assumption does not hold. Default: the passes that do not earn their place in
+    /// the tuning set's per-pass ablation (docs/quality.md): `short_lines`, which never raised
+    /// a scan's mean IoU and lowered suspension bridges' by 0.15 on average; and, since
+    /// 2026-12-17, `cap_bottom`, `compact_parapets` and `small_components`, each within
+    /// ±0.01 of no change on every family's mean (compact_parapets changed no scan at all),
+    /// for 3, 12 and 1 ms a 400 000-point scan. `[]` switches them all back on.
     pub off: Vec<String>,
     /// Statistical outlier filter: neighbours.
     pub outlier_k: usize,
@@ -183,7 +186,7 @@ impl Default for RefineParams {
             enabled: true,
             protect_share: None,
             protect_min_views: 3,
-            off: vec!["short_lines".to_string()],
+            off: ["short_lines", "cap_bottom", "compact_parapets", "small_components"].map(String::from).to_vec(),
             outlier_k: 8,
             outlier_alpha: 3.0,
             outlier_min_ratio: 2.0,

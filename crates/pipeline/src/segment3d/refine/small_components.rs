@@ -1,6 +1,10 @@
 //! Pass `small_components`: components of fewer than `min_component_points` points (cells of
 //! `adjacency`, 26-connected) are re-examined, own class allowed. Not the linear classes: a
 //! sparsely sampled suspender is a string of tiny pieces, whole nonetheless.
+//!
+//! Off by default since 2026-12-17 (`refine.off`): in the tuning set's per-pass ablation at
+//! that day's defaults it moved no family's mean by more than 0.01 points (docs/quality.md,
+//! "the passes at 2026-12-17's defaults"); it stays for scans that make the error it fixes.
 
 use crate::labels::Label;
 use crate::segment3d::refine::cells::{Cell, CellIndex};
