@@ -16,6 +16,7 @@
 //! | 2 | [`seam`] | a parapet's foot voted deck just above the road |
 //! | 3 | [`short_lines`] | short linear fragments of cables, suspenders, lights (off by default) |
 //! | 4 | [`pole_extended`] | light poles grown down to the road |
+//! | 4 | [`suspender_top`] | hangers grown up to the cable |
 //! | 5 | [`low_piers`] | piers rise from the ground to their cap |
 //! | 6 | [`columns`] | pier columns as prisms: the pier/cap boundary from the cap's overhang |
 //! | 7 | [`compact_parapets`] | parapets are long and thin; a compact one is a vehicle |
@@ -63,6 +64,7 @@ pub mod road;
 pub mod seam;
 pub mod short_lines;
 pub mod small_components;
+pub mod suspender_top;
 pub mod unsupported;
 
 pub use params::{RefineParams, PASSES};
@@ -127,7 +129,16 @@ pub fn refine_timed(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32,
     );
     stage(ctx, labels, &mut rep, &mut t, &[("short_lines", &|l, props, r| short_lines::propose(ctx, l, props, r))]);
     // The road is the deck top found before the plane passes relabelled.
-    stage(ctx, labels, &mut rep, &mut t, &[("pole_extended", &|l, props, r| pole_extended::propose(ctx, model, l, props, r))]);
+    stage(
+        ctx,
+        labels,
+        &mut rep,
+        &mut t,
+        &[
+            ("pole_extended", &|l, props, r| pole_extended::propose(ctx, model, l, props, r)),
+            ("suspender_top", &|l, props, r| suspender_top::propose(ctx, l, props, r)),
+        ],
+    );
     stage(ctx, labels, &mut rep, &mut t, &[("low_piers", &|l, props, r| low_piers::propose(ctx, l, props, r))]);
     if p.columns {
         stage(ctx, labels, &mut rep, &mut t, &[("columns", &|l, props, r| columns::propose(ctx, l, props, r))]);

@@ -2,7 +2,7 @@
 
 /// The refinement's passes, by the name of their counter in [`super::RefineReport`], in the order
 /// they run; each can be switched off with `refine.off`.
-pub const PASSES: [&str; 15] = [
+pub const PASSES: [&str; 16] = [
     "outliers",
     "deck_top",
     "deck_bottom",
@@ -13,6 +13,7 @@ pub const PASSES: [&str; 15] = [
     "seam",
     "short_lines",
     "pole_extended",
+    "suspender_top",
     "low_piers",
     "columns",
     "compact_parapets",
@@ -122,6 +123,10 @@ pub struct RefineParams {
     /// light, metres (a pole's radius plus noise; under the 0.6 m between a kerb-side pole
     /// and its railing).
     pub pole_radius: f32,
+    /// How far above a hanger's highest point the `suspender_top` pass follows its axis,
+    /// metres: 3, above the 2.3 m of hanger measured voted cable below the main cable on the
+    /// tuning set's suspension bridges (the walk stops earlier where the cable begins).
+    pub suspender_reach: f32,
     /// Component stage: cell size, metres (`None`: 2 voxel lengths).
     pub adjacency: Option<f32>,
     /// Component stage: smaller components are re-examined.
@@ -216,6 +221,7 @@ impl Default for RefineParams {
             min_line_length: 2.0,
             pole_fit_height: 2.0,
             pole_radius: 0.25,
+            suspender_reach: 3.0,
             adjacency: None,
             min_component_points: 5,
             pier_min_height: 1.5,
@@ -271,6 +277,7 @@ impl RefineParams {
         len("min_line_length", self.min_line_length, 1e-3, MAX_LENGTH_M)?;
         len("pole_fit_height", self.pole_fit_height, 1e-3, 100.0)?;
         len("pole_radius", self.pole_radius, 1e-3, 10.0)?;
+        len("suspender_reach", self.suspender_reach, 0.0, 100.0)?;
         len("column_margin", self.column_margin, 1e-4, 10.0)?;
         len("deck_bottom_tol", self.deck_bottom_tol, 1e-4, 10.0)?;
         len("parapet_max_width", self.parapet_max_width, 1e-3, 100.0)?;

@@ -46,6 +46,8 @@ pub struct RefineReport {
     pub compact_parapets: usize,
     /// Points set to light by growing light poles down to the road.
     pub pole_extended: usize,
+    /// Cable points set to suspender by growing hangers up to the cable.
+    pub suspender_top: usize,
     /// Points set to pier by the column rule (inside a column's footprint, below its cap).
     pub column_to_pier: usize,
     /// Pier points set to pier cap by the column rule (at or above the cap's bottom).
