@@ -87,24 +87,34 @@ pub fn fit_plane_trimmed(pts: &[Vec3], start: Option<(Vec3, f32)>) -> Option<(Ve
     let residuals = |(n, d): (Vec3, f32)| -> Vec<f32> { pts.iter().map(|q| (n.dot(*q) - d).abs()).collect() };
     let half = (pts.len() / 2).max(3);
     // The sum of the squared residuals of the nearer half.
-    let trimmed = |f: (Vec3, f32)| -> f64 {
-        let mut sq: Vec<f64> = residuals(f).into_iter().map(|r| r as f64 * r as f64).collect();
+    let trimmed = |res: &[f32]| -> f64 {
+        let mut sq: Vec<f64> = res.iter().map(|&r| r as f64 * r as f64).collect();
         sq.select_nth_unstable_by(half - 1, f64::total_cmp).0.iter().sum()
     };
-    let (mut best, mut fit) = std::iter::once(plain).chain(start).map(|f| (trimmed(f), f)).min_by(|a, b| a.0.total_cmp(&b.0)).expect("the plain fit");
+    // Each fit's residuals are computed once: for its score and, when it is kept, for the
+    // next half.
+    let (mut best, mut fit, mut res) = std::iter::once(plain)
+        .chain(start)
+        .map(|f| {
+            let r = residuals(f);
+            (trimmed(&r), f, r)
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .expect("the plain fit");
+    let mut order: Vec<u32> = Vec::with_capacity(pts.len());
     for _ in 0..TRIM_ROUNDS {
-        let res = residuals(fit);
-        let mut order: Vec<u32> = (0..pts.len() as u32).collect();
+        order.clear();
+        order.extend(0..pts.len() as u32);
         order.select_nth_unstable_by(half - 1, |&a, &b| res[a as usize].total_cmp(&res[b as usize]));
         let sel: Vec<Vec3> = order[..half].iter().map(|&k| pts[k as usize]).collect();
         let Some(next) = fit_plane(&sel) else { break };
-        let score = trimmed(next);
+        let next_res = residuals(next);
+        let score = trimmed(&next_res);
         if score >= best {
             break;
         }
-        (best, fit) = (score, next);
+        (best, fit, res) = (score, next, next_res);
     }
-    let mut res = residuals(fit);
     let band = TRIM_SIGMAS * 1.4826 * *res.select_nth_unstable_by(pts.len() / 2, f32::total_cmp).1;
     let (n, d) = fit;
     let sel: Vec<Vec3> = pts.iter().copied().filter(|q| (n.dot(*q) - d).abs() <= band).collect();
