@@ -17,6 +17,22 @@ use crate::segment3d::refine::context::{Context, Proposal, Proposals, LIGHT};
 use crate::segment3d::refine::planes::PlaneModel;
 use crate::segment3d::refine::report::RefineReport;
 
+/// The centroid and upward axis of `pts` when they are a near-vertical line: at least 10
+/// points, linearity ≥ `min_linearity`, the axis within `acos(cos_a)` of `up`. The end of a
+/// pole here, the top of a hanger in [`super::suspender_top`].
+pub(super) fn vertical_line(pts: &[Vec3], up: Vec3, min_linearity: f32, cos_a: f32) -> Option<(Vec3, Vec3)> {
+    if pts.len() < 10 {
+        return None;
+    }
+    let (c, cov) = covariance(pts.iter().copied());
+    let (vals, vecs) = symmetric_eigen(cov);
+    let d = vecs[0];
+    if vals[0] <= 0.0 || (vals[0] - vals[1]) / vals[0] < min_linearity || d.dot(up).abs() < cos_a {
+        return None;
+    }
+    Some((c, if d.dot(up) < 0.0 { -d } else { d }))
+}
+
 /// Propose setting to light the points around each pole's axis below its lowest light point.
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     if model.top.is_none() {
@@ -31,16 +47,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         let members: Vec<u32> = cells.points_of(&comp).collect();
         let lo = members.iter().map(|&i| points[i as usize].dot(up)).fold(f32::INFINITY, f32::min);
         let base: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).filter(|q| q.dot(up) <= lo + p.pole_fit_height).collect();
-        if base.len() < 10 {
-            continue;
-        }
-        let (c, cov) = covariance(base.iter().copied());
-        let (vals, vecs) = symmetric_eigen(cov);
-        let d = vecs[0];
-        if vals[0] <= 0.0 || (vals[0] - vals[1]) / vals[0] < p.min_linearity || d.dot(up).abs() < cos_a {
-            continue;
-        }
-        let d = if d.dot(up) < 0.0 { -d } else { d };
+        let Some((c, d)) = vertical_line(&base, up, p.min_linearity, cos_a) else { continue };
         let Some(road) = model.road_at(c) else { continue };
         let bottom = road + p.deck_bottom_tol;
         if bottom >= lo {

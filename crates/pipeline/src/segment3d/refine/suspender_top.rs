@@ -12,12 +12,11 @@
 //! point that is not suspender between one and three `pole_radius` from the axis — where
 //! something wider than the hanger begins, the cable itself (whose points there stay cable).
 
-use crate::geometry::eigen::symmetric_eigen;
-use crate::geometry::pca::covariance;
 use crate::geometry::Vec3;
 use crate::labels::Label;
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, CABLE, SUSPENDER};
+use crate::segment3d::refine::pole_extended::vertical_line;
 use crate::segment3d::refine::report::RefineReport;
 
 /// Outer radius of the ring that tells the cable has begun, in `pole_radius`: 3, the
@@ -40,16 +39,7 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
         let members: Vec<u32> = cells.points_of(&comp).collect();
         let hi = members.iter().map(|&i| points[i as usize].dot(up)).fold(f32::NEG_INFINITY, f32::max);
         let top: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).filter(|q| q.dot(up) >= hi - p.pole_fit_height).collect();
-        if top.len() < 10 {
-            continue;
-        }
-        let (c, cov) = covariance(top.iter().copied());
-        let (vals, vecs) = symmetric_eigen(cov);
-        let d = vecs[0];
-        if vals[0] <= 0.0 || (vals[0] - vals[1]) / vals[0] < p.min_linearity || d.dot(up).abs() < cos_a {
-            continue;
-        }
-        let d = if d.dot(up) < 0.0 { -d } else { d };
+        let Some((c, d)) = vertical_line(&top, up, p.min_linearity, cos_a) else { continue };
         let mut found = Vec::new();
         let mut h = hi;
         'walk: while h < hi + p.suspender_reach {
