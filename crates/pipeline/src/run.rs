@@ -105,6 +105,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let bin = vp.bin_width.unwrap_or(4.0 * l);
     let dth = vp.d_threshold.unwrap_or(2.0 * l);
     let mut t_rate = 0.0;
+    let mut rate_scratch = crate::views::candidates::RateScratch::default();
     for c in cands.iter_mut() {
         let vis = visible_voxels(&grid, c.camera.position, vp.visibility_skip_voxels);
         c.visible_voxels = vis.iter().filter(|&&v| v).count();
@@ -118,7 +119,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
             let sample: Vec<glam::Vec3> = chunks.iter().flat_map(|c| c.iter().copied()).step_by(stride).collect();
             visibility_rate(&sample, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)
         } else {
-            visibility_rate_chunks(&chunks, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)
+            visibility_rate_chunks(&chunks, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth, &mut rate_scratch)
         };
         t_rate += tr.elapsed().as_secs_f64();
         if coverage_mode {

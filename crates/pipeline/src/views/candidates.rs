@@ -137,12 +137,27 @@ pub(crate) fn smallest_fitting(start: f32, limit: f32, iterations: usize, fits: 
 /// line are the cues P_kg; r_k = |P_kg| / |P_k|. An empty view has rate 0.
 pub fn visibility_rate(visible: &[Vec3], eye: Vec3, frame: &BridgeFrame, delta_alpha_deg: f32, bin_width: f32, d_threshold: f32) -> f64 {
     let chunks: Vec<&[Vec3]> = visible.chunks(4096).collect();
-    visibility_rate_chunks(&chunks, eye, frame, delta_alpha_deg, bin_width, d_threshold)
+    visibility_rate_chunks(&chunks, eye, frame, delta_alpha_deg, bin_width, d_threshold, &mut RateScratch::default())
 }
 
+/// The per-point placements of [`visibility_rate_chunks`], kept between candidates: a fresh
+/// buffer of 12 bytes a point for each candidate cost more in page faults than placing the
+/// points (5.0 of 7.3 s for 76 candidates of a 5M-point scan, 2026-12-17).
+#[derive(Default)]
+pub struct RateScratch(Vec<(u32, f32, f32)>);
+
 /// [`visibility_rate`] over the visible points given as slices (one per visible voxel, read
-/// in place from the voxel grid, so nothing is gathered or copied).
-pub fn visibility_rate_chunks(chunks: &[&[Vec3]], eye: Vec3, frame: &BridgeFrame, delta_alpha_deg: f32, bin_width: f32, d_threshold: f32) -> f64 {
+/// in place from the voxel grid, so nothing is gathered or copied), with `scratch` reused
+/// from the previous candidate.
+pub fn visibility_rate_chunks(
+    chunks: &[&[Vec3]],
+    eye: Vec3,
+    frame: &BridgeFrame,
+    delta_alpha_deg: f32,
+    bin_width: f32,
+    d_threshold: f32,
+    scratch: &mut RateScratch,
+) -> f64 {
     let n: usize = chunks.iter().map(|c| c.len()).sum();
     if n == 0 {
         return 0.0;
@@ -182,10 +197,12 @@ pub fn visibility_rate_chunks(chunks: &[&[Vec3]], eye: Vec3, frame: &BridgeFrame
     // cues both read it).
     // (segment, horizontal distance, height) per point.
     type Placed = (u32, f32, f32);
-    let mut placed: Vec<Placed> = vec![(0, 0.0, 0.0); n];
+    scratch.0.clear();
+    scratch.0.resize(n, (0, 0.0, 0.0));
+    let placed: &mut [Placed] = &mut scratch.0;
     {
         let mut parts: Vec<(&[Vec3], &mut [Placed])> = Vec::with_capacity(chunks.len());
-        let mut rest = placed.as_mut_slice();
+        let mut rest = &mut *placed;
         for ch in chunks {
             let (a, b) = rest.split_at_mut(ch.len());
             parts.push((ch, a));
