@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::checks::{check_count, check_range, MAX_LENGTH_M};
 use crate::infer::fusion::PromptStrategy;
+use crate::infer::prompts::PromptGrow;
 use crate::infer::BuiltinParams;
 use crate::inventory::InventoryParams;
 use crate::segment3d::refine::RefineParams;
@@ -28,6 +29,8 @@ pub struct Params {
     pub render: RenderParams,
     /// Which prompts each view gets (§3.3, Eq. 7).
     pub fusion: PromptStrategy,
+    /// A sparse prompt grown over its surfaces before inference.
+    pub prompt_grow: PromptGrow,
     /// The builtin segmenter.
     pub builtin: BuiltinParams,
     /// Hard voting and propagation (§3.4.1).
@@ -51,6 +54,7 @@ impl Params {
     pub fn validate(&self) -> Result<(), String> {
         self.views.validate()?;
         self.render.validate()?;
+        self.prompt_grow.validate()?;
         self.builtin.validate()?;
         self.vote.validate()?;
         self.refine.validate()?;

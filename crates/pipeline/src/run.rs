@@ -362,6 +362,21 @@ pub fn segment_with_prompts(
         })?;
     }
     let t0 = Instant::now();
+    let grown: Vec<(usize, crate::infer::Mask)> = prompts
+        .iter()
+        .map(|(v, m)| {
+            let view = &mv.views[*v];
+            let g = crate::infer::prompts::grow(m, view, &cloud.points, &params.prompt_grow);
+            if g == *m {
+                return Ok((*v, g));
+            }
+            let own = seg
+                .segment(view, &[crate::infer::Prompt { view, mask: m, annotated: true }])
+                .map_err(|e| Error::Segmenter { view: *v, message: e.to_string() })?;
+            Ok((*v, crate::infer::prompts::keep_agreeing(m, &g, &own)))
+        })
+        .collect::<Result<_>>()?;
+    let prompts = &grown[..];
     progress.start("segmenting views", mv.views.len() as u64);
     progress.advance(prompts.len() as u64);
     let masks = crate::infer::fusion::propagate_from(seg, &mv.views, prompts, params.fusion, cancelled, &mut |_| progress.advance(1)).map_err(|e| match e {
