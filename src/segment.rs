@@ -141,6 +141,7 @@ pub fn summary_json(
         "coverage": seg.coverage,
         "decided_by_votes": seg.decided,
         "classified_unseen": seg.classified_unseen,
+        "prompt_grown_pixels": seg.prompt_grown,
         "propagation": seg.propagation,
         "refinement": seg.refine,
         "params": params,

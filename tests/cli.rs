@@ -272,6 +272,7 @@ fn segment_labels_every_point_from_one_annotated_view() {
     // The scan has no light: the prompt report says the result cannot contain one, on stderr too.
     assert_eq!(summary["prompt"]["missing"], serde_json::json!(["light"]), "{}", summary["prompt"]);
     assert!(summary["prompt"]["can_contain"].as_array().unwrap().iter().any(|c| c == "deck"), "{}", summary["prompt"]);
+    assert_eq!(summary["prompt_grown_pixels"], 0, "a full mask leaves nothing to grow");
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(stderr.contains("warning: not annotated in the prompt") && stderr.contains("light"), "{stderr}");
     assert!(summary["timings"]["inference_2d"].as_f64().is_some() && summary["timings"]["segmenter_setup"].as_f64().is_some_and(|s| s > 0.0), "{summary}");
@@ -323,6 +324,35 @@ fn segment_labels_every_point_from_one_annotated_view() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown class ids"), "--classes restricts the mask");
     let out = bridgeseg(&["segment", "scan.ply", "--prompt", "prompt.png", "--out", "bad.ply", "--segmenter", "seggpt"], d);
     assert!(String::from_utf8_lossy(&out.stderr).contains("needs --model"), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // A sparse prompt (one pixel in 36, on a grid) is grown over its surfaces before inference
+    // and still labels the scan.
+    let sparse: Vec<u8> = mask.iter().enumerate().map(|(p, &c)| if (p % w) % 6 == 0 && (p / w) % 6 == 0 { c } else { 255 }).collect();
+    write_gray_png(&d.join("sparse.png"), w as u32, h as u32, &sparse);
+    let s: serde_json::Value = serde_json::from_str(&ok(
+        &bridgeseg(
+            &[
+                "segment",
+                "scan.ply",
+                "--prompt",
+                "sparse.png",
+                "--out",
+                "sparse.ply",
+                "--params",
+                "p.json",
+                "--json",
+                "--classes",
+                "deck,parapet,pier,pier_cap",
+            ],
+            d,
+        ),
+        "segment with a sparse prompt",
+    ))
+    .unwrap();
+    let annotated: u64 = s["prompt"]["pixels"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+    assert!(s["prompt_grown_pixels"].as_u64().unwrap() > annotated / 2, "the clicks grew: {} grown, {annotated} clicked", s["prompt_grown_pixels"]);
+    let r: serde_json::Value = serde_json::from_str(&ok(&bridgeseg(&["eval", "sparse.ply", "scan.ply", "--json"], d), "eval")).unwrap();
+    assert!(r["mean_iou"].as_f64().unwrap() > 0.6, "sparse prompt: {r}");
 
     // Another view annotated, and two views annotated: the chain starts after the first
     // prompt view, the prompt report sums both, and both prompts are in the dump.

@@ -307,6 +307,9 @@ pub struct Segmentation {
     pub decided: usize,
     /// Points no view saw labelled by the segmenter's own prediction (`vote.unseen`).
     pub classified_unseen: usize,
+    /// Pixels of the prompt views' masks that the user left unannotated and `prompt_grow`
+    /// filled (summed over the prompt views; 0 for a full mask).
+    pub prompt_grown: usize,
     /// How the rest were labelled.
     pub propagation: crate::segment3d::vote::Propagation,
     /// Share of points seen by no view, one, two or more.
@@ -376,6 +379,11 @@ pub fn segment_with_prompts(
             Ok((*v, crate::infer::prompts::keep_agreeing(m, &g, &own)))
         })
         .collect::<Result<_>>()?;
+    let prompt_grown: usize = prompts
+        .iter()
+        .zip(&grown)
+        .map(|((_, user), (_, g))| user.data.iter().zip(&g.data).filter(|(&u, &c)| u == crate::labels::UNANNOTATED && c != crate::labels::UNANNOTATED).count())
+        .sum();
     let prompts = &grown[..];
     progress.start("segmenting views", mv.views.len() as u64);
     progress.advance(prompts.len() as u64);
@@ -438,6 +446,7 @@ pub fn segment_with_prompts(
         prompt_views: prompts.iter().map(|p| p.0).collect(),
         decided: n_decided,
         classified_unseen: classified,
+        prompt_grown,
         propagation,
         coverage,
         refine,
