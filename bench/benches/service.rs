@@ -21,7 +21,7 @@ fn main() {
     let interval_ms: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);
     let bin = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release/bridgeseg");
     let dir = tempfile::tempdir().unwrap();
-    let scan = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("target/bench-data/beam_{points}.ply"));
+    let scan = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../target/bench-data/beam_{points}.ply"));
     if !scan.exists() {
         std::fs::create_dir_all(scan.parent().unwrap()).unwrap();
         let st = Command::new(&bin)

@@ -141,8 +141,9 @@ pub fn visibility_rate(visible: &[Vec3], eye: Vec3, frame: &BridgeFrame, delta_a
 }
 
 /// The per-point placements of [`visibility_rate_chunks`], kept between candidates: a fresh
-/// buffer of 12 bytes a point for each candidate cost more in page faults than placing the
-/// points (5.0 of 7.3 s for 76 candidates of a 5M-point scan, 2026-12-17).
+/// buffer of 12 bytes a point for each candidate is touched page by page every time (on a
+/// 5M-point scan's 76 coverage candidates, reusing it took selection from 6.5-7.4 s to
+/// 5.3-6.0 s, 2026-12-17).
 #[derive(Default)]
 pub struct RateScratch(Vec<(u32, f32, f32)>);
 
