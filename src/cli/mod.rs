@@ -81,6 +81,11 @@ struct ServeArgs {
     /// Allow a non-loopback address without API keys.
     #[arg(long)]
     insecure: bool,
+    /// What this process does: `api` (HTTP API, no work), `worker` (runs the queue; serves
+    /// only /healthz, /readyz, /metrics) or `all`; overrides BRIDGESEG_ROLE. Several api and
+    /// worker processes need a shared PostgreSQL database (BRIDGESEG_DATABASE).
+    #[arg(long)]
+    role: Option<crate::server::config::Role>,
 }
 #[derive(Args, Debug, Clone)]
 pub(super) struct Limits {
@@ -120,6 +125,9 @@ pub fn run() -> Result<()> {
                 config.data_dir = d;
             }
             config.insecure = a.insecure;
+            if let Some(r) = a.role {
+                config.role = r;
+            }
             crate::server::serve(config)
         }
     }

@@ -13,8 +13,14 @@ pub struct Config {
     pub bind: String,
     /// Directory for the database, uploads and results (`BRIDGESEG_DATA_DIR`).
     pub data_dir: PathBuf,
-    /// SQLite file (`BRIDGESEG_DATABASE`; default `DATA_DIR/bridgeseg.db`).
-    pub database: Option<PathBuf>,
+    /// The database (`BRIDGESEG_DATABASE`): a SQLite file path (default
+    /// `DATA_DIR/bridgeseg.db`), or a `postgres://user:password@host:port/db` URL, on which
+    /// several API and worker processes (`role`) share one queue.
+    pub database: Option<String>,
+    /// What this process does (`--role`, `BRIDGESEG_ROLE`): `api` serves the HTTP API and
+    /// runs no work; `worker` runs scans and jobs from the queue and serves only /healthz,
+    /// /readyz and /metrics; `all` (default) does both, the embedded single-process service.
+    pub role: Role,
     /// Jobs run at once (`BRIDGESEG_WORKERS`); each uses the whole rayon pool.
     pub workers: usize,
     /// Threads of the pipeline's rayon pool (`BRIDGESEG_THREADS`; 0: all cores).
@@ -48,6 +54,10 @@ pub struct Config {
     /// Bytes one tenant may store: uploads, rendered views, results
     /// (`BRIDGESEG_TENANT_MAX_STORED_BYTES`); 507 `quota_exceeded`.
     pub tenant_max_stored_bytes: u64,
+    /// Age after which an upload's partial file, left by a process that died mid-upload, is
+    /// removed when a server starts, seconds (`BRIDGESEG_UPLOAD_STALE_SECS`). Several API
+    /// processes may share the data directory, so a younger part may be another's upload.
+    pub upload_stale_secs: u64,
     /// Uploads streamed at once; more get 429 (`BRIDGESEG_MAX_CONCURRENT_UPLOADS`).
     pub max_concurrent_uploads: usize,
     /// Timeout of every request except uploads and downloads, seconds
@@ -94,10 +104,12 @@ impl Default for Config {
             bind: "127.0.0.1:8080".into(),
             data_dir: PathBuf::from("./data"),
             database: None,
+            role: Role::All,
             workers: 1,
             threads: 0,
             api_keys: Vec::new(),
             max_upload_bytes: 4 << 30,
+            upload_stale_secs: 86_400,
             max_points: 100_000_000,
             max_extent_m: pipeline::io::DEFAULT_MAX_EXTENT,
             job_memory_limit_bytes: default_memory_limit(),
@@ -159,7 +171,10 @@ impl Config {
             self.data_dir = v.into();
         }
         if let Some(v) = get("BRIDGESEG_DATABASE") {
-            self.database = Some(v.into());
+            self.database = Some(v);
+        }
+        if let Some(v) = get("BRIDGESEG_ROLE") {
+            self.role = v.parse()?;
         }
         if let Some(v) = get("BRIDGESEG_WORKERS") {
             self.workers = num("BRIDGESEG_WORKERS", v)?;
@@ -175,6 +190,9 @@ impl Config {
         }
         if let Some(v) = get("BRIDGESEG_MAX_POINTS") {
             self.max_points = num("BRIDGESEG_MAX_POINTS", v)?;
+        }
+        if let Some(v) = get("BRIDGESEG_UPLOAD_STALE_SECS") {
+            self.upload_stale_secs = num("BRIDGESEG_UPLOAD_STALE_SECS", v)?;
         }
         if let Some(v) = get("BRIDGESEG_MAX_CONCURRENT_UPLOADS") {
             self.max_concurrent_uploads = num("BRIDGESEG_MAX_CONCURRENT_UPLOADS", v)?;
@@ -258,9 +276,52 @@ impl Config {
         Ok(())
     }
 
-    /// The database file.
-    pub fn database_path(&self) -> PathBuf {
-        self.database.clone().unwrap_or_else(|| self.data_dir.join("bridgeseg.db"))
+    /// The database: a `postgres://` URL or a SQLite file path.
+    pub fn database_target(&self) -> String {
+        self.database.clone().unwrap_or_else(|| self.data_dir.join("bridgeseg.db").to_string_lossy().into_owned())
+    }
+}
+
+/// What a `serve` process does (see [`Config::role`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    /// The HTTP API only.
+    Api,
+    /// Workers only (with /healthz, /readyz, /metrics).
+    Worker,
+    /// Both, in one process.
+    All,
+}
+
+impl Role {
+    /// Whether this process serves the API routes.
+    pub fn serves_api(self) -> bool {
+        matches!(self, Role::Api | Role::All)
+    }
+    /// Whether this process runs workers.
+    pub fn runs_workers(self) -> bool {
+        matches!(self, Role::Worker | Role::All)
+    }
+    /// The role's name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Api => "api",
+            Role::Worker => "worker",
+            Role::All => "all",
+        }
+    }
+}
+
+impl std::str::FromStr for Role {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Role> {
+        match s.trim() {
+            "api" => Ok(Role::Api),
+            "worker" => Ok(Role::Worker),
+            "all" => Ok(Role::All),
+            other => bail!("role {other:?} is not one of api, worker, all"),
+        }
     }
 }
 

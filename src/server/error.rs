@@ -240,11 +240,8 @@ impl IntoResponse for ApiError {
 
 impl From<sqlx::Error> for ApiError {
     fn from(e: sqlx::Error) -> Self {
-        // SQLITE_FULL (13): the database cannot grow.
-        if let sqlx::Error::Database(d) = &e {
-            if d.code().as_deref() == Some("13") {
-                return ApiError::storage_full();
-            }
+        if crate::store::is_full(&e) {
+            return ApiError::storage_full();
         }
         ApiError::internal(format!("database: {e}"))
     }

@@ -13,7 +13,7 @@ pub mod ids;
 pub mod jobreq;
 pub mod task;
 mod webhook;
-mod worker;
+pub(crate) mod worker;
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -24,7 +24,6 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use sha2::{Digest, Sha256};
-use sqlx::sqlite::SqlitePool;
 
 pub use config::Config;
 
@@ -33,7 +32,10 @@ pub struct AppState {
     /// Settings.
     pub config: Config,
     /// The database.
-    pub db: SqlitePool,
+    pub db: crate::store::Db,
+    /// This process's id as a worker: the holder of the leases it takes, the key of its row
+    /// in the `workers` table and of its scratch directory (`DATA_DIR/work/ID`).
+    pub worker_id: String,
     /// Key hash -> key id.
     pub keys: HashMap<String, String>,
     /// Uploads in flight.
@@ -60,6 +62,11 @@ impl AppState {
     /// Absolute path of a data-directory relative path.
     pub fn path(&self, rel: &str) -> PathBuf {
         self.config.data_dir.join(rel)
+    }
+    /// `name` in this worker's scratch directory, where its tasks write before their outputs
+    /// move into place (no other worker writes there).
+    pub fn work_dir(&self, name: &str) -> PathBuf {
+        self.config.data_dir.join("work").join(&self.worker_id).join(name)
     }
     /// The end of the shutdown's grace period, once a shutdown began.
     pub fn shutdown_deadline(&self) -> Option<tokio::time::Instant> {
@@ -118,6 +125,23 @@ impl JobSettings {
     }
 }
 
+/// A new worker id: host name, process id and a random suffix (a restarted process, or one
+/// on another machine with the same pid, gets another).
+fn worker_id() -> String {
+    format!("{}-{}-{}", host_name(), std::process::id(), &uuid::Uuid::new_v4().simple().to_string()[..8])
+}
+
+/// This machine's host name, cut to letters, digits, '-' and '.' ("host" when unknown).
+pub fn host_name() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").map(|h| h.trim().to_string()).unwrap_or_default();
+    let host: String = host.chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '.').take(40).collect();
+    if host.is_empty() {
+        "host".into()
+    } else {
+        host
+    }
+}
+
 /// Milliseconds since the Unix epoch.
 pub fn now_ms() -> i64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as i64)
@@ -153,14 +177,14 @@ impl Application {
             bail!("refusing to serve on {addr} without API keys: set api_keys (or BRIDGESEG_API_KEYS), or pass --insecure");
         }
         std::fs::create_dir_all(&config.data_dir).with_context(|| format!("cannot create {}", config.data_dir.display()))?;
-        for d in ["uploads", "scans", "jobs"] {
+        for d in ["uploads", "scans", "jobs", "work"] {
             std::fs::create_dir_all(config.data_dir.join(d))?;
         }
         let task_exe = match &config.task_exe {
             Some(p) => p.clone(),
             None => std::env::current_exe().context("cannot find this executable (it runs each task)")?,
         };
-        let db = crate::store::open(&config.database_path()).await?;
+        let db = crate::store::open(&config.database_target()).await?;
         let mut keys = HashMap::new();
         for k in &config.api_keys {
             let hash = k.strip_prefix("sha256:").map(str::to_lowercase).unwrap_or_else(|| sha256_hex(k.as_bytes()));
@@ -176,19 +200,30 @@ impl Application {
             http: webhook::client(),
             config,
             db,
+            worker_id: worker_id(),
             keys,
             stopping: AtomicBool::new(false),
             shutdown_at: Default::default(),
             workers_alive: AtomicU64::new(0),
             stage_seconds: Default::default(),
         });
-        // Remove upload leftovers of a crash: nothing references them.
+        // Remove upload leftovers of a crash: nothing references them. Several API processes
+        // may share the data directory, so only parts older than an upload could take are
+        // another process's (none is: `upload_stale_secs`).
         if let Ok(rd) = std::fs::read_dir(state.path("uploads")) {
+            let stale = Duration::from_secs(state.config.upload_stale_secs);
             for e in rd.flatten() {
-                let _ = std::fs::remove_file(e.path());
+                if e.metadata().and_then(|m| m.modified()).ok().and_then(|t| t.elapsed().ok()).is_some_and(|age| age >= stale) {
+                    let _ = std::fs::remove_file(e.path());
+                }
             }
         }
-        worker::recover(&state).await?;
+        tracing::info!(role = state.config.role.as_str(), database = state.db.backend(), worker = %state.worker_id, "starting");
+        if state.config.role.runs_workers() {
+            // The row first: another worker's scratch sweep then keeps this one's directory.
+            worker::announce(&state).await?;
+            worker::recover(&state).await?;
+        }
         let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("cannot bind {addr}"))?;
         Ok(Application { listener, state })
     }
@@ -202,7 +237,7 @@ impl Application {
     /// jobs and requests get `shutdown_grace_secs`, then requests are cut and jobs re-queued.
     pub async fn run_until_stopped(self, stop: impl std::future::Future<Output = ()> + Send + 'static) -> Result<()> {
         let Application { listener, state } = self;
-        let workers = worker::spawn(state.clone());
+        let workers = if state.config.role.runs_workers() { worker::spawn(state.clone()) } else { Vec::new() };
         let app = http::router(state.clone());
         let st = state.clone();
         let stopped = Arc::new(tokio::sync::Notify::new());

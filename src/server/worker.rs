@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::store::{jobs, queue, scans};
+use crate::store::{jobs, queue, scans, workers};
 use anyhow::{Context, Result};
 use serde_json::{json, Value};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt};
@@ -96,6 +96,10 @@ impl Running {
         self.0.lock().expect("running lock").insert(id.to_string(), c.clone());
         c
     }
+    /// Tasks running now.
+    pub fn len(&self) -> usize {
+        self.0.lock().expect("running lock").len()
+    }
     fn remove(&self, id: &str) {
         if let Some(c) = self.0.lock().expect("running lock").remove(id) {
             c.finished.store(true, Ordering::SeqCst);
@@ -166,7 +170,63 @@ pub fn spawn(st: Arc<AppState>) -> Vec<JoinHandle<()>> {
             }
         }
     }));
+    let beat = st.clone();
+    out.push(tokio::spawn(async move {
+        let mut last_sweep: Option<Instant> = None;
+        while !beat.stopping.load(Ordering::SeqCst) {
+            if let Err(e) = announce(&beat).await {
+                tracing::error!("worker registry: {e:#}");
+            }
+            if last_sweep.is_none_or(|t| t.elapsed() >= SWEEP_EVERY) {
+                last_sweep = Some(Instant::now());
+                if let Err(e) = sweep_scratch(&beat).await {
+                    tracing::error!("scratch sweep: {e:#}");
+                }
+            }
+            tokio::time::sleep(BEAT).await;
+        }
+        let _ = workers::remove(&beat.db, &beat.worker_id).await;
+    }));
     out
+}
+
+/// How often a worker process renews its row in the `workers` table.
+pub const BEAT: Duration = Duration::from_secs(2);
+
+/// A worker row not renewed for this long is no longer listed as alive (three missed beats).
+pub const ALIVE_WITHIN_MS: i64 = 3 * BEAT.as_millis() as i64;
+
+/// A worker row not renewed for this long is deleted, and its scratch directory with it: its
+/// process is gone (killed, or its machine lost), and no lease it held is still valid.
+pub const FORGET_AFTER_MS: i64 = 3_600_000;
+
+/// How often a worker removes dead workers' scratch directories.
+const SWEEP_EVERY: Duration = Duration::from_secs(600);
+
+/// Renew this worker's row: alive now, with the tasks it runs.
+pub async fn announce(st: &AppState) -> Result<()> {
+    let running = st.running.len() as i64;
+    workers::beat(&st.db, &st.worker_id, &super::host_name(), st.config.workers as i64, running, now_ms()).await?;
+    Ok(())
+}
+
+/// Remove the scratch directories (`DATA_DIR/work/ID`) of workers that have no row any more:
+/// what a killed worker's tasks were writing. Live workers' and recently dead ones' stay.
+async fn sweep_scratch(st: &AppState) -> Result<()> {
+    let now = now_ms();
+    let known: std::collections::HashSet<String> = workers::live(&st.db, 0, now - FORGET_AFTER_MS).await?.into_iter().map(|w| w.id).collect();
+    let mut rd = match tokio::fs::read_dir(st.path("work")).await {
+        Ok(rd) => rd,
+        Err(_) => return Ok(()),
+    };
+    while let Some(e) = rd.next_entry().await? {
+        let name = e.file_name().to_string_lossy().to_string();
+        if name != st.worker_id && !known.contains(&name) {
+            tracing::info!("removing the scratch directory of worker {name}, gone");
+            let _ = tokio::fs::remove_dir_all(e.path()).await;
+        }
+    }
+    Ok(())
 }
 
 /// After the listener stopped: give running jobs what is left of the grace period, then
@@ -175,7 +235,7 @@ pub fn spawn(st: Arc<AppState>) -> Vec<JoinHandle<()>> {
 pub async fn shutdown(st: &AppState, workers: Vec<JoinHandle<()>>, deadline: tokio::time::Instant) {
     let all = futures_util::future::join_all(workers);
     if tokio::time::timeout_at(deadline, all).await.is_err() {
-        let _ = queue::release_all(&st.db, now_ms()).await;
+        let _ = queue::release_all(&st.db, &st.worker_id, now_ms()).await;
         tracing::warn!("grace period over: running jobs re-queued");
     }
 }
@@ -192,14 +252,14 @@ pub async fn try_execute_next(st: &Arc<AppState>, sched: &mut Scheduler) -> Resu
     for kind in if scan_first { [TaskKind::Prepare, TaskKind::Job] } else { [TaskKind::Job, TaskKind::Prepare] } {
         match kind {
             TaskKind::Prepare => {
-                if let Some(r) = queue::claim_scan(&st.db, now_ms(), lease_until(st)).await? {
+                if let Some(r) = queue::claim_scan(&st.db, &st.worker_id, now_ms(), lease_until(st)).await? {
                     sched.jobs_in_a_row = 0;
                     prepare_scan(st, r.id, r.file, r.format).await?;
                     return Ok(Outcome::Ran);
                 }
             }
             TaskKind::Job => {
-                if let Some(r) = queue::claim_job(&st.db, now_ms(), lease_until(st)).await? {
+                if let Some(r) = queue::claim_job(&st.db, &st.worker_id, now_ms(), lease_until(st)).await? {
                     sched.jobs_in_a_row += 1;
                     run_job(st, r).await?;
                     return Ok(Outcome::Ran);
@@ -378,10 +438,10 @@ async fn heartbeat(st: &AppState, table: &'static str, id: &str, progress: &JobP
     let lease = lease_until(st);
     if table == "jobs" {
         let (stage, frac) = progress.get(&STAGES);
-        Ok(queue::job_heartbeat(&st.db, id, lease, &stage, frac, now_ms()).await?)
+        Ok(queue::job_heartbeat(&st.db, id, &st.worker_id, lease, &stage, frac, now_ms()).await?)
     } else {
         let (stage, frac) = progress.get(&PREPARE_STAGES);
-        Ok(queue::scan_heartbeat(&st.db, id, lease, &stage, frac).await?)
+        Ok(queue::scan_heartbeat(&st.db, id, &st.worker_id, lease, &stage, frac).await?)
     }
 }
 
@@ -486,7 +546,7 @@ async fn prepare_scan(st: &Arc<AppState>, id: String, file: String, format: Opti
 }
 
 async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Option<String>, control: &TaskControl) -> Result<()> {
-    let out_dir = fresh_dir(st.path(&format!("scans/{id}/prepare.tmp"))).await?;
+    let out_dir = fresh_dir(st.work_dir(&format!("scan-{id}"))).await?;
     let spec = task_spec(st, TaskKind::Prepare, file, format, &out_dir);
     let limit = Duration::from_secs(st.config.prepare_timeout_secs);
     let ended = run_task(st, "scans", id, &spec, control, limit, &JobProgress::default()).await;
@@ -499,18 +559,24 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
     let updated = match verdict {
         Verdict::Ok(v) => {
             let views_dir = st.path(&format!("scans/{id}/views"));
+            // Another worker may hold the scan now (this one's lease expired unseen): its views
+            // are not replaced. The renewal here leaves a window of one rename.
+            if queue::scan_heartbeat(&st.db, id, &st.worker_id, lease_until(st), "writing views", 1.0).await? {
+                let _ = tokio::fs::remove_dir_all(&out_dir).await;
+                return Ok(());
+            }
             let _ = tokio::fs::remove_dir_all(&views_dir).await;
             tokio::fs::rename(out_dir.join("views"), &views_dir).await.context("cannot move the views into place")?;
             let views_bytes = v["views_bytes"].as_i64().unwrap_or(0);
-            scans::mark_ready(&st.db, id, v["points"].as_i64().unwrap_or(0), &v["info"].to_string(), &v["views"].to_string(), views_bytes, now).await?
+            scans::mark_ready(&st.db, id, &st.worker_id, v["points"].as_i64().unwrap_or(0), &v["info"].to_string(), &v["views"].to_string(), views_bytes, now).await?
         }
-        Verdict::Failed(code, message) => scans::mark_failed(&st.db, id, &error_json(code, &message), now).await?,
+        Verdict::Failed(code, message) => scans::mark_failed(&st.db, id, &st.worker_id, &error_json(code, &message), now).await?,
         Verdict::Retry { delay_ms, crashed, reason } => {
             tracing::info!("scan {id}: {reason}; retried");
-            scans::retry(&st.db, id, now + delay_ms, crashed, now).await?
+            scans::retry(&st.db, id, &st.worker_id, now + delay_ms, crashed, now).await?
         }
         // Its attempt is given back: the scan did nothing wrong.
-        Verdict::Shutdown => scans::give_back(&st.db, id).await?,
+        Verdict::Shutdown => scans::give_back(&st.db, id, &st.worker_id).await?,
         // Deleted while preparing: the route cancelled it.
         Verdict::Cancelled => 1,
     };
@@ -538,7 +604,7 @@ async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, cont
     let classes: Option<Vec<pipeline::labels::Label>> = r.classes.as_deref().map(serde_json::from_str).transpose()?;
     let (prompt, prompt_view, crashes) = (&r.prompt, r.prompt_view, r.crashes);
     let (file, format) = scans::file(&st.db, &r.scan_id).await?;
-    let out_dir = fresh_dir(st.path(&format!("jobs/{id}.tmp"))).await?;
+    let out_dir = fresh_dir(st.work_dir(&format!("job-{id}"))).await?;
     tokio::fs::write(out_dir.join("prompt.png"), prompt).await?;
     let mut extra_prompts = Vec::new();
     for (k, (view, png)) in jobs::extra_prompts(&st.db, id).await?.into_iter().enumerate() {
@@ -565,9 +631,10 @@ async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, cont
     let outcome = match verdict {
         Verdict::Ok(o) => match commit_job(st, id, &out_dir, &o).await {
             // (commit_job first marks the job STORING: see recover.)
-            Ok(()) => "succeeded",
+            Ok(true) => "succeeded",
+            Ok(false) => "dropped: another worker holds it now",
             Err(e) => {
-                let full = e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(super::task::is_storage_full)) || is_sqlite_full(&e);
+                let full = e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(super::task::is_storage_full)) || is_db_full(&e);
                 let (delay, reason) = (STORAGE_RETRY_MS, format!("{e:#}"));
                 if !full {
                     return Err(e);
@@ -577,11 +644,11 @@ async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, cont
             }
         },
         Verdict::Cancelled => {
-            jobs::mark_cancelled(&st.db, id, now).await?;
+            jobs::mark_cancelled(&st.db, id, &st.worker_id, now).await?;
             "cancelled"
         }
         Verdict::Failed(code, message) => {
-            jobs::mark_failed(&st.db, id, &error_json(code, &message), now).await?;
+            jobs::mark_failed(&st.db, id, &st.worker_id, &error_json(code, &message), now).await?;
             "failed"
         }
         Verdict::Retry { delay_ms, crashed, reason } => {
@@ -602,8 +669,8 @@ async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, cont
     Ok(())
 }
 
-fn is_sqlite_full(e: &anyhow::Error) -> bool {
-    e.chain().any(|c| c.downcast_ref::<sqlx::Error>().is_some_and(|e| matches!(e, sqlx::Error::Database(d) if d.code().as_deref() == Some("13"))))
+fn is_db_full(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| c.downcast_ref::<sqlx::Error>().is_some_and(crate::store::is_full))
 }
 
 /// Put a running job back in the queue after `delay_ms`; a crash is counted, a full disk
@@ -611,21 +678,28 @@ fn is_sqlite_full(e: &anyhow::Error) -> bool {
 async fn requeue(st: &AppState, id: &str, delay_ms: i64, crashed: bool, reason: &str) -> Result<()> {
     tracing::info!("job {id}: {reason}; re-queued");
     let now = now_ms();
-    jobs::requeue(&st.db, id, now + delay_ms, crashed, now).await?;
+    jobs::requeue(&st.db, id, &st.worker_id, now + delay_ms, crashed, now).await?;
     Ok(())
 }
 
 /// Move a finished job's outputs into place, then point the rows at them in one transaction.
-async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Result<()> {
-    jobs::set_stage(&st.db, id, STORING, now_ms()).await?;
+///
+/// The files go under a key of this attempt, `jobs/ID/r-TOKEN/`, that no other attempt
+/// writes: a worker whose lease expired unseen and that was taken over cannot overwrite the
+/// new holder's files, and its commit changes no row (false; its files are removed). A
+/// successful commit removes earlier attempts' leftovers.
+async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Result<bool> {
+    if !jobs::set_stage(&st.db, id, &st.worker_id, STORING, now_ms()).await? {
+        return Ok(false);
+    }
     let n_masks = o["masks"].as_u64().unwrap_or(0) as usize;
     let mut masks = Vec::with_capacity(n_masks);
     for k in 0..n_masks {
         masks.push(tokio::fs::read(out_dir.join(format!("mask_{k:03}.png"))).await?);
     }
     let labels = tokio::fs::read(out_dir.join("labels.deflate")).await?;
-    let dir: PathBuf = st.path(&format!("jobs/{id}"));
-    let _ = tokio::fs::remove_dir_all(&dir).await;
+    let attempt = format!("r-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
+    let dir: PathBuf = st.path(&format!("jobs/{id}/{attempt}"));
     tokio::fs::create_dir_all(&dir).await?;
     let mut files = o["files"].clone();
     let mut bytes = 0i64;
@@ -637,7 +711,7 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
         ("geojson", "inventory.geojson"),
         ("preview", "preview.bin"),
     ] {
-        let rel = format!("jobs/{id}/{name}");
+        let rel = format!("jobs/{id}/{attempt}/{name}");
         tokio::fs::rename(out_dir.join(name), st.path(&rel)).await?;
         files[ext]["path"] = json!(rel);
         bytes += files[ext]["bytes"].as_i64().unwrap_or(0);
@@ -653,7 +727,17 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
         summary: &summary,
         timings: &timings,
     };
-    jobs::commit(&st.db, id, &outputs, now_ms()).await?;
+    if !jobs::commit(&st.db, id, &st.worker_id, &outputs, now_ms()).await? {
+        let _ = tokio::fs::remove_dir_all(&dir).await;
+        return Ok(false);
+    }
+    if let Ok(mut rd) = tokio::fs::read_dir(st.path(&format!("jobs/{id}"))).await {
+        while let Ok(Some(e)) = rd.next_entry().await {
+            if e.file_name() != attempt.as_str() {
+                let _ = tokio::fs::remove_dir_all(e.path()).await;
+            }
+        }
+    }
     let mut m = st.stage_seconds.lock().expect("metrics lock");
     for stage in ["multiview_projection", "inference_2d", "segmentation_3d", "reading"] {
         if let Some(s) = o["timings"][stage].as_f64() {
@@ -662,5 +746,5 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
             e.1 += 1;
         }
     }
-    Ok(())
+    Ok(true)
 }

@@ -1,6 +1,6 @@
 //! The `jobs` table and what a finished job leaves in `masks` and `results`.
 
-use super::{Db, UnknownStatus};
+use super::{on, Db, UnknownStatus};
 
 /// Where a job is in its life.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -87,9 +87,19 @@ pub struct JobRow {
     pub summary: Option<String>,
 }
 
-const COLUMNS: &str = "id, scan_id, status, prompt_view, \
-                       (SELECT group_concat(p.view, ',') FROM (SELECT view FROM job_prompts WHERE job_id = jobs.id ORDER BY ord) p) AS extra_prompt_views, stage, progress, attempts, crashes, interruptions, params, request_sha256, \
-                       created_at, started_at, finished_at, timings, error, summary";
+/// The columns of a [`JobRow`]; the further prompts' views are aggregated by each
+/// backend's own function.
+fn columns(db: &Db) -> String {
+    let extra = if db.is_postgres() {
+        "(SELECT string_agg(CAST(view AS TEXT), ',' ORDER BY ord) FROM job_prompts WHERE job_id = jobs.id)"
+    } else {
+        "(SELECT group_concat(p.view, ',') FROM (SELECT view FROM job_prompts WHERE job_id = jobs.id ORDER BY ord) p)"
+    };
+    format!(
+        "id, scan_id, status, prompt_view, {extra} AS extra_prompt_views, stage, progress, attempts, crashes, interruptions, params, request_sha256, \
+         created_at, started_at, finished_at, timings, error, summary"
+    )
+}
 
 /// A new job, stored as `queued`.
 pub struct NewJob<'a> {
@@ -118,146 +128,120 @@ pub struct NewJob<'a> {
 /// Insert a job. A unique violation means a concurrent request with the same
 /// Idempotency-Key won (see [`by_idempotency_key`]).
 pub async fn insert(db: &Db, j: &NewJob<'_>, now: i64) -> sqlx::Result<()> {
-    let mut tx = db.begin().await?;
-    sqlx::query(
-        "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, prompt_view, request_sha256, created_at, updated_at) \
-         VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)",
-    )
-    .bind(j.id)
-    .bind(j.owner)
-    .bind(j.scan_id)
-    .bind(j.idempotency_key)
-    .bind(j.params)
-    .bind(j.classes)
-    .bind(j.prompt)
-    .bind(j.prompt_view)
-    .bind(j.request_sha256)
-    .bind(now)
-    .bind(now)
-    .execute(&mut *tx)
-    .await?;
-    for (ord, (view, png)) in j.extra_prompts.iter().enumerate() {
-        sqlx::query("INSERT INTO job_prompts (job_id, ord, view, png) VALUES (?, ?, ?, ?)")
+    let job_sql = "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, prompt_view, request_sha256, created_at, updated_at) \
+                   VALUES ($1, $2, $3, $4, 'queued', $5, $6, $7, $8, $9, $10, $10)";
+    let prompt_sql = "INSERT INTO job_prompts (job_id, ord, view, png) VALUES ($1, $2, $3, $4)";
+    on!(db, p => {
+        let mut tx = p.begin().await?;
+        sqlx::query(job_sql)
             .bind(j.id)
-            .bind(ord as i64)
-            .bind(view)
-            .bind(png)
+            .bind(j.owner)
+            .bind(j.scan_id)
+            .bind(j.idempotency_key)
+            .bind(j.params)
+            .bind(j.classes)
+            .bind(j.prompt)
+            .bind(j.prompt_view)
+            .bind(j.request_sha256)
+            .bind(now)
             .execute(&mut *tx)
             .await?;
-    }
-    tx.commit().await
+        for (ord, (view, png)) in j.extra_prompts.iter().enumerate() {
+            sqlx::query(prompt_sql).bind(j.id).bind(ord as i64).bind(view).bind(png).execute(&mut *tx).await?;
+        }
+        tx.commit().await
+    })
 }
 
 /// The prompts of job `id` after its first: (view, PNG) in the request's order.
 pub async fn extra_prompts(db: &Db, id: &str) -> sqlx::Result<Vec<(i64, Vec<u8>)>> {
-    sqlx::query_as("SELECT view, png FROM job_prompts WHERE job_id = ? ORDER BY ord").bind(id).fetch_all(db).await
+    on!(db, p => sqlx::query_as("SELECT view, png FROM job_prompts WHERE job_id = $1 ORDER BY ord").bind(id).fetch_all(p).await)
 }
 
 /// The job `id` of `owner`.
 pub async fn get(db: &Db, owner: &str, id: &str) -> sqlx::Result<Option<JobRow>> {
-    sqlx::query_as(&format!("SELECT {COLUMNS} FROM jobs WHERE id = ? AND owner = ?")).bind(id).bind(owner).fetch_optional(db).await
+    let sql = format!("SELECT {} FROM jobs WHERE id = $1 AND owner = $2", columns(db));
+    on!(db, p => sqlx::query_as(&sql).bind(id).bind(owner).fetch_optional(p).await)
 }
 
 /// The job `id`, whoever owns it (for the webhook after the job ended).
 pub async fn get_any(db: &Db, id: &str) -> sqlx::Result<Option<JobRow>> {
-    sqlx::query_as(&format!("SELECT {COLUMNS} FROM jobs WHERE id = ?")).bind(id).fetch_optional(db).await
+    let sql = format!("SELECT {} FROM jobs WHERE id = $1", columns(db));
+    on!(db, p => sqlx::query_as(&sql).bind(id).fetch_optional(p).await)
 }
 
 /// The job an Idempotency-Key of `owner` made.
 pub async fn by_idempotency_key(db: &Db, owner: &str, key: &str) -> sqlx::Result<Option<JobRow>> {
-    sqlx::query_as(&format!("SELECT {COLUMNS} FROM jobs WHERE owner = ? AND idempotency_key = ?")).bind(owner).bind(key).fetch_optional(db).await
+    let sql = format!("SELECT {} FROM jobs WHERE owner = $1 AND idempotency_key = $2", columns(db));
+    on!(db, p => sqlx::query_as(&sql).bind(owner).bind(key).fetch_optional(p).await)
 }
 
 /// A page of `owner`'s jobs, newest first, optionally of one status and one scan.
 pub async fn list(db: &Db, owner: &str, status: Option<JobStatus>, scan_id: Option<&str>, limit: i64, offset: i64) -> sqlx::Result<Vec<JobRow>> {
-    sqlx::query_as(&format!(
-        "SELECT {COLUMNS} FROM jobs WHERE owner = ?1 AND (?2 IS NULL OR status = ?2) AND (?3 IS NULL OR scan_id = ?3) ORDER BY created_at DESC, id LIMIT ?4 OFFSET ?5"
-    ))
-    .bind(owner)
-    .bind(status.map(JobStatus::as_str))
-    .bind(scan_id)
-    .bind(limit)
-    .bind(offset)
-    .fetch_all(db)
-    .await
+    let sql = format!(
+        "SELECT {} FROM jobs WHERE owner = $1 AND ($2 IS NULL OR status = $2) AND ($3 IS NULL OR scan_id = $3) ORDER BY created_at DESC, id LIMIT $4 OFFSET $5",
+        columns(db)
+    );
+    on!(db, p => sqlx::query_as(&sql).bind(owner).bind(status.map(JobStatus::as_str)).bind(scan_id).bind(limit).bind(offset).fetch_all(p).await)
 }
 
 /// Jobs per status (for /metrics).
 pub async fn status_counts(db: &Db) -> sqlx::Result<Vec<(String, i64)>> {
-    sqlx::query_as("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status").fetch_all(db).await
+    on!(db, p => sqlx::query_as("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status").fetch_all(p).await)
 }
 
 /// Jobs of `owner` queued or running.
 pub async fn active_of_owner(db: &Db, owner: &str) -> sqlx::Result<i64> {
-    sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = ? AND status IN ('queued', 'running')").bind(owner).fetch_one(db).await
+    on!(db, p => sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE owner = $1 AND status IN ('queued', 'running')").bind(owner).fetch_one(p).await)
 }
 
 /// Jobs on scan `scan_id` queued or running.
 pub async fn active_on_scan(db: &Db, scan_id: &str) -> sqlx::Result<i64> {
-    sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE scan_id = ? AND status IN ('queued', 'running')").bind(scan_id).fetch_one(db).await
+    on!(db, p => sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE scan_id = $1 AND status IN ('queued', 'running')").bind(scan_id).fetch_one(p).await)
 }
 
 /// Cancel a queued job; false when it is not queued.
 pub async fn cancel_queued(db: &Db, id: &str, now: i64) -> sqlx::Result<bool> {
-    let r = sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ?, updated_at = ? WHERE id = ? AND status = 'queued'")
-        .bind(now)
-        .bind(now)
-        .bind(id)
-        .execute(db)
-        .await?;
-    Ok(r.rows_affected() > 0)
+    let sql = "UPDATE jobs SET status = 'cancelled', finished_at = $1, updated_at = $1 WHERE id = $2 AND status = 'queued'";
+    let n = on!(db, p => sqlx::query(sql).bind(now).bind(id).execute(p).await.map(|r| r.rows_affected()))?;
+    Ok(n > 0)
 }
 
 /// Ask a running job to stop (its worker reads the flag); false when it is not running.
 pub async fn request_cancel(db: &Db, id: &str, now: i64) -> sqlx::Result<bool> {
-    let r = sqlx::query("UPDATE jobs SET cancel_requested = 1, updated_at = ? WHERE id = ? AND status = 'running'").bind(now).bind(id).execute(db).await?;
-    Ok(r.rows_affected() > 0)
+    let sql = "UPDATE jobs SET cancel_requested = 1, updated_at = $1 WHERE id = $2 AND status = 'running'";
+    let n = on!(db, p => sqlx::query(sql).bind(now).bind(id).execute(p).await.map(|r| r.rows_affected()))?;
+    Ok(n > 0)
 }
 
-/// A running job ended by its owner's cancel.
-pub async fn mark_cancelled(db: &Db, id: &str, now: i64) -> sqlx::Result<()> {
-    sqlx::query("UPDATE jobs SET status = 'cancelled', lease_until = NULL, finished_at = ?, updated_at = ? WHERE id = ? AND status = 'running'")
-        .bind(now)
-        .bind(now)
-        .bind(id)
-        .execute(db)
-        .await?;
+/// A running job held by worker `by` ended by its owner's cancel.
+pub async fn mark_cancelled(db: &Db, id: &str, by: &str, now: i64) -> sqlx::Result<()> {
+    let sql = "UPDATE jobs SET status = 'cancelled', lease_until = NULL, finished_at = $1, updated_at = $1 WHERE id = $2 AND status = 'running' AND claimed_by = $3";
+    on!(db, p => sqlx::query(sql).bind(now).bind(id).bind(by).execute(p).await.map(|_| ()))?;
     Ok(())
 }
 
-/// A running job failed for good with `error` (JSON `{code, message}`).
-pub async fn mark_failed(db: &Db, id: &str, error: &str, now: i64) -> sqlx::Result<()> {
-    sqlx::query("UPDATE jobs SET status = 'failed', error = ?, lease_until = NULL, finished_at = ?, updated_at = ? WHERE id = ? AND status = 'running'")
-        .bind(error)
-        .bind(now)
-        .bind(now)
-        .bind(id)
-        .execute(db)
-        .await?;
+/// A running job held by worker `by` failed for good with `error` (JSON `{code, message}`).
+pub async fn mark_failed(db: &Db, id: &str, by: &str, error: &str, now: i64) -> sqlx::Result<()> {
+    let sql = "UPDATE jobs SET status = 'failed', error = $1, lease_until = NULL, finished_at = $2, updated_at = $2 WHERE id = $3 AND status = 'running' AND claimed_by = $4";
+    on!(db, p => sqlx::query(sql).bind(error).bind(now).bind(id).bind(by).execute(p).await.map(|_| ()))?;
     Ok(())
 }
 
-/// A running job back to the queue from `not_before`: a crash is counted, otherwise the
-/// attempt is given back.
-pub async fn requeue(db: &Db, id: &str, not_before: i64, crashed: bool, now: i64) -> sqlx::Result<()> {
-    sqlx::query(
-        "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, not_before = ?, crashes = crashes + ?, \
-         attempts = MAX(attempts - ?, 0), updated_at = ? WHERE id = ? AND status = 'running'",
-    )
-    .bind(not_before)
-    .bind(crashed as i64)
-    .bind((!crashed) as i64)
-    .bind(now)
-    .bind(id)
-    .execute(db)
-    .await?;
+/// A running job held by worker `by` back to the queue from `not_before`: a crash is
+/// counted, otherwise the attempt is given back.
+pub async fn requeue(db: &Db, id: &str, by: &str, not_before: i64, crashed: bool, now: i64) -> sqlx::Result<()> {
+    let sql = "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, claimed_by = NULL, not_before = $1, crashes = crashes + $2, \
+               attempts = CASE WHEN attempts > $3 THEN attempts - $3 ELSE 0 END, updated_at = $4 WHERE id = $5 AND status = 'running' AND claimed_by = $6";
+    on!(db, p => sqlx::query(sql).bind(not_before).bind(crashed as i64).bind((!crashed) as i64).bind(now).bind(id).bind(by).execute(p).await.map(|_| ()))?;
     Ok(())
 }
 
-/// Set a running job's stage.
-pub async fn set_stage(db: &Db, id: &str, stage: &str, now: i64) -> sqlx::Result<()> {
-    sqlx::query("UPDATE jobs SET stage = ?, updated_at = ? WHERE id = ? AND status = 'running'").bind(stage).bind(now).bind(id).execute(db).await?;
-    Ok(())
+/// Set the stage of a running job held by worker `by`; false when it is no longer its.
+pub async fn set_stage(db: &Db, id: &str, by: &str, stage: &str, now: i64) -> sqlx::Result<bool> {
+    let sql = "UPDATE jobs SET stage = $1, updated_at = $2 WHERE id = $3 AND status = 'running' AND claimed_by = $4";
+    let n = on!(db, p => sqlx::query(sql).bind(stage).bind(now).bind(id).bind(by).execute(p).await.map(|r| r.rows_affected()))?;
+    Ok(n > 0)
 }
 
 /// What a succeeded job stores.
@@ -281,47 +265,45 @@ pub struct Outputs<'a> {
 }
 
 /// Store a job's outputs and mark it succeeded, in one transaction (the files are already in
-/// place: the row points at them only now).
-pub async fn commit(db: &Db, id: &str, o: &Outputs<'_>, now: i64) -> sqlx::Result<()> {
-    let mut tx = db.begin().await?;
-    sqlx::query("DELETE FROM masks WHERE job_id = ?").bind(id).execute(&mut *tx).await?;
-    for (k, png) in o.masks.iter().enumerate() {
-        sqlx::query("INSERT INTO masks (job_id, view, png) VALUES (?, ?, ?)").bind(id).bind(k as i64).bind(png).execute(&mut *tx).await?;
-    }
-    sqlx::query("INSERT OR REPLACE INTO results (job_id, points, labels, files, inventory, bytes) VALUES (?, ?, ?, ?, ?, ?)")
-        .bind(id)
-        .bind(o.points)
-        .bind(o.labels)
-        .bind(o.files)
-        .bind(o.inventory)
-        .bind(o.bytes)
-        .execute(&mut *tx)
-        .await?;
-    sqlx::query(
-        "UPDATE jobs SET status = 'succeeded', stage = 'done', progress = 1, summary = ?, timings = ?, lease_until = NULL, finished_at = ?, updated_at = ? \
-         WHERE id = ? AND status = 'running'",
-    )
-    .bind(o.summary)
-    .bind(o.timings)
-    .bind(now)
-    .bind(now)
-    .bind(id)
-    .execute(&mut *tx)
-    .await?;
-    tx.commit().await
+/// place under keys of this attempt: the row points at them only now). Returns false, and
+/// changes nothing, when the job is no longer running under worker `by` (its lease expired
+/// and another worker took it over, or it was deleted): the caller then removes its files.
+pub async fn commit(db: &Db, id: &str, by: &str, o: &Outputs<'_>, now: i64) -> sqlx::Result<bool> {
+    let done_sql = "UPDATE jobs SET status = 'succeeded', stage = 'done', progress = 1, summary = $1, timings = $2, lease_until = NULL, finished_at = $3, updated_at = $3 \
+                    WHERE id = $4 AND status = 'running' AND claimed_by = $5";
+    let result_sql = "INSERT INTO results (job_id, points, labels, files, inventory, bytes) VALUES ($1, $2, $3, $4, $5, $6) \
+                      ON CONFLICT (job_id) DO UPDATE SET points = excluded.points, labels = excluded.labels, files = excluded.files, \
+                      inventory = excluded.inventory, bytes = excluded.bytes";
+    on!(db, p => {
+        let mut tx = p.begin().await?;
+        // The status first: on PostgreSQL it locks the row, so a concurrent recovery or
+        // claim waits for this transaction and then sees it succeeded.
+        let n = sqlx::query(done_sql).bind(o.summary).bind(o.timings).bind(now).bind(id).bind(by).execute(&mut *tx).await?.rows_affected();
+        if n == 0 {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query("DELETE FROM masks WHERE job_id = $1").bind(id).execute(&mut *tx).await?;
+        for (k, png) in o.masks.iter().enumerate() {
+            sqlx::query("INSERT INTO masks (job_id, view, png) VALUES ($1, $2, $3)").bind(id).bind(k as i64).bind(png).execute(&mut *tx).await?;
+        }
+        sqlx::query(result_sql).bind(id).bind(o.points).bind(o.labels).bind(o.files).bind(o.inventory).bind(o.bytes).execute(&mut *tx).await?;
+        tx.commit().await?;
+        Ok(true)
+    })
 }
 
 /// A succeeded job's result files (JSON).
 pub async fn result_files(db: &Db, id: &str) -> sqlx::Result<String> {
-    sqlx::query_scalar("SELECT files FROM results WHERE job_id = ?").bind(id).fetch_one(db).await
+    on!(db, p => sqlx::query_scalar("SELECT files FROM results WHERE job_id = $1").bind(id).fetch_one(p).await)
 }
 
 /// A succeeded job's component inventory (JSON).
 pub async fn inventory(db: &Db, id: &str) -> sqlx::Result<String> {
-    sqlx::query_scalar("SELECT inventory FROM results WHERE job_id = ?").bind(id).fetch_one(db).await
+    on!(db, p => sqlx::query_scalar("SELECT inventory FROM results WHERE job_id = $1").bind(id).fetch_one(p).await)
 }
 
 /// A succeeded job's predicted mask of view `view` (PNG).
 pub async fn mask(db: &Db, id: &str, view: i64) -> sqlx::Result<Option<Vec<u8>>> {
-    sqlx::query_scalar("SELECT png FROM masks WHERE job_id = ? AND view = ?").bind(id).bind(view).fetch_optional(db).await
+    on!(db, p => sqlx::query_scalar("SELECT png FROM masks WHERE job_id = $1 AND view = $2").bind(id).bind(view).fetch_optional(p).await)
 }

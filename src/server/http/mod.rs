@@ -110,7 +110,12 @@ pub fn router(state: Arc<AppState>) -> Router {
     let timeout = Duration::from_secs(state.config.request_timeout_secs);
     let timed = |r: Router<Arc<AppState>>| r.layer(tower_http::timeout::TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, timeout));
     let (mut streaming, mut api, mut open) = (Router::new(), Router::new(), Router::new());
+    let api_here = state.config.role.serves_api();
     for r in routes() {
+        // A worker process serves only the open routes (probes and metrics).
+        if !api_here && r.group != Group::Open {
+            continue;
+        }
         let g = match r.group {
             Group::Streaming => &mut streaming,
             Group::Api => &mut api,
@@ -124,7 +129,13 @@ pub fn router(state: Arc<AppState>) -> Router {
     let api = timed(api.layer(DefaultBodyLimit::max(JOB_BODY_LIMIT + DRAIN_LIMIT as usize)));
     let v1 = streaming.merge(api).layer(axum::middleware::from_fn_with_state(state.clone(), auth));
     v1.merge(timed(open))
-        .fallback(|| async { ApiError::not_found("route") })
+        .fallback(move || async move {
+            if api_here {
+                ApiError::not_found("route")
+            } else {
+                ApiError::new(Code::NotFound, "this process is a worker (role worker): the API is served by the api processes")
+            }
+        })
         .method_not_allowed_fallback(|| async { ApiError::new(Code::MethodNotAllowed, "this route does not take that method") })
         .layer(axum::middleware::from_fn(super::error::envelope))
         .layer(tower_http::request_id::PropagateRequestIdLayer::x_request_id())

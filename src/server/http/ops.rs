@@ -2,7 +2,8 @@
 
 use std::sync::Arc;
 
-use crate::store::{self, jobs, scans, JobStatus};
+use crate::server::worker::{ALIVE_WITHIN_MS, FORGET_AFTER_MS};
+use crate::store::{self, jobs, scans, workers, JobStatus};
 use axum::extract::State;
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -18,12 +19,31 @@ pub(super) async fn healthz() -> Json<Value> {
     Json(json!({"status": "up"}))
 }
 
+/// Ready when the database answers and, in a process that runs workers, all of its workers
+/// run. Every role reports the live worker processes on the database (any replica's view of
+/// the whole fleet) and the queue depth.
 pub(super) async fn readyz(State(st): State<Arc<AppState>>) -> Response {
     let db_ok = store::ping(&st.db).await;
-    let workers = st.workers_alive.load(std::sync::atomic::Ordering::SeqCst);
-    let ready = db_ok && workers as usize == st.config.workers;
+    let role = st.config.role;
+    let local = st.workers_alive.load(std::sync::atomic::Ordering::SeqCst);
+    let local_ok = !role.runs_workers() || local as usize == st.config.workers;
+    let now = crate::server::now_ms();
+    let fleet = if db_ok { workers::live(&st.db, now - ALIVE_WITHIN_MS, now - FORGET_AFTER_MS).await.ok() } else { None };
+    let depth = if db_ok { workers::queue_depth(&st.db).await.ok() } else { None };
+    let ready = db_ok && local_ok;
     let code = if ready { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
-    (code, Json(json!({"ready": ready, "database": db_ok, "workers_alive": workers, "workers": st.config.workers}))).into_response()
+    let body = json!({
+        "ready": ready,
+        "role": role.as_str(),
+        "database": db_ok,
+        "backend": st.db.backend(),
+        "worker_id": role.runs_workers().then_some(&st.worker_id),
+        "workers_alive": local,
+        "workers": if role.runs_workers() { st.config.workers } else { 0 },
+        "live_workers": fleet,
+        "queue": depth.map(|(jobs, scans)| json!({"jobs_queued": jobs, "scans_preparing": scans})),
+    });
+    (code, Json(body)).into_response()
 }
 
 pub(super) async fn metrics(State(st): State<Arc<AppState>>) -> ApiResult<Response> {
