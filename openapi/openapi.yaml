@@ -117,11 +117,44 @@ paths:
         "200": {description: up}
   /readyz:
     get:
-      summary: the database is reachable and the workers are alive
+      summary: the database is reachable and this process's workers are alive
+      description: >-
+        Ready when the database answers and, in a process that runs workers (role worker or
+        all), each of its workers runs. Every role also reports the fleet seen from the
+        database: the live worker processes (renewed within the last 6 s) and the queue depth.
       security: []
       responses:
-        "200": {description: ready}
-        "503": {description: not ready}
+        "200":
+          description: ready
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  ready: {type: boolean}
+                  role: {type: string, enum: [api, worker, all]}
+                  database: {type: boolean}
+                  backend: {type: string, enum: [sqlite, postgres]}
+                  worker_id: {type: string, nullable: true, description: this process's worker id (none for role api)}
+                  workers_alive: {type: integer, description: this process's workers running}
+                  workers: {type: integer, description: this process's configured workers}
+                  live_workers:
+                    type: array
+                    items:
+                      type: object
+                      properties:
+                        id: {type: string}
+                        host: {type: string}
+                        slots: {type: integer}
+                        running: {type: integer}
+                        started_at: {type: integer, description: unix ms}
+                        seen_at: {type: integer, description: unix ms}
+                  queue:
+                    type: object
+                    properties:
+                      jobs_queued: {type: integer}
+                      scans_preparing: {type: integer}
+        "503": {description: not ready (same body)}
   /metrics:
     get:
       summary: Prometheus text (queue depth, jobs by status, stage durations)

@@ -58,6 +58,11 @@ pub struct Config {
     /// removed when a server starts, seconds (`BRIDGESEG_UPLOAD_STALE_SECS`). Several API
     /// processes may share the data directory, so a younger part may be another's upload.
     pub upload_stale_secs: u64,
+    /// A worker process not heard from for this long is forgotten, seconds
+    /// (`BRIDGESEG_WORKER_FORGET_SECS`): its row leaves the `workers` table and its scratch
+    /// directory (`DATA_DIR/work/ID`, what a killed worker's tasks were writing) is removed.
+    /// Longer than any pause of a live worker: a lease it held has long expired by then.
+    pub worker_forget_secs: u64,
     /// Uploads streamed at once; more get 429 (`BRIDGESEG_MAX_CONCURRENT_UPLOADS`).
     pub max_concurrent_uploads: usize,
     /// Timeout of every request except uploads and downloads, seconds
@@ -110,6 +115,7 @@ impl Default for Config {
             api_keys: Vec::new(),
             max_upload_bytes: 4 << 30,
             upload_stale_secs: 86_400,
+            worker_forget_secs: 600,
             max_points: 100_000_000,
             max_extent_m: pipeline::io::DEFAULT_MAX_EXTENT,
             job_memory_limit_bytes: default_memory_limit(),
@@ -191,6 +197,9 @@ impl Config {
         if let Some(v) = get("BRIDGESEG_MAX_POINTS") {
             self.max_points = num("BRIDGESEG_MAX_POINTS", v)?;
         }
+        if let Some(v) = get("BRIDGESEG_WORKER_FORGET_SECS") {
+            self.worker_forget_secs = num("BRIDGESEG_WORKER_FORGET_SECS", v)?;
+        }
         if let Some(v) = get("BRIDGESEG_UPLOAD_STALE_SECS") {
             self.upload_stale_secs = num("BRIDGESEG_UPLOAD_STALE_SECS", v)?;
         }
@@ -255,6 +264,9 @@ impl Config {
     fn validate(&self) -> Result<()> {
         if self.workers == 0 || self.max_concurrent_uploads == 0 || self.max_interruptions < 1 {
             bail!("workers, max_concurrent_uploads and max_interruptions must be at least 1");
+        }
+        if self.worker_forget_secs < 3 * self.lease_secs {
+            bail!("worker_forget_secs must be at least three leases (3 × lease_secs): a worker is forgotten only after its leases expired");
         }
         if self.lease_secs < 2 {
             bail!("lease_secs must be at least 2 (a lease is renewed every second)");

@@ -177,7 +177,8 @@ pub fn spawn(st: Arc<AppState>) -> Vec<JoinHandle<()>> {
             if let Err(e) = announce(&beat).await {
                 tracing::error!("worker registry: {e:#}");
             }
-            if last_sweep.is_none_or(|t| t.elapsed() >= SWEEP_EVERY) {
+            // Dead workers' scratch directories, four times per forget period.
+            if last_sweep.is_none_or(|t| t.elapsed() >= Duration::from_secs(beat.config.worker_forget_secs) / 4) {
                 last_sweep = Some(Instant::now());
                 if let Err(e) = sweep_scratch(&beat).await {
                     tracing::error!("scratch sweep: {e:#}");
@@ -196,12 +197,12 @@ pub const BEAT: Duration = Duration::from_secs(2);
 /// A worker row not renewed for this long is no longer listed as alive (three missed beats).
 pub const ALIVE_WITHIN_MS: i64 = 3 * BEAT.as_millis() as i64;
 
-/// A worker row not renewed for this long is deleted, and its scratch directory with it: its
-/// process is gone (killed, or its machine lost), and no lease it held is still valid.
-pub const FORGET_AFTER_MS: i64 = 3_600_000;
-
-/// How often a worker removes dead workers' scratch directories.
-const SWEEP_EVERY: Duration = Duration::from_secs(600);
+/// A worker row not renewed for `worker_forget_secs` is deleted, and its scratch directory
+/// with it: its process is gone (killed, or its machine lost), and no lease it held is still
+/// valid. Returns the unix ms before which a row is forgotten.
+pub fn forget_before(st: &AppState, now: i64) -> i64 {
+    now - (st.config.worker_forget_secs * 1000) as i64
+}
 
 /// Renew this worker's row: alive now, with the tasks it runs.
 pub async fn announce(st: &AppState) -> Result<()> {
@@ -214,7 +215,7 @@ pub async fn announce(st: &AppState) -> Result<()> {
 /// what a killed worker's tasks were writing. Live workers' and recently dead ones' stay.
 async fn sweep_scratch(st: &AppState) -> Result<()> {
     let now = now_ms();
-    let known: std::collections::HashSet<String> = workers::live(&st.db, 0, now - FORGET_AFTER_MS).await?.into_iter().map(|w| w.id).collect();
+    let known: std::collections::HashSet<String> = workers::live(&st.db, 0, forget_before(st, now)).await?.into_iter().map(|w| w.id).collect();
     let mut rd = match tokio::fs::read_dir(st.path("work")).await {
         Ok(rd) => rd,
         Err(_) => return Ok(()),

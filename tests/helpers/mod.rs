@@ -58,12 +58,46 @@ impl App for TestApp {
     }
 }
 
+/// The `BRIDGESEG_DATABASE` of the servers on data directory `data`: none (SQLite in the
+/// data directory) unless `BRIDGESEG_TEST_BACKEND=postgres`, when each data directory gets
+/// its own new database on the server `BRIDGESEG_TEST_POSTGRES` names (scripts/test runs the
+/// service tests a second time so, on the PostgreSQL it starts). A restarted server on the
+/// same data directory gets the same database.
+pub fn backend_database(data: &Path) -> Option<String> {
+    use std::collections::HashMap;
+    use std::sync::Mutex;
+    static DBS: Mutex<Option<HashMap<PathBuf, String>>> = Mutex::new(None);
+    if std::env::var("BRIDGESEG_TEST_BACKEND").ok()? != "postgres" {
+        return None;
+    }
+    let mut dbs = DBS.lock().unwrap();
+    let dbs = dbs.get_or_insert_with(HashMap::new);
+    if let Some(u) = dbs.get(data) {
+        return Some(u.clone());
+    }
+    Some(dbs.entry(data.to_path_buf()).or_insert_with(fresh_postgres).clone())
+}
+
+/// A new, empty database on the test PostgreSQL server (`BRIDGESEG_TEST_POSTGRES`).
+pub fn fresh_postgres() -> String {
+    let admin = std::env::var("BRIDGESEG_TEST_POSTGRES").expect("BRIDGESEG_TEST_POSTGRES names the test PostgreSQL server (scripts/test starts one)");
+    let name = format!("t_{}", uuid::Uuid::new_v4().simple());
+    let out = Command::new("psql").arg(&admin).args(["-qc", &format!("CREATE DATABASE {name}")]).output().expect("psql runs");
+    assert!(out.status.success(), "CREATE DATABASE: {}", String::from_utf8_lossy(&out.stderr));
+    let mut url = url::Url::parse(&admin).unwrap();
+    url.set_path(&name);
+    url.to_string()
+}
+
 /// Start the service in-process with `data` as its data directory and `env` as its
 /// `BRIDGESEG_*` settings (the same defaults as [`start`]).
 pub async fn spawn_app(data: &Path, env: &[(&str, &str)]) -> TestApp {
     let mut vars: std::collections::HashMap<String, String> =
         [("BRIDGESEG_BIND", "127.0.0.1:0"), ("BRIDGESEG_LEASE_SECS", "2")].iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
     vars.insert("BRIDGESEG_DATA_DIR".into(), data.to_string_lossy().to_string());
+    if let Some(db) = backend_database(data) {
+        vars.insert("BRIDGESEG_DATABASE".into(), db);
+    }
     for (k, v) in env {
         vars.insert(k.to_string(), v.to_string());
     }
@@ -79,6 +113,9 @@ pub async fn spawn_app(data: &Path, env: &[(&str, &str)]) -> TestApp {
 pub fn start(data: &Path, env: &[(&str, &str)]) -> Server {
     let mut cmd = Command::new(BIN);
     cmd.args(["serve", "--bind", "127.0.0.1:0", "--data-dir"]).arg(data).env("BRIDGESEG_LEASE_SECS", "2").stdout(Stdio::piped()).stderr(Stdio::null());
+    if let Some(db) = backend_database(data) {
+        cmd.env("BRIDGESEG_DATABASE", db);
+    }
     for (k, v) in env {
         cmd.env(k, v);
     }
