@@ -14,6 +14,12 @@ components:
       type: http
       scheme: bearer
   parameters:
+    range:
+      name: Range
+      in: header
+      required: false
+      description: one byte range (bytes=FIRST-LAST, bytes=FIRST-, bytes=-COUNT) to resume a download; answered 206
+      schema: {type: string}
     id:
       name: id
       in: path
@@ -117,7 +123,7 @@ paths:
         "200": {description: up}
   /readyz:
     get:
-      summary: the database is reachable and this process's workers are alive
+      summary: the database and the storage are reachable and this process's workers are alive
       description: >-
         Ready when the database answers and, in a process that runs workers (role worker or
         all), each of its workers runs. Every role also reports the fleet seen from the
@@ -135,6 +141,11 @@ paths:
                   role: {type: string, enum: [api, worker, all]}
                   database: {type: boolean}
                   backend: {type: string, enum: [sqlite, postgres]}
+                  storage:
+                    type: object
+                    properties:
+                      backend: {type: string, enum: [local, s3]}
+                      ok: {type: boolean}
                   worker_id: {type: string, nullable: true, description: this process's worker id (none for role api)}
                   workers_alive: {type: integer, description: this process's workers running}
                   workers: {type: integer, description: this process's configured workers}
@@ -317,25 +328,31 @@ paths:
         "202": {description: cancelled or cancelling}
         "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/result.ply:
-    parameters: [{$ref: "#/components/parameters/id"}]
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/range"}]
     get:
       summary: every input point with its properties and `label` (binary PLY)
       responses:
         "200": {description: PLY, content: {application/ply: {}}}
+        "206": {description: the requested byte range (Content-Range says which)}
+        "416": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/result.las:
-    parameters: [{$ref: "#/components/parameters/id"}]
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/range"}]
     get:
       summary: the labelled points as LAS 1.4 (labels as classification codes)
       responses:
         "200": {description: LAS, content: {application/vnd.las: {}}}
+        "206": {description: the requested byte range (Content-Range says which)}
+        "416": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/result.laz:
-    parameters: [{$ref: "#/components/parameters/id"}]
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/range"}]
     get:
       summary: the labelled points as LAZ
       responses:
         "200": {description: LAZ, content: {application/vnd.laszip: {}}}
+        "206": {description: the requested byte range (Content-Range says which)}
+        "416": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/views/{k}/mask.png:
     parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/k"}]
@@ -365,15 +382,17 @@ paths:
         "200": {description: inventory JSON, content: {application/json: {}}}
         "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/inventory.ifc:
-    parameters: [{$ref: "#/components/parameters/id"}]
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/range"}]
     get:
       summary: the inventory as IFC 4.3 (IFC4X3_ADD2; IfcBridge, IfcBridgeParts, one element per instance with its box and quantities; IfcMapConversion when the scan has a CRS)
       responses:
         "200": {description: IFC STEP file, content: {application/x-step: {}}}
+        "206": {description: the requested byte range (Content-Range says which)}
+        "416": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/preview.bin:
-    parameters: [{$ref: "#/components/parameters/id"}]
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/range"}]
     get:
       summary: "the labelled cloud decimated for the web page's 3D viewer (at most 1 500 000 points: every ceil(n / 1.5 M)-th, in a fixed shuffled order so that any prefix is a uniform sample)"
       description: |
@@ -383,13 +402,17 @@ paths:
         to the centre; n u8 class ids; n x 3 u8 RGB when flags bit 0 is set. 48 header bytes.
       responses:
         "200": {description: preview, content: {application/octet-stream: {}}}
+        "206": {description: the requested byte range (Content-Range says which)}
+        "416": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/inventory.geojson:
-    parameters: [{$ref: "#/components/parameters/id"}]
+    parameters: [{$ref: "#/components/parameters/id"}, {$ref: "#/components/parameters/range"}]
     get:
       summary: the inventory's footprints as GeoJSON (one Polygon Feature per instance, the scan's x/y; `crs` names the EPSG code when known)
       responses:
         "200": {description: GeoJSON FeatureCollection, content: {application/geo+json: {}}}
+        "206": {description: the requested byte range (Content-Range says which)}
+        "416": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}

@@ -16,6 +16,7 @@ pub mod imageio;
 pub mod preview;
 pub mod segment;
 pub mod server;
+pub mod storage;
 pub mod store;
 pub mod surface;
 pub mod views;

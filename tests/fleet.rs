@@ -1,7 +1,8 @@
-//! Several processes on one PostgreSQL database and one data directory: API replicas and
-//! worker replicas started with `serve --role`, workers killed with `kill -9` at random
-//! moments and restarted. Needs the PostgreSQL server scripts/test starts
-//! (`BRIDGESEG_TEST_POSTGRES`); skipped without it unless `BRIDGESEG_REQUIRE_POSTGRES` is set.
+//! Several processes as on several machines: API replicas and worker replicas started with
+//! `serve --role`, each with its own data directory, sharing only one PostgreSQL database
+//! and one S3 bucket; workers killed with `kill -9` at random moments and restarted. Needs
+//! the PostgreSQL and S3-compatible servers scripts/test starts (`BRIDGESEG_TEST_POSTGRES`,
+//! `BRIDGESEG_TEST_S3`); skipped without them unless `BRIDGESEG_REQUIRE_POSTGRES` is set.
 
 mod helpers;
 
@@ -25,12 +26,13 @@ impl Drop for Proc {
     }
 }
 
-fn serve(role: &str, data: &Path, db: &str, log: PathBuf) -> Proc {
+fn serve(role: &str, data: &Path, db: &str, bucket: &str, log: PathBuf) -> Proc {
     let err = std::fs::OpenOptions::new().create(true).append(true).open(&log).unwrap();
     let mut child = Command::new(BIN)
         .args(["serve", "--bind", "127.0.0.1:0", "--role", role, "--data-dir"])
         .arg(data)
         .env("BRIDGESEG_DATABASE", db)
+        .env("BRIDGESEG_STORAGE", bucket)
         .env("BRIDGESEG_LEASE_SECS", "2")
         .env("BRIDGESEG_WORKER_FORGET_SECS", "8")
         .env("BRIDGESEG_TENANT_MAX_QUEUED_JOBS", "64")
@@ -54,19 +56,22 @@ fn next(state: &mut u64) -> u64 {
 }
 
 #[tokio::test(flavor = "multi_thread")]
-async fn two_apis_and_three_workers_killed_at_random_run_every_job_once() {
-    if std::env::var_os("BRIDGESEG_TEST_POSTGRES").is_none() {
-        assert!(std::env::var_os("BRIDGESEG_REQUIRE_POSTGRES").is_none(), "BRIDGESEG_REQUIRE_POSTGRES is set but BRIDGESEG_TEST_POSTGRES is not");
-        eprintln!("SKIPPED: BRIDGESEG_TEST_POSTGRES is unset (scripts/test starts a PostgreSQL server)");
+async fn two_apis_and_three_workers_on_one_database_and_bucket_killed_at_random_run_every_job_once() {
+    if std::env::var_os("BRIDGESEG_TEST_POSTGRES").is_none() || std::env::var_os("BRIDGESEG_TEST_S3").is_none() {
+        assert!(std::env::var_os("BRIDGESEG_REQUIRE_POSTGRES").is_none(), "BRIDGESEG_REQUIRE_POSTGRES is set but the test engines are not");
+        eprintln!("SKIPPED: BRIDGESEG_TEST_POSTGRES or BRIDGESEG_TEST_S3 is unset (scripts/test starts both)");
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("data");
     let logs = dir.path().join("logs");
     std::fs::create_dir_all(&logs).unwrap();
     let db = fresh_postgres();
-    let apis = [serve("api", &data, &db, logs.join("api0.log")), serve("api", &data, &db, logs.join("api1.log"))];
-    let mut workers: Vec<Proc> = (0..3).map(|k| serve("worker", &data, &db, logs.join(format!("worker{k}_0.log")))).collect();
+    let bucket = fresh_bucket().await;
+    // Every process its own data directory (a restarted worker keeps its slot's, as a pod
+    // keeps its volume): nothing is shared but the database and the bucket.
+    let slot = |name: &str| dir.path().join(format!("data_{name}"));
+    let apis = [serve("api", &slot("api0"), &db, &bucket, logs.join("api0.log")), serve("api", &slot("api1"), &db, &bucket, logs.join("api1.log"))];
+    let mut workers: Vec<Proc> = (0..3).map(|k| serve("worker", &slot(&format!("w{k}")), &db, &bucket, logs.join(format!("worker{k}_0.log")))).collect();
     let c = client();
 
     // An API replica runs no work and serves no page to a worker's port.
@@ -79,7 +84,8 @@ async fn two_apis_and_three_workers_killed_at_random_run_every_job_once() {
         .iter()
         .map(|(n, seed)| {
             let out = dir.path().join(format!("scan_{seed}.ply"));
-            let st = Command::new(BIN).args(["--quiet", "synth", "--kind", "beam", "--seed", seed, "--points", &n.to_string(), "--out"]).arg(&out).output().unwrap();
+            let st =
+                Command::new(BIN).args(["--quiet", "synth", "--kind", "beam", "--seed", seed, "--points", &n.to_string(), "--out"]).arg(&out).output().unwrap();
             assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
             out
         })
@@ -140,7 +146,7 @@ async fn two_apis_and_three_workers_killed_at_random_run_every_job_once() {
             workers[k].child.kill().unwrap(); // SIGKILL
             workers[k].child.wait().unwrap();
             kills += 1;
-            workers[k] = serve("worker", &data, &db, logs.join(format!("worker{k}_{kills}.log")));
+            workers[k] = serve("worker", &slot(&format!("w{k}")), &db, &bucket, logs.join(format!("worker{k}_{kills}.log")));
         }
     }
     eprintln!("{kills} workers killed in {:.0} s", t0.elapsed().as_secs_f64());
@@ -178,27 +184,46 @@ async fn two_apis_and_three_workers_killed_at_random_run_every_job_once() {
         assert!(n <= 1, "job {id} was stored {n} times");
     }
 
-    // Deleting the scans leaves no files of theirs; dead workers' scratch directories go
+    // The bucket holds each scan's upload and views and each job's one result attempt.
+    let store = bridgeseg::storage::Storage::open(Some(&bucket), dir.path()).unwrap();
+    let keys = store.keys_under("").await.unwrap();
+    assert!(keys.iter().all(|k| k.starts_with("scans/") || k.starts_with("jobs/")), "{keys:?}");
+    for (id, _) in &jobs {
+        let attempts = store.children(&format!("jobs/{id}")).await.unwrap();
+        assert_eq!(attempts.len(), 1, "job {id}: one result attempt is kept, not {attempts:?}");
+    }
+    // Deleting the scans leaves no object of theirs; dead workers' scratch directories go
     // too, and live workers' hold nothing.
     for (k, (scan_id, _)) in ready.iter().enumerate() {
         let r = c.delete(format!("{}/v1/scans/{scan_id}", apis[k % 2].url)).send().await.unwrap();
         assert_eq!(r.status(), 204);
     }
-    let count = |sub: &str| std::fs::read_dir(data.join(sub)).map(|d| d.count()).unwrap_or(0);
-    assert_eq!((count("scans"), count("jobs")), (0, 0), "files left after the deletes");
+    let left = store.keys_under("").await.unwrap();
+    assert!(left.is_empty(), "objects left after the deletes: {left:?}");
     let t0 = Instant::now();
     loop {
         let (_, v) = json(c.get(format!("{}/readyz", apis[0].url)).send().await.unwrap()).await;
+        assert_eq!(v["storage"]["backend"], "s3", "{v}");
         let live: Vec<String> = v["live_workers"].as_array().unwrap().iter().map(|w| w["id"].as_str().unwrap().to_string()).collect();
-        let dirs: Vec<String> = std::fs::read_dir(data.join("work")).unwrap().flatten().map(|e| e.file_name().to_string_lossy().to_string()).collect();
-        if live.len() == 3 && dirs.iter().all(|d| live.contains(d)) {
-            for d in &dirs {
-                assert_eq!(std::fs::read_dir(data.join("work").join(d)).unwrap().count(), 0, "worker {d} keeps scratch files");
+        let dirs: Vec<(PathBuf, String)> = (0..3)
+            .flat_map(|k| {
+                std::fs::read_dir(slot(&format!("w{k}")).join("work")).unwrap().flatten().map(|e| (e.path(), e.file_name().to_string_lossy().to_string()))
+            })
+            .collect();
+        if live.len() == 3 && dirs.iter().all(|(_, d)| live.contains(d)) {
+            for (path, d) in &dirs {
+                assert_eq!(std::fs::read_dir(path).unwrap().count(), 0, "worker {d} keeps scratch files");
             }
             break;
         }
         assert!(t0.elapsed() < Duration::from_secs(30), "dead workers' scratch directories remain: {dirs:?}, live {live:?}");
         tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    // The API replicas' data directories hold no scan or result: they are all in the bucket.
+    for name in ["api0", "api1"] {
+        for sub in ["scans", "jobs"] {
+            assert_eq!(std::fs::read_dir(slot(name).join(sub)).unwrap().count(), 0, "{name}/{sub}");
+        }
     }
 }
 

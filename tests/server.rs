@@ -30,6 +30,18 @@ async fn full_flow_gives_the_labels_of_the_cli_and_every_documented_route_is_rou
     assert!(done["timings"]["inference_2d"].as_f64().unwrap() > 0.0 && done["timings"]["segmenter_setup"].as_f64().unwrap() > 0.0, "{done}");
     let ply = c.get(format!("{}/v1/jobs/{id}/result.ply", s.url)).send().await.unwrap().bytes().await.unwrap();
     let served = labels_of(&ply);
+    // A broken download resumes with a byte range.
+    for (range, want) in [("bytes=100-199", &ply[100..200]), ("bytes=1000-", &ply[1000..]), ("bytes=-64", &ply[ply.len() - 64..])] {
+        let r = c.get(format!("{}/v1/jobs/{id}/result.ply", s.url)).header("Range", range).send().await.unwrap();
+        assert_eq!(r.status(), 206, "{range}");
+        let cr = r.headers()["content-range"].to_str().unwrap().to_string();
+        assert!(cr.starts_with("bytes ") && cr.ends_with(&format!("/{}", ply.len())), "{cr}");
+        assert_eq!(r.bytes().await.unwrap(), want, "{range}");
+    }
+    let r = c.get(format!("{}/v1/jobs/{id}/result.ply", s.url)).header("Range", format!("bytes={}-", ply.len())).send().await.unwrap();
+    assert_eq!((r.status().as_u16(), r.headers()["content-range"].to_str().unwrap()), (416, format!("bytes */{}", ply.len()).as_str()));
+    let r = c.get(format!("{}/v1/jobs/{id}/result.ply", s.url)).header("Range", "lines=1-2").send().await.unwrap();
+    assert_eq!(r.status(), 400);
 
     // The same input through the CLI.
     std::fs::write(dir.path().join("prompt.png"), &prompt).unwrap();

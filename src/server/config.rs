@@ -17,6 +17,11 @@ pub struct Config {
     /// `DATA_DIR/bridgeseg.db`), or a `postgres://user:password@host:port/db` URL, on which
     /// several API and worker processes (`role`) share one queue.
     pub database: Option<String>,
+    /// Where scans, views and results live (`BRIDGESEG_STORAGE`): unset, files under the data
+    /// directory; `s3://bucket/prefix`, objects in an S3 or S3-compatible bucket (credentials,
+    /// region and endpoint from the standard `AWS_*` variables), so that processes on several
+    /// machines share them. The data directory then holds only scratch files.
+    pub storage: Option<String>,
     /// What this process does (`--role`, `BRIDGESEG_ROLE`): `api` serves the HTTP API and
     /// runs no work; `worker` runs scans and jobs from the queue and serves only /healthz,
     /// /readyz and /metrics; `all` (default) does both, the embedded single-process service.
@@ -110,6 +115,7 @@ impl Default for Config {
             data_dir: PathBuf::from("./data"),
             database: None,
             role: Role::All,
+            storage: None,
             workers: 1,
             threads: 0,
             api_keys: Vec::new(),
@@ -178,6 +184,9 @@ impl Config {
         }
         if let Some(v) = get("BRIDGESEG_DATABASE") {
             self.database = Some(v);
+        }
+        if let Some(v) = get("BRIDGESEG_STORAGE") {
+            self.storage = Some(v).filter(|v| !v.is_empty());
         }
         if let Some(v) = get("BRIDGESEG_ROLE") {
             self.role = v.parse()?;

@@ -74,6 +74,8 @@ pub enum Code {
     JobFinished,
     /// results of a job that has not succeeded
     JobNotDone,
+    /// A download's Range lies outside the file.
+    RangeNotSatisfiable,
     /// a request axum refused (query string, headers)
     InvalidRequest,
     /// a method the route does not take
@@ -121,6 +123,7 @@ impl Code {
             Code::InvalidStatus => "invalid_status",
             Code::JobFinished => "job_finished",
             Code::JobNotDone => "job_not_done",
+            Code::RangeNotSatisfiable => "range_not_satisfiable",
             Code::InvalidRequest => "invalid_request",
             Code::MethodNotAllowed => "method_not_allowed",
             Code::RequestTimeout => "request_timeout",
@@ -161,6 +164,7 @@ impl Code {
             Code::InvalidStatus => StatusCode::BAD_REQUEST,
             Code::JobFinished => StatusCode::CONFLICT,
             Code::JobNotDone => StatusCode::CONFLICT,
+            Code::RangeNotSatisfiable => StatusCode::RANGE_NOT_SATISFIABLE,
             Code::InvalidRequest => StatusCode::BAD_REQUEST,
             Code::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             Code::RequestTimeout => StatusCode::REQUEST_TIMEOUT,

@@ -33,6 +33,8 @@ pub struct AppState {
     pub config: Config,
     /// The database.
     pub db: crate::store::Db,
+    /// Where scans, views and results live: the data directory or a bucket.
+    pub storage: crate::storage::Storage,
     /// This process's id as a worker: the holder of the leases it takes, the key of its row
     /// in the `workers` table and of its scratch directory (`DATA_DIR/work/ID`).
     pub worker_id: String,
@@ -185,6 +187,10 @@ impl Application {
             None => std::env::current_exe().context("cannot find this executable (it runs each task)")?,
         };
         let db = crate::store::open(&config.database_target()).await?;
+        let storage = crate::storage::Storage::open(config.storage.as_deref(), &config.data_dir)?;
+        if storage.is_bucket() && !storage.ping().await {
+            bail!("the storage {} does not answer (check the bucket and the AWS_* settings)", config.storage.as_deref().unwrap_or_default());
+        }
         let mut keys = HashMap::new();
         for k in &config.api_keys {
             let hash = k.strip_prefix("sha256:").map(str::to_lowercase).unwrap_or_else(|| sha256_hex(k.as_bytes()));
@@ -200,6 +206,7 @@ impl Application {
             http: webhook::client(),
             config,
             db,
+            storage,
             worker_id: worker_id(),
             keys,
             stopping: AtomicBool::new(false),
@@ -218,7 +225,7 @@ impl Application {
                 }
             }
         }
-        tracing::info!(role = state.config.role.as_str(), database = state.db.backend(), worker = %state.worker_id, "starting");
+        tracing::info!(role = state.config.role.as_str(), database = state.db.backend(), storage = state.storage.backend(), worker = %state.worker_id, "starting");
         if state.config.role.runs_workers() {
             // The row first: another worker's scratch sweep then keeps this one's directory.
             worker::announce(&state).await?;

@@ -324,7 +324,8 @@ fn job(spec: &TaskSpec, progress: &LineProgress) -> Result<Value> {
         progress.advance(1);
     }
     // The inventory's IFC and GeoJSON (its JSON goes into the results row).
-    let name = spec.out_dir.file_stem().map_or("job".into(), |n| n.to_string_lossy().to_string());
+    // The job's id: its scratch directory is `job-ID`.
+    let name = spec.out_dir.file_name().map_or("job".into(), |n| n.to_string_lossy().trim_start_matches("job-").to_string());
     let written = crate::segment::write_inventory(&spec.out_dir.join("inventory"), &inventory, &name, cloud.origin)?;
     for (ext, path) in [("ifc", &written[1]), ("geojson", &written[2])] {
         let (bytes, sha) = crate::files::size_and_sha256(path)?;

@@ -511,6 +511,12 @@ async fn verdict(ended: &Ended, out_dir: &Path, crashes_before: i64, what: &str,
     Verdict::Retry { delay_ms: 0, crashed: true, reason }
 }
 
+/// The local name of a fetched scan: its key's file name (`scan.EXT`: the format is sniffed
+/// from content, then from the extension).
+fn scan_name(key: &str) -> String {
+    key.rsplit('/').next().unwrap_or("scan.bin").to_string()
+}
+
 /// An empty task output directory at `dir` (what a crashed attempt left there is removed).
 async fn fresh_dir(dir: PathBuf) -> Result<PathBuf> {
     let _ = tokio::fs::remove_dir_all(&dir).await;
@@ -518,12 +524,12 @@ async fn fresh_dir(dir: PathBuf) -> Result<PathBuf> {
     Ok(dir)
 }
 
-/// The spec of a task on the scan file `file` (relative to the data directory) with this
-/// server's limits; a job adds its params, classes, prompt and model.
-fn task_spec(st: &AppState, kind: TaskKind, file: &str, format: Option<String>, out_dir: &Path) -> TaskSpec {
+/// The spec of a task on the local scan file `scan_file` with this server's limits; a job
+/// adds its params, classes, prompt and model.
+fn task_spec(st: &AppState, kind: TaskKind, scan_file: PathBuf, format: Option<String>, out_dir: &Path) -> TaskSpec {
     TaskSpec {
         kind,
-        scan_file: st.path(file),
+        scan_file,
         format,
         out_dir: out_dir.to_path_buf(),
         max_points: st.config.max_points,
@@ -548,7 +554,8 @@ async fn prepare_scan(st: &Arc<AppState>, id: String, file: String, format: Opti
 
 async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Option<String>, control: &TaskControl) -> Result<()> {
     let out_dir = fresh_dir(st.work_dir(&format!("scan-{id}"))).await?;
-    let spec = task_spec(st, TaskKind::Prepare, file, format, &out_dir);
+    let local = st.storage.local_copy(file, &out_dir.join(scan_name(file))).await?;
+    let spec = task_spec(st, TaskKind::Prepare, local, format, &out_dir);
     let limit = Duration::from_secs(st.config.prepare_timeout_secs);
     let ended = run_task(st, "scans", id, &spec, control, limit, &JobProgress::default()).await;
     let crashes = scans::crashes(&st.db, id).await?;
@@ -559,17 +566,17 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
     let now = now_ms();
     let updated = match verdict {
         Verdict::Ok(v) => {
-            let views_dir = st.path(&format!("scans/{id}/views"));
             // Another worker may hold the scan now (this one's lease expired unseen): its views
-            // are not replaced. The renewal here leaves a window of one rename.
+            // are not replaced. The renewal here leaves a window of one move; the views of
+            // one scan are the same whoever renders them.
             if queue::scan_heartbeat(&st.db, id, &st.worker_id, lease_until(st), "writing views", 1.0).await? {
                 let _ = tokio::fs::remove_dir_all(&out_dir).await;
                 return Ok(());
             }
-            let _ = tokio::fs::remove_dir_all(&views_dir).await;
-            tokio::fs::rename(out_dir.join("views"), &views_dir).await.context("cannot move the views into place")?;
+            st.storage.move_dir_in(&out_dir.join("views"), &format!("scans/{id}/views")).await.context("cannot move the views into place")?;
             let views_bytes = v["views_bytes"].as_i64().unwrap_or(0);
-            scans::mark_ready(&st.db, id, &st.worker_id, v["points"].as_i64().unwrap_or(0), &v["info"].to_string(), &v["views"].to_string(), views_bytes, now).await?
+            scans::mark_ready(&st.db, id, &st.worker_id, v["points"].as_i64().unwrap_or(0), &v["info"].to_string(), &v["views"].to_string(), views_bytes, now)
+                .await?
         }
         Verdict::Failed(code, message) => scans::mark_failed(&st.db, id, &st.worker_id, &error_json(code, &message), now).await?,
         Verdict::Retry { delay_ms, crashed, reason } => {
@@ -585,7 +592,7 @@ async fn prepare_scan_inner(st: &Arc<AppState>, id: &str, file: &str, format: Op
     if updated == 0 || control.cancel.load(Ordering::SeqCst) {
         // The scan was deleted while it was being prepared: nothing may stay behind.
         if !scans::exists(&st.db, id).await? {
-            let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
+            st.storage.delete_dir(&format!("scans/{id}")).await?;
         }
     }
     Ok(())
@@ -620,7 +627,7 @@ async fn run_job_inner(st: &Arc<AppState>, r: &queue::ClaimedJob, id: &str, cont
         prompt_view: prompt_view.max(0) as usize,
         extra_prompts,
         seggpt_model: st.config.seggpt_model.clone(),
-        ..task_spec(st, TaskKind::Job, &file, format, &out_dir)
+        ..task_spec(st, TaskKind::Job, st.storage.local_copy(&file, &out_dir.join(scan_name(&file))).await?, format, &out_dir)
     };
     let limit = Duration::from_secs(st.config.job_timeout_secs);
     let ended = run_task(st, "jobs", id, &spec, control, limit, &JobProgress::default()).await;
@@ -700,8 +707,7 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
     }
     let labels = tokio::fs::read(out_dir.join("labels.deflate")).await?;
     let attempt = format!("r-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
-    let dir: PathBuf = st.path(&format!("jobs/{id}/{attempt}"));
-    tokio::fs::create_dir_all(&dir).await?;
+    let dir = format!("jobs/{id}/{attempt}");
     let mut files = o["files"].clone();
     let mut bytes = 0i64;
     for (ext, name) in [
@@ -712,8 +718,11 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
         ("geojson", "inventory.geojson"),
         ("preview", "preview.bin"),
     ] {
-        let rel = format!("jobs/{id}/{attempt}/{name}");
-        tokio::fs::rename(out_dir.join(name), st.path(&rel)).await?;
+        let rel = format!("{dir}/{name}");
+        if let Err(e) = st.storage.move_in(&out_dir.join(name), &rel).await {
+            let _ = st.storage.delete_dir(&dir).await;
+            return Err(e);
+        }
         files[ext]["path"] = json!(rel);
         bytes += files[ext]["bytes"].as_i64().unwrap_or(0);
     }
@@ -728,15 +737,21 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
         summary: &summary,
         timings: &timings,
     };
-    if !jobs::commit(&st.db, id, &st.worker_id, &outputs, now_ms()).await? {
-        let _ = tokio::fs::remove_dir_all(&dir).await;
-        return Ok(false);
+    match jobs::commit(&st.db, id, &st.worker_id, &outputs, now_ms()).await {
+        Ok(true) => {}
+        Ok(false) => {
+            st.storage.delete_dir(&dir).await?;
+            return Ok(false);
+        }
+        Err(e) => {
+            let _ = st.storage.delete_dir(&dir).await;
+            return Err(e.into());
+        }
     }
-    if let Ok(mut rd) = tokio::fs::read_dir(st.path(&format!("jobs/{id}"))).await {
-        while let Ok(Some(e)) = rd.next_entry().await {
-            if e.file_name() != attempt.as_str() {
-                let _ = tokio::fs::remove_dir_all(e.path()).await;
-            }
+    // Earlier attempts' files (a worker killed between its upload and its commit).
+    for other in st.storage.children(&format!("jobs/{id}")).await.unwrap_or_default() {
+        if other != attempt {
+            let _ = st.storage.delete_dir(&format!("jobs/{id}/{other}")).await;
         }
     }
     let mut m = st.stage_seconds.lock().expect("metrics lock");

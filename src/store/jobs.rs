@@ -128,7 +128,8 @@ pub struct NewJob<'a> {
 /// Insert a job. A unique violation means a concurrent request with the same
 /// Idempotency-Key won (see [`by_idempotency_key`]).
 pub async fn insert(db: &Db, j: &NewJob<'_>, now: i64) -> sqlx::Result<()> {
-    let job_sql = "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, prompt_view, request_sha256, created_at, updated_at) \
+    let job_sql =
+        "INSERT INTO jobs (id, owner, scan_id, idempotency_key, status, params, classes, prompt, prompt_view, request_sha256, created_at, updated_at) \
                    VALUES ($1, $2, $3, $4, 'queued', $5, $6, $7, $8, $9, $10, $10)";
     let prompt_sql = "INSERT INTO job_prompts (job_id, ord, view, png) VALUES ($1, $2, $3, $4)";
     on!(db, p => {
@@ -216,7 +217,8 @@ pub async fn request_cancel(db: &Db, id: &str, now: i64) -> sqlx::Result<bool> {
 
 /// A running job held by worker `by` ended by its owner's cancel.
 pub async fn mark_cancelled(db: &Db, id: &str, by: &str, now: i64) -> sqlx::Result<()> {
-    let sql = "UPDATE jobs SET status = 'cancelled', lease_until = NULL, finished_at = $1, updated_at = $1 WHERE id = $2 AND status = 'running' AND claimed_by = $3";
+    let sql =
+        "UPDATE jobs SET status = 'cancelled', lease_until = NULL, finished_at = $1, updated_at = $1 WHERE id = $2 AND status = 'running' AND claimed_by = $3";
     on!(db, p => sqlx::query(sql).bind(now).bind(id).bind(by).execute(p).await.map(|_| ()))?;
     Ok(())
 }

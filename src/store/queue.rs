@@ -110,9 +110,11 @@ pub struct Recovery<'a> {
 /// it matches, so several workers may run this at once: a row another one already moved no
 /// longer matches.
 pub async fn recover(db: &Db, now: i64, r: &Recovery<'_>) -> sqlx::Result<u64> {
-    let quarantine = "UPDATE jobs SET status = 'failed', error = $1, crashes = crashes + 1, lease_until = NULL, claimed_by = NULL, finished_at = $2, updated_at = $2 \
+    let quarantine =
+        "UPDATE jobs SET status = 'failed', error = $1, crashes = crashes + 1, lease_until = NULL, claimed_by = NULL, finished_at = $2, updated_at = $2 \
                       WHERE status = 'running' AND lease_until < $2 AND stage = $3 AND crashes + 1 >= $4";
-    let retry_storing = "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, claimed_by = NULL, crashes = crashes + 1, updated_at = $1 \
+    let retry_storing =
+        "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, lease_until = NULL, claimed_by = NULL, crashes = crashes + 1, updated_at = $1 \
                          WHERE status = 'running' AND lease_until < $1 AND stage = $2";
     let job_lost = "UPDATE jobs SET status = 'failed', error = $1, interruptions = interruptions + 1, lease_until = NULL, claimed_by = NULL, finished_at = $2, updated_at = $2 \
                     WHERE status = 'running' AND lease_until < $2 AND interruptions + 1 >= $3";

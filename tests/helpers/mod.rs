@@ -58,24 +58,31 @@ impl App for TestApp {
     }
 }
 
-/// The `BRIDGESEG_DATABASE` of the servers on data directory `data`: none (SQLite in the
-/// data directory) unless `BRIDGESEG_TEST_BACKEND=postgres`, when each data directory gets
-/// its own new database on the server `BRIDGESEG_TEST_POSTGRES` names (scripts/test runs the
-/// service tests a second time so, on the PostgreSQL it starts). A restarted server on the
-/// same data directory gets the same database.
-pub fn backend_database(data: &Path) -> Option<String> {
+/// The backend settings of the servers on data directory `data`: none (SQLite and files in
+/// the data directory) unless `BRIDGESEG_TEST_BACKEND` lists `postgres` (each data directory
+/// gets its own new database on the server `BRIDGESEG_TEST_POSTGRES` names) and `s3` (its
+/// own new bucket on `BRIDGESEG_TEST_S3`). scripts/test runs the service tests a second time
+/// so. A restarted server on the same data directory gets the same database and bucket.
+pub fn backend_env(data: &Path) -> Vec<(&'static str, String)> {
     use std::collections::HashMap;
     use std::sync::Mutex;
-    static DBS: Mutex<Option<HashMap<PathBuf, String>>> = Mutex::new(None);
-    if std::env::var("BRIDGESEG_TEST_BACKEND").ok()? != "postgres" {
-        return None;
-    }
-    let mut dbs = DBS.lock().unwrap();
-    let dbs = dbs.get_or_insert_with(HashMap::new);
-    if let Some(u) = dbs.get(data) {
-        return Some(u.clone());
-    }
-    Some(dbs.entry(data.to_path_buf()).or_insert_with(fresh_postgres).clone())
+    static ENVS: Mutex<Option<HashMap<PathBuf, Vec<(&'static str, String)>>>> = Mutex::new(None);
+    let backend = std::env::var("BRIDGESEG_TEST_BACKEND").unwrap_or_default();
+    let mut envs = ENVS.lock().unwrap();
+    let envs = envs.get_or_insert_with(HashMap::new);
+    envs.entry(data.to_path_buf())
+        .or_insert_with(|| {
+            let mut out = Vec::new();
+            if backend.split(',').any(|b| b == "postgres") {
+                out.push(("BRIDGESEG_DATABASE", fresh_postgres()));
+            }
+            if backend.split(',').any(|b| b == "s3") {
+                let bucket = std::thread::spawn(|| tokio::runtime::Runtime::new().unwrap().block_on(fresh_bucket())).join().unwrap();
+                out.push(("BRIDGESEG_STORAGE", bucket));
+            }
+            out
+        })
+        .clone()
 }
 
 /// A new, empty database on the test PostgreSQL server (`BRIDGESEG_TEST_POSTGRES`).
@@ -89,14 +96,23 @@ pub fn fresh_postgres() -> String {
     url.to_string()
 }
 
+/// A new, empty bucket on the test S3 server (`BRIDGESEG_TEST_S3`), as `s3://BUCKET/PREFIX`.
+pub async fn fresh_bucket() -> String {
+    let endpoint = std::env::var("BRIDGESEG_TEST_S3").expect("BRIDGESEG_TEST_S3 names the test S3 server (scripts/test starts one)");
+    let bucket = format!("t-{}", &uuid::Uuid::new_v4().simple().to_string()[..16]);
+    let r = reqwest::Client::new().put(format!("{endpoint}/{bucket}")).send().await.expect("the test S3 server answers");
+    assert!(r.status().is_success(), "create bucket: {}", r.status());
+    format!("s3://{bucket}/bridgeseg")
+}
+
 /// Start the service in-process with `data` as its data directory and `env` as its
 /// `BRIDGESEG_*` settings (the same defaults as [`start`]).
 pub async fn spawn_app(data: &Path, env: &[(&str, &str)]) -> TestApp {
     let mut vars: std::collections::HashMap<String, String> =
         [("BRIDGESEG_BIND", "127.0.0.1:0"), ("BRIDGESEG_LEASE_SECS", "2")].iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
     vars.insert("BRIDGESEG_DATA_DIR".into(), data.to_string_lossy().to_string());
-    if let Some(db) = backend_database(data) {
-        vars.insert("BRIDGESEG_DATABASE".into(), db);
+    for (k, v) in backend_env(data) {
+        vars.insert(k.into(), v);
     }
     for (k, v) in env {
         vars.insert(k.to_string(), v.to_string());
@@ -113,8 +129,8 @@ pub async fn spawn_app(data: &Path, env: &[(&str, &str)]) -> TestApp {
 pub fn start(data: &Path, env: &[(&str, &str)]) -> Server {
     let mut cmd = Command::new(BIN);
     cmd.args(["serve", "--bind", "127.0.0.1:0", "--data-dir"]).arg(data).env("BRIDGESEG_LEASE_SECS", "2").stdout(Stdio::piped()).stderr(Stdio::null());
-    if let Some(db) = backend_database(data) {
-        cmd.env("BRIDGESEG_DATABASE", db);
+    for (k, v) in backend_env(data) {
+        cmd.env(k, v);
     }
     for (k, v) in env {
         cmd.env(k, v);

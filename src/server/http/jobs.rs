@@ -114,18 +114,20 @@ pub(super) async fn create_job(
         }
         let view = &views["views"][v];
         let (width, height) = (view["width"].as_u64().unwrap_or(0) as u32, view["height"].as_u64().unwrap_or(0) as u32);
-        inputs.push((v, png.clone(), width, height, st.path(&format!("scans/{scan_id}/views/view_{v:03}_index.npy"))));
+        inputs.push((v, png.clone(), width, height, format!("scans/{scan_id}/views/view_{v:03}_index.npy")));
     }
     // Parsing and checking the request (the prompts' decoding included) is CPU work: off
     // the async threads. Each prompt's declared size is checked before any pixel is decoded.
     let st2 = st.clone();
+    let rt = tokio::runtime::Handle::current();
     let (pt, ct) = (params_text.clone(), classes.clone());
     let checked = tokio::task::spawn_blocking(move || -> ApiResult<_> {
         let (settings, allowed) = crate::server::jobreq::check_settings(&st2.config, pt.as_deref(), ct.as_deref())?;
         let mut checked = Vec::with_capacity(inputs.len());
-        for (v, png, width, height, index_path) in &inputs {
+        for (v, png, width, height, index_key) in &inputs {
+            // Read only when the check needs it (from this blocking thread, on the runtime).
             let index = || {
-                let npy = std::fs::read(index_path).map_err(ApiError::io)?;
+                let npy = rt.block_on(st2.storage.read(index_key)).map_err(ApiError::internal)?;
                 crate::imageio::decode_npy_i32(&npy).map(|(_, _, index)| index).ok_or_else(|| ApiError::internal("a view's index map is unreadable"))
             };
             checked.push(crate::server::jobreq::check_prompt(png, &format!("view {v}"), *width, *height, index, allowed.as_deref())?);
@@ -302,10 +304,14 @@ pub(super) async fn succeeded_job(st: &AppState, owner: &str, id: &JobId) -> Api
     Ok(row.id)
 }
 
+/// A result file, streamed from the storage; one byte range (`Range: bytes=A-B`, `A-`, `-N`)
+/// is answered 206 with its `Content-Range`, so that a broken download resumes where it
+/// stopped.
 pub(super) async fn result_file(
     State(st): State<Arc<AppState>>,
     Extension(Owner(owner)): Extension<Owner>,
     Path(id): Path<String>,
+    headers: axum::http::HeaderMap,
     ext: &'static str,
 ) -> ApiResult<Response> {
     let id = succeeded_job(&st, &owner, &JobId::parse(&id)?).await?;
@@ -315,8 +321,16 @@ pub(super) async fn result_file(
     let rel = files[ext]["path"]
         .as_str()
         .ok_or_else(|| ApiError::not_found(&format!("{ext} file for this job (it ran before bridgeseg wrote them; run it again)")))?;
-    let file = tokio::fs::File::open(st.path(rel)).await.map_err(ApiError::internal)?;
-    let len = file.metadata().await.map_err(ApiError::internal)?.len();
+    let range = crate::storage::parse_range(headers.get(header::RANGE).and_then(|v| v.to_str().ok()))
+        .map_err(|()| ApiError::new(Code::InvalidRequest, "the Range header is not one byte range (bytes=FIRST-LAST, bytes=FIRST- or bytes=-COUNT)"))?;
+    let download = match st.storage.download(rel, range).await.map_err(ApiError::internal)? {
+        Ok(d) => d,
+        Err(total) => {
+            let mut r = ApiError::new(Code::RangeNotSatisfiable, format!("the range is outside the file's {total} bytes")).into_response();
+            r.headers_mut().insert(header::CONTENT_RANGE, format!("bytes */{total}").parse().expect("a header value"));
+            return Ok(r);
+        }
+    };
     let ct = match ext {
         "ply" => "application/ply",
         "las" => "application/vnd.las",
@@ -325,23 +339,32 @@ pub(super) async fn result_file(
         "preview" => "application/octet-stream",
         _ => "application/geo+json",
     };
-    let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(file, 1 << 16));
-    Ok((
-        [
-            (header::CONTENT_TYPE, ct.to_string()),
-            (header::CONTENT_LENGTH, len.to_string()),
-            (
-                header::CONTENT_DISPOSITION,
-                match ext {
-                    "ifc" | "geojson" => format!("attachment; filename=\"{id}.inventory.{ext}\""),
-                    "preview" => format!("attachment; filename=\"{id}.preview.bin\""),
-                    _ => format!("attachment; filename=\"{id}.{ext}\""),
-                },
-            ),
-        ],
-        body,
-    )
-        .into_response())
+    let span = download.span;
+    let mut headers = vec![
+        (header::CONTENT_TYPE, ct.to_string()),
+        (header::CONTENT_LENGTH, (span.end - span.start).to_string()),
+        (header::ACCEPT_RANGES, "bytes".to_string()),
+        (
+            header::CONTENT_DISPOSITION,
+            match ext {
+                "ifc" | "geojson" => format!("attachment; filename=\"{id}.inventory.{ext}\""),
+                "preview" => format!("attachment; filename=\"{id}.preview.bin\""),
+                _ => format!("attachment; filename=\"{id}.{ext}\""),
+            },
+        ),
+    ];
+    let status = if range.is_some() {
+        headers.push((header::CONTENT_RANGE, format!("bytes {}-{}/{}", span.start, span.end.saturating_sub(1), span.total)));
+        StatusCode::PARTIAL_CONTENT
+    } else {
+        StatusCode::OK
+    };
+    let mut r = Body::from_stream(download.body).into_response();
+    *r.status_mut() = status;
+    for (k, v) in headers {
+        r.headers_mut().insert(k, v.parse().expect("a header value"));
+    }
+    Ok(r)
 }
 
 pub(super) async fn job_mask(

@@ -19,7 +19,7 @@ pub(super) async fn healthz() -> Json<Value> {
     Json(json!({"status": "up"}))
 }
 
-/// Ready when the database answers and, in a process that runs workers, all of its workers
+/// Ready when the database and the storage answer and, in a process that runs workers, all of its workers
 /// run. Every role reports the live worker processes on the database (any replica's view of
 /// the whole fleet) and the queue depth.
 pub(super) async fn readyz(State(st): State<Arc<AppState>>) -> Response {
@@ -30,13 +30,15 @@ pub(super) async fn readyz(State(st): State<Arc<AppState>>) -> Response {
     let now = crate::server::now_ms();
     let fleet = if db_ok { workers::live(&st.db, now - ALIVE_WITHIN_MS, forget_before(&st, now)).await.ok() } else { None };
     let depth = if db_ok { workers::queue_depth(&st.db).await.ok() } else { None };
-    let ready = db_ok && local_ok;
+    let storage_ok = st.storage.ping().await;
+    let ready = db_ok && storage_ok && local_ok;
     let code = if ready { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
     let body = json!({
         "ready": ready,
         "role": role.as_str(),
         "database": db_ok,
         "backend": st.db.backend(),
+        "storage": {"backend": st.storage.backend(), "ok": storage_ok},
         "worker_id": role.runs_workers().then_some(&st.worker_id),
         "workers_alive": local,
         "workers": if role.runs_workers() { st.config.workers } else { 0 },

@@ -13,7 +13,6 @@ use futures_util::StreamExt;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
-use tokio::io::AsyncWriteExt;
 
 use crate::server::error::{ApiError, ApiResult, Code};
 use crate::server::ids::ScanId;
@@ -49,14 +48,24 @@ fn format_hint(q: &UploadQuery, headers: &HeaderMap) -> ApiResult<Option<String>
     })
 }
 
-/// Removes a partial upload unless it was moved into place (also when the handler is
-/// dropped: a client that went away, or a shutdown that cut the request).
-struct PartFile(Option<std::path::PathBuf>);
+/// Removes a partial upload unless it was finished (also when the handler is dropped: a
+/// client that went away, or a shutdown that cut the request): a part file is removed at
+/// once, a multipart upload aborted on the runtime.
+struct PartUpload(Option<crate::storage::Upload>);
 
-impl Drop for PartFile {
+impl Drop for PartUpload {
     fn drop(&mut self) {
-        if let Some(p) = self.0.take() {
-            let _ = std::fs::remove_file(p);
+        match self.0.take() {
+            Some(crate::storage::Upload::Local { file, part, .. }) => {
+                drop(file);
+                let _ = std::fs::remove_file(part);
+            }
+            Some(up) => {
+                if let Ok(rt) = tokio::runtime::Handle::try_current() {
+                    rt.spawn(up.abort());
+                }
+            }
+            None => {}
         }
     }
 }
@@ -127,11 +136,16 @@ pub(super) async fn upload_scan(
         return Err(over_quota());
     }
     let id = ScanId::random().to_string();
-    let mut part = PartFile(Some(st.path(&format!("uploads/{id}.part"))));
-    let part_path = part.0.clone().expect("set");
+    let rel = format!("scans/{id}/scan.{}", format.as_deref().unwrap_or("bin"));
+    // The upload streams to its key: a part file renamed into place on disk, a multipart
+    // upload in a bucket. Dropped unfinished (an error, a client gone, a shutdown that cut
+    // the request), it is removed or aborted.
+    let upload = st.storage.upload(&rel, &st.path(&format!("uploads/{id}.part"))).await.map_err(|e| ApiError::io(e).closing())?;
+    let mut part = PartUpload(Some(upload));
+    let mut head: Vec<u8> = Vec::with_capacity(HEAD_BYTES);
     let mut stream = body.into_data_stream();
     let result: ApiResult<(u64, String)> = async {
-        let mut file = tokio::fs::File::create(&part_path).await.map_err(|e| ApiError::io(e).closing())?;
+        let file = part.0.as_mut().expect("set");
         let mut hasher = Sha256::new();
         let mut n = 0u64;
         while let Some(chunk) = stream.next().await {
@@ -144,12 +158,14 @@ pub(super) async fn upload_scan(
                 return Err(over_quota());
             }
             hasher.update(&chunk);
-            file.write_all(&chunk).await.map_err(|e| ApiError::io(e).closing())?;
+            if head.len() < HEAD_BYTES {
+                head.extend_from_slice(&chunk[..chunk.len().min(HEAD_BYTES - head.len())]);
+            }
+            file.write(&chunk).await.map_err(|e| ApiError::io(e).closing())?;
         }
         if n == 0 {
             return Err(ApiError::new(Code::EmptyUpload, "the request body is empty; send the scan file as the body"));
         }
-        file.sync_all().await.map_err(ApiError::io)?;
         Ok((n, hex::encode(hasher.finalize())))
     }
     .await;
@@ -168,7 +184,7 @@ pub(super) async fn upload_scan(
         }
     }
     let (bytes, sha) = result?;
-    if let Some(declared) = declared_points(&part_path).await {
+    if let Some(declared) = declared_points(&head) {
         if declared > st.config.max_points {
             return Err(ApiError::new(
                 Code::TooManyPoints,
@@ -176,30 +192,26 @@ pub(super) async fn upload_scan(
             ));
         }
     }
-    let rel = format!("scans/{id}/scan.{}", format.as_deref().unwrap_or("bin"));
-    let dest = st.path(&rel);
-    tokio::fs::create_dir_all(dest.parent().expect("has parent")).await.map_err(ApiError::io)?;
-    tokio::fs::rename(&part_path, &dest).await.map_err(ApiError::io)?;
-    part.0 = None;
+    part.0.take().expect("set").finish().await.map_err(ApiError::io)?;
+    // The row points at the file only now that it is complete.
     let now = now_ms();
     let new = scans::NewScan { id: &id, owner: &owner, format: format.as_deref(), file: &rel, name: name.as_deref(), bytes: bytes as i64, sha256: &sha };
     let inserted = scans::insert(&st.db, &new, now).await;
     if let Err(e) = inserted {
-        let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
+        let _ = st.storage.delete_dir(&format!("scans/{id}")).await;
         return Err(e.into());
     }
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/v1/scans/{id}"))], Json(json!({"id": id, "status": "preparing", "bytes": bytes, "sha256": sha})))
         .into_response())
 }
 
-/// The point count a PLY or LAS header declares, read from the file's first 4 KiB, so that
-/// an upload beyond `max_points` is refused at once (other formats are checked while parsing).
-pub(super) async fn declared_points(path: &std::path::Path) -> Option<u64> {
-    use tokio::io::AsyncReadExt;
-    let mut head = vec![0u8; 4096];
-    let mut f = tokio::fs::File::open(path).await.ok()?;
-    let n = f.read(&mut head).await.ok()?;
-    let head = &head[..n];
+/// Bytes of an upload's start kept for [`declared_points`].
+const HEAD_BYTES: usize = 4096;
+
+/// The point count a PLY or LAS header declares, read from the file's first 4 KiB (`head`),
+/// so that an upload beyond `max_points` is refused at once (other formats are checked while
+/// parsing).
+pub(super) fn declared_points(head: &[u8]) -> Option<u64> {
     if head.starts_with(b"ply") {
         let text = String::from_utf8_lossy(head);
         let line = text.lines().take_while(|l| l.trim() != "end_header").find(|l| l.starts_with("element vertex "))?;
@@ -264,9 +276,12 @@ pub(super) async fn delete_scan(State(st): State<Arc<AppState>>, Extension(Owner
         task.cancel();
         task.wait_done(Duration::from_secs(10)).await;
     }
-    let _ = tokio::fs::remove_dir_all(st.path(&format!("scans/{id}"))).await;
-    for j in job_ids {
-        let _ = tokio::fs::remove_dir_all(st.path(&format!("jobs/{j}"))).await;
+    // The rows are gone: what is left are files nothing points at. A failed removal is
+    // logged (an orphan for the operator), not the client's error.
+    for dir in std::iter::once(format!("scans/{id}")).chain(job_ids.iter().map(|j| format!("jobs/{j}"))) {
+        if let Err(e) = st.storage.delete_dir(&dir).await {
+            tracing::error!("deleting scan {id}: cannot remove {dir}: {e:#}");
+        }
     }
     Ok(StatusCode::NO_CONTENT)
 }
@@ -294,7 +309,7 @@ pub(super) async fn view_file(
     let n = views["views"].as_array().map_or(0, |a| a.len());
     let k: usize = k.parse().ok().filter(|&k| k < n).ok_or_else(|| ApiError::not_found("view"))?;
     let (name, ct) = if kind == "png" { (format!("view_{k:03}.png"), "image/png") } else { (format!("view_{k:03}_index.npy"), "application/octet-stream") };
-    let bytes = tokio::fs::read(st.path(&format!("scans/{id}/views/{name}"))).await.map_err(ApiError::internal)?;
+    let bytes = st.storage.read(&format!("scans/{id}/views/{name}")).await.map_err(ApiError::internal)?;
     Ok(([(header::CONTENT_TYPE, ct)], bytes).into_response())
 }
 
@@ -317,10 +332,12 @@ pub(super) async fn view_fill(
     let (id, views) = ready_views(&st, &owner, &ScanId::parse(&id)?).await?;
     let n = views["views"].as_array().map_or(0, |a| a.len());
     let k: usize = k.parse().ok().filter(|&k| k < n).ok_or_else(|| ApiError::not_found("view"))?;
-    let path = st.path(&format!("scans/{id}/views/view_{k:03}_surface.bin"));
     // A scan prepared before the file existed has none.
-    let bytes =
-        tokio::fs::read(&path).await.map_err(|_| ApiError::not_found("surface of this view (the scan was prepared by an older bridgeseg: upload it again)"))?;
+    let bytes = st
+        .storage
+        .read(&format!("scans/{id}/views/view_{k:03}_surface.bin"))
+        .await
+        .map_err(|_| ApiError::not_found("surface of this view (the scan was prepared by an older bridgeseg: upload it again)"))?;
     let (x, y) = (at.x, at.y);
     let (png, count) = tokio::task::spawn_blocking(move || -> ApiResult<(Vec<u8>, usize)> {
         let s = crate::surface::Surface::decode(&bytes).map_err(ApiError::internal)?;
