@@ -197,7 +197,7 @@ impl Storage {
     /// Stream `key`, all of it or the bytes `range` asks for (`(start, end inclusive)`, as an
     /// HTTP Range; `(None, Some(n))` is the last n bytes). `Ok(Err(total))` when the range
     /// is not satisfiable.
-    pub async fn download(&self, key: &str, range: Option<(Option<u64>, Option<u64>)>) -> Result<std::result::Result<Download, u64>> {
+    pub async fn download(&self, key: &str, range: Option<ByteRange>) -> Result<std::result::Result<Download, u64>> {
         let total = match self {
             Storage::Local(root) => tokio::fs::metadata(root.join(key)).await.with_context(|| format!("cannot open {key}"))?.len(),
             Storage::Bucket { store, prefix, .. } => store.head(&Self::key(prefix, key)).await.with_context(|| format!("cannot fetch {key}"))?.size,
@@ -397,7 +397,7 @@ async fn upload_file(store: &Arc<dyn ObjectStore>, key: &Key, from: &Path) -> Re
 
 /// `start..end` of an HTTP byte range `(first, last inclusive)` on an object of `total`
 /// bytes; `(None, Some(n))` is the last n bytes. `None` when it is not satisfiable.
-pub fn resolve_range(r: (Option<u64>, Option<u64>), total: u64) -> Option<(u64, u64)> {
+pub fn resolve_range(r: ByteRange, total: u64) -> Option<(u64, u64)> {
     match r {
         (Some(a), b) if a < total => Some((a, b.map_or(total, |b| b.saturating_add(1).min(total)))).filter(|(a, b)| a < b),
         (None, Some(n)) if n > 0 && total > 0 => Some((total.saturating_sub(n), total)),
@@ -405,21 +405,28 @@ pub fn resolve_range(r: (Option<u64>, Option<u64>), total: u64) -> Option<(u64, 
     }
 }
 
+/// One HTTP byte range: `(first, last inclusive)`; `(None, Some(n))` is the last n bytes.
+pub type ByteRange = (Option<u64>, Option<u64>);
+
+/// A `Range` header that is not a byte range.
+#[derive(Debug, PartialEq, Eq)]
+pub struct BadRange;
+
 /// Parse an HTTP `Range` header of one byte range (`bytes=A-B`, `bytes=A-`, `bytes=-N`).
 /// `Ok(None)` when absent; several ranges are read as the whole file (`Ok(None)`), which
 /// RFC 9110 allows.
-pub fn parse_range(header: Option<&str>) -> std::result::Result<Option<(Option<u64>, Option<u64>)>, ()> {
+pub fn parse_range(header: Option<&str>) -> std::result::Result<Option<ByteRange>, BadRange> {
     let Some(h) = header else { return Ok(None) };
-    let spec = h.trim().strip_prefix("bytes=").ok_or(())?;
+    let spec = h.trim().strip_prefix("bytes=").ok_or(BadRange)?;
     if spec.contains(',') {
         return Ok(None);
     }
-    let (a, b) = spec.split_once('-').ok_or(())?;
-    let num = |s: &str| if s.trim().is_empty() { Ok(None) } else { s.trim().parse::<u64>().map(Some).map_err(|_| ()) };
+    let (a, b) = spec.split_once('-').ok_or(BadRange)?;
+    let num = |s: &str| if s.trim().is_empty() { Ok(None) } else { s.trim().parse::<u64>().map(Some).map_err(|_| BadRange) };
     let (a, b) = (num(a)?, num(b)?);
     match (a, b) {
-        (None, None) => Err(()),
-        (Some(a), Some(b)) if b < a => Err(()),
+        (None, None) => Err(BadRange),
+        (Some(a), Some(b)) if b < a => Err(BadRange),
         r => Ok(Some(r)),
     }
 }

@@ -322,7 +322,7 @@ pub(super) async fn result_file(
         .as_str()
         .ok_or_else(|| ApiError::not_found(&format!("{ext} file for this job (it ran before bridgeseg wrote them; run it again)")))?;
     let range = crate::storage::parse_range(headers.get(header::RANGE).and_then(|v| v.to_str().ok()))
-        .map_err(|()| ApiError::new(Code::InvalidRequest, "the Range header is not one byte range (bytes=FIRST-LAST, bytes=FIRST- or bytes=-COUNT)"))?;
+        .map_err(|_| ApiError::new(Code::InvalidRequest, "the Range header is not one byte range (bytes=FIRST-LAST, bytes=FIRST- or bytes=-COUNT)"))?;
     let download = match st.storage.download(rel, range).await.map_err(ApiError::internal)? {
         Ok(d) => d,
         Err(total) => {
