@@ -66,7 +66,8 @@ impl App for TestApp {
 pub fn backend_env(data: &Path) -> Vec<(&'static str, String)> {
     use std::collections::HashMap;
     use std::sync::Mutex;
-    static ENVS: Mutex<Option<HashMap<PathBuf, Vec<(&'static str, String)>>>> = Mutex::new(None);
+    type Settings = Vec<(&'static str, String)>;
+    static ENVS: Mutex<Option<HashMap<PathBuf, Settings>>> = Mutex::new(None);
     let backend = std::env::var("BRIDGESEG_TEST_BACKEND").unwrap_or_default();
     let mut envs = ENVS.lock().unwrap();
     let envs = envs.get_or_insert_with(HashMap::new);
