@@ -368,6 +368,37 @@ mod tests {
     use super::*;
 
     #[test]
+    fn every_setting_the_deployment_files_set_is_one_the_service_reads() {
+        let asked = std::cell::RefCell::new(std::collections::HashSet::new());
+        Config::default()
+            .apply_env(|k| {
+                asked.borrow_mut().insert(k.to_string());
+                None
+            })
+            .unwrap();
+        let mut asked = asked.into_inner();
+        // Read by the logger before the settings exist.
+        asked.insert("BRIDGESEG_LOG_FORMAT".to_string());
+        for (name, text) in
+            [("compose.yaml", include_str!("../../deploy/compose.yaml")), ("bridgeseg.yaml", include_str!("../../deploy/kubernetes/bridgeseg.yaml"))]
+        {
+            let names: Vec<&str> = text
+                .match_indices("BRIDGESEG_")
+                .map(|(i, _)| &text[i..])
+                .map(|t| &t[..t.find(|c: char| !(c.is_ascii_uppercase() || c == '_')).unwrap_or(t.len())])
+                .collect();
+            assert!(names.len() >= 4, "{name}");
+            for n in names {
+                assert!(asked.contains(n), "{name} sets {n}, which the service does not read");
+            }
+            for role in ["api", "worker"] {
+                assert!(text.contains(&format!("\"--role\", \"{role}\"")), "{name} runs no {role}");
+                role.parse::<Role>().unwrap();
+            }
+        }
+    }
+
+    #[test]
     fn file_then_environment_override_the_defaults() {
         let mut c: Config = toml::from_str("bind = \"0.0.0.0:9000\"\nworkers = 2\n").unwrap();
         assert_eq!((c.bind.as_str(), c.workers, c.lease_secs), ("0.0.0.0:9000", 2, 10));
