@@ -36,12 +36,22 @@ pub struct ClaimedJob {
 
 /// `FOR UPDATE SKIP LOCKED` on PostgreSQL: concurrent workers each lock a different row
 /// instead of waiting for one another. SQLite serialises writers, so it needs none.
-fn skip_locked(db: &Db) -> &'static str {
+fn skip_locked(db: &Db, table: &str) -> String {
     if db.is_postgres() {
-        " FOR UPDATE SKIP LOCKED"
+        format!(" FOR UPDATE OF {table} SKIP LOCKED")
     } else {
-        ""
+        String::new()
     }
+}
+
+/// The claim's tenant order: each tenant with work waiting and its last claim, computed once
+/// per tenant (an index seek on `(owner, claimed_at)`) and materialised, not once per
+/// waiting row, before the waiting rows are sorted by it. `table`'s rows that are `waiting`.
+fn tenants(table: &str, waiting: &str) -> String {
+    format!(
+        "WITH o AS MATERIALIZED (SELECT w.owner, (SELECT COALESCE(MAX(t.claimed_at), 0) FROM {table} t WHERE t.owner = w.owner) AS last \
+                                FROM (SELECT DISTINCT owner FROM {table} WHERE {waiting}) w) "
+    )
 }
 
 /// Claim the next scan to prepare for worker `by`, holding it until `lease`: the owner whose
@@ -49,11 +59,11 @@ fn skip_locked(db: &Db) -> &'static str {
 pub async fn claim_scan(db: &Db, by: &str, now: i64, lease: i64) -> sqlx::Result<Option<ClaimedScan>> {
     let sql = format!(
         "UPDATE scans SET lease_until = $1, claimed_by = $3, attempts = attempts + 1, claimed_at = $2, updated_at = $2 \
-         WHERE id = (SELECT s.id FROM scans s WHERE s.status = 'preparing' AND (s.lease_until IS NULL OR s.lease_until < $2) \
-                     AND COALESCE(s.not_before, 0) <= $2 \
-                     ORDER BY (SELECT COALESCE(MAX(t.claimed_at), 0) FROM scans t WHERE t.owner = s.owner), s.created_at LIMIT 1{}) \
+         WHERE id = ({}SELECT s.id FROM scans s JOIN o ON o.owner = s.owner WHERE s.status = 'preparing' AND (s.lease_until IS NULL OR s.lease_until < $2) \
+                     AND COALESCE(s.not_before, 0) <= $2 ORDER BY o.last, s.created_at LIMIT 1{}) \
          RETURNING id, file, format",
-        skip_locked(db)
+        tenants("scans", "status = 'preparing'"),
+        skip_locked(db, "s")
     );
     on!(db, p => sqlx::query_as(&sql).bind(lease).bind(now).bind(by).fetch_optional(p).await)
 }
@@ -64,10 +74,11 @@ pub async fn claim_job(db: &Db, by: &str, now: i64, lease: i64) -> sqlx::Result<
     let sql = format!(
         "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_until = $1, claimed_by = $3, started_at = COALESCE(started_at, $2), claimed_at = $2, \
                 stage = 'starting', progress = 0, updated_at = $2 \
-         WHERE id = (SELECT j.id FROM jobs j WHERE j.status = 'queued' AND COALESCE(j.not_before, 0) <= $2 \
-                     ORDER BY (SELECT COALESCE(MAX(k.claimed_at), 0) FROM jobs k WHERE k.owner = j.owner), j.created_at LIMIT 1{}) \
+         WHERE id = ({}SELECT j.id FROM jobs j JOIN o ON o.owner = j.owner WHERE j.status = 'queued' AND COALESCE(j.not_before, 0) <= $2 \
+                     ORDER BY o.last, j.created_at LIMIT 1{}) \
          RETURNING id, scan_id, params, classes, prompt, prompt_view, crashes",
-        skip_locked(db)
+        tenants("jobs", "status = 'queued'"),
+        skip_locked(db, "j")
     );
     on!(db, p => sqlx::query_as(&sql).bind(lease).bind(now).bind(by).fetch_optional(p).await)
 }
