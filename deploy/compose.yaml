@@ -1,26 +1,23 @@
 # bridgeseg on several processes: API replicas and worker replicas on one PostgreSQL and one
 # S3-compatible bucket (MinIO here; any S3 works). From the repository root:
-#   docker compose -f deploy/compose.yaml up --build --scale worker=2
-# then http://127.0.0.1:8080/ (API key: change-me). Every process is the same image with a
+#   docker compose -f deploy/compose.yaml up --build
+# then http://127.0.0.1:8080/ (API key: change-me); `--scale worker=N` for more workers. Every process is the same image with a
 # different --role; only PostgreSQL and the bucket hold state.
 name: bridgeseg
 
-x-bridgeseg: &bridgeseg
-  build: {context: .., dockerfile: Dockerfile}
-  image: bridgeseg:latest
-  environment: &env
-    BRIDGESEG_DATABASE: postgres://bridgeseg:bridgeseg@postgres:5432/bridgeseg
-    BRIDGESEG_STORAGE: s3://bridgeseg/v1
-    BRIDGESEG_API_KEYS: change-me
-    AWS_ENDPOINT: http://minio:9000
-    AWS_ALLOW_HTTP: "true"
-    AWS_REGION: us-east-1
-    AWS_ACCESS_KEY_ID: bridgeseg
-    AWS_SECRET_ACCESS_KEY: bridgeseg-secret
-  depends_on:
-    postgres: {condition: service_healthy}
-    bucket: {condition: service_completed_successfully}
-  restart: unless-stopped
+# The settings every bridgeseg process shares (YAML aliases below).
+x-env: &env
+  BRIDGESEG_DATABASE: postgres://bridgeseg:bridgeseg@postgres:5432/bridgeseg
+  BRIDGESEG_STORAGE: s3://bridgeseg/v1
+  BRIDGESEG_API_KEYS: change-me
+  AWS_ENDPOINT: http://minio:9000
+  AWS_ALLOW_HTTP: "true"
+  AWS_REGION: us-east-1
+  AWS_ACCESS_KEY_ID: bridgeseg
+  AWS_SECRET_ACCESS_KEY: bridgeseg-secret
+x-depends: &depends
+  postgres: {condition: service_healthy}
+  bucket: {condition: service_completed_successfully}
 
 services:
   postgres:
@@ -54,28 +51,32 @@ services:
              mc mb --ignore-existing s3/bridgeseg"
 
   api:
-    <<: *bridgeseg
+    build: {context: .., dockerfile: Dockerfile}
+    image: bridgeseg:latest
     command: ["serve", "--role", "api"]
+    environment: *env
+    depends_on: *depends
+    restart: unless-stopped
+    # One replica on the published port; more API replicas go behind a load balancer (the
+    # Kubernetes manifests run two behind a Service).
     ports: ["8080:8080"]
     deploy:
-      replicas: 2
+      replicas: 1
       resources: {limits: {cpus: "1", memory: 512M}}
-    # Two replicas behind one published port need a proxy in production; compose's own
-    # round-robin over the service name serves the example.
     healthcheck:
       test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8080/readyz"]
       interval: 10s
 
   worker:
-    <<: *bridgeseg
+    image: bridgeseg:latest
     command: ["serve", "--role", "worker"]
-    environment:
-      <<: *env
-      BRIDGESEG_WORKERS: "1"
+    environment: *env
+    depends_on: *depends
+    restart: unless-stopped
     deploy:
       replicas: 2
-      # A job needs about 380 MB + 131 bytes per point (bench/results.md, 1M and 5M points):
-      # 4 GiB holds a 25M-point scan. Each job uses every core it is given.
+      # A job needs about 380 MB + 131 bytes per point (docs/scaling.md): 4 GiB holds a
+      # 25M-point scan. Each job uses every core it is given; one job per worker (the default).
       resources: {limits: {cpus: "2", memory: 4G}}
     healthcheck:
       test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8080/readyz"]
