@@ -1,10 +1,13 @@
-//! `bridgeseg serve`: the HTTP service. axum + tokio for the edge, SQLite (sqlx) for jobs,
-//! per-view masks and results, files under the data directory for scans and outputs, and a
-//! worker pool that runs the pipeline in `spawn_blocking` on a dedicated rayon pool.
+//! `bridgeseg serve`: the HTTP service. axum + tokio for the edge, SQLite or PostgreSQL
+//! (sqlx, [`crate::store`]) for jobs, per-view masks and results, files under the data
+//! directory or in an S3 bucket ([`crate::storage`]) for scans and outputs, and workers that
+//! run each task as a process of its own. `Config::role` splits one process into API
+//! replicas and worker replicas on a shared database and bucket.
 //!
-//! Crash safety: every artefact is written under a temporary name, fsynced and renamed, and a
-//! row points at it only after that; a job's lease expires when its server dies, and the job
-//! goes back to the queue (see the `worker` module).
+//! Crash safety: every artefact is written completely (a temporary name, fsync and rename on
+//! disk; a complete PUT or multipart upload in a bucket) before a row points at it; a job's
+//! lease expires when its server dies, and the job goes back to the queue (see the `worker`
+//! module).
 
 pub mod config;
 pub mod error;

@@ -1,5 +1,10 @@
-//! Workers: scan preparation and segmentation jobs, claimed from SQLite with one atomic
-//! `UPDATE … RETURNING`, held by a lease that a heartbeat renews every second.
+//! Workers: scan preparation and segmentation jobs, claimed from the database (SQLite, or
+//! PostgreSQL with `SKIP LOCKED` when several worker processes share it) with one atomic
+//! `UPDATE … RETURNING`, held by a lease that a heartbeat renews every second. The lease
+//! names its holder, this process's `worker_id`, and every write of the task's outcome
+//! checks it, so a worker that lost its lease unseen changes nothing. Each worker process
+//! renews its row in the `workers` table ([`announce`]) and removes the scratch directories
+//! of workers long gone.
 //!
 //! Each claimed unit runs as a task process ([`super::task`]): cancelling it, its wall-clock
 //! limit and a server shutdown kill the process, so every stage stops within a tick; a task

@@ -5,6 +5,10 @@
 //! - [`jobs`]: jobs, their cancellation and their results ([`JobRow`], [`JobStatus`]).
 //! - [`queue`]: what workers claim, the leases they renew and the recovery of expired ones.
 //! - [`keys`]: API keys.
+//! - [`workers`]: the live worker processes.
+//!
+//! One text per statement serves SQLite and PostgreSQL ([`Db`]); the schemas are
+//! `migrations/` and `migrations-postgres/`, and the same contract test runs on both.
 //!
 //! Status strings appear only here: in the SQL text and in the enums' `as_str`. Times are
 //! unix milliseconds. Nothing here knows HTTP; handlers turn rows into responses.
