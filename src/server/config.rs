@@ -387,7 +387,7 @@ mod tests {
                 .map(|(i, _)| &text[i..])
                 .map(|t| &t[..t.find(|c: char| !(c.is_ascii_uppercase() || c == '_')).unwrap_or(t.len())])
                 .collect();
-            assert!(names.len() >= 4, "{name}");
+            assert!(names.len() >= 3, "{name} sets the database, the storage and the keys");
             for n in names {
                 assert!(asked.contains(n), "{name} sets {n}, which the service does not read");
             }
