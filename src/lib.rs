@@ -19,5 +19,6 @@ pub mod server;
 pub mod storage;
 pub mod store;
 pub mod surface;
+pub mod testing;
 pub mod views;
 pub mod web;

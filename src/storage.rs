@@ -451,23 +451,10 @@ mod tests {
         assert_eq!(resolve_range((None, Some(0)), 50), None);
     }
 
-    /// A bucket on the S3-compatible server `BRIDGESEG_TEST_S3` names (scripts/test starts
-    /// moto on 127.0.0.1), created empty, or `None` when it is unset.
-    pub(crate) async fn fresh_bucket() -> Option<String> {
-        let Ok(endpoint) = std::env::var("BRIDGESEG_TEST_S3") else {
-            assert!(std::env::var_os("BRIDGESEG_REQUIRE_S3").is_none(), "BRIDGESEG_REQUIRE_S3 is set but BRIDGESEG_TEST_S3 is not");
-            return None;
-        };
-        let bucket = format!("t-{}", &uuid::Uuid::new_v4().simple().to_string()[..16]);
-        let r = reqwest::Client::new().put(format!("{endpoint}/{bucket}")).send().await.expect("the test S3 server answers");
-        assert!(r.status().is_success(), "create bucket: {}", r.status());
-        Some(format!("s3://{bucket}/pre/fix"))
-    }
-
     async fn both() -> Vec<(Storage, tempfile::TempDir)> {
         let dir = tempfile::tempdir().unwrap();
         let mut out = vec![(Storage::open(None, dir.path()).unwrap(), dir)];
-        if let Some(url) = fresh_bucket().await {
+        if let Some(url) = crate::testing::fresh_bucket("pre/fix").await {
             out.push((Storage::open(Some(&url), Path::new("/nonexistent")).unwrap(), tempfile::tempdir().unwrap()));
         }
         out

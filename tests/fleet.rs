@@ -66,7 +66,7 @@ async fn two_apis_and_three_workers_on_one_database_and_bucket_killed_at_random_
     let logs = dir.path().join("logs");
     std::fs::create_dir_all(&logs).unwrap();
     let db = fresh_postgres();
-    let bucket = fresh_bucket().await;
+    let bucket = fresh_bucket();
     // Every process its own data directory (a restarted worker keeps its slot's, as a pod
     // keeps its volume): nothing is shared but the database and the bucket.
     let slot = |name: &str| dir.path().join(format!("data_{name}"));

@@ -39,20 +39,11 @@ fn main() {
 
 /// A new database on the PostgreSQL server `target` names, or a new SQLite file in `dir`.
 async fn fresh_db(target: &str, dir: &Path) -> String {
-    let name = unique("b");
     if !store::is_postgres_url(target) {
-        return dir.join(format!("{name}.db")).to_string_lossy().into_owned();
+        let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+        return dir.join(format!("q{t:x}.db")).to_string_lossy().into_owned();
     }
-    let out = Command::new("psql").arg(target).args(["-qc", &format!("CREATE DATABASE {name}")]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let (base, _) = target.rsplit_once('/').unwrap();
-    format!("{base}/{name}")
-}
-
-/// A name no earlier call returned: `prefix`, the time in ns and the pid.
-fn unique(prefix: &str) -> String {
-    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
-    format!("{prefix}{t:x}{}", std::process::id())
+    bridgeseg::testing::fresh_postgres_on(target).await.unwrap()
 }
 
 fn pct(v: &mut [f64], p: f64) -> f64 {
@@ -157,11 +148,7 @@ fn scan_of(points: u64) -> PathBuf {
 }
 
 async fn new_bucket() -> String {
-    let endpoint = std::env::var("BRIDGESEG_TEST_S3").expect("BRIDGESEG_TEST_S3 (bench/fleet starts moto)");
-    let bucket = unique("b");
-    let r = reqwest::Client::new().put(format!("{endpoint}/{bucket}")).send().await.unwrap();
-    assert!(r.status().is_success());
-    format!("s3://{bucket}/bench")
+    bridgeseg::testing::fresh_bucket("bench").await.expect("BRIDGESEG_TEST_S3 (bench/fleet starts moto)")
 }
 
 async fn upload_bench(points: u64, storage: &str) {

@@ -205,7 +205,7 @@ pub const ALIVE_WITHIN_MS: i64 = 3 * BEAT.as_millis() as i64;
 /// A worker row not renewed for `worker_forget_secs` is deleted, and its scratch directory
 /// with it: its process is gone (killed, or its machine lost), and no lease it held is still
 /// valid. Returns the unix ms before which a row is forgotten.
-pub fn forget_before(st: &AppState, now: i64) -> i64 {
+fn forget_before(st: &AppState, now: i64) -> i64 {
     now - (st.config.worker_forget_secs * 1000) as i64
 }
 
@@ -219,8 +219,8 @@ pub async fn announce(st: &AppState) -> Result<()> {
 /// Remove the scratch directories (`DATA_DIR/work/ID`) of workers that have no row any more:
 /// what a killed worker's tasks were writing. Live workers' and recently dead ones' stay.
 async fn sweep_scratch(st: &AppState) -> Result<()> {
-    let now = now_ms();
-    let known: std::collections::HashSet<String> = workers::live(&st.db, 0, forget_before(st, now)).await?.into_iter().map(|w| w.id).collect();
+    workers::forget(&st.db, forget_before(st, now_ms())).await?;
+    let known: std::collections::HashSet<String> = workers::live(&st.db, 0).await?.into_iter().map(|w| w.id).collect();
     let mut rd = match tokio::fs::read_dir(st.path("work")).await {
         Ok(rd) => rd,
         Err(_) => return Ok(()),
@@ -748,10 +748,10 @@ async fn commit_job(st: &AppState, id: &str, out_dir: &Path, o: &Value) -> Resul
             st.storage.delete_dir(&dir).await?;
             return Ok(false);
         }
-        Err(e) => {
-            let _ = st.storage.delete_dir(&dir).await;
-            return Err(e.into());
-        }
+        // Kept: on PostgreSQL a commit whose answer was lost may have been made, and then the
+        // row points at these files. If it was not, the next attempt's commit removes them
+        // (below), or deleting the scan does.
+        Err(e) => return Err(e.into()),
     }
     // Earlier attempts' files (a worker killed between its upload and its commit).
     for other in st.storage.children(&format!("jobs/{id}")).await.unwrap_or_default() {

@@ -150,22 +150,6 @@ mod tests {
         assert_eq!(ScanStatus::try_from("gone".to_string()).unwrap_err().to_string(), "unknown status \"gone\" in the database");
     }
 
-    /// A fresh, empty PostgreSQL database on the server `BRIDGESEG_TEST_POSTGRES` names
-    /// (scripts/test starts one on 127.0.0.1 and sets it), or `None` when it is unset.
-    pub(crate) async fn fresh_postgres() -> Option<String> {
-        let Ok(admin) = std::env::var("BRIDGESEG_TEST_POSTGRES") else {
-            assert!(std::env::var_os("BRIDGESEG_REQUIRE_POSTGRES").is_none(), "BRIDGESEG_REQUIRE_POSTGRES is set but BRIDGESEG_TEST_POSTGRES is not");
-            return None;
-        };
-        let name = format!("t_{}", uuid::Uuid::new_v4().simple());
-        let pool = sqlx::PgPool::connect(&admin).await.expect("the test PostgreSQL server answers");
-        sqlx::query(&format!("CREATE DATABASE {name}")).execute(&pool).await.expect("create a test database");
-        pool.close().await;
-        let mut url = url::Url::parse(&admin).expect("BRIDGESEG_TEST_POSTGRES is a URL");
-        url.set_path(&name);
-        Some(url.to_string())
-    }
-
     #[tokio::test]
     async fn sqlite_a_job_is_claimed_once_cancelled_only_while_queued_and_listed_by_status() {
         let dir = tempfile::tempdir().unwrap();
@@ -175,7 +159,7 @@ mod tests {
 
     #[tokio::test]
     async fn postgres_a_job_is_claimed_once_cancelled_only_while_queued_and_listed_by_status() {
-        let Some(url) = fresh_postgres().await else {
+        let Some(url) = crate::testing::fresh_postgres().await else {
             eprintln!("BRIDGESEG_TEST_POSTGRES is unset: scripts/test sets it");
             return;
         };
@@ -288,11 +272,13 @@ mod tests {
         workers::beat(&db, "w1", "h", 1, 0, 100).await.unwrap();
         workers::beat(&db, "w2", "h", 2, 1, 100).await.unwrap();
         workers::beat(&db, "w1", "h", 1, 1, 200).await.unwrap();
-        let live = workers::live(&db, 150, 50).await.unwrap();
+        workers::forget(&db, 50).await.unwrap();
+        let live = workers::live(&db, 150).await.unwrap();
         assert_eq!(live.iter().map(|w| (w.id.as_str(), w.running)).collect::<Vec<_>>(), [("w1", 1)]);
-        assert_eq!(workers::live(&db, 0, 150).await.unwrap().len(), 1, "w2's old row is forgotten");
+        workers::forget(&db, 150).await.unwrap();
+        assert_eq!(workers::live(&db, 0).await.unwrap().len(), 1, "w2's old row is forgotten");
         workers::remove(&db, "w1").await.unwrap();
-        assert!(workers::live(&db, 0, 0).await.unwrap().is_empty());
+        assert!(workers::live(&db, 0).await.unwrap().is_empty());
         assert_eq!(workers::queue_depth(&db).await.unwrap(), (0, 1));
         keys::insert(&db, "key-1", "abc", 1).await.unwrap();
         keys::insert(&db, "key-1", "abc", 2).await.unwrap();

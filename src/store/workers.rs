@@ -28,12 +28,16 @@ pub async fn beat(db: &Db, id: &str, host: &str, slots: i64, running: i64, now: 
     Ok(())
 }
 
-/// Workers seen at or after `since`, oldest first; rows older than `forget_before` are
-/// deleted first (a worker killed with `kill -9` leaves its row behind).
-pub async fn live(db: &Db, since: i64, forget_before: i64) -> sqlx::Result<Vec<WorkerRow>> {
-    on!(db, p => sqlx::query("DELETE FROM workers WHERE seen_at < $1").bind(forget_before).execute(p).await.map(|_| ()))?;
+/// Workers seen at or after `since`, oldest first (a read: /readyz calls it).
+pub async fn live(db: &Db, since: i64) -> sqlx::Result<Vec<WorkerRow>> {
     let sql = "SELECT id, host, slots, running, started_at, seen_at FROM workers WHERE seen_at >= $1 ORDER BY started_at, id";
     on!(db, p => sqlx::query_as(sql).bind(since).fetch_all(p).await)
+}
+
+/// Delete the rows of workers last seen before `before` (a worker killed with `kill -9`
+/// leaves its row behind).
+pub async fn forget(db: &Db, before: i64) -> sqlx::Result<()> {
+    on!(db, p => sqlx::query("DELETE FROM workers WHERE seen_at < $1").bind(before).execute(p).await.map(|_| ()))
 }
 
 /// Worker `id` stopped cleanly.

@@ -78,32 +78,27 @@ pub fn backend_env(data: &Path) -> Vec<(&'static str, String)> {
                 out.push(("BRIDGESEG_DATABASE", fresh_postgres()));
             }
             if backend.split(',').any(|b| b == "s3") {
-                let bucket = std::thread::spawn(|| tokio::runtime::Runtime::new().unwrap().block_on(fresh_bucket())).join().unwrap();
-                out.push(("BRIDGESEG_STORAGE", bucket));
+                out.push(("BRIDGESEG_STORAGE", fresh_bucket()));
             }
             out
         })
         .clone()
 }
 
+/// Run `f` to completion on a runtime of its own (the sync helpers' way to the async
+/// fixtures of `bridgeseg::testing`, also from inside a test's runtime).
+fn on_own_runtime<T: Send + 'static>(f: impl std::future::Future<Output = T> + Send + 'static) -> T {
+    std::thread::spawn(|| tokio::runtime::Runtime::new().unwrap().block_on(f)).join().unwrap()
+}
+
 /// A new, empty database on the test PostgreSQL server (`BRIDGESEG_TEST_POSTGRES`).
 pub fn fresh_postgres() -> String {
-    let admin = std::env::var("BRIDGESEG_TEST_POSTGRES").expect("BRIDGESEG_TEST_POSTGRES names the test PostgreSQL server (scripts/test starts one)");
-    let name = format!("t_{}", uuid::Uuid::new_v4().simple());
-    let out = Command::new("psql").arg(&admin).args(["-qc", &format!("CREATE DATABASE {name}")]).output().expect("psql runs");
-    assert!(out.status.success(), "CREATE DATABASE: {}", String::from_utf8_lossy(&out.stderr));
-    let mut url = url::Url::parse(&admin).unwrap();
-    url.set_path(&name);
-    url.to_string()
+    on_own_runtime(bridgeseg::testing::fresh_postgres()).expect("BRIDGESEG_TEST_POSTGRES names the test PostgreSQL server (scripts/test starts one)")
 }
 
 /// A new, empty bucket on the test S3 server (`BRIDGESEG_TEST_S3`), as `s3://BUCKET/PREFIX`.
-pub async fn fresh_bucket() -> String {
-    let endpoint = std::env::var("BRIDGESEG_TEST_S3").expect("BRIDGESEG_TEST_S3 names the test S3 server (scripts/test starts one)");
-    let bucket = format!("t-{}", &uuid::Uuid::new_v4().simple().to_string()[..16]);
-    let r = reqwest::Client::new().put(format!("{endpoint}/{bucket}")).send().await.expect("the test S3 server answers");
-    assert!(r.status().is_success(), "create bucket: {}", r.status());
-    format!("s3://{bucket}/bridgeseg")
+pub fn fresh_bucket() -> String {
+    on_own_runtime(bridgeseg::testing::fresh_bucket("bridgeseg")).expect("BRIDGESEG_TEST_S3 names the test S3 server (scripts/test starts one)")
 }
 
 /// Start the service in-process with `data` as its data directory and `env` as its

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use crate::server::worker::{forget_before, ALIVE_WITHIN_MS};
+use crate::server::worker::ALIVE_WITHIN_MS;
 use crate::store::{self, jobs, scans, workers, JobStatus};
 use axum::extract::State;
 use axum::http::{header, StatusCode};
@@ -28,7 +28,7 @@ pub(super) async fn readyz(State(st): State<Arc<AppState>>) -> Response {
     let local = st.workers_alive.load(std::sync::atomic::Ordering::SeqCst);
     let local_ok = !role.runs_workers() || local as usize == st.config.workers;
     let now = crate::server::now_ms();
-    let fleet = if db_ok { workers::live(&st.db, now - ALIVE_WITHIN_MS, forget_before(&st, now)).await.ok() } else { None };
+    let fleet = if db_ok { workers::live(&st.db, now - ALIVE_WITHIN_MS).await.ok() } else { None };
     let depth = if db_ok { workers::queue_depth(&st.db).await.ok() } else { None };
     let storage_ok = st.storage.ping().await;
     let ready = db_ok && storage_ok && local_ok;
