@@ -42,6 +42,12 @@ pub struct BuiltinParams {
     pub oversample_to: usize,
     /// Training share of prompts after the first (predicted masks) relative to the first (the
     /// annotation): their pixels per class are capped at `samples_per_class * secondary_weight`.
+    /// The previous view's prediction carries the chain's label spread (its smoothed labels
+    /// reach parts of a member the annotation did not show) and its errors, which compound
+    /// around the ring; with the annotation alone (`fusion = "initial_only"`) a class the
+    /// prompt view shows in a few hundred pixels is lost elsewhere (tuning beam 5: pier 39 %).
+    /// 0.1 since 2026-12-17, chosen on the tuning set from 0.05 / 0.1 / 0.15 / 0.25 (the old
+    /// default); docs/quality.md, "2026-12-17 (seventh)".
     pub secondary_weight: f32,
     /// Random features tried per split.
     pub features_per_split: usize,
@@ -85,7 +91,7 @@ impl Default for BuiltinParams {
             min_leaf: 2,
             samples_per_class: 4000,
             oversample_to: 0,
-            secondary_weight: 0.25,
+            secondary_weight: 0.1,
             features_per_split: 5,
             smooth_radius: 2,
             smooth_depth_rel: 0.02,
