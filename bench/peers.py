@@ -8,6 +8,8 @@ line with the median, every time and what it produced, like bridgeseg's bench `p
   python bench/peers.py visibility FILE X Y Z RUNS        # radius = diameter * 100 (Open3D docs)
   python bench/peers.py plane FILE DISTANCE ITERATIONS RUNS  # ransac_n = 3, probability = 1
   python bench/peers.py voxel FILE SIZE RUNS
+  python bench/peers.py knn FILE K STRIDE RUNS             # core.nns batch search, every STRIDE-th point
+  python bench/peers.py cluster FILE EPS RUNS              # cluster_dbscan per class of the label field
 
 `probability = 1` makes Open3D's segment_plane run every iteration (its adaptive early stop
 needs probability < 1), as bridgeseg does, so both score the same number of hypotheses.
@@ -67,6 +69,38 @@ def main():
                 size = float(a[0])
                 med, times, down = timed(int(a[1]), lambda: pcd.voxel_down_sample(size))
                 res["output_points"] = len(down.points)
+            elif op == "knn":
+                k, stride = int(a[0]), int(a[1])
+                pts = np.asarray(pcd.points, dtype=np.float32)
+                queries = pts[::stride]
+
+                def knn():
+                    nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(pts))
+                    nns.knn_index()
+                    _, d2 = nns.knn_search(o3d.core.Tensor(queries), k)
+                    return float(np.sqrt(d2.numpy()[:, -1].astype(np.float64)).mean())
+
+                def build():
+                    nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(pts))
+                    return nns.knn_index()
+
+                build_med, _, _ = timed(int(a[2]), build)
+                med, times, mean_kth = timed(int(a[2]), knn)
+                res.update({"queries": len(queries), "mean_kth_distance": mean_kth, "build_median_s": build_med})
+            elif op == "cluster":
+                from plyfile import PlyData
+
+                eps = float(a[0])
+                label = np.asarray(PlyData.read(path)["vertex"]["label"])
+                pts = np.asarray(pcd.points)
+                classes = [c for c in range(1, 9) if (label == c).any()]
+                parts = {c: o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts[label == c])) for c in classes}
+
+                def cluster():
+                    return sum(int(np.asarray(parts[c].cluster_dbscan(eps=eps, min_points=1)).max()) + 1 for c in classes)
+
+                med, times, n = timed(int(a[1]), cluster)
+                res.update({"component_points": int((label > 0).sum()), "clusters": n})
             else:
                 sys.exit(f"unknown operation {op}")
     res.update({"op": op.split("-")[0], "median_s": med, "times_s": times})

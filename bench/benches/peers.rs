@@ -8,7 +8,16 @@
 //! cargo bench -p bridgeseg-pipeline --bench peers -- visibility FILE X Y Z RUNS   # world coordinates
 //! cargo bench -p bridgeseg-pipeline --bench peers -- plane FILE DISTANCE ITERATIONS RUNS
 //! cargo bench -p bridgeseg-pipeline --bench peers -- voxel FILE SIZE RUNS
+//! cargo bench -p bridgeseg-pipeline --bench peers -- knn FILE K STRIDE RUNS
+//! cargo bench -p bridgeseg-pipeline --bench peers -- cluster FILE CELL RUNS
 //! ```
+//! kNN times what propagation and the outlier pass ask: a k-d tree over every point, then the
+//! k nearest of every STRIDE-th point (in parallel), as Open3D's `core.nns` answers it in one
+//! batch. Cluster times the component stage of refinement on the scan's own `label` field:
+//! every component class's points pooled in cells of CELL metres and split into 26-connected
+//! components (`refine::cells`), beside Open3D's `cluster_dbscan` with eps = CELL and
+//! min_points 1 per class (Euclidean clustering; cells join points up to 2√3 CELL apart, so
+//! the counts are reported, not compared).
 //! Visibility times the whole question "which points does this viewpoint see" from a loaded
 //! cloud, as hidden_point_removal answers it: voxelisation (at the pipeline's automatic voxel
 //! size) + DDA visibility of every voxel + the points of the visible voxels.
@@ -17,11 +26,14 @@ use std::time::Instant;
 
 use pipeline::cloud::PointCloud;
 use pipeline::geometry::ransac::{segment_plane, RansacParams};
-use pipeline::geometry::spatial::kdtree::estimate_spacing;
+use pipeline::geometry::spatial::kdtree::{estimate_spacing, KdTree};
 use pipeline::geometry::spatial::voxel::{voxel_down_sample, VoxelGrid};
+use pipeline::labels::Label;
+use pipeline::segment3d::refine::cells::CellIndex;
 use pipeline::views::auto_voxel_size;
 use pipeline::views::visibility::{visible_points, visible_voxels};
 use pipeline::views::ViewParams;
+use rayon::prelude::*;
 
 fn read(path: &str) -> PointCloud {
     pipeline::io::read_file(std::fs::File::open(path).expect("open the scan"), Some(path), &Default::default()).expect("read the scan")
@@ -75,7 +87,38 @@ fn main() {
             let (med, times, d) = timed(num(3) as usize, || voxel_down_sample(&cloud.points, cloud.color.as_deref(), size).expect("a valid voxel size"));
             serde_json::json!({"median_s": med, "times_s": times, "points": cloud.len(), "output_points": d.points.len()})
         }
-        other => panic!("unknown operation {other}: read | visibility | plane | voxel"),
+        "knn" => {
+            let cloud = read(path);
+            let (k, stride) = (num(2) as usize, num(3) as usize);
+            let (build_med, _, _) = timed(num(4) as usize, || KdTree::build(&cloud.points).len());
+            let (med, times, mean_kth) = timed(num(4) as usize, || {
+                let tree = KdTree::build(&cloud.points);
+                let kth: Vec<f64> = (0..cloud.len())
+                    .step_by(stride.max(1))
+                    .collect::<Vec<_>>()
+                    .par_iter()
+                    .map_init(Vec::new, |out, &i| {
+                        tree.knn(cloud.points[i], k, out);
+                        out.last().map_or(0.0, |d| (d.0 as f64).sqrt())
+                    })
+                    .collect();
+                // Summed in order, so the check is the same number every run.
+                kth.iter().sum::<f64>() / kth.len().max(1) as f64
+            });
+            serde_json::json!({"median_s": med, "times_s": times, "build_median_s": build_med, "points": cloud.len(), "queries": cloud.len().div_ceil(stride.max(1)), "mean_kth_distance": mean_kth})
+        }
+        "cluster" => {
+            let cloud = read(path);
+            let labels = cloud.labels_from("label").expect("the scan has a label field");
+            let cell = num(2) as f32;
+            let n_component = labels.iter().filter(|l| Label::components().any(|c| c == **l)).count();
+            let (med, times, pieces) = timed(num(3) as usize, || {
+                let cells = CellIndex::new(&cloud.points, &labels, cell);
+                Label::components().map(|c| cells.components(c).len()).sum::<usize>()
+            });
+            serde_json::json!({"median_s": med, "times_s": times, "points": cloud.len(), "component_points": n_component, "clusters": pieces})
+        }
+        other => panic!("unknown operation {other}: read | visibility | plane | voxel | knn | cluster"),
     };
     let mut out = out;
     out["tool"] = "bridgeseg".into();
