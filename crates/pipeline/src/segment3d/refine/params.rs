@@ -136,7 +136,12 @@ pub struct RefineParams {
     pub support_reach: u32,
     /// Component stage: a carrier is a component holding at least this share of the carried
     /// component's points (0: any carrier point counts), so a few mislabelled points cannot
-    /// carry a wrong component (see [`crate::segment3d::refine::unsupported`]).
+    /// carry a wrong component (see [`crate::segment3d::refine::unsupported`]). 0.15 since
+    /// 2026-12-17 (was 0.05): on tuning beam 17 a false cap of 1 485 abutment points was carried
+    /// by 94 of them voted pier (6.3 %) in one run and not in another, a ±15-point swing of the
+    /// scan; every tuning scan is identical at 0.05 and 0.15 at the defaults, so no true cap
+    /// there rests on less. A column of a multi-column bent is a fraction of its cap (one of
+    /// three 6 m columns against a 12 m cap: about a third of its surface), hence not higher.
     pub support_min_share: f32,
     /// Component stage: a pier component spanning less height than this, metres, is
     /// re-examined.
@@ -226,7 +231,7 @@ impl Default for RefineParams {
             min_component_points: 5,
             pier_min_height: 1.5,
             support_reach: 2,
-            support_min_share: 0.05,
+            support_min_share: 0.15,
             columns: true,
             column_margin: 0.04,
             column_slice: None,

@@ -150,6 +150,43 @@ mod tests {
     }
 
     #[test]
+    fn a_bent_cap_on_slender_columns_stays_and_one_on_a_strip_of_six_percent_goes() {
+        // A 12 m bent cap (1 m deep face) on three slender columns, each a fifth of the cap's
+        // points: valid, and each column carries it. Beside it a 10 m abutment face voted cap
+        // with a strip of 6 % of its points voted pier at its foot: the error of tuning beam 17.
+        let (mut pts, mut lab) = (Vec::new(), Vec::new());
+        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, from: usize, c: Label| lab.extend(std::iter::repeat_n(c, pts.len() - from));
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 600, 40);
+        add(&mut pts, &mut lab, n, DECK);
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(10.0, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 120, 10);
+        add(&mut pts, &mut lab, n, PIER_CAP);
+        for x in [10.5, 15.5, 20.5] {
+            let n = pts.len();
+            patch(&mut pts, Vec3::new(x, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 6, 40);
+            add(&mut pts, &mut lab, n, PIER);
+        }
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(40.0, -0.5, 0.5), Vec3::Y * 0.1, Vec3::Z * 0.1, 50, 40);
+        add(&mut pts, &mut lab, n, PIER_CAP);
+        let n = pts.len();
+        patch(&mut pts, Vec3::new(40.0, -0.7, 0.1), Vec3::Y * 0.1, Vec3::Z * 0.1, 6, 20);
+        add(&mut pts, &mut lab, n, PIER);
+        let only = crate::segment3d::refine::tests::only("unsupported");
+        let mut out = lab.clone();
+        refine(&pts, &mut out, Vec3::Z, 0.1, &only);
+        let bent = |i: usize| pts[i].x > 9.0 && pts[i].x < 23.0 && pts[i].z < 4.95;
+        assert!((0..pts.len()).filter(|&i| bent(i)).all(|i| out[i] == lab[i]), "the bent's cap and columns stay");
+        let face = |i: usize| pts[i].x > 39.0 && pts[i].z < 4.8 && lab[i] == PIER_CAP;
+        assert!((0..pts.len()).filter(|&i| face(i)).all(|i| out[i] == OTHER), "the face on its 6 % strip goes");
+        // At the old floor (5 %) the strip carried it.
+        let mut old = lab.clone();
+        refine(&pts, &mut old, Vec3::Z, 0.1, &RefineParams { support_min_share: 0.05, ..only });
+        assert!((0..pts.len()).filter(|&i| face(i)).all(|i| old[i] == PIER_CAP));
+    }
+
+    #[test]
     fn a_wall_voted_pier_cap_on_a_few_points_voted_pier_is_not_carried() {
         // An abutment face (4 m high, 10 m long) voted pier cap beside a 2 m strip of 20 of its
         // points voted pier; they touch only each other. A real cap on a real column stays.
