@@ -137,10 +137,10 @@ pub struct RefineParams {
     /// Component stage: a carrier is a component holding at least this share of the carried
     /// component's points (0: any carrier point counts), so a few mislabelled points cannot
     /// carry a wrong component (see [`crate::segment3d::refine::unsupported`]). 0.15 since
-    /// 2026-12-17 (was 0.05): on tuning beam 17 a false cap of 1 485 abutment points was carried
-    /// by 94 of them voted pier (6.3 %) in one run and not in another, a ±15-point swing of the
-    /// scan; every tuning scan is identical at 0.05 and 0.15 at the defaults, so no true cap
-    /// there rests on less. A column of a multi-column bent is a fraction of its cap (one of
+    /// 2026-12-17 (was 0.05): on tuning beam 17 with `builtin.secondary_weight` 0.15, 1 485
+    /// `other` points ended as pier cap beside 94 `other` points as pier (6.3 %), a 15-point
+    /// fall of the scan that 0.15 removes (84.33 -> 99.09); every tuning scan is identical at
+    /// 0.05 and 0.15 at the defaults, so no true cap there rests on less. A column of a multi-column bent is a fraction of its cap (one of
     /// three 6 m columns against a 12 m cap: about a third of its surface), hence not higher.
     pub support_min_share: f32,
     /// Component stage: a pier component spanning less height than this, metres, is
