@@ -74,19 +74,18 @@ def main():
                 pts = np.asarray(pcd.points, dtype=np.float32)
                 queries = pts[::stride]
 
+                builds = []  # each run times its own index build too
+
                 def knn():
+                    t = time.perf_counter()
                     nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(pts))
                     nns.knn_index()
+                    builds.append(time.perf_counter() - t)
                     _, d2 = nns.knn_search(o3d.core.Tensor(queries), k)
                     return float(np.sqrt(d2.numpy()[:, -1].astype(np.float64)).mean())
 
-                def build():
-                    nns = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(pts))
-                    return nns.knn_index()
-
-                build_med, _, _ = timed(int(a[2]), build)
                 med, times, mean_kth = timed(int(a[2]), knn)
-                res.update({"queries": len(queries), "mean_kth_distance": mean_kth, "build_median_s": build_med})
+                res.update({"queries": len(queries), "mean_kth_distance": mean_kth, "build_median_s": statistics.median(builds)})
             elif op == "cluster":
                 from plyfile import PlyData
 

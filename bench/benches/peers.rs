@@ -90,9 +90,12 @@ fn main() {
         "knn" => {
             let cloud = read(path);
             let (k, stride) = (num(2) as usize, num(3) as usize);
-            let (build_med, _, _) = timed(num(4) as usize, || KdTree::build(&cloud.points).len());
+            // Each run times its own build too (the tree's share of the run).
+            let mut builds = Vec::new();
             let (med, times, mean_kth) = timed(num(4) as usize, || {
+                let t = Instant::now();
                 let tree = KdTree::build(&cloud.points);
+                builds.push(t.elapsed().as_secs_f64());
                 let kth: Vec<f64> = (0..cloud.len())
                     .step_by(stride.max(1))
                     .collect::<Vec<_>>()
@@ -105,7 +108,8 @@ fn main() {
                 // Summed in order, so the check is the same number every run.
                 kth.iter().sum::<f64>() / kth.len().max(1) as f64
             });
-            serde_json::json!({"median_s": med, "times_s": times, "build_median_s": build_med, "points": cloud.len(), "queries": cloud.len().div_ceil(stride.max(1)), "mean_kth_distance": mean_kth})
+            builds.sort_by(f64::total_cmp);
+            serde_json::json!({"median_s": med, "times_s": times, "build_median_s": builds[builds.len() / 2], "points": cloud.len(), "queries": cloud.len().div_ceil(stride.max(1)), "mean_kth_distance": mean_kth})
         }
         "cluster" => {
             let cloud = read(path);

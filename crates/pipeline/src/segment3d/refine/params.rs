@@ -140,8 +140,9 @@ pub struct RefineParams {
     /// 2026-12-17 (was 0.05): on tuning beam 17 with `builtin.secondary_weight` 0.15, 1 485
     /// `other` points ended as pier cap beside 94 `other` points as pier (6.3 %), a 15-point
     /// fall of the scan that 0.15 removes (84.33 -> 99.09); every tuning scan is identical at
-    /// 0.05 and 0.15 at the defaults, so no true cap there rests on less. A column of a multi-column bent is a fraction of its cap (one of
-    /// three 6 m columns against a 12 m cap: about a third of its surface), hence not higher.
+    /// 0.05 and 0.15 at the defaults, so no true cap there rests on less. A column of a
+    /// multi-column bent is a fraction of its cap (one of three 6 m columns against a 12 m
+    /// cap: about a third of its surface), hence not higher.
     pub support_min_share: f32,
     /// Component stage: a pier component spanning less height than this, metres, is
     /// re-examined.

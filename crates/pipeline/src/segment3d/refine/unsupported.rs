@@ -119,23 +119,24 @@ mod tests {
     use crate::segment3d::refine::tests::patch;
     use crate::segment3d::refine::{refine, RefineParams};
 
+    /// `patch` into `pts`, its points labelled `c` in `lab`.
+    #[allow(clippy::too_many_arguments)]
+    fn labelled(pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, c: Label, lo: Vec3, du: Vec3, dv: Vec3, nu: usize, nv: usize) {
+        let from = pts.len();
+        patch(pts, lo, du, dv, nu, nv);
+        lab.extend(std::iter::repeat_n(c, pts.len() - from));
+    }
+
     #[test]
     fn a_pier_cap_with_no_pier_becomes_other_and_one_on_a_pier_stays() {
         // Deck slab at z 5; a cap block under it on a pier column, a second block on nothing.
         let mut pts = Vec::new();
         let mut lab = Vec::new();
-        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, from: usize, c: Label| lab.extend(std::iter::repeat_n(c, pts.len() - from));
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 300, 40);
-        add(&mut pts, &mut lab, n, DECK);
+        labelled(&mut pts, &mut lab, DECK, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 300, 40);
         for (x, with_pier) in [(5.0, true), (20.0, false)] {
-            let n = pts.len();
-            patch(&mut pts, Vec3::new(x, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 10, 10);
-            add(&mut pts, &mut lab, n, PIER_CAP);
+            labelled(&mut pts, &mut lab, PIER_CAP, Vec3::new(x, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 10, 10);
             if with_pier {
-                let n = pts.len();
-                patch(&mut pts, Vec3::new(x + 0.3, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 4, 40);
-                add(&mut pts, &mut lab, n, PIER);
+                labelled(&mut pts, &mut lab, PIER, Vec3::new(x + 0.3, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 4, 40);
             }
         }
         let before = lab.clone();
@@ -155,24 +156,13 @@ mod tests {
         // points: valid, and each column carries it. Beside it a 10 m abutment face voted cap
         // with a strip of 6 % of its points voted pier at its foot: the error of tuning beam 17.
         let (mut pts, mut lab) = (Vec::new(), Vec::new());
-        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, from: usize, c: Label| lab.extend(std::iter::repeat_n(c, pts.len() - from));
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 600, 40);
-        add(&mut pts, &mut lab, n, DECK);
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(10.0, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 120, 10);
-        add(&mut pts, &mut lab, n, PIER_CAP);
+        labelled(&mut pts, &mut lab, DECK, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 600, 40);
+        labelled(&mut pts, &mut lab, PIER_CAP, Vec3::new(10.0, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 120, 10);
         for x in [10.5, 15.5, 20.5] {
-            let n = pts.len();
-            patch(&mut pts, Vec3::new(x, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 6, 40);
-            add(&mut pts, &mut lab, n, PIER);
+            labelled(&mut pts, &mut lab, PIER, Vec3::new(x, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 6, 40);
         }
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(40.0, -0.5, 0.5), Vec3::Y * 0.1, Vec3::Z * 0.1, 50, 40);
-        add(&mut pts, &mut lab, n, PIER_CAP);
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(40.0, -0.7, 0.1), Vec3::Y * 0.1, Vec3::Z * 0.1, 6, 20);
-        add(&mut pts, &mut lab, n, PIER);
+        labelled(&mut pts, &mut lab, PIER_CAP, Vec3::new(40.0, -0.5, 0.5), Vec3::Y * 0.1, Vec3::Z * 0.1, 50, 40);
+        labelled(&mut pts, &mut lab, PIER, Vec3::new(40.0, -0.7, 0.1), Vec3::Y * 0.1, Vec3::Z * 0.1, 6, 20);
         let only = crate::segment3d::refine::tests::only("unsupported");
         let mut out = lab.clone();
         refine(&pts, &mut out, Vec3::Z, 0.1, &only);
@@ -191,23 +181,12 @@ mod tests {
         // An abutment face (4 m high, 10 m long) voted pier cap beside a 2 m strip of 20 of its
         // points voted pier; they touch only each other. A real cap on a real column stays.
         let (mut pts, mut lab) = (Vec::new(), Vec::new());
-        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, from: usize, c: Label| lab.extend(std::iter::repeat_n(c, pts.len() - from));
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 400, 40);
-        add(&mut pts, &mut lab, n, DECK);
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(0.0, -0.5, 0.5), Vec3::Y * 0.1, Vec3::Z * 0.1, 50, 40);
-        add(&mut pts, &mut lab, n, PIER_CAP);
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(0.0, -0.7, 0.1), Vec3::Y * 0.1, Vec3::Z * 0.1, 1, 20);
-        add(&mut pts, &mut lab, n, PIER);
+        labelled(&mut pts, &mut lab, DECK, Vec3::new(0.0, 0.0, 5.0), Vec3::X * 0.1, Vec3::Y * 0.1, 400, 40);
+        labelled(&mut pts, &mut lab, PIER_CAP, Vec3::new(0.0, -0.5, 0.5), Vec3::Y * 0.1, Vec3::Z * 0.1, 50, 40);
+        labelled(&mut pts, &mut lab, PIER, Vec3::new(0.0, -0.7, 0.1), Vec3::Y * 0.1, Vec3::Z * 0.1, 1, 20);
         // The real pier line at x 30: cap block on a column.
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(30.0, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 10, 10);
-        add(&mut pts, &mut lab, n, PIER_CAP);
-        let n = pts.len();
-        patch(&mut pts, Vec3::new(30.3, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 4, 40);
-        add(&mut pts, &mut lab, n, PIER);
+        labelled(&mut pts, &mut lab, PIER_CAP, Vec3::new(30.0, 0.0, 4.0), Vec3::X * 0.1, Vec3::Z * 0.1, 10, 10);
+        labelled(&mut pts, &mut lab, PIER, Vec3::new(30.3, 0.0, 0.0), Vec3::X * 0.1, Vec3::Z * 0.1, 4, 40);
         let only = crate::segment3d::refine::tests::only("unsupported");
         let mut with = lab.clone();
         refine(&pts, &mut with, Vec3::Z, 0.1, &only);
