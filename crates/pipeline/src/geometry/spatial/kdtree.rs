@@ -10,7 +10,7 @@ use crate::geometry::Vec3;
 /// Most points in a leaf.
 pub const LEAF: usize = 12;
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 struct Node {
     /// Inner: split value; leaf: unused.
     split: f32,
@@ -59,13 +59,46 @@ fn bounds(pts: &[(Vec3, u32)]) -> Bounds {
     Bounds { lo, hi }
 }
 
-/// Build the subtree over `pts` (each point with its original index) into nodes and their
-/// boxes; `offset` is the position of `pts[0]` in the whole tree's point array.
-fn build_rec(pts: &mut [(Vec3, u32)], offset: usize) -> (Vec<Node>, Vec<Bounds>) {
+/// Nodes of the subtree over `n` points (a leaf at most [`LEAF`] points, else a node and the
+/// subtrees of its two halves): the layout is known before the tree is built, so every
+/// subtree is written in place.
+fn subtree_nodes(n: usize) -> usize {
+    subtree_nodes_pair(n).0
+}
+
+/// (`subtree_nodes(n)`, `subtree_nodes(n + 1)`) in O(log n): the halves of n and n + 1 are
+/// m = n / 2 and m + 1, so each pair follows from the pair of m.
+fn subtree_nodes_pair(n: usize) -> (usize, usize) {
+    fn direct(n: usize) -> usize {
+        if n <= LEAF {
+            1
+        } else {
+            1 + direct(n / 2) + direct(n - n / 2)
+        }
+    }
+    if n <= 4 * LEAF {
+        return (direct(n), direct(n + 1));
+    }
+    let (a, b) = subtree_nodes_pair(n / 2);
+    if n % 2 == 0 {
+        (1 + 2 * a, 1 + a + b)
+    } else {
+        (1 + a + b, 1 + 2 * b)
+    }
+}
+
+/// Build the subtree over `pts` (each point with its original index) into `nodes` and
+/// `boxes` (exactly [`subtree_nodes`]`(pts.len())` long; the subtree's root is `nodes[0]`,
+/// at position `at` of the whole tree); `offset` is the position of `pts[0]` in the whole
+/// tree's point array. Layout: [this, left subtree..., right subtree...], children by
+/// absolute index.
+fn build_rec(pts: &mut [(Vec3, u32)], offset: usize, at: usize, nodes: &mut [Node], boxes: &mut [Bounds]) {
     let n = pts.len();
     let b = bounds(pts);
+    boxes[0] = b;
     if n <= LEAF {
-        return (vec![Node { split: 0.0, axis: 3, a: offset as u32, b: (offset + n) as u32 }], vec![b]);
+        nodes[0] = Node { split: 0.0, axis: 3, a: offset as u32, b: (offset + n) as u32 };
+        return;
     }
     let e = b.hi - b.lo;
     let axis = if e.x >= e.y && e.x >= e.z {
@@ -77,31 +110,24 @@ fn build_rec(pts: &mut [(Vec3, u32)], offset: usize) -> (Vec<Node>, Vec<Bounds>)
     };
     let mid = n / 2;
     // Ties on the split coordinate by original index, so the tree is deterministic.
-    pts.select_nth_unstable_by(mid, |a, b| a.0[axis].total_cmp(&b.0[axis]).then(a.1.cmp(&b.1)));
-    let split = pts[mid].0[axis];
-    let (lp, rp) = pts.split_at_mut(mid);
-    let ((left, lbox), (right, rbox)) =
-        if n > 50_000 { rayon::join(|| build_rec(lp, offset), || build_rec(rp, offset + mid)) } else { (build_rec(lp, offset), build_rec(rp, offset + mid)) };
-    // Layout: [this, left subtree..., right subtree...]; child indices are relative to this.
-    let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
-    nodes.push(Node { split, axis: axis as u8, a: 1, b: 1 + left.len() as u32 });
-    let shift = |mut v: Vec<Node>, by: u32| {
-        for nd in &mut v {
-            if nd.axis < 3 {
-                nd.a += by;
-                nd.b += by;
-            }
-        }
-        v
+    // One comparator per axis (indexing a Vec3 by a run-time axis branches on every compare).
+    match axis {
+        0 => pts.select_nth_unstable_by(mid, |a, b| a.0.x.total_cmp(&b.0.x).then(a.1.cmp(&b.1))),
+        1 => pts.select_nth_unstable_by(mid, |a, b| a.0.y.total_cmp(&b.0.y).then(a.1.cmp(&b.1))),
+        _ => pts.select_nth_unstable_by(mid, |a, b| a.0.z.total_cmp(&b.0.z).then(a.1.cmp(&b.1))),
     };
-    nodes.extend(shift(left, 1));
-    let lr = 1 + nodes.len() as u32 - 1;
-    nodes.extend(shift(right, lr));
-    let mut boxes = Vec::with_capacity(nodes.len());
-    boxes.push(b);
-    boxes.extend(lbox);
-    boxes.extend(rbox);
-    (nodes, boxes)
+    let split = pts[mid].0[axis];
+    let n_left = subtree_nodes(mid);
+    nodes[0] = Node { split, axis: axis as u8, a: (at + 1) as u32, b: (at + 1 + n_left) as u32 };
+    let (lp, rp) = pts.split_at_mut(mid);
+    let (ln, rn) = nodes[1..].split_at_mut(n_left);
+    let (lb, rb) = boxes[1..].split_at_mut(n_left);
+    if n > 50_000 {
+        rayon::join(|| build_rec(lp, offset, at + 1, ln, lb), || build_rec(rp, offset + mid, at + 1 + n_left, rn, rb));
+    } else {
+        build_rec(lp, offset, at + 1, ln, lb);
+        build_rec(rp, offset + mid, at + 1 + n_left, rn, rb);
+    }
 }
 
 impl KdTree {
@@ -118,10 +144,15 @@ impl KdTree {
     }
 
     fn build_pairs(mut both: Vec<(Vec3, u32)>) -> KdTree {
+        let empty = Bounds { lo: Vec3::splat(f32::INFINITY), hi: Vec3::splat(f32::NEG_INFINITY) };
         let (nodes, boxes) = if both.is_empty() {
-            (vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }], vec![Bounds { lo: Vec3::splat(f32::INFINITY), hi: Vec3::splat(f32::NEG_INFINITY) }])
+            (vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }], vec![empty])
         } else {
-            build_rec(&mut both, 0)
+            let m = subtree_nodes(both.len());
+            let mut nodes = vec![Node { split: 0.0, axis: 3, a: 0, b: 0 }; m];
+            let mut boxes = vec![empty; m];
+            build_rec(&mut both, 0, 0, &mut nodes, &mut boxes);
+            (nodes, boxes)
         };
         let (pts, idx) = both.into_iter().unzip();
         KdTree { nodes, boxes, pts, idx }
@@ -431,6 +462,29 @@ pub fn estimate_spacing(points: &[Vec3], sample: usize) -> f32 {
 mod tests {
     use super::*;
     use crate::geometry::Rng;
+
+    #[test]
+    fn the_node_count_known_before_the_build_is_the_count_the_build_makes() {
+        fn direct(n: usize) -> usize {
+            if n <= LEAF {
+                1
+            } else {
+                1 + direct(n / 2) + direct(n - n / 2)
+            }
+        }
+        for n in (0..3000).chain([65_535, 65_536, 100_001, 1_000_000]) {
+            assert_eq!(subtree_nodes(n), direct(n), "n = {n}");
+        }
+        let mut rng = Rng::new(3);
+        let pts: Vec<Vec3> = (0..777).map(|_| Vec3::new(rng.f64() as f32, rng.f64() as f32, rng.f64() as f32)).collect();
+        let t = KdTree::build(&pts);
+        assert_eq!(t.nodes.len(), subtree_nodes(777));
+        // Every inner node's children are inside the tree, its left child right after it.
+        for (i, nd) in t.nodes.iter().enumerate().filter(|(_, nd)| nd.axis < 3) {
+            assert_eq!(nd.a as usize, i + 1);
+            assert!((nd.b as usize) < t.nodes.len() && nd.b > nd.a);
+        }
+    }
 
     fn cloud(n: usize, seed: u64) -> Vec<Vec3> {
         let mut r = Rng::new(seed);

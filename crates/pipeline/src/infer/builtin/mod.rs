@@ -223,9 +223,36 @@ enum Node {
     Leaf { probs: Vec<f32> },
 }
 
+/// A fitted forest, flattened for prediction: every tree's nodes in one array, in the
+/// preorder [`grow`] makes (an inner node's left child is the node after it), 12 bytes a
+/// node, and every leaf's class distribution in one array.
 struct Forest {
-    trees: Vec<Vec<Node>>,
+    nodes: Vec<FlatNode>,
+    /// The first node of each tree.
+    roots: Vec<u32>,
+    /// Leaf distributions, `n_classes` each.
+    leaf_probs: Vec<f32>,
+    n_classes: usize,
 }
+
+/// In [`FlatNode::feature`]: the node is a leaf.
+const LEAF_NODE: u32 = u32::MAX;
+
+/// One node of [`Forest`]: inner (`feature`, `threshold`, `next` = the right child; the left
+/// child is the next node) or leaf (`feature` = [`LEAF_NODE`], `next` = the offset of its
+/// distribution in `leaf_probs`).
+#[derive(Clone, Copy, Debug)]
+struct FlatNode {
+    threshold: f32,
+    feature: u32,
+    next: u32,
+}
+
+/// Samples classified together, tree by tree ([`Forest::predict_block`]): a block's
+/// features and sums stay in L1 while one tree's nodes (up to a few hundred kB) stay in L2.
+/// Walking all 16 trees for one sample before the next (about 5 MB of nodes) missed the
+/// cache on most steps and was most of the 2D inference time.
+pub const PREDICT_BLOCK: usize = 256;
 
 fn gini(counts: &[u32], n: u32) -> f32 {
     if n == 0 {
@@ -323,25 +350,59 @@ impl Forest {
                 nodes
             })
             .collect();
-        Forest { trees }
+        Forest::flatten(trees, n_classes)
     }
 
-    fn predict(&self, f: &[f32], probs: &mut [f32]) {
+    fn flatten(trees: Vec<Vec<Node>>, n_classes: usize) -> Forest {
+        let mut f = Forest { nodes: Vec::new(), roots: Vec::with_capacity(trees.len()), leaf_probs: Vec::new(), n_classes };
+        for t in trees {
+            let base = f.nodes.len() as u32;
+            f.roots.push(base);
+            for (i, n) in t.into_iter().enumerate() {
+                f.nodes.push(match n {
+                    Node::Split { feature, threshold, left, right } => {
+                        debug_assert_eq!(left as usize, i + 1, "grow lays trees out in preorder");
+                        FlatNode { threshold, feature: feature as u32, next: base + right }
+                    }
+                    Node::Leaf { probs } => {
+                        let at = f.leaf_probs.len() as u32;
+                        debug_assert_eq!(probs.len(), n_classes);
+                        f.leaf_probs.extend(probs);
+                        FlatNode { threshold: 0.0, feature: LEAF_NODE, next: at }
+                    }
+                });
+            }
+        }
+        f
+    }
+
+    /// Class sums of the samples `x` (`nf` features each) into `probs` (`n_classes` each):
+    /// for each sample, the leaf distributions of the trees in tree order (so the sums are
+    /// the same floats a sample-by-sample walk gives), tree by tree over the block.
+    fn predict_block(&self, x: &[f32], nf: usize, probs: &mut [f32]) {
+        let nc = self.n_classes;
         probs.iter_mut().for_each(|p| *p = 0.0);
-        for t in &self.trees {
-            let mut n = 0usize;
-            loop {
-                match &t[n] {
-                    Node::Split { feature, threshold, left, right } => n = if f[*feature as usize] < *threshold { *left as usize } else { *right as usize },
-                    Node::Leaf { probs: lp } => {
-                        for (a, b) in probs.iter_mut().zip(lp) {
+        for &root in &self.roots {
+            for (f, pr) in x.chunks_exact(nf).zip(probs.chunks_exact_mut(nc)) {
+                let mut n = root as usize;
+                loop {
+                    let node = self.nodes[n];
+                    if node.feature == LEAF_NODE {
+                        let lp = &self.leaf_probs[node.next as usize..node.next as usize + nc];
+                        for (a, b) in pr.iter_mut().zip(lp) {
                             *a += b;
                         }
                         break;
                     }
+                    n = if f[node.feature as usize] < node.threshold { n + 1 } else { node.next as usize };
                 }
             }
         }
+    }
+
+    /// Index and value of the largest sum (the first on ties).
+    fn best(probs: &[f32]) -> (usize, f32) {
+        probs.iter().enumerate().fold((0, f32::NEG_INFINITY), |a, (k, &v)| if v > a.1 { (k, v) } else { a })
     }
 }
 
@@ -359,18 +420,21 @@ impl Segmenter for BuiltinSegmenter {
             return Ok(Some(vec![classes[0]; points.len()]));
         }
         let forest = Forest::fit(&x, nf, &y, classes.len(), &self.params);
+        let nc = classes.len();
         let out = points
-            .par_iter()
-            .with_min_len(1024)
+            .par_chunks(PREDICT_BLOCK)
+            .with_min_len(4)
             .map_init(
-                || (vec![0f32; nf], vec![0f32; classes.len()]),
-                |(f, pr), &i| {
-                    self.pixel_features(i as usize, f);
-                    forest.predict(f, pr);
-                    let best = pr.iter().enumerate().fold((0, f32::NEG_INFINITY), |a, (k, &v)| if v > a.1 { (k, v) } else { a }).0;
-                    classes[best]
+                || (vec![0f32; PREDICT_BLOCK * nf], vec![0f32; PREDICT_BLOCK * nc]),
+                |(f, pr), block| {
+                    for (k, &i) in block.iter().enumerate() {
+                        self.pixel_features(i as usize, &mut f[k * nf..(k + 1) * nf]);
+                    }
+                    forest.predict_block(&f[..block.len() * nf], nf, &mut pr[..block.len() * nc]);
+                    pr[..block.len() * nc].chunks_exact(nc).map(|p| classes[Forest::best(p).0]).collect::<Vec<_>>()
                 },
             )
+            .flatten_iter()
             .collect();
         Ok(Some(out))
     }
@@ -393,54 +457,71 @@ impl Segmenter for BuiltinSegmenter {
         let w = target.width as usize;
         let probs: Vec<(u8, f32)> = target
             .index
-            .par_iter()
-            .with_min_len(2048)
+            .par_chunks(PREDICT_BLOCK)
+            .with_min_len(8)
             .map_init(
-                || (vec![0f32; nf], vec![0f32; n_classes]),
-                |(f, pr), &i| {
-                    if i < 0 {
-                        return (NO_POINT, 0.0);
+                || (vec![0f32; PREDICT_BLOCK * nf], vec![0f32; PREDICT_BLOCK * n_classes]),
+                |(f, pr), block| {
+                    // The block's pixels with a point, classified together.
+                    let mut m = 0;
+                    for &i in block {
+                        if i >= 0 {
+                            self.pixel_features(i as usize, &mut f[m * nf..(m + 1) * nf]);
+                            m += 1;
+                        }
                     }
-                    self.pixel_features(i as usize, f);
-                    forest.predict(f, pr);
-                    let (best, conf) = pr.iter().enumerate().fold((0, f32::NEG_INFINITY), |a, (k, &v)| if v > a.1 { (k, v) } else { a });
-                    (best as u8, conf)
+                    forest.predict_block(&f[..m * nf], nf, &mut pr[..m * n_classes]);
+                    let mut sums = pr[..m * n_classes].chunks_exact(n_classes);
+                    block
+                        .iter()
+                        .map(|&i| {
+                            if i < 0 {
+                                return (NO_POINT, 0.0);
+                            }
+                            let (best, conf) = Forest::best(sums.next().expect("one sum per pixel with a point"));
+                            (best as u8, conf)
+                        })
+                        .collect::<Vec<_>>()
                 },
             )
+            .flatten_iter()
             .collect();
         // Edge-aware majority: neighbours on the same surface vote, weighted by confidence.
         let r = self.params.smooth_radius as i64;
         let h = target.height as usize;
-        out.data.par_iter_mut().enumerate().for_each(|(px, o)| {
-            let (lab, _) = probs[px];
-            if lab == NO_POINT {
-                return;
-            }
-            if r == 0 {
-                *o = classes[lab as usize];
-                return;
-            }
-            let (d0, n0) = (target.depth[px], target.normal[px]);
-            let mut votes = [0f32; 256];
-            for (_, _, q) in crate::views::render::pixel_window(w, h, px % w, px / w, r) {
-                let (l, c) = probs[q];
-                if l == NO_POINT {
-                    continue;
+        out.data.par_iter_mut().enumerate().for_each_init(
+            || vec![0f32; n_classes],
+            |votes, (px, o)| {
+                let (lab, _) = probs[px];
+                if lab == NO_POINT {
+                    return;
                 }
-                if (target.depth[q] - d0).abs() > self.params.smooth_depth_rel * d0 {
-                    continue;
+                if r == 0 {
+                    *o = classes[lab as usize];
+                    return;
                 }
-                if n0 != crate::geometry::Vec3::ZERO
-                    && target.normal[q] != crate::geometry::Vec3::ZERO
-                    && n0.dot(target.normal[q]) < self.params.smooth_normal_dot
-                {
-                    continue;
+                let (d0, n0) = (target.depth[px], target.normal[px]);
+                votes.fill(0.0);
+                for (_, _, q) in crate::views::render::pixel_window(w, h, px % w, px / w, r) {
+                    let (l, c) = probs[q];
+                    if l == NO_POINT {
+                        continue;
+                    }
+                    if (target.depth[q] - d0).abs() > self.params.smooth_depth_rel * d0 {
+                        continue;
+                    }
+                    if n0 != crate::geometry::Vec3::ZERO
+                        && target.normal[q] != crate::geometry::Vec3::ZERO
+                        && n0.dot(target.normal[q]) < self.params.smooth_normal_dot
+                    {
+                        continue;
+                    }
+                    votes[l as usize] += c;
                 }
-                votes[l as usize] += c;
-            }
-            let best = (0..n_classes).max_by(|&a, &b| votes[a].total_cmp(&votes[b]).then(b.cmp(&a))).unwrap_or(lab as usize);
-            *o = classes[best];
-        });
+                let best = (0..n_classes).max_by(|&a, &b| votes[a].total_cmp(&votes[b]).then(b.cmp(&a))).unwrap_or(lab as usize);
+                *o = classes[best];
+            },
+        );
         Ok(out)
     }
 }
