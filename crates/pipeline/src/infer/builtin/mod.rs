@@ -271,17 +271,30 @@ struct Train<'a> {
     p: &'a BuiltinParams,
 }
 
-fn grow(t: &Train<'_>, idx: &mut [u32], depth: usize, rng: &mut Rng, nodes: &mut Vec<Node>) -> u32 {
+/// Working buffers of [`grow`], sized to the training set and reused by every node: a node
+/// gathers its samples' classes once and each tried feature's values once into contiguous
+/// arrays (the earlier walk through `x` by sample index, twice per feature, was most of
+/// the fitting time).
+struct GrowScratch {
+    vals: Vec<f32>,
+    ys: Vec<u8>,
+    left: Vec<u32>,
+    right: Vec<u32>,
+}
+
+fn grow(t: &Train<'_>, idx: &mut [u32], depth: usize, rng: &mut Rng, nodes: &mut Vec<Node>, s: &mut GrowScratch) -> u32 {
     let (x, nf, y, p, n_classes) = (t.x, t.nf, t.y, t.p, t.n_classes);
     let me = nodes.len() as u32;
+    let m = idx.len();
     let mut counts = vec![0u32; n_classes];
-    for &i in idx.iter() {
-        counts[y[i as usize] as usize] += 1;
+    for (yj, &i) in s.ys[..m].iter_mut().zip(idx.iter()) {
+        *yj = y[i as usize];
+        counts[*yj as usize] += 1;
     }
-    let n = idx.len() as u32;
+    let n = m as u32;
     let pure = counts.iter().filter(|&&c| c > 0).count() <= 1;
     let leaf = |counts: &[u32]| Node::Leaf { probs: counts.iter().map(|&c| c as f32 / n.max(1) as f32).collect() };
-    if pure || depth >= p.max_depth || idx.len() < 2 * p.min_leaf.max(1) {
+    if pure || depth >= p.max_depth || m < 2 * p.min_leaf.max(1) {
         nodes.push(leaf(&counts));
         return me;
     }
@@ -291,29 +304,29 @@ fn grow(t: &Train<'_>, idx: &mut [u32], depth: usize, rng: &mut Rng, nodes: &mut
     for _ in 0..p.features_per_split.max(1) {
         let f = rng.int(0, nf as i64 - 1) as usize;
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        for &i in idx.iter() {
-            let v = x[i as usize * nf + f];
-            lo = lo.min(v);
-            hi = hi.max(v);
+        for (v, &i) in s.vals[..m].iter_mut().zip(idx.iter()) {
+            *v = x[i as usize * nf + f];
+            lo = lo.min(*v);
+            hi = hi.max(*v);
         }
         if hi - lo <= 1e-9 {
             continue;
         }
         let t = (lo as f64 + rng.f64() * (hi - lo) as f64) as f32;
-        let mut lc = vec![0u32; n_classes];
-        let mut ln = 0u32;
-        for &i in idx.iter() {
-            if x[i as usize * nf + f] < t {
-                lc[y[i as usize] as usize] += 1;
-                ln += 1;
-            }
+        s.left[..n_classes].fill(0);
+        for (&v, &yj) in s.vals[..m].iter().zip(&s.ys[..m]) {
+            s.left[yj as usize] += (v < t) as u32;
         }
+        let lc = &s.left[..n_classes];
+        let ln: u32 = lc.iter().sum();
         let rn = n - ln;
         if (ln as usize) < p.min_leaf || (rn as usize) < p.min_leaf {
             continue;
         }
-        let rc: Vec<u32> = counts.iter().zip(&lc).map(|(a, b)| a - b).collect();
-        let gain = parent - (ln as f32 * gini(&lc, ln) + rn as f32 * gini(&rc, rn)) / n as f32;
+        for ((r, &a), &b) in s.right[..n_classes].iter_mut().zip(&counts).zip(lc) {
+            *r = a - b;
+        }
+        let gain = parent - (ln as f32 * gini(lc, ln) + rn as f32 * gini(&s.right[..n_classes], rn)) / n as f32;
         if best.is_none_or(|b| gain > b.0) {
             best = Some((gain, f as u16, t));
         }
@@ -331,8 +344,8 @@ fn grow(t: &Train<'_>, idx: &mut [u32], depth: usize, rng: &mut Rng, nodes: &mut
         }
     }
     let (l, r) = idx.split_at_mut(k);
-    let left = grow(t, l, depth + 1, rng, nodes);
-    let right = grow(t, r, depth + 1, rng, nodes);
+    let left = grow(t, l, depth + 1, rng, nodes, s);
+    let right = grow(t, r, depth + 1, rng, nodes, s);
     nodes[me as usize] = Node::Split { feature, threshold, left, right };
     me
 }
@@ -346,7 +359,8 @@ impl Forest {
                 // Bootstrap-free extra trees: every tree sees every sample.
                 let mut idx: Vec<u32> = (0..y.len() as u32).collect();
                 let mut nodes = Vec::new();
-                grow(&Train { x, nf, y, n_classes, p }, &mut idx, 0, &mut rng, &mut nodes);
+                let mut scratch = GrowScratch { vals: vec![0.0; y.len()], ys: vec![0; y.len()], left: vec![0; n_classes], right: vec![0; n_classes] };
+                grow(&Train { x, nf, y, n_classes, p }, &mut idx, 0, &mut rng, &mut nodes, &mut scratch);
                 nodes
             })
             .collect();
