@@ -35,7 +35,8 @@
 //! where they meet its points are higher by more than half a gap (and they are of different
 //! classes), which is how a cap rests on its columns and a span on its caps.
 
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::{BTreeMap, HashSet};
+use std::hash::{BuildHasherDefault, Hasher};
 
 use serde::{Deserialize, Serialize};
 
@@ -107,6 +108,46 @@ pub fn orthonormal(up: Vec3, axis: Vec3) -> (Vec3, Vec3, Vec3) {
 
 type Cell = (i32, i32, i32);
 
+/// A multiplicative hash of small integer keys (cells, indices), as rustc's FxHash: the
+/// std `HashMap`'s SipHash was a third of the inventory's time on a 5M-point scan, and its
+/// random seed made the order of the maps' iteration (and with it the last bits of the
+/// contact heights' sums) differ from run to run.
+#[derive(Clone, Copy, Default)]
+struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.add(b as u64);
+        }
+    }
+    fn write_i32(&mut self, i: i32) {
+        self.add(i as u32 as u64);
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.add(i as u64);
+    }
+    fn write_u64(&mut self, i: u64) {
+        self.add(i);
+    }
+    fn write_usize(&mut self, i: usize) {
+        self.add(i as u64);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+impl CellHasher {
+    #[inline]
+    fn add(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+/// The inventory's hash map.
+type HashMap<K, V> = std::collections::HashMap<K, V, BuildHasherDefault<CellHasher>>;
+
 /// A piece of one class: its points (indexes into the cloud).
 struct Piece {
     label: Label,
@@ -122,7 +163,7 @@ fn pieces(labels: &[Label], q: &[Vec3], gap: f32) -> Vec<Piece> {
         if idx.is_empty() {
             continue;
         }
-        let mut cells: HashMap<Cell, usize> = HashMap::new();
+        let mut cells: HashMap<Cell, usize> = HashMap::default();
         let mut point_cell = Vec::with_capacity(idx.len());
         for &i in &idx {
             let n = cells.len();
@@ -150,7 +191,7 @@ fn pieces(labels: &[Label], q: &[Vec3], gap: f32) -> Vec<Piece> {
                 }
             }
         }
-        let mut root_piece: HashMap<usize, usize> = HashMap::new();
+        let mut root_piece: HashMap<usize, usize> = HashMap::default();
         let first = out.len();
         for (j, &i) in idx.iter().enumerate() {
             let r = find(&mut parent, point_cell[j]);
@@ -478,7 +519,7 @@ fn touching_pairs(all: &[Piece], wanted: impl Fn(usize) -> bool, q: &[Vec3], gap
 fn instance_contacts(owner: &[i32], q: &[Vec3], gap: f32) -> HashMap<(usize, usize), (f32, f32)> {
     let cell = |p: Vec3| -> Cell { ((p.x / gap).floor() as i32, (p.y / gap).floor() as i32, (p.z / gap).floor() as i32) };
     // Per cell: owners present with their height sums.
-    let mut cells: HashMap<Cell, Vec<(usize, f32, u32)>> = HashMap::new();
+    let mut cells: HashMap<Cell, Vec<(usize, f32, u32)>> = HashMap::default();
     for (i, &o) in owner.iter().enumerate() {
         if o < 0 {
             continue;
@@ -493,7 +534,7 @@ fn instance_contacts(owner: &[i32], q: &[Vec3], gap: f32) -> HashMap<(usize, usi
         }
     }
     // (a, b) -> (sum of a's cell heights, cells of a, sum of b's, cells of b).
-    let mut acc: HashMap<(usize, usize), (f64, u32, f64, u32)> = HashMap::new();
+    let mut acc: HashMap<(usize, usize), (f64, u32, f64, u32)> = HashMap::default();
     for (&(x, y, z), here) in &cells {
         let mut met: Vec<usize> = Vec::new();
         for dx in -1..=1 {
