@@ -516,21 +516,27 @@ impl Segmenter for BuiltinSegmenter {
                 }
                 let (d0, n0) = (target.depth[px], target.normal[px]);
                 votes.fill(0.0);
-                for (_, _, q) in crate::views::render::pixel_window(w, h, px % w, px / w, r) {
-                    let (l, c) = probs[q];
-                    if l == NO_POINT {
-                        continue;
+                // The window of `pixel_window`, row by row, as plain loops over its clipped
+                // ranges (the same pixels in the same order, so the same sums).
+                let (x, y) = ((px % w) as i64, (px / w) as i64);
+                let (x0, x1) = ((x - r).max(0) as usize, (x + r).min(w as i64 - 1) as usize);
+                let (y0, y1) = ((y - r).max(0) as usize, (y + r).min(h as i64 - 1) as usize);
+                let tol = self.params.smooth_depth_rel * d0;
+                let check_normal = n0 != crate::geometry::Vec3::ZERO;
+                for row in y0..=y1 {
+                    for q in row * w + x0..=row * w + x1 {
+                        let (l, c) = probs[q];
+                        if l == NO_POINT {
+                            continue;
+                        }
+                        if (target.depth[q] - d0).abs() > tol {
+                            continue;
+                        }
+                        if check_normal && target.normal[q] != crate::geometry::Vec3::ZERO && n0.dot(target.normal[q]) < self.params.smooth_normal_dot {
+                            continue;
+                        }
+                        votes[l as usize] += c;
                     }
-                    if (target.depth[q] - d0).abs() > self.params.smooth_depth_rel * d0 {
-                        continue;
-                    }
-                    if n0 != crate::geometry::Vec3::ZERO
-                        && target.normal[q] != crate::geometry::Vec3::ZERO
-                        && n0.dot(target.normal[q]) < self.params.smooth_normal_dot
-                    {
-                        continue;
-                    }
-                    votes[l as usize] += c;
                 }
                 let best = (0..n_classes).max_by(|&a, &b| votes[a].total_cmp(&votes[b]).then(b.cmp(&a))).unwrap_or(lab as usize);
                 *o = classes[best];
