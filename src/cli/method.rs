@@ -178,9 +178,10 @@ pub(super) fn views(a: ViewsArgs, quiet: bool) -> Result<()> {
         for (i, &ci) in mv.selection.order.iter().enumerate() {
             let c = &mv.candidates[ci];
             let tile = c.tile.map_or(String::new(), |[a, b]| format!(" tile {a:.0}..{b:.0} m"));
+            let rate = if c.rate.is_finite() { format!("{:.3}", c.rate) } else { "  -  ".into() };
             println!(
-                "  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {:.3} fov {:5.1}{tile}",
-                c.azimuth_deg, c.elevation_deg, c.rate, c.camera.fov_deg
+                "  view {i}: candidate {ci:2} azimuth {:6.1} elevation {:4.1} rate {rate} fov {:5.1}{tile}",
+                c.azimuth_deg, c.elevation_deg, c.camera.fov_deg
             );
         }
         let t = &mv.timings;

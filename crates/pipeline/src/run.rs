@@ -114,7 +114,9 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
         c.visible_points = chunks.iter().map(|c| c.len()).sum();
         let tr = Instant::now();
         let n_vis = c.visible_points;
-        c.rate = if vp.rate_sample_points > 0 && n_vis > vp.rate_sample_points {
+        c.rate = if c.tile.is_some() {
+            f64::NAN
+        } else if vp.rate_sample_points > 0 && n_vis > vp.rate_sample_points {
             let stride = n_vis.div_ceil(vp.rate_sample_points);
             let sample: Vec<glam::Vec3> = chunks.iter().flat_map(|c| c.iter().copied()).step_by(stride).collect();
             visibility_rate(&sample, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)

@@ -35,7 +35,10 @@ pub struct Candidate {
     pub visible_points: usize,
     /// Visible voxels standing at least 1 m above the local ground.
     pub structure_voxels: usize,
-    /// Component visibility rate r_k (Eq. 5).
+    /// Component visibility rate r_k (Eq. 5). NaN for a coverage planner's tile camera
+    /// ([`crate::views::coverage::tile_candidates`]): tiles are not on a ring, so neither the
+    /// consensus test nor view 0's choice reads their rate, and it is not computed (it was a
+    /// fifth of the selection time on a 5M-point suspension bridge).
     pub rate: f64,
     /// View consensus c (Eq. 6), when computed (r > r_threshold); `null` in JSON for x/0.
     pub consensus: Option<f64>,

@@ -189,7 +189,8 @@ pub fn gain(seen: &[bool], count: &[u8], weight: &[u32]) -> f64 {
 pub fn select_coverage(cands: &mut [Candidate], seen: &[Vec<bool>], weight: &[u32], p: &ViewParams) -> Selection {
     let n = p.candidates;
     let rates: Vec<f64> = cands.iter().map(|c| c.rate).collect();
-    let cv = rate_cv(&rates);
+    // Over the ring candidates (tiles have no rate).
+    let cv = rate_cv(&rates.iter().copied().filter(|r| r.is_finite()).collect::<Vec<_>>());
     // Eq. 6 on each ring.
     let mut eligible = vec![true; cands.len()];
     for i in 0..cands.len() {
