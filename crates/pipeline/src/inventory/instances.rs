@@ -36,7 +36,6 @@
 //! classes), which is how a cap rests on its columns and a span on its caps.
 
 use std::collections::{BTreeMap, HashSet};
-use std::hash::{BuildHasherDefault, Hasher};
 
 use serde::{Deserialize, Serialize};
 
@@ -108,45 +107,9 @@ pub fn orthonormal(up: Vec3, axis: Vec3) -> (Vec3, Vec3, Vec3) {
 
 type Cell = (i32, i32, i32);
 
-/// A multiplicative hash of small integer keys (cells, indices), as rustc's FxHash: the
-/// std `HashMap`'s SipHash was a third of the inventory's time on a 5M-point scan, and its
-/// random seed made the order of the maps' iteration (and with it the last bits of the
-/// contact heights' sums) differ from run to run.
-#[derive(Clone, Copy, Default)]
-struct CellHasher(u64);
-
-impl Hasher for CellHasher {
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.add(b as u64);
-        }
-    }
-    fn write_i32(&mut self, i: i32) {
-        self.add(i as u32 as u64);
-    }
-    fn write_u32(&mut self, i: u32) {
-        self.add(i as u64);
-    }
-    fn write_u64(&mut self, i: u64) {
-        self.add(i);
-    }
-    fn write_usize(&mut self, i: usize) {
-        self.add(i as u64);
-    }
-    fn finish(&self) -> u64 {
-        self.0
-    }
-}
-
-impl CellHasher {
-    #[inline]
-    fn add(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
-    }
-}
-
-/// The inventory's hash map.
-type HashMap<K, V> = std::collections::HashMap<K, V, BuildHasherDefault<CellHasher>>;
+/// The inventory's hash map ([`crate::geometry::spatial::hash`]: SipHash was a third of the
+/// inventory's time on a 5M-point scan).
+type HashMap<K, V> = crate::geometry::spatial::hash::FastMap<K, V>;
 
 /// A piece of one class: its points (indexes into the cloud).
 struct Piece {

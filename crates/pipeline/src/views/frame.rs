@@ -4,6 +4,7 @@
 //! principal direction of the occupied voxel centres projected on the plane normal to up;
 //! the centre is the bounding-box centre; cameras look at the centre of the structure box.
 
+use crate::geometry::spatial::hash::FastMap;
 use crate::geometry::spatial::voxel::VoxelGrid;
 use crate::geometry::{Aabb, Vec3};
 
@@ -41,14 +42,14 @@ fn frame_coords(grid: &VoxelGrid, center: Vec3, axis: Vec3, across: Vec3, up: Ve
 /// the 3x3 cells around it (so a pier standing in its own cell still finds the ground).
 pub struct Ground {
     lo: (f32, f32),
-    cells: std::collections::HashMap<(i64, i64), f32>,
+    cells: FastMap<(i64, i64), f32>,
 }
 
 impl Ground {
     /// From voxel centres in frame coordinates.
     pub fn new(local: &[Vec3]) -> Ground {
         let lo = local.iter().fold((f32::INFINITY, f32::INFINITY), |a, q| (a.0.min(q.x), a.1.min(q.y)));
-        let mut g = Ground { lo, cells: std::collections::HashMap::new() };
+        let mut g = Ground { lo, cells: FastMap::default() };
         for q in local {
             let e = g.cells.entry(g.cell(*q)).or_insert(f32::INFINITY);
             *e = e.min(q.z);

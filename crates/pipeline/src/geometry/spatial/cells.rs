@@ -1,7 +1,7 @@
 //! Connected components of a set of grid cells: the one flood fill that refinement's plane
 //! pieces, its class components and the column rule's footprints share.
 
-use std::collections::HashSet;
+use crate::geometry::spatial::hash::FastSet;
 use std::hash::Hash;
 
 /// The connected components of `cells` (each cell once), where `neighbours(c)` lists the
@@ -13,10 +13,10 @@ where
     K: Copy + Ord + Hash,
     I: IntoIterator<Item = K>,
 {
-    let present: HashSet<K> = cells.iter().copied().collect();
+    let present: FastSet<K> = cells.iter().copied().collect();
     let mut seeds: Vec<K> = present.iter().copied().collect();
     seeds.sort_unstable();
-    let mut seen: HashSet<K> = HashSet::with_capacity(present.len());
+    let mut seen: FastSet<K> = FastSet::with_capacity_and_hasher(present.len(), Default::default());
     let mut out = Vec::new();
     for s in seeds {
         if !seen.insert(s) {

@@ -27,6 +27,7 @@
 use rayon::prelude::*;
 
 use crate::geometry::eigen::symmetric_eigen;
+use crate::geometry::spatial::hash::FastMap;
 use crate::geometry::spatial::voxel::VoxelGrid;
 use crate::geometry::{Mat3, Vec3};
 use crate::views::{BridgeFrame, Ground};
@@ -140,7 +141,7 @@ pub fn voxel_features(grid: &VoxelGrid, frame: &BridgeFrame, columns: bool) -> V
     let l = grid.size;
     let column_of = |q: Vec3| ((q.x / l).floor() as i64, (q.y / l).floor() as i64);
     let layer_of = |z: f32| (z / l).floor() as i64;
-    let mut column_layers: std::collections::HashMap<(i64, i64), Vec<i64>> = std::collections::HashMap::new();
+    let mut column_layers: FastMap<(i64, i64), Vec<i64>> = FastMap::default();
     if columns {
         for q in &local {
             column_layers.entry(column_of(*q)).or_default().push(layer_of(q.z));

@@ -1,7 +1,7 @@
 //! Points pooled into cubic cells per class, for the component passes' connectivity.
 
+use crate::geometry::spatial::hash::FastMap;
 use crate::labels::Label;
-use std::collections::HashMap;
 
 use crate::geometry::spatial::cells::{connected_components, neighbours_26};
 use crate::geometry::Vec3;
@@ -12,7 +12,7 @@ pub type Cell = (Label, i64, i64, i64);
 /// Points of each class pooled into cubic cells.
 pub struct CellIndex {
     /// (class, cell) -> points.
-    pub members: HashMap<Cell, Vec<u32>>,
+    pub members: FastMap<Cell, Vec<u32>>,
 }
 
 impl CellIndex {
@@ -27,7 +27,7 @@ impl CellIndex {
     }
 
     fn build(points: &[Vec3], labels: &[Label], size: f32, keep: impl Fn(Label) -> bool) -> CellIndex {
-        let mut members: HashMap<Cell, Vec<u32>> = HashMap::new();
+        let mut members: FastMap<Cell, Vec<u32>> = FastMap::default();
         for (i, (&q, &l)) in points.iter().zip(labels).enumerate() {
             if !keep(l) {
                 continue;

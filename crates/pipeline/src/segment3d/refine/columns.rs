@@ -47,8 +47,8 @@
 //! wall).
 
 use crate::geometry::spatial::cells::{connected_components, neighbours_8};
+use crate::geometry::spatial::hash::FastMap;
 use crate::labels::Label;
-use std::collections::HashMap;
 
 use rayon::prelude::*;
 
@@ -278,7 +278,7 @@ pub fn apply(points: &[Vec3], labels: &mut [Label], components: &[Vec<u32>], s: 
 /// The height where the cap begins above a column: see the module documentation.
 fn cap_bottom(near: &[(u32, f32, f32)], labels: &[Label], from: f32, s: &ColumnSettings) -> Option<f32> {
     let (pier, cap) = (PIER, PIER_CAP);
-    let mut slices: HashMap<i64, (usize, usize)> = HashMap::new();
+    let mut slices: FastMap<i64, (usize, usize)> = FastMap::default();
     for &(i, h, d) in near {
         let l = labels[i as usize];
         if h >= from && (l == pier || l == cap) {
@@ -318,7 +318,7 @@ fn cap_bottom(near: &[(u32, f32, f32)], labels: &[Label], from: f32, s: &ColumnS
 /// order.
 fn clusters_2d(pts: &[[f32; 2]], cell: f32) -> Vec<Vec<[f32; 2]>> {
     let key = |p: [f32; 2]| ((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64);
-    let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    let mut cells: FastMap<(i64, i64), Vec<usize>> = FastMap::default();
     for (i, &p) in pts.iter().enumerate() {
         cells.entry(key(p)).or_default().push(i);
     }

@@ -23,8 +23,8 @@
 //! points straight below it (as for `bottom_on_plane`) does not count. A haunch deepest over
 //! its cap still counts in the cells beside the cap, whose 8 neighbours cover the cap's.
 
+use crate::geometry::spatial::hash::{FastMap, FastSet};
 use crate::labels::Label;
-use std::collections::{HashMap, HashSet};
 
 use rayon::prelude::*;
 
@@ -74,7 +74,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     // in footprint cells of `under` so each lookup reads its 3 x 3 cells only.
     let under = ctx.p.deck_bottom_tol.max(ctx.voxel);
     let grid = Footprint::new(ctx.up, under);
-    let mut caps: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
+    let mut caps: FastMap<(i64, i64), Vec<u32>> = FastMap::default();
     if !on_plane.is_empty() || (ctx.p.underside_over_air && !below.is_empty()) {
         for (j, &l) in labels.iter().enumerate() {
             if l == PIER_CAP {
@@ -106,13 +106,13 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     let up = ctx.up;
     let facing = ctx.local_normals(&below, |j| labels[j as usize] == DECK, |n: Vec3| n.dot(up).abs() >= cos);
     let over_cap: Vec<bool> = below.par_iter().zip(&facing).map(|(&i, &f)| f && ctx.p.underside_over_air && cap_straight_below(i)).collect();
-    let mut per_cell: HashMap<(i64, i64), usize> = HashMap::new();
+    let mut per_cell: FastMap<(i64, i64), usize> = FastMap::default();
     for ((&i, f), cap) in below.iter().zip(&facing).zip(over_cap) {
         if *f && !cap {
             *per_cell.entry(model.grid.key(ctx.points[i as usize])).or_default() += 1;
         }
     }
-    let deeper: HashSet<(i64, i64)> = dilated(&per_cell.into_iter().filter(|&(_, n)| n >= UNDERSIDE_MIN_POINTS).map(|(c, _)| c).collect());
+    let deeper: FastSet<(i64, i64)> = dilated(&per_cell.into_iter().filter(|&(_, n)| n >= UNDERSIDE_MIN_POINTS).map(|(c, _)| c).collect());
     for i in below {
         if deeper.contains(&model.grid.key(ctx.points[i as usize])) {
             rep.bottom_stepped_aside += 1;

@@ -98,6 +98,12 @@ fn kth_within(pts: &[Vec3], k: usize) -> f32 {
     for &q in pts {
         d.clear();
         d.extend(pts.iter().map(|&p| (p - q).length_squared()));
+        // The k-th smallest is at most `worst` exactly when k of them are: then it cannot
+        // raise the maximum and needs no selection (most points of a group, once one has
+        // set `worst`).
+        if d.iter().filter(|&&x| x <= worst).count() >= k {
+            continue;
+        }
         let (_, kth, _) = d.select_nth_unstable_by(k - 1, f32::total_cmp);
         worst = worst.max(*kth);
     }

@@ -2,7 +2,7 @@
 //! (kept apart from [`super::planes`] so that the road profile, which the plane model holds,
 //! does not depend on the model).
 
-use std::collections::HashSet;
+use crate::geometry::spatial::hash::FastSet;
 
 use crate::geometry::Vec3;
 
@@ -18,7 +18,7 @@ pub struct Plane {
     /// Mean height (along up) of the sample inliers.
     pub height: f32,
     /// Footprint cells (see [`Footprint::key`]) of the sample inliers.
-    pub cells: HashSet<(i64, i64)>,
+    pub cells: FastSet<(i64, i64)>,
 }
 
 /// Cells of `footprint_cell` metres on the horizontal plane.
@@ -49,12 +49,12 @@ impl Footprint {
 
 /// The cells within one cell (Chebyshev) of `cells`: `near_cells(cells, k)` is
 /// `dilated(cells).contains(&k)`.
-pub fn dilated(cells: &HashSet<(i64, i64)>) -> HashSet<(i64, i64)> {
+pub fn dilated(cells: &FastSet<(i64, i64)>) -> FastSet<(i64, i64)> {
     cells.iter().flat_map(|&(a, b)| (-1..=1).flat_map(move |da| (-1..=1).map(move |db| (a + da, b + db)))).collect()
 }
 
 /// Whether `key` or one of its 8 neighbours is in `cells`.
-pub fn near_cells(cells: &HashSet<(i64, i64)>, key: (i64, i64)) -> bool {
+pub fn near_cells(cells: &FastSet<(i64, i64)>, key: (i64, i64)) -> bool {
     (-1..=1).any(|a| (-1..=1).any(|b| cells.contains(&(key.0 + a, key.1 + b))))
 }
 

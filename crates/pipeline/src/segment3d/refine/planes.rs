@@ -3,8 +3,8 @@
 //! bottoms (girder undersides, a slab's soffit), the pier caps' bottoms, and the deck's
 //! footprint. Built once, from the labels the outlier stage left, before the plane passes.
 
+use crate::geometry::spatial::hash::{FastMap, FastSet};
 use crate::labels::Label;
-use std::collections::{HashMap, HashSet};
 
 use crate::geometry::spatial::cells::{connected_components, neighbours_26};
 use crate::geometry::{Rng, Vec3};
@@ -55,7 +55,7 @@ impl Road<'_> {
 /// The planes of the planar classes and the relations the plane passes use.
 pub struct PlaneModel {
     /// Planes per class id (classes with at least 3 points).
-    pub planes: HashMap<Label, Vec<Plane>>,
+    pub planes: FastMap<Label, Vec<Plane>>,
     /// (class, planes found), in [`PLANAR`] order, for the report.
     pub counts: Vec<(Label, usize)>,
     /// The deck top: the highest near-horizontal deck plane holding at least `deck_top_share`
@@ -69,9 +69,9 @@ pub struct PlaneModel {
     /// The deck's bottoms (see [`PlaneModel::build`]) and each one's depth below the road.
     deck_bottoms: Vec<(Plane, Option<f32>)>,
     /// Footprint cell -> the bottoms whose cells are within one cell of it.
-    bottoms_near: HashMap<(i64, i64), Vec<usize>>,
+    bottoms_near: FastMap<(i64, i64), Vec<usize>>,
     /// Footprint cells holding a deck point.
-    deck_cells: HashSet<(i64, i64)>,
+    deck_cells: FastSet<(i64, i64)>,
     /// The footprint grid.
     pub grid: Footprint,
     /// Height tolerance around the road for the deck-top pass, metres: `ctx.tol` (a voxel),
@@ -113,7 +113,7 @@ impl PlaneModel {
     pub fn build(ctx: &Context, labels: &[Label]) -> PlaneModel {
         let (points, up, p) = (ctx.points, ctx.up, ctx.p);
         let grid = Footprint::new(up, p.footprint_cell);
-        let mut planes: HashMap<Label, Vec<Plane>> = HashMap::new();
+        let mut planes: FastMap<Label, Vec<Plane>> = FastMap::default();
         let mut counts = Vec::new();
         let mut class_size = [0usize; 256];
         for &l in labels {
@@ -128,7 +128,7 @@ impl PlaneModel {
             counts.push((c, found.len()));
             planes.insert(c, found);
         }
-        let deck_cells: HashSet<(i64, i64)> = labels.iter().enumerate().filter(|(_, &l)| l == DECK).map(|(i, _)| grid.key(points[i])).collect();
+        let deck_cells: FastSet<(i64, i64)> = labels.iter().enumerate().filter(|(_, &l)| l == DECK).map(|(i, _)| grid.key(points[i])).collect();
         let deck_planes = planes.get(&DECK).map(|v| v.as_slice()).unwrap_or(&[]);
         let sample_n = class_size[DECK.index()].min(p.plane_sample_points).max(1);
         let top = deck_planes
@@ -214,7 +214,7 @@ impl PlaneModel {
             }
         }
         // One lookup per point instead of nine per point and bottom.
-        let mut bottoms_near: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        let mut bottoms_near: FastMap<(i64, i64), Vec<usize>> = FastMap::default();
         for (k, (b, _)) in deck_bottoms.iter().enumerate() {
             for c in dilated(&b.cells) {
                 bottoms_near.entry(c).or_default().push(k);
@@ -349,7 +349,7 @@ pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &R
 
 /// The largest 26-connected piece of `pts[sel]` over cubic cells of `cell`.
 fn largest_piece(pts: &[Vec3], sel: &[usize], cell: f32) -> Vec<usize> {
-    let mut cells: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
+    let mut cells: FastMap<(i64, i64, i64), Vec<usize>> = FastMap::default();
     for &i in sel {
         let g = pts[i] / cell;
         cells.entry((g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)).or_default().push(i);

@@ -10,8 +10,8 @@
 //! Off by default: it never raised a scan's mean IoU in the tuning set's per-pass ablation
 //! and lowered suspension bridges' by 0.15 on average (docs/quality.md).
 
+use crate::geometry::spatial::hash::FastMap;
 use crate::labels::Label;
-use std::collections::HashMap;
 
 use rayon::prelude::*;
 
@@ -41,7 +41,7 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
 /// Points of `idx` in linear regions shorter than `min_line_length`.
 pub fn short_line_points(points: &[Vec3], idx: &[u32], cell: f32, p: &RefineParams) -> Vec<u32> {
     // Pool into cells.
-    let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+    let mut cells: FastMap<(i64, i64, i64), Vec<u32>> = FastMap::default();
     for &i in idx {
         let q = points[i as usize] / cell;
         cells.entry((q.x.floor() as i64, q.y.floor() as i64, q.z.floor() as i64)).or_default().push(i);
