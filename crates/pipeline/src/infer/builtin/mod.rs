@@ -524,15 +524,16 @@ impl Segmenter for BuiltinSegmenter {
                 let tol = self.params.smooth_depth_rel * d0;
                 let check_normal = n0 != crate::geometry::Vec3::ZERO;
                 for row in y0..=y1 {
-                    for q in row * w + x0..=row * w + x1 {
-                        let (l, c) = probs[q];
+                    let span = row * w + x0..=row * w + x1;
+                    let cells = probs[span.clone()].iter().zip(&target.depth[span.clone()]).zip(&target.normal[span]);
+                    for ((&(l, c), &dq), &nq) in cells {
                         if l == NO_POINT {
                             continue;
                         }
-                        if (target.depth[q] - d0).abs() > tol {
+                        if (dq - d0).abs() > tol {
                             continue;
                         }
-                        if check_normal && target.normal[q] != crate::geometry::Vec3::ZERO && n0.dot(target.normal[q]) < self.params.smooth_normal_dot {
+                        if check_normal && nq != crate::geometry::Vec3::ZERO && n0.dot(nq) < self.params.smooth_normal_dot {
                             continue;
                         }
                         votes[l as usize] += c;
