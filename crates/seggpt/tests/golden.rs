@@ -184,7 +184,6 @@ fn segmenter_trait_maps_classes_through_the_palette() {
         rgb: (0..n * 3).map(|i| (i * 13 % 251) as u8).collect(),
         depth: vec![1.0; n],
         index: (0..n as i32).map(|i| if i % 7 == 0 { -1 } else { i }).collect(),
-        normal: vec![pipeline::geometry::Vec3::Z; n],
         visible: Default::default(),
     };
     let mask = Mask { width: w, height: h, data: (0..n).map(|i| Label::from_id(if i % 5 == 0 { 255 } else { (i % 9) as u8 })).collect() };

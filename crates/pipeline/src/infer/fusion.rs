@@ -139,9 +139,7 @@ mod tests {
             width: 64,
             height: 48,
         };
-        (0..n)
-            .map(|i| View { camera, width: 64 + i, height: 48, rgb: vec![], depth: vec![], index: vec![], normal: vec![], visible: Default::default() })
-            .collect()
+        (0..n).map(|i| View { camera, width: 64 + i, height: 48, rgb: vec![], depth: vec![], index: vec![], visible: Default::default() }).collect()
     }
 
     #[test]

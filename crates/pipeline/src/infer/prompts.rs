@@ -69,6 +69,7 @@ pub fn grow(mask: &Mask, view: &View, points: &[glam::Vec3], g: &PromptGrow) -> 
     }
     let (w, h) = (view.width as i64, view.height as i64);
     let focal = view.camera.focal();
+    let normal = view.normals(points);
     // Per pixel: its seed pixel (u32::MAX: not reached).
     let mut seed = vec![u32::MAX; mask.data.len()];
     let mut queue = VecDeque::new();
@@ -80,7 +81,7 @@ pub fn grow(mask: &Mask, view: &View, points: &[glam::Vec3], g: &PromptGrow) -> 
     }
     while let Some(p) = queue.pop_front() {
         let (x, y) = ((p as i64) % w, (p as i64) / w);
-        let (xp, np, ns) = (points[view.index[p] as usize], view.normal[p], view.normal[seed[p] as usize]);
+        let (xp, np, ns) = (points[view.index[p] as usize], normal[p], normal[seed[p] as usize]);
         let xs = points[view.index[seed[p] as usize] as usize];
         for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
             let (nx, ny) = (x + dx, y + dy);
@@ -91,7 +92,7 @@ pub fn grow(mask: &Mask, view: &View, points: &[glam::Vec3], g: &PromptGrow) -> 
             if seed[q] != u32::MAX || view.index[q] < 0 || mask.data[q] != UNANNOTATED {
                 continue;
             }
-            let nq = view.normal[q];
+            let nq = normal[q];
             let xq = points[view.index[q] as usize];
             let tol = g.plane_px * view.depth[p].min(view.depth[q]) / focal;
             let same_surface = (xq - xs).length() <= g.radius_m

@@ -36,8 +36,6 @@ pub struct View {
     pub depth: Vec<f32>,
     /// Front-most point per pixel (-1 where empty); indexes the input cloud.
     pub index: Vec<i32>,
-    /// Unit world-frame normal per pixel (zero where empty or unknown), facing the camera.
-    pub normal: Vec<Vec3>,
     /// The points visible in this view (see [`View::visible_pixels`]).
     pub visible: Visible,
 }
@@ -46,6 +44,16 @@ impl View {
     /// Pixel count.
     pub fn pixels(&self) -> usize {
         (self.width * self.height) as usize
+    }
+
+    /// Unit world-frame normal per pixel (zero where empty or unknown), facing the camera,
+    /// from the front-most points of the neighbouring pixels ([`pixel_normals`]) of the cloud
+    /// the view was rendered from (`points` = its local coordinates): the same values the
+    /// renderer shades with. Computed when asked for, not kept: 12 bytes a pixel, 170 MB over
+    /// 18 views, was a third of a 1M-point run's peak memory.
+    pub fn normals(&self, points: &[Vec3]) -> Vec<Vec3> {
+        let position: Vec<Vec3> = self.index.par_iter().map(|&i| if i >= 0 { points[i as usize] } else { Vec3::NAN }).collect();
+        pixel_normals(&position, self.width as i64, self.height as i64, self.camera.position)
     }
 
     /// (point, pixel) for every point visible in this view, in point order, for the cloud
@@ -128,6 +136,53 @@ pub fn pixel_window(width: usize, height: usize, x: usize, y: usize, r: i64) -> 
             (xq >= 0 && yq >= 0 && xq < width as i64 && yq < height as i64).then(|| (dx, dy, yq as usize * width + xq as usize))
         })
     })
+}
+
+/// Unit normal per pixel from the per-pixel positions `position` (NaN where empty) of a
+/// `w` x `h` view seen from `pos`: the cross product of central differences of the pixels 1,
+/// 2 or 3 apart (one-sided at an edge), the first scale that spans a plane, turned to face
+/// the camera; zero where empty or unknown.
+fn pixel_normals(position: &[Vec3], w: i64, h: i64, pos: Vec3) -> Vec<Vec3> {
+    let npx = (w * h) as usize;
+    let at = |x: i64, y: i64| -> Option<Vec3> {
+        if x < 0 || y < 0 || x >= w || y >= h {
+            return None;
+        }
+        let q = position[(y * w + x) as usize];
+        (!q.x.is_nan()).then_some(q)
+    };
+    (0..npx)
+        .into_par_iter()
+        .map(|px| {
+            let (x, y) = (px as i64 % w, px as i64 / w);
+            let Some(c) = at(x, y) else { return Vec3::ZERO };
+            let mut best = Vec3::ZERO;
+            for s in [1i64, 2, 3] {
+                let dx = match (at(x + s, y), at(x - s, y)) {
+                    (Some(a), Some(b)) => a - b,
+                    (Some(a), None) => a - c,
+                    (None, Some(b)) => c - b,
+                    _ => continue,
+                };
+                let dy = match (at(x, y + s), at(x, y - s)) {
+                    (Some(a), Some(b)) => a - b,
+                    (Some(a), None) => a - c,
+                    (None, Some(b)) => c - b,
+                    _ => continue,
+                };
+                let n = dx.cross(dy);
+                if n.length_squared() > 1e-12 {
+                    best = n.normalize();
+                    break;
+                }
+            }
+            // Face the camera.
+            if best.dot(c - pos) > 0.0 {
+                best = -best;
+            }
+            best
+        })
+        .collect()
 }
 
 /// Render `cloud` through `camera`. `spacing` is the cloud's point spacing (metres), `frame`
@@ -254,45 +309,7 @@ pub fn render_with(
         }
     });
     let position: &[Vec3] = position;
-    let at = |x: i64, y: i64| -> Option<Vec3> {
-        if x < 0 || y < 0 || x >= w || y >= h {
-            return None;
-        }
-        let q = position[(y * w + x) as usize];
-        (!q.x.is_nan()).then_some(q)
-    };
-    let normal: Vec<Vec3> = (0..npx)
-        .into_par_iter()
-        .map(|px| {
-            let (x, y) = (px as i64 % w, px as i64 / w);
-            let Some(c) = at(x, y) else { return Vec3::ZERO };
-            let mut best = Vec3::ZERO;
-            for s in [1i64, 2, 3] {
-                let dx = match (at(x + s, y), at(x - s, y)) {
-                    (Some(a), Some(b)) => a - b,
-                    (Some(a), None) => a - c,
-                    (None, Some(b)) => c - b,
-                    _ => continue,
-                };
-                let dy = match (at(x, y + s), at(x, y - s)) {
-                    (Some(a), Some(b)) => a - b,
-                    (Some(a), None) => a - c,
-                    (None, Some(b)) => c - b,
-                    _ => continue,
-                };
-                let n = dx.cross(dy);
-                if n.length_squared() > 1e-12 {
-                    best = n.normalize();
-                    break;
-                }
-            }
-            // Face the camera.
-            if best.dot(c - pos) > 0.0 {
-                best = -best;
-            }
-            best
-        })
-        .collect();
+    let normal = pixel_normals(position, w, h, pos);
 
     // Colour.
     let (zmin, zmax) = {
@@ -349,7 +366,7 @@ pub fn render_with(
     let count = words.par_iter().map(|w| w.count_ones() as usize).sum();
     let visible = Visible { words, count };
 
-    View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, normal, visible }
+    View { camera: *camera, width: camera.width, height: camera.height, rgb, depth, index, visible }
 }
 
 /// `out[i] = f(out[i], other[i])` for every buffer in `others` (each at least as long as
@@ -505,7 +522,8 @@ mod tests {
         assert_eq!(a.index, b.index);
         assert_eq!(a.visible, b.visible);
         let wall_px = (0..a.pixels()).find(|&i| a.index[i] >= 0).unwrap();
-        assert!(a.normal[wall_px].x < -0.9, "wall normal faces the camera: {}", a.normal[wall_px]);
+        let normal = a.normals(&cloud.points);
+        assert!(normal[wall_px].x < -0.9, "wall normal faces the camera: {}", normal[wall_px]);
         assert_ne!(&a.rgb[wall_px * 3..wall_px * 3 + 3], &[255, 255, 255]);
     }
 }

@@ -116,6 +116,9 @@ const NO_POINT: u8 = u8::MAX;
 /// The builtin segmenter for one cloud (it holds the cloud's per-voxel features).
 pub struct BuiltinSegmenter {
     point_voxel: Vec<u32>,
+    /// The cloud's points (local frame): the smoothing's per-pixel normals are computed from
+    /// them ([`View::normals`]) when a view is segmented.
+    points: Vec<crate::geometry::Vec3>,
     features: VoxelFeatures,
     color: Option<Vec<[u8; 3]>>,
     params: BuiltinParams,
@@ -124,7 +127,7 @@ pub struct BuiltinSegmenter {
 impl BuiltinSegmenter {
     /// Prepare for `cloud` voxelised as `grid`, with features computed for it.
     pub fn new(cloud: &PointCloud, grid: &VoxelGrid, features: VoxelFeatures, params: BuiltinParams) -> Self {
-        BuiltinSegmenter { point_voxel: grid.point_voxel.clone(), features, color: cloud.color.clone(), params }
+        BuiltinSegmenter { point_voxel: grid.point_voxel.clone(), points: cloud.points.clone(), features, color: cloud.color.clone(), params }
     }
 
     /// Prepare for `cloud` voxelised as `grid` in the bridge frame `frame`: computes the
@@ -503,6 +506,7 @@ impl Segmenter for BuiltinSegmenter {
         // Edge-aware majority: neighbours on the same surface vote, weighted by confidence.
         let r = self.params.smooth_radius as i64;
         let h = target.height as usize;
+        let normal = if r == 0 { Vec::new() } else { target.normals(&self.points) };
         out.data.par_iter_mut().enumerate().for_each_init(
             || vec![0f32; n_classes],
             |votes, (px, o)| {
@@ -514,7 +518,7 @@ impl Segmenter for BuiltinSegmenter {
                     *o = classes[lab as usize];
                     return;
                 }
-                let (d0, n0) = (target.depth[px], target.normal[px]);
+                let (d0, n0) = (target.depth[px], normal[px]);
                 votes.fill(0.0);
                 // The window of `pixel_window`, row by row, as plain loops over its clipped
                 // ranges (the same pixels in the same order, so the same sums).
@@ -525,7 +529,7 @@ impl Segmenter for BuiltinSegmenter {
                 let check_normal = n0 != crate::geometry::Vec3::ZERO;
                 for row in y0..=y1 {
                     let span = row * w + x0..=row * w + x1;
-                    let cells = probs[span.clone()].iter().zip(&target.depth[span.clone()]).zip(&target.normal[span]);
+                    let cells = probs[span.clone()].iter().zip(&target.depth[span.clone()]).zip(&normal[span]);
                     for ((&(l, c), &dq), &nq) in cells {
                         if l == NO_POINT {
                             continue;
