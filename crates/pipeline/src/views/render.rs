@@ -522,7 +522,7 @@ mod tests {
         assert_eq!(a.index, b.index);
         assert_eq!(a.visible, b.visible);
         let wall_px = (0..a.pixels()).find(|&i| a.index[i] >= 0).unwrap();
-        let normal = a.normals(&cloud.points);
+        let normal = a.normals(&c.points);
         assert!(normal[wall_px].x < -0.9, "wall normal faces the camera: {}", normal[wall_px]);
         assert_ne!(&a.rgb[wall_px * 3..wall_px * 3 + 3], &[255, 255, 255]);
     }
