@@ -255,7 +255,7 @@ struct FlatNode {
 /// features and sums stay in L1 while one tree's nodes (up to a few hundred kB) stay in L2.
 /// Walking all 16 trees for one sample before the next (about 5 MB of nodes) missed the
 /// cache on most steps and was most of the 2D inference time.
-pub const PREDICT_BLOCK: usize = 256;
+const PREDICT_BLOCK: usize = 256;
 
 fn gini(counts: &[u32], n: u32) -> f32 {
     if n == 0 {
@@ -353,21 +353,25 @@ fn grow(t: &Train<'_>, idx: &mut [u32], depth: usize, rng: &mut Rng, nodes: &mut
     me
 }
 
+/// The trees of the forest on `x` (`nf` features a sample) and `y`, as [`grow`] lays them out.
+fn grow_trees(x: &[f32], nf: usize, y: &[u8], n_classes: usize, p: &BuiltinParams) -> Vec<Vec<Node>> {
+    (0..p.trees)
+        .into_par_iter()
+        .map(|t| {
+            let mut rng = Rng::derive(p.seed, t as u64);
+            // Bootstrap-free extra trees: every tree sees every sample.
+            let mut idx: Vec<u32> = (0..y.len() as u32).collect();
+            let mut nodes = Vec::new();
+            let mut scratch = GrowScratch { vals: vec![0.0; y.len()], ys: vec![0; y.len()], left: vec![0; n_classes], right: vec![0; n_classes] };
+            grow(&Train { x, nf, y, n_classes, p }, &mut idx, 0, &mut rng, &mut nodes, &mut scratch);
+            nodes
+        })
+        .collect()
+}
+
 impl Forest {
     fn fit(x: &[f32], nf: usize, y: &[u8], n_classes: usize, p: &BuiltinParams) -> Forest {
-        let trees = (0..p.trees)
-            .into_par_iter()
-            .map(|t| {
-                let mut rng = Rng::derive(p.seed, t as u64);
-                // Bootstrap-free extra trees: every tree sees every sample.
-                let mut idx: Vec<u32> = (0..y.len() as u32).collect();
-                let mut nodes = Vec::new();
-                let mut scratch = GrowScratch { vals: vec![0.0; y.len()], ys: vec![0; y.len()], left: vec![0; n_classes], right: vec![0; n_classes] };
-                grow(&Train { x, nf, y, n_classes, p }, &mut idx, 0, &mut rng, &mut nodes, &mut scratch);
-                nodes
-            })
-            .collect();
-        Forest::flatten(trees, n_classes)
+        Forest::flatten(grow_trees(x, nf, y, n_classes, p), n_classes)
     }
 
     fn flatten(trees: Vec<Vec<Node>>, n_classes: usize) -> Forest {
@@ -548,5 +552,51 @@ impl Segmenter for BuiltinSegmenter {
             },
         );
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sums of the trees as grown, walked one sample at a time (the layout before the
+    /// forest was flattened).
+    fn walk(trees: &[Vec<Node>], f: &[f32], n_classes: usize) -> Vec<f32> {
+        let mut probs = vec![0f32; n_classes];
+        for t in trees {
+            let mut n = 0usize;
+            loop {
+                match &t[n] {
+                    Node::Split { feature, threshold, left, right } => n = if f[*feature as usize] < *threshold { *left as usize } else { *right as usize },
+                    Node::Leaf { probs: lp } => {
+                        probs.iter_mut().zip(lp).for_each(|(a, b)| *a += b);
+                        break;
+                    }
+                }
+            }
+        }
+        probs
+    }
+
+    #[test]
+    fn the_flat_forest_sums_the_same_floats_as_the_trees_it_was_made_of() {
+        let (nf, nc, n) = (6, 4, 3000);
+        let mut rng = Rng::new(11);
+        let x: Vec<f32> = (0..n * nf).map(|_| rng.f64() as f32).collect();
+        // Classes that depend on the features, with some noise, so the trees are deep.
+        let y: Vec<u8> = (0..n).map(|i| ((x[i * nf] * 3.0 + x[i * nf + 1] + 0.3 * rng.f64() as f32) as u8).min(nc as u8 - 1)).collect();
+        let p = BuiltinParams::default();
+        let trees = grow_trees(&x, nf, &y, nc, &p);
+        assert!(trees.iter().all(|t| t.len() > 50), "deep trees");
+        let forest = Forest::flatten(trees.clone(), nc);
+        // Fresh samples, in blocks that do not divide the count evenly.
+        let q: Vec<f32> = (0..1000 * nf).map(|_| rng.f64() as f32).collect();
+        let mut got = vec![0f32; 1000 * nc];
+        for (xs, ps) in q.chunks(PREDICT_BLOCK * nf).zip(got.chunks_mut(PREDICT_BLOCK * nc)) {
+            forest.predict_block(xs, nf, ps);
+        }
+        for (k, f) in q.chunks(nf).enumerate() {
+            assert_eq!(&got[k * nc..(k + 1) * nc], walk(&trees, f, nc).as_slice(), "sample {k}");
+        }
     }
 }
