@@ -125,9 +125,19 @@ impl Iterator for BitIter {
 
 const EMPTY: u64 = u64::MAX;
 
+/// The window of [`pixel_window`] as one range of row-major pixel indices per row, top to
+/// bottom (the same pixels in the same order), for filters that need no offsets and read
+/// whole rows of their buffers (the builtin segmenter's smoothing).
+pub fn pixel_rows(width: usize, height: usize, x: usize, y: usize, r: i64) -> impl Iterator<Item = std::ops::RangeInclusive<usize>> {
+    let (x, y) = (x as i64, y as i64);
+    let (x0, x1) = ((x - r).max(0) as usize, (x + r).min(width as i64 - 1) as usize);
+    let (y0, y1) = ((y - r).max(0) as usize, (y + r).min(height as i64 - 1) as usize);
+    (y0..=y1).map(move |row| row * width + x0..=row * width + x1)
+}
+
 /// The pixels of a `width` x `height` image within `r` of pixel (`x`, `y`) in x and in y (a
-/// square, clipped at the borders), as (dx, dy, row-major index): the one window walk of the
-/// image-space filters (the builtin segmenter's smoothing, the web painter's normals and fill).
+/// square, clipped at the borders), as (dx, dy, row-major index): the window walk of the
+/// image-space filters (the web painter's normals and fill; by rows, [`pixel_rows`]).
 pub fn pixel_window(width: usize, height: usize, x: usize, y: usize, r: i64) -> impl Iterator<Item = (i64, i64, usize)> {
     let (x, y) = (x as i64, y as i64);
     (-r..=r).flat_map(move |dy| {
@@ -298,18 +308,20 @@ pub fn render_with(
     let index: Vec<i32> = keys.par_iter().map(|&k| if k == EMPTY { -1 } else { (k & 0xFFFF_FFFF) as i32 }).collect();
     let depth: Vec<f32> = keys.par_iter().map(|&k| if k == EMPTY { f32::INFINITY } else { f32::from_bits((k >> 32) as u32) }).collect();
 
-    // Normals from neighbouring pixels' points (central differences where available).
-    // Per-pixel positions first: neighbour lookups then stay in a cache-friendly buffer
-    // instead of jumping around the cloud.
+    // Shading (a cloud without colour only): normals from neighbouring pixels' points
+    // (central differences where available). Per-pixel positions first: neighbour lookups
+    // then stay in a cache-friendly buffer instead of jumping around the cloud.
     position.clear();
-    position.resize(npx, Vec3::NAN);
-    position.par_iter_mut().zip(&index).for_each(|(q, &i)| {
-        if i >= 0 {
-            *q = cloud.points[i as usize];
-        }
-    });
+    if cloud.color.is_none() {
+        position.resize(npx, Vec3::NAN);
+        position.par_iter_mut().zip(&index).for_each(|(q, &i)| {
+            if i >= 0 {
+                *q = cloud.points[i as usize];
+            }
+        });
+    }
     let position: &[Vec3] = position;
-    let normal = pixel_normals(position, w, h, pos);
+    let normal = if cloud.color.is_none() { pixel_normals(position, w, h, pos) } else { Vec::new() };
 
     // Colour.
     let (zmin, zmax) = {
@@ -502,6 +514,15 @@ mod tests {
         }
         assert!(members.iter().all(|&i| set.contains(i as usize)));
         assert!(!set.contains(5000));
+    }
+
+    #[test]
+    fn the_window_by_rows_is_the_window_pixel_by_pixel() {
+        for (x, y, r) in [(0, 0, 2), (5, 3, 2), (9, 6, 3), (4, 0, 0), (2, 6, 16)] {
+            let rows: Vec<usize> = pixel_rows(10, 7, x, y, r).flatten().collect();
+            let window: Vec<usize> = pixel_window(10, 7, x, y, r).map(|(_, _, j)| j).collect();
+            assert_eq!(rows, window, "({x}, {y}) r {r}");
+        }
     }
 
     #[test]

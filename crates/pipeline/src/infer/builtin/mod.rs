@@ -524,15 +524,9 @@ impl Segmenter for BuiltinSegmenter {
                 }
                 let (d0, n0) = (target.depth[px], normal[px]);
                 votes.fill(0.0);
-                // The window of `pixel_window`, row by row, as plain loops over its clipped
-                // ranges (the same pixels in the same order, so the same sums).
-                let (x, y) = ((px % w) as i64, (px / w) as i64);
-                let (x0, x1) = ((x - r).max(0) as usize, (x + r).min(w as i64 - 1) as usize);
-                let (y0, y1) = ((y - r).max(0) as usize, (y + r).min(h as i64 - 1) as usize);
                 let tol = self.params.smooth_depth_rel * d0;
                 let check_normal = n0 != crate::geometry::Vec3::ZERO;
-                for row in y0..=y1 {
-                    let span = row * w + x0..=row * w + x1;
+                for span in crate::views::render::pixel_rows(w, h, px % w, px / w, r) {
                     let cells = probs[span.clone()].iter().zip(&target.depth[span.clone()]).zip(&normal[span]);
                     for ((&(l, c), &dq), &nq) in cells {
                         if l == NO_POINT {
