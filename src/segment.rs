@@ -126,7 +126,7 @@ pub fn summary_json(
     seconds_total: f64,
     allowed: Option<&[Label]>,
 ) -> serde_json::Value {
-    let views: Vec<_> = mv.selection.order.iter().enumerate().map(|(i, &c)| json!({"view": i, "candidate": c, "azimuth_deg": mv.candidates[c].azimuth_deg, "elevation_deg": mv.candidates[c].elevation_deg, "visibility_rate": mv.candidates[c].rate, "tile": mv.candidates[c].tile})).collect();
+    let views: Vec<_> = mv.selection.order.iter().enumerate().map(|(i, &c)| json!({"view": i, "candidate": c, "azimuth_deg": mv.candidates[c].azimuth_deg, "elevation_deg": mv.candidates[c].elevation_deg, "visibility_rate": mv.candidates[c].rate, "tile": mv.candidates[c].tile, "underside": mv.candidates[c].underside})).collect();
     let prompts: Vec<(&Mask, &[i32])> = seg.prompt_views.iter().map(|&v| (&seg.masks[v], mv.views[v].index.as_slice())).collect();
     let prompt = (!prompts.is_empty()).then(|| pipeline::run::prompt_report_views(&prompts, allowed));
     json!({

@@ -48,6 +48,8 @@ fn candidate_json(cloud: &PointCloud, c: &Candidate) -> Value {
         "consensus": c.consensus,
         "selected": c.selected,
         "reason": c.reason,
+        "tile": c.tile,
+        "underside": c.underside,
     })
 }
 
@@ -68,6 +70,7 @@ pub fn views_json(cloud: &PointCloud, mv: &Multiview, params: &Params) -> Value 
                 "visibility_rate": c.rate,
                 "consensus": c.consensus,
                 "visible_points": mv.views[i].visible.len(),
+                "underside": c.underside,
                 "image": format!("view_{i:03}.png"),
                 "index_map": format!("view_{i:03}_index.npy"),
             });

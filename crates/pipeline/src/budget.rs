@@ -29,9 +29,10 @@ const SECONDS_PER_SMOOTH_STEP: f64 = 1e-9;
 const SECONDS_PER_RANSAC_TEST: f64 = 1e-9;
 /// Bytes per forest node.
 const BYTES_PER_NODE: f64 = 16.0;
-/// Views a run renders at most with these parameters (candidates are the upper bound).
+/// Views a run renders at most with these parameters (candidates are the upper bound, and
+/// the underside view).
 fn max_views(p: &Params) -> f64 {
-    (p.views.candidates * p.views.elevations_deg.len()) as f64
+    (p.views.candidates * p.views.elevations_deg.len() + p.views.underside as usize) as f64
 }
 
 /// Estimated cost of one run.

@@ -152,11 +152,22 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let t_sel = t2.elapsed().as_secs_f64() + t_rate;
 
     let t3 = Instant::now();
-    progress.start("rendering", selection.order.len() as u64);
+    progress.start("rendering", (selection.order.len() + vp.underside as usize) as u64);
     let mut views = Vec::with_capacity(selection.order.len());
     let mut scratch = crate::views::render::Scratch::default();
     for &ci in &selection.order {
         views.push(render_with(cloud, &cands[ci].camera, spacing, &frame, &params.render, Some(grid.ordered()), &mut scratch));
+        progress.advance(1);
+    }
+    let mut selection = selection;
+    if vp.underside {
+        let (c, view) = crate::views::underside::plan(cloud, &grid, &structure, &frame, spacing, &views, cands.len(), vp, &params.render, &mut scratch);
+        if let Some(view) = view {
+            selection.order.push(c.index);
+            views.push(view);
+        }
+        cands.push(c);
+        visible.push(structure);
         progress.advance(1);
     }
     let t_ren = t3.elapsed().as_secs_f64();

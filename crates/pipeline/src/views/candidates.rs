@@ -50,6 +50,10 @@ pub struct Candidate {
     /// along the bridge axis (box coordinates, metres); `None` for a ring candidate.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tile: Option<[f32; 2]>,
+    /// The underside camera ([`crate::views::underside`]): below the bridge, looking up, at
+    /// the structure voxels only; not on a ring (`ring` is `usize::MAX`, its rate NaN).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub underside: bool,
 }
 
 impl Candidate {
@@ -70,6 +74,7 @@ impl Candidate {
             selected: false,
             reason: String::new(),
             tile,
+            underside: false,
         }
     }
 }

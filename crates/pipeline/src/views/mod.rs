@@ -14,6 +14,7 @@ pub mod render;
 pub mod selection;
 #[cfg(test)]
 mod tests;
+pub mod underside;
 pub mod visibility;
 
 pub use camera::{Camera, Projector};
@@ -120,6 +121,17 @@ pub struct ViewParams {
     /// resolve more than this many metres per pixel along the bridge (structure length /
     /// `width`; see `selection` for how 0.2 was chosen).
     pub auto_max_m_per_px: f32,
+    /// Add a view from under the bridge, looking straight up at the structure voxels
+    /// ([`underside`]), when it sees at least `underside_min_gain` of the points that no other
+    /// view sees. Every other camera looks from above the horizon, so a deck's underside was
+    /// seen by none: measured in docs/views.md.
+    pub underside: bool,
+    /// Share of the cloud's points, seen by no other view, that the underside view must see
+    /// to be kept (0.005: the coverage planner's `coverage_min_gain`; below it one more view's
+    /// rendering and inference buys too little).
+    pub underside_min_gain: f32,
+    /// The underside view votes only for the points no other view sees.
+    pub underside_fill_only: bool,
 }
 
 /// View selection rule.
@@ -183,6 +195,9 @@ impl Default for ViewParams {
             coverage_min_gain: 0.005,
             tight_framing: true,
             auto_max_m_per_px: 0.2,
+            underside: true,
+            underside_min_gain: 0.005,
+            underside_fill_only: true,
         }
     }
 }
@@ -219,6 +234,7 @@ impl ViewParams {
         check_range("views.voxel_spacing_factor", v.voxel_spacing_factor, 0.1, 100.0)?;
         check_range("views.voxel_max_divisions", v.voxel_max_divisions, 10.0, 10_000.0)?;
         check_range("views.auto_max_m_per_px", v.auto_max_m_per_px, 1e-4, 100.0)?;
+        check_range("views.underside_min_gain", v.underside_min_gain, 0.0, 1.0)?;
         check_count("views.candidates", v.candidates, 3, 360)?;
         check_elevations("views.elevations_deg", &v.elevations_deg, 1, 16)?;
         check_range("views.distance_factor", v.distance_factor, 0.1, 100.0)?;

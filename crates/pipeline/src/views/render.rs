@@ -90,6 +90,29 @@ impl Visible {
         self.words.get(i / 64).is_some_and(|w| w >> (i % 64) & 1 == 1)
     }
 
+    /// Add this set's points to the bitset `words` (one bit per point, grown as needed).
+    pub fn add_to(&self, words: &mut Vec<u64>) {
+        if words.len() < self.words.len() {
+            words.resize(self.words.len(), 0);
+        }
+        for (w, &m) in words.iter_mut().zip(&self.words) {
+            *w |= m;
+        }
+    }
+
+    /// Remove the points of the bitset `words` from this set.
+    pub fn remove(&mut self, words: &[u64]) {
+        for (m, &w) in self.words.iter_mut().zip(words) {
+            *m &= !w;
+        }
+        self.count = self.words.iter().map(|w| w.count_ones() as usize).sum();
+    }
+
+    /// Points of this set that are not in the bitset `words`.
+    pub fn count_outside(&self, words: &[u64]) -> usize {
+        self.words.iter().enumerate().map(|(k, &m)| (m & !words.get(k).copied().unwrap_or(0)).count_ones() as usize).sum()
+    }
+
     /// The points in increasing order.
     pub fn iter(&self) -> impl Iterator<Item = u32> + '_ {
         self.iter_range(0..self.words.len() * 64)
@@ -514,6 +537,25 @@ mod tests {
         }
         assert!(members.iter().all(|&i| set.contains(i as usize)));
         assert!(!set.contains(5000));
+
+        // Against another set over a shorter cloud prefix: what is outside it, and removing it.
+        let other: Vec<u32> = (0..700).filter(|_| rng.chance(0.5)).collect();
+        let mut other_words = vec![0u64; 11];
+        for &i in &other {
+            other_words[i as usize / 64] |= 1 << (i % 64);
+        }
+        let mut seen = Vec::new();
+        Visible { words: other_words.clone(), count: other.len() }.add_to(&mut seen);
+        assert_eq!(seen, other_words);
+        set.add_to(&mut seen);
+        assert_eq!(seen.len(), (n as usize).div_ceil(64), "grown to the longer set");
+        let outside: Vec<u32> = members.iter().copied().filter(|i| !other.contains(i)).collect();
+        assert_eq!(set.count_outside(&other_words), outside.len());
+        let mut rest = set.clone();
+        rest.remove(&other_words);
+        assert_eq!(rest.iter().collect::<Vec<_>>(), outside);
+        assert_eq!(rest.len(), outside.len());
+        assert_eq!(set.count_outside(&seen), 0);
     }
 
     #[test]

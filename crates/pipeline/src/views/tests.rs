@@ -25,6 +25,7 @@ fn cands_with(rates: &[f64]) -> Vec<Candidate> {
             selected: false,
             reason: String::new(),
             tile: None,
+            underside: false,
         })
         .collect()
 }
