@@ -154,7 +154,10 @@ fn views_are_deterministic_and_index_maps_match_the_cameras() {
     let vs = views["views"].as_array().unwrap();
     assert!(vs.len() >= 3, "at least 3 views");
     let cands: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("a/candidates.json")).unwrap()).unwrap();
-    assert_eq!(cands.as_array().unwrap().len(), 20);
+    // The 20 candidates of the ring, then the underside camera (views.underside).
+    assert_eq!(cands.as_array().unwrap().len(), 21);
+    assert_eq!(cands[20]["underside"], true);
+    assert!(cands[0]["underside"] == false && cands[20]["visibility_rate"].is_null(), "{}", cands[20]);
     assert_eq!(cands.as_array().unwrap().iter().filter(|c| c["selected"] == true).count(), vs.len());
 
     let cloud = pipeline::io::read_file(std::fs::File::open(d.join("scan.ply")).unwrap(), Some("scan.ply"), &Default::default()).unwrap();
