@@ -55,7 +55,7 @@ pub struct Multiview {
     pub selection: Selection,
     /// Per candidate, the DDA-visible flag of every voxel (the points of a voxel are
     /// `grid.members(v)`; [`crate::views::visibility::visible_points`] lists them), for studies and
-    /// coverage.
+    /// coverage; for the underside camera, the structure voxels it renders.
     pub visible: Vec<Vec<bool>>,
     /// Rendered selected views, in view order.
     pub views: Vec<View>,

@@ -130,7 +130,11 @@ pub struct ViewParams {
     /// to be kept (0.005: the coverage planner's `coverage_min_gain`; below it one more view's
     /// rendering and inference buys too little).
     pub underside_min_gain: f32,
-    /// The underside view votes only for the points no other view sees.
+    /// The underside view votes only for the points no other view sees (its visible set is
+    /// cut down to them), so a single view from an angle the prompt never shows does not
+    /// overturn the votes of the views that see a point. Measured on the tuning set against
+    /// voting on every point it sees: beams 98.31 against 98.29, equal within the scans'
+    /// swings (docs/quality.md, "2026-12-18 (second)").
     pub underside_fill_only: bool,
 }
 
