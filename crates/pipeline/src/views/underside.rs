@@ -15,7 +15,8 @@
 //! Assumption and check: the view earns its rendering and inference only where the structure
 //! has a side the other views miss. It is rendered after them and kept only when it sees at
 //! least `views.underside_min_gain` of the cloud's points that no other view sees; on a
-//! cable-supported bridge planned by coverage (every point seen) it steps aside.
+//! cable-supported bridge planned by coverage (every point seen) it steps aside, and is not
+//! even rendered when the other views miss fewer points than it would have to see.
 
 use crate::cloud::PointCloud;
 use crate::geometry::spatial::voxel::VoxelGrid;
@@ -79,26 +80,30 @@ pub fn plan(
     c.rate = f64::NAN;
     c.visible_voxels = structure.iter().filter(|&&s| s).count();
     c.structure_voxels = c.visible_voxels;
-    let (pts, ids) = structure_points(grid, structure);
-    c.visible_points = ids.len();
-    let mut view = render_with(cloud, &cam, spacing, frame, render_params, Some((&pts, &ids)), scratch);
-    drop((pts, ids));
+    c.visible_points = (0..grid.len()).filter(|&v| structure[v]).map(|v| grid.members(v).len()).sum();
     let mut seen = Vec::new();
     for o in views {
         o.visible.add_to(&mut seen);
     }
+    let n = cloud.len().max(1) as f64;
+    let min_gain = format!("views.underside_min_gain {:.2} %", 100.0 * p.underside_min_gain);
+    // The view can see at most the points the others miss: when they are too few, it is not
+    // rendered (on a bridge planned by coverage, every time).
+    let unseen = cloud.len() - seen.iter().map(|w| w.count_ones() as usize).sum::<usize>();
+    if unseen == 0 || (unseen as f64 / n) < p.underside_min_gain as f64 {
+        c.reason = format!("underside: the other views miss only {unseen} points ({:.2} %); not kept, not rendered ({min_gain})", 100.0 * unseen as f64 / n);
+        return (c, None);
+    }
+    let (pts, ids) = structure_points(grid, structure);
+    let mut view = render_with(cloud, &cam, spacing, frame, render_params, Some((&pts, &ids)), scratch);
+    drop((pts, ids));
     let gain = view.visible.count_outside(&seen);
     if p.underside_fill_only {
         view.visible.remove(&seen);
     }
-    let share = gain as f64 / cloud.len().max(1) as f64;
+    let share = gain as f64 / n;
     let keep = share >= p.underside_min_gain as f64 && gain > 0;
     c.selected = keep;
-    c.reason = format!(
-        "underside: sees {gain} points ({:.2} %) no other view sees; {} (views.underside_min_gain {:.2} %)",
-        100.0 * share,
-        if keep { "kept" } else { "not kept" },
-        100.0 * p.underside_min_gain
-    );
+    c.reason = format!("underside: sees {gain} points ({:.2} %) no other view sees; {} ({min_gain})", 100.0 * share, if keep { "kept" } else { "not kept" });
     (c, keep.then_some(view))
 }
