@@ -179,6 +179,7 @@ fn main() {
                 .map(|(m, v)| format!("{} {:.1}->{:.1} (P {:.1} R {:.1})", m.name, v.iou * 100.0, m.iou * 100.0, m.precision * 100.0, m.recall * 100.0))
                 .collect();
             println!("|  | classes voted->refined: {} |", per_class.join(", "));
+            println!("|  | voted errors: {} |", confusions(&voted_labels, &truth).join("; "));
             println!("|  | refined errors: {} |", confusions(&refined_labels, &truth).join("; "));
         }
         if passes_on {
@@ -203,6 +204,9 @@ fn main() {
                 let delta = (evaluate(&l, &truth).mean_iou - base_iou) * 100.0;
                 if only.is_some() && delta.abs() >= 0.05 {
                     println!("|  | {pass} toggled: {delta:+.2} |");
+                    if std::env::var_os("QUALITY_TOGGLED_ERRORS").is_some() {
+                        println!("|  | {pass} toggled errors: {} |", confusions(&l, &truth).join("; "));
+                    }
                 }
                 pass_delta[k].push((case.kind, delta));
             }

@@ -152,6 +152,30 @@ mod tests {
     }
 
     #[test]
+    fn a_railing_plinth_on_a_long_deck_keeps_its_top() {
+        // Valid but unusual: the 0.3 m voxel of a long bridge (inlier distance 0.15 m). Road
+        // (deck) at z 0, 60 x 10 m; at its edge a railing (parapet): the top of a concrete
+        // plinth 0.6 m wide and 0.25 m high, posts every 2 m and a top rail at 1 m, at 0.1 m
+        // spacing. The plinth's top is a horizontal parapet plane 0.25 m above the road: within
+        // two inlier distances (0.3 m) of it, far outside the road model's accuracy. It is the
+        // parapet's top, not road voted parapet, and stays (with the voxel's tolerance it was
+        // re-examined and went to the road).
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::ZERO, Vec3::X * 0.1, Vec3::Y * 0.1, 600, 100);
+        let n_road = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 10.0, 0.25), Vec3::X * 0.1, Vec3::Y * 0.1, 600, 6);
+        let n_top = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 10.3, 1.0), Vec3::X * 0.1, Vec3::Y * 0.1, 600, 1);
+        patch(&mut pts, Vec3::new(0.0, 10.3, 0.35), Vec3::X * 2.0, Vec3::Z * 0.1, 30, 6);
+        let truth: Vec<_> = (0..pts.len()).map(|i| if i < n_road { DECK } else { PARAPET }).collect();
+        let mut lab = truth.clone();
+        let r = refine(&pts, &mut lab, Vec3::Z, 0.3, &only("deck_top"));
+        let lost = (n_road..n_top).filter(|&i| lab[i] != PARAPET).count();
+        assert_eq!(lost, 0, "{lost} of {} plinth-top points lost: {r:?}", n_top - n_road);
+        assert_eq!(lab, truth, "{r:?}");
+    }
+
+    #[test]
     fn a_kerb_top_voted_deck_goes_back_to_the_parapet() {
         // Road (deck) at z 0, 20 x 20 m; at its edge a kerb 0.2 m high and 0.2 m wide with a
         // wall on it (parapet), at 0.1 m spacing. The kerb's top is voted deck along the whole

@@ -268,9 +268,17 @@ impl PlaneModel {
         self.planes.get(&l)?.iter().map(|pl| ((pl.n.dot(q) - pl.d).abs(), pl)).min_by(|a, b| a.0.total_cmp(&b.0))
     }
 
-    /// Whether a parapet point `q` lies on a horizontal parapet plane at the road's height (within
-    /// two inlier distances): a parapet's horizontal face is its top, never at road level, so
-    /// such a point is road or the foot of a kerb face (the deck-top pass tells them apart).
+    /// Whether a parapet point `q` lies on a horizontal parapet plane at the road's height
+    /// (within the road model's accuracy, [`PlaneModel::road_tol`], at most two inlier
+    /// distances): a parapet's horizontal face is its top, never at road level, so such a
+    /// point is road or the foot of a kerb face (the deck-top pass tells them apart).
+    ///
+    /// The tolerance is the road's, not the voxel's: where the voxel is 0.3 m or more (long
+    /// bridges, sparse scans), two inlier distances are more than a kerb or a railing's plinth
+    /// is high (0.1-0.25 m), and the plinth's top was taken for road voted parapet. Measured on
+    /// the tuning set (docs/quality.md, "2026-12-18 (third)"): beam 11 97.59 -> 98.49 (parapet
+    /// 92.5 -> 96.1 %), beam 12 97.91 -> 98.44, beam 16 95.54 -> 96.34, cable-stayed 2 93.12 ->
+    /// 93.38; no scan lower.
     pub fn on_road_level_parapet_plane(&self, ctx: &Context, q: Vec3) -> bool {
         self.nearest(crate::segment3d::refine::context::PARAPET, q).is_some_and(|(dist, pl)| self.is_road_level(ctx, dist, pl))
     }
@@ -278,7 +286,9 @@ impl PlaneModel {
     /// Whether a point at `dist` from its nearest parapet plane `pl` lies on it and `pl` is
     /// horizontal at the road's height (see [`PlaneModel::on_road_level_parapet_plane`]).
     pub fn is_road_level(&self, ctx: &Context, dist: f32, pl: &Plane) -> bool {
-        self.road().over(pl).is_some_and(|road_h| dist <= ctx.inlier && pl.n.dot(self.up).abs() >= ctx.cos_h && (pl.height - road_h).abs() <= 2.0 * ctx.inlier)
+        self.road().over(pl).is_some_and(|road_h| {
+            dist <= ctx.inlier && pl.n.dot(self.up).abs() >= ctx.cos_h && (pl.height - road_h).abs() <= self.road_tol.min(2.0 * ctx.inlier)
+        })
     }
 }
 
