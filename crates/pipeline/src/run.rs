@@ -20,7 +20,7 @@ use crate::views::candidates::rings;
 use crate::views::coverage::{frame_tightly, in_view, select_coverage, tile_candidates};
 use crate::views::render::{render_with, View};
 use crate::views::visibility::visible_voxels;
-use crate::views::{candidates, select, visibility_rate, visibility_rate_chunks, BridgeFrame, Candidate, Selection, SelectionMode};
+use crate::views::{candidates, select, visibility_rate, visibility_rate_voxels, BridgeFrame, Candidate, Selection, SelectionMode, VoxelBounds};
 
 /// Fewest points the pipeline accepts.
 pub const MIN_POINTS: usize = 100;
@@ -105,23 +105,25 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
     let bin = vp.bin_width.unwrap_or(4.0 * l);
     let dth = vp.d_threshold.unwrap_or(2.0 * l);
     let mut t_rate = 0.0;
-    let mut rate_scratch = crate::views::candidates::RateScratch::default();
+    // Only ring candidates' rates are computed.
+    let vbounds = cands.iter().any(|c| c.tile.is_none()).then(|| VoxelBounds::new(&grid));
     for c in cands.iter_mut() {
         let vis = visible_voxels(&grid, c.camera.position, vp.visibility_skip_voxels);
         c.visible_voxels = vis.iter().filter(|&&v| v).count();
         c.structure_voxels = vis.iter().zip(&structure).filter(|(&v, &s)| v && s).count();
-        let chunks: Vec<&[glam::Vec3]> = vis.iter().enumerate().filter(|(_, &v)| v).map(|(v, _)| grid.member_points(v)).collect();
-        c.visible_points = chunks.iter().map(|c| c.len()).sum();
+        let vis_idx: Vec<u32> = (0..grid.len() as u32).filter(|&v| vis[v as usize]).collect();
+        c.visible_points = vis_idx.iter().map(|&v| grid.members(v as usize).len()).sum();
         let tr = Instant::now();
         let n_vis = c.visible_points;
         c.rate = if c.tile.is_some() {
             f64::NAN
         } else if vp.rate_sample_points > 0 && n_vis > vp.rate_sample_points {
             let stride = n_vis.div_ceil(vp.rate_sample_points);
-            let sample: Vec<glam::Vec3> = chunks.iter().flat_map(|c| c.iter().copied()).step_by(stride).collect();
+            let sample: Vec<glam::Vec3> = vis_idx.iter().flat_map(|&v| grid.member_points(v as usize).iter().copied()).step_by(stride).collect();
             visibility_rate(&sample, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)
         } else {
-            visibility_rate_chunks(&chunks, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth, &mut rate_scratch)
+            let vb = vbounds.as_ref().expect("bounds when rates are computed by voxel");
+            visibility_rate_voxels(&grid, vb, &vis_idx, c.camera.position, &frame, vp.delta_alpha_deg, bin, dth)
         };
         t_rate += tr.elapsed().as_secs_f64();
         if coverage_mode {

@@ -2,7 +2,7 @@
 //! 3D DDA, visibility rates, view-consensus selection and rendering with index maps.
 //!
 //! Entry points: [`frame::BridgeFrame::estimate`], [`candidates::candidates`],
-//! [`visibility::visible_voxels`], [`candidates::visibility_rate`] (Eqs. 2-5),
+//! [`visibility::visible_voxels`], [`rate::visibility_rate_voxels`] (Eqs. 2-5),
 //! [`selection::select`] (Eq. 6), [`render::render_with`]; [`crate::run::multiview`] runs
 //! them in order.
 
@@ -10,6 +10,7 @@ pub mod camera;
 pub mod candidates;
 pub mod coverage;
 pub mod frame;
+pub mod rate;
 pub mod render;
 pub mod selection;
 #[cfg(test)]
@@ -18,9 +19,10 @@ pub mod underside;
 pub mod visibility;
 
 pub use camera::{Camera, Projector};
-pub use candidates::{candidates, visibility_rate, visibility_rate_chunks, Candidate};
+pub use candidates::{candidates, Candidate};
 pub use coverage::Coverage;
 pub use frame::{BridgeFrame, Ground};
+pub use rate::{visibility_rate, visibility_rate_voxels, VoxelBounds};
 pub use selection::{consensus, select, Selection, SelectionRule};
 
 use serde::{Deserialize, Serialize};

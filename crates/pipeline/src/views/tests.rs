@@ -3,7 +3,7 @@
 use super::*;
 use crate::geometry::spatial::voxel::MAX_CELLS;
 use crate::geometry::{Aabb, DVec3, Vec3};
-use crate::views::candidates::atan2_fast;
+use crate::views::rate::atan2_fast;
 
 fn cands_with(rates: &[f64]) -> Vec<Candidate> {
     let cam = Camera { position: Vec3::ZERO, target: Vec3::X, up: Vec3::Z, fov_deg: 60.0, width: 100, height: 100 };
