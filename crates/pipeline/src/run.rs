@@ -438,8 +438,13 @@ pub fn segment_with_prompts(
     // before propagation otherwise, which is where a run's memory peaks.
     let votes = params.refine.protect_share.is_some().then_some(votes);
     let cap = params.vote.cap(mv.voxel_size);
-    let (mut labels, propagation) =
-        timed(&mut vsteps, "propagate", || crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap));
+    // One k-d tree over every point, for propagation and then refinement.
+    let needs_tree = params.refine.enabled || decided.iter().any(|d| d.is_none());
+    let tree = needs_tree.then(|| timed(&mut vsteps, "tree", || crate::geometry::spatial::kdtree::KdTree::build(&cloud.points)));
+    let (mut labels, propagation) = timed(&mut vsteps, "propagate", || match &tree {
+        Some(tree) => crate::segment3d::vote::propagate_with(&cloud.points, tree, &decided, params.vote.propagate_k, cap),
+        None => crate::segment3d::vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap),
+    });
     progress.advance(1);
     let t_vote = t1.elapsed().as_secs_f64();
     if cancelled() {
@@ -448,7 +453,7 @@ pub fn segment_with_prompts(
     let t2 = Instant::now();
     progress.start("refining", 1);
     let voted = labels.clone();
-    let (mut refine, refine_steps) = crate::segment3d::refine::refine_timed(&cloud.points, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    let (mut refine, refine_steps) = crate::segment3d::refine::refine_timed_with(&cloud.points, tree, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
     if let (Some(share), Some(votes)) = (params.refine.protect_share, &votes) {
         refine.protected = crate::segment3d::refine::protect(&mut labels, &voted, votes, share, params.refine.protect_min_views);
         refine.changed = refine.changed.saturating_sub(refine.protected);

@@ -180,26 +180,34 @@ pub struct Propagation {
 /// Label undecided points by the majority of their `k` nearest decided points within
 /// `max_dist`; farther ones become `other`. Decided points keep their label.
 pub fn propagate(points: &[Vec3], labels: &[Option<Label>], k: usize, max_dist: f32) -> (Vec<Label>, Propagation) {
-    let decided: Vec<u32> = (0..points.len() as u32).filter(|&i| labels[i as usize].is_some()).collect();
-    let undecided = points.len() - decided.len();
+    let tree = if labels.iter().any(|l| l.is_none()) { KdTree::build(points) } else { KdTree::build(&[]) };
+    propagate_with(points, &tree, labels, k, max_dist)
+}
+
+/// [`propagate`] with a k-d tree over all of `points` already built (a filtered search
+/// finds the same decided neighbours as a tree over the decided points; the run then hands
+/// the tree on to refinement instead of building a second one).
+pub fn propagate_with(points: &[Vec3], tree: &KdTree, labels: &[Option<Label>], k: usize, max_dist: f32) -> (Vec<Label>, Propagation) {
+    let undecided = labels.iter().filter(|l| l.is_none()).count();
     if undecided == 0 {
         return (labels.iter().map(|l| l.expect("decided")).collect(), Propagation { undecided: 0, from_neighbours: 0, beyond_cap: 0 });
     }
-    let tree = KdTree::build_subset(points, &decided);
+    debug_assert_eq!(tree.len(), points.len(), "the tree is over every point");
     let d2max = max_dist * max_dist;
     let mut todo: Vec<u32> = (0..points.len() as u32).filter(|&i| labels[i as usize].is_none()).collect();
     crate::geometry::spatial::kdtree::spatial_order(points, &mut todo);
+    let decided = |j: u32| labels[j as usize].is_some();
     let found: Vec<(Label, u8)> = todo
         .par_iter()
         .map_init(
             || (Vec::new(), None),
             |(buf, prev), &i| {
-                tree.knn_chained(points[i as usize], k.max(1), d2max / 100.0, d2max, |_| true, prev, buf);
+                tree.knn_chained(points[i as usize], k.max(1), d2max / 100.0, d2max, decided, prev, buf);
                 let mut hist = [0u32; NUM_CLASSES];
                 let mut any = false;
                 for &(d2, j) in buf.iter() {
                     if d2 <= d2max {
-                        hist[labels[decided[j as usize] as usize].expect("decided").index()] += 1;
+                        hist[labels[j as usize].expect("decided").index()] += 1;
                         any = true;
                     }
                 }
@@ -259,5 +267,40 @@ mod tests {
         assert_eq!(out[10], OTHER, "far from everything: other");
         assert_eq!(p, Propagation { undecided: 3, from_neighbours: 2, beyond_cap: 1 });
         assert!([DECK, PIER].contains(&out[3]));
+    }
+
+    #[test]
+    fn propagation_through_the_whole_cloud_tree_takes_the_nearest_decided_points() {
+        // Random points, a fifth undecided in clumps (as unseen regions are), checked against
+        // a brute-force search over the decided points.
+        let mut r = crate::geometry::Rng::new(7);
+        let pts: Vec<Vec3> = (0..4000).map(|_| Vec3::new(r.range(0.0, 20.0) as f32, r.range(0.0, 10.0) as f32, r.range(0.0, 4.0) as f32)).collect();
+        let classes = [DECK, PIER, PARAPET];
+        let labels: Vec<Option<Label>> = pts
+            .iter()
+            .map(|q| if (q.x as i32) % 3 == 1 && q.y < 6.0 { None } else { Some(classes[((q.y * 0.7) as usize + (q.z > 2.0) as usize) % 3]) })
+            .collect();
+        let (k, cap) = (5, 1.2f32);
+        let tree = KdTree::build(&pts);
+        let (out, rep) = propagate_with(&pts, &tree, &labels, k, cap);
+        assert!(rep.undecided > 800 && rep.from_neighbours > 800 && rep.beyond_cap > 0, "{rep:?}");
+        for (i, q) in pts.iter().enumerate() {
+            let Some(l) = labels[i] else {
+                let mut near: Vec<(f32, usize)> = (0..pts.len()).filter(|&j| labels[j].is_some()).map(|j| ((pts[j] - *q).length_squared(), j)).collect();
+                near.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let mut hist = [0u32; NUM_CLASSES];
+                for &(_, j) in near.iter().take(k).filter(|e| e.0 <= cap * cap) {
+                    hist[labels[j].unwrap().index()] += 1;
+                }
+                let want = if hist.iter().all(|&h| h == 0) {
+                    OTHER
+                } else {
+                    Label::from_id((0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).unwrap() as u8)
+                };
+                assert_eq!(out[i], want, "point {i} at {q:?}");
+                continue;
+            };
+            assert_eq!(out[i], l, "a decided point keeps its label");
+        }
     }
 }

@@ -44,9 +44,15 @@ pub struct Context<'a> {
 impl<'a> Context<'a> {
     /// The context of one refinement.
     pub fn new(points: &'a [Vec3], up: Vec3, voxel: f32, p: &'a RefineParams) -> Self {
+        Self::with_tree(points, KdTree::build(points), up, voxel, p)
+    }
+
+    /// [`Context::new`] with the k-d tree over `points` already built.
+    pub fn with_tree(points: &'a [Vec3], tree: KdTree, up: Vec3, voxel: f32, p: &'a RefineParams) -> Self {
+        debug_assert_eq!(tree.len(), points.len(), "the tree is over every point");
         Context {
             points,
-            tree: KdTree::build(points),
+            tree,
             up: up.normalize(),
             voxel,
             p,

@@ -71,6 +71,7 @@ pub use params::{RefineParams, PASSES};
 pub use protect::protect;
 pub use report::RefineReport;
 
+use crate::geometry::spatial::kdtree::KdTree;
 use crate::geometry::Vec3;
 use crate::labels::Label;
 use crate::segment3d::{timed, StepTimings};
@@ -98,15 +99,21 @@ pub fn refine(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &R
 
 /// [`refine`], also returning how long each step took: every pass's proposing by its name,
 /// each stage's applying as `apply:<first pass>`, and the shared structures (`context`: the
-/// k-d tree; `planes`: the plane model; `cells`: the component cells). Not part of
+/// k-d tree, unless one is handed in; `planes`: the plane model; `cells`: the component cells). Not part of
 /// [`RefineReport`], which is deterministic.
 pub fn refine_timed(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> (RefineReport, StepTimings) {
+    refine_timed_with(points, None, labels, up, voxel, p)
+}
+
+/// [`refine_timed`] with a k-d tree over all of `points` when one was built before (the
+/// run's propagation builds it); `context` then times only the rest of the context.
+pub fn refine_timed_with(points: &[Vec3], tree: Option<KdTree>, labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> (RefineReport, StepTimings) {
     let mut rep = RefineReport::default();
     let mut t = StepTimings::new();
     if !p.enabled || points.is_empty() {
         return (rep, t);
     }
-    let ctx = timed(&mut t, "context", || Context::new(points, up, voxel, p));
+    let ctx = timed(&mut t, "context", || Context::with_tree(points, tree.unwrap_or_else(|| KdTree::build(points)), up, voxel, p));
     let ctx = &ctx;
     stage(ctx, labels, &mut rep, &mut t, &[("outliers", &|l, props, r| outliers::propose(ctx, l, props, r))]);
     let model = timed(&mut t, "planes", || planes::PlaneModel::build(ctx, labels));
