@@ -180,18 +180,22 @@ pub struct Propagation {
 /// Label undecided points by the majority of their `k` nearest decided points within
 /// `max_dist`; farther ones become `other`. Decided points keep their label.
 pub fn propagate(points: &[Vec3], labels: &[Option<Label>], k: usize, max_dist: f32) -> (Vec<Label>, Propagation) {
-    let tree = if labels.iter().any(|l| l.is_none()) { KdTree::build(points) } else { KdTree::build(&[]) };
-    propagate_with(points, &tree, labels, k, max_dist)
+    all_decided(labels).unwrap_or_else(|| propagate_with(points, &KdTree::build(points), labels, k, max_dist))
+}
+
+/// The labels when every point is decided (nothing to propagate).
+fn all_decided(labels: &[Option<Label>]) -> Option<(Vec<Label>, Propagation)> {
+    labels.iter().copied().collect::<Option<Vec<Label>>>().map(|l| (l, Propagation { undecided: 0, from_neighbours: 0, beyond_cap: 0 }))
 }
 
 /// [`propagate`] with a k-d tree over all of `points` already built (a filtered search
 /// finds the same decided neighbours as a tree over the decided points; the run then hands
 /// the tree on to refinement instead of building a second one).
 pub fn propagate_with(points: &[Vec3], tree: &KdTree, labels: &[Option<Label>], k: usize, max_dist: f32) -> (Vec<Label>, Propagation) {
-    let undecided = labels.iter().filter(|l| l.is_none()).count();
-    if undecided == 0 {
-        return (labels.iter().map(|l| l.expect("decided")).collect(), Propagation { undecided: 0, from_neighbours: 0, beyond_cap: 0 });
+    if let Some(done) = all_decided(labels) {
+        return done;
     }
+    let undecided = labels.iter().filter(|l| l.is_none()).count();
     debug_assert_eq!(tree.len(), points.len(), "the tree is over every point");
     let d2max = max_dist * max_dist;
     let mut todo: Vec<u32> = (0..points.len() as u32).filter(|&i| labels[i as usize].is_none()).collect();

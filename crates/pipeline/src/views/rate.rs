@@ -31,7 +31,7 @@
 use rayon::prelude::*;
 
 use crate::geometry::spatial::voxel::VoxelGrid;
-use crate::geometry::{DVec3, Vec3};
+use crate::geometry::{Aabb, DVec3, Vec3};
 use crate::views::frame::BridgeFrame;
 
 /// Where a point falls for one viewpoint: its segment, horizontal distance and height.
@@ -75,6 +75,13 @@ impl Placer {
         } else {
             th
         }
+    }
+
+    /// Horizontal distance (the same arithmetic as [`Placer::place`]'s).
+    #[inline]
+    fn dist(&self, p: Vec3) -> f32 {
+        let (x, y, _) = self.h2(p);
+        (x * x + y * y).sqrt()
     }
 
     /// (segment, horizontal distance, height).
@@ -225,7 +232,7 @@ pub fn visibility_rate(visible: &[Vec3], eye: Vec3, frame: &BridgeFrame, delta_a
 
 fn rate_per_point(visible: &[Vec3], pl: &Placer, bw: f32, dt: f64) -> RateParts {
     const CHUNK: usize = 1 << 15;
-    let max_h = visible.par_chunks(CHUNK).map(|ch| ch.iter().fold(0f32, |m, &p| m.max(pl.place(p).1))).reduce(|| 0.0, f32::max);
+    let max_h = visible.par_chunks(CHUNK).map(|ch| ch.iter().fold(0f32, |m, &p| m.max(pl.dist(p)))).reduce(|| 0.0, f32::max);
     let bins = Bins::new(max_h, bw);
     let chunks: Vec<&[Vec3]> = visible.chunks(CHUNK).collect();
     let protos = prototypes(&chunks, pl.n_seg * bins.n_bins, |ch, t| {
@@ -253,22 +260,21 @@ fn rate_per_point(visible: &[Vec3], pl: &Placer, bw: f32, dt: f64) -> RateParts 
 /// Per occupied voxel of a grid: the bounding box of its points and their sum, for
 /// [`visibility_rate_voxels`]. Built once per scan (40 bytes a voxel).
 pub struct VoxelBounds {
-    lo: Vec<Vec3>,
-    hi: Vec<Vec3>,
+    boxes: Vec<Aabb>,
     sum: Vec<DVec3>,
 }
 
 impl VoxelBounds {
     /// The bounds of every occupied voxel of `grid`.
     pub fn new(grid: &VoxelGrid) -> VoxelBounds {
-        let per: Vec<(Vec3, Vec3, DVec3)> = (0..grid.len())
+        let (boxes, sum) = (0..grid.len())
             .into_par_iter()
             .map(|v| {
                 let pts = grid.member_points(v);
-                pts.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY, DVec3::ZERO), |(lo, hi, s), &p| (lo.min(p), hi.max(p), s + p.as_dvec3()))
+                (Aabb::of_points(pts), pts.iter().map(|p| p.as_dvec3()).sum::<DVec3>())
             })
-            .collect();
-        VoxelBounds { lo: per.iter().map(|b| b.0).collect(), hi: per.iter().map(|b| b.1).collect(), sum: per.iter().map(|b| b.2).collect() }
+            .unzip();
+        VoxelBounds { boxes, sum }
     }
 }
 
@@ -292,8 +298,9 @@ const SLACK_PER_M: f32 = 1e-5;
 const ANGLE_SLACK: f32 = 1e-3;
 
 impl Placer {
-    /// Bounds on where the points of the box [lo, hi] fall.
-    fn bound(&self, lo: Vec3, hi: Vec3) -> BoxPlace {
+    /// Bounds on where the points of the box `b` fall.
+    fn bound(&self, b: &Aabb) -> BoxPlace {
+        let (lo, hi) = (b.min, b.max);
         let (mut xr, mut yr, mut zr) = ((f32::INFINITY, f32::NEG_INFINITY), (f32::INFINITY, f32::NEG_INFINITY), (f32::INFINITY, f32::NEG_INFINITY));
         let (mut h_hi, mut th_lo, mut th_hi) = (0f32, f32::INFINITY, f32::NEG_INFINITY);
         let mut far = 0f32;
@@ -324,14 +331,16 @@ impl Placer {
         let h_lo = (gap(xr).powi(2) + gap(yr).powi(2)).sqrt() - sl;
         // A box that the eye does not see within a half turn spans the corners' angles
         // (the (x, y) map is linear, so the box's footprint is the corners' convex hull).
-        let seg = (h_lo > 0.0).then(|| {
+        let seg = if h_lo > 0.0 {
             let eps = ANGLE_SLACK + sl / h_lo;
             let (a, b) = (th_lo - eps, th_hi + eps);
             let (s0, s1) = ((a / self.da).floor(), (b / self.da).floor());
             (th_hi - th_lo < std::f32::consts::PI && a >= 0.0 && b < std::f32::consts::TAU && s0 == s1).then_some((s0 as usize).min(self.n_seg - 1) as u32)
-        });
+        } else {
+            None
+        };
         let z = if self.up_is_z { zr } else { (zr.0 - sl, zr.1 + sl) };
-        BoxPlace { seg: seg.flatten(), h: (h_lo.max(0.0), h_hi + sl), z }
+        BoxPlace { seg, h: (h_lo.max(0.0), h_hi + sl), z }
     }
 }
 
@@ -363,12 +372,12 @@ pub fn visibility_rate_voxels(
 
 fn rate_by_voxels(grid: &VoxelGrid, bounds: &VoxelBounds, visible: &[u32], pl: &Placer, bw: f32, dt: f64) -> RateParts {
     let pts = |v: u32| grid.member_points(v as usize);
-    let boxes: Vec<BoxPlace> = visible.par_iter().with_min_len(256).map(|&v| pl.bound(bounds.lo[v as usize], bounds.hi[v as usize])).collect();
+    let boxes: Vec<BoxPlace> = visible.par_iter().with_min_len(256).map(|&v| pl.bound(&bounds.boxes[v as usize])).collect();
     // The farthest point, exactly: only a box reaching beyond every box's nearest bound can
     // hold it.
     let reach = boxes.iter().fold(0f32, |m, b| m.max(b.h.0));
     let far: Vec<u32> = visible.iter().zip(&boxes).filter(|(_, b)| b.h.1 >= reach).map(|(&v, _)| v).collect();
-    let max_h = far.par_iter().map(|&v| pts(v).iter().fold(0f32, |m, &p| m.max(pl.place(p).1))).reduce(|| 0.0, f32::max);
+    let max_h = far.par_iter().map(|&v| pts(v).iter().fold(0f32, |m, &p| m.max(pl.dist(p)))).reduce(|| 0.0, f32::max);
     let bins = Bins::new(max_h, bw);
     let nb = bins.n_bins;
     // A box in one (segment, bin) cell; its points' bin is that of any of its bounds.
@@ -540,7 +549,7 @@ mod tests {
         let grid = VoxelGrid::build(&points, 1.0);
         let bounds = VoxelBounds::new(&grid);
         let pl = Placer::new(Vec3::new(-120.0, -40.0, 30.0), &frame(0.0, 0.0), (1.0, 0.3), 5.0);
-        let one = (0..grid.len()).filter(|&v| pl.bound(bounds.lo[v], bounds.hi[v]).seg.is_some()).count();
+        let one = (0..grid.len()).filter(|&v| pl.bound(&bounds.boxes[v]).seg.is_some()).count();
         assert!(one * 10 > grid.len() * 7, "{one} of {} voxels in one segment", grid.len());
     }
 }
