@@ -65,6 +65,32 @@ const MIN_GAIN: f32 = 1.2;
 /// the deck above it.
 const MAX_ABOVE_SHARE: f32 = 0.02;
 
+/// Share of what a profile leaves above the road that may lie on flat surfaces: noise and
+/// the tops of small things voted deck, far less than road left above a sunken profile (22-36 %
+/// of it on the tuning scans; at most 5 % under the profiles kept there).
+const MAX_FLAT_ABOVE_SHARE: f32 = 0.1;
+
+/// Share of the deck on a flat surface above the plane for the plane not to be the road's top
+/// (a few metres of road on any deck; on a flat road the plane leaves 0-0.06 % of the deck
+/// flat above it on the tuning scans).
+const PLANE_FLAT_SHARE: f32 = 0.005;
+
+/// Share of the deck on flat surfaces above a road that is noise (a few dozen points in
+/// 100 000).
+const FLAT_NOISE_SHARE: f32 = 0.0005;
+
+/// Points above a candidate road checked for a flat surface (a stride subsample: the share is
+/// what is used, and a few thousand points give it to a percent).
+const FLAT_CHECKED: usize = 4000;
+
+/// The sampled deck points on a candidate road, above it, and of those above, on a flat
+/// surface (counted on a subsample, scaled back).
+struct Counts {
+    on: usize,
+    above: usize,
+    flat: usize,
+}
+
 /// Fitted bins the prediction's line is fitted to (the last ones, within [`PREDICT_REACH`]
 /// bins).
 /// Few, because a line extrapolated from the middle of its window misses a curve by half the
@@ -101,7 +127,8 @@ impl RoadProfile {
             return None;
         }
         let stride = deck.len().div_ceil(SAMPLE_POINTS);
-        let sample: Vec<Vec3> = deck.iter().step_by(stride).map(|&i| points[i]).collect();
+        let sample_idx: Vec<u32> = deck.iter().step_by(stride).map(|&i| i as u32).collect();
+        let sample: Vec<Vec3> = sample_idx.iter().map(|&i| points[i as usize]).collect();
         let (e1, e2) = crate::geometry::basis(up);
         let flat: Vec<(f64, f64)> = sample.iter().map(|q| (q.dot(e1) as f64, q.dot(e2) as f64)).collect();
         let (_, angle) = principal_axis_2d(&flat);
@@ -169,27 +196,45 @@ impl RoadProfile {
                 candidates.push(RoadProfile { axis, s0: lo, bin, r });
             }
         }
-        // Evidence: a profile must hold more of the deck on the road than the plane does (a
-        // fifth more, [`MIN_GAIN`]) without putting more of it above the road (more than a band
-        // above) than the plane does or [`MAX_ABOVE_SHARE`] of the deck: a profile that tracked
-        // its way down to a soffit holds many points too, with the whole deck above it. Of
-        // those that pass, the one holding most.
-        let count = |prof: Option<&RoadProfile>| -> (usize, usize) {
-            let (mut on, mut above) = (0usize, 0usize);
-            for q in &sample {
+        // Evidence, from three counts of the sampled deck points: on the road (within a band),
+        // above it (more than a band), and of those above, the ones on a flat (horizontal)
+        // surface. What stands on a road and is voted deck (a railing's foot, a lamp's base, a
+        // kerb's face) is upright; a flat surface above a road is road, seen where the
+        // candidate is not.
+        // - A profile may not put more of the deck above the road than the plane does or
+        //   [`MAX_ABOVE_SHARE`] of the deck (one that tracked its way down to a soffit holds
+        //   many points too, with the whole deck above it), nor leave more flat deck above it
+        //   than the plane does or [`MAX_FLAT_ABOVE_SHARE`] of what it leaves above (one that
+        //   sank to the slab's underside between the girders where the road was seen less
+        //   than the underside: tuning beam 48, few stations).
+        // - And it must do better than the plane: hold a fifth more of the deck on the road
+        //   ([`MIN_GAIN`]), or, where the plane leaves a flat surface of [`PLANE_FLAT_SHARE`]
+        //   of the deck above it (the plane is not the top: a crest's middle, a sag's ends),
+        //   leave at most a quarter of that, and no flat surface above itself (at most
+        //   [`MAX_FLAT_ABOVE_SHARE`] of what it leaves above, or [`FLAT_NOISE_SHARE`] of the
+        //   deck), while holding at least half as much on the road (the plane also holds the
+        //   slab's and girders' upright faces it cuts through, so on a crest a true profile
+        //   can hold fewer points than the plane: tuning beam 47).
+        // Of those that pass, the one leaving the least flat deck above, then the one holding
+        // most on the road.
+        let cos_h = ctx.cos_h;
+        let count = |prof: Option<&RoadProfile>| -> Counts {
+            let (mut on, mut above) = (0usize, Vec::new());
+            for (q, &i) in sample.iter().zip(&sample_idx) {
                 let dh = q.dot(up) - height_at(top, *q, up) - prof.map_or(0.0, |p| p.at(*q));
                 on += (dh.abs() <= band) as usize;
-                above += (dh > band) as usize;
+                if dh > band {
+                    above.push(i);
+                }
             }
-            (on, above)
+            let step = above.len().div_ceil(FLAT_CHECKED).max(1);
+            let checked: Vec<u32> = above.iter().step_by(step).copied().collect();
+            let flat = ctx.local_normals(&checked, |j| labels[j as usize] == DECK, |n: Vec3| n.dot(up).abs() >= cos_h).iter().filter(|&&f| f).count() * step;
+            Counts { on, above: above.len(), flat }
         };
-        let (on_plane, above_plane) = count(None);
-        candidates
-            .into_iter()
-            .map(|c| (count(Some(&c)), c))
-            .filter(|((on, above), _)| *on as f32 >= MIN_GAIN * on_plane as f32 && *above <= above_plane.max((MAX_ABOVE_SHARE * sample.len() as f32) as usize))
-            .max_by_key(|((on, _), _)| *on)
-            .map(|(_, c)| c)
+        let plane = count(None);
+        let counts: Vec<Counts> = candidates.iter().map(|c| count(Some(c))).collect();
+        choose(&plane, &counts, sample.len()).map(|k| candidates.swap_remove(k))
     }
 
     /// The correction at `q`: linear between bin centres, the end bins' values beyond.
@@ -206,6 +251,23 @@ impl RoadProfile {
         let f = x - k as f32;
         self.r[k] * (1.0 - f) + self.r[k + 1] * f
     }
+}
+
+/// Which of the candidates whose counts are `cands` replaces the plane (counts `plane`), by
+/// the evidence rule of [`RoadProfile::fit`], over a sample of `n` deck points.
+fn choose(plane: &Counts, cands: &[Counts], n: usize) -> Option<usize> {
+    let share = |s: f32| (s * n as f32) as usize;
+    let plane_not_top = plane.flat >= share(PLANE_FLAT_SHARE);
+    let flat_allowed = |c: &Counts| (MAX_FLAT_ABOVE_SHARE * c.above as f32) as usize;
+    (0..cands.len())
+        .filter(|&k| {
+            let c = &cands[k];
+            let sound = c.above <= plane.above.max(share(MAX_ABOVE_SHARE)) && c.flat <= plane.flat.max(flat_allowed(c));
+            let gains = c.on as f32 >= MIN_GAIN * plane.on as f32;
+            let clears = plane_not_top && 4 * c.flat <= plane.flat && 2 * c.on >= plane.on && c.flat <= share(FLAT_NOISE_SHARE).max(flat_allowed(c));
+            sound && (gains || clears)
+        })
+        .min_by(|&a, &b| cands[a].flat.cmp(&cands[b].flat).then(cands[b].on.cmp(&cands[a].on)))
 }
 
 /// A parabola in station: `a + b t + c t²` with `t` the station from the deck's middle over its
@@ -379,6 +441,35 @@ mod tests {
         let pts = deck(|_| 0.0);
         let ctx = Context::new(&pts, Vec3::Z, 0.2, &p);
         assert!(RoadProfile::fit(&ctx, &vec![DECK; pts.len()], &flat_plane(), 2.0).is_none());
+    }
+
+    #[test]
+    fn the_evidence_rule_on_the_counts_of_the_tuning_scans() {
+        let c = |on, above, flat| Counts { on, above, flat };
+        // Tuning beam 48 (few stations, a level road): a parabola sank to the slab's underside
+        // where the road was seen less. It holds more on its "road" and leaves 0.3 % of the
+        // deck above, but 36 % of that is flat: road. The plane stays.
+        let plane = c(53158, 40, 2);
+        assert_eq!(choose(&plane, &[c(88118, 479, 173)], 160862), None);
+        // Without the flat surface above it the same counts would pass (the rule before).
+        assert_eq!(choose(&plane, &[c(88118, 479, 20)], 160862), Some(0));
+        // Tuning beam 47 (a crest): the plane cuts the road near both ends and runs through the
+        // slab's upright faces between, holding more points than the road; the crest's middle
+        // lies flat above it. The tracked crest leaves nothing flat above and holds 72 % as
+        // much; the parabola, grown partly onto the faces, leaves a flat 22 % of what it leaves
+        // above. The tracked profile is taken.
+        let plane = c(68976, 6252, 4558);
+        assert_eq!(choose(&plane, &[c(49960, 15, 2), c(71785, 2004, 450)], 150301), Some(0));
+        // Tuning beam 42 (georeferenced, a level road): the top plane is tilted through the road
+        // and the underside and leaves a flat surface above it; a ragged tracked profile
+        // leaves less, but most of what it leaves above is flat (73 %): not taken.
+        assert_eq!(choose(&c(73756, 13473, 11716), &[c(44281, 773, 563)], 160317), None);
+        // A crest whose plane touches the crest's top leaves nothing above it: the profile holds
+        // twice as much (tuning beam 14); and a sag's ends above the plane (tuning beam 16).
+        assert_eq!(choose(&c(25925, 0, 0), &[c(52312, 0, 0), c(52315, 0, 0)], 142854), Some(1));
+        assert_eq!(choose(&c(40438, 40849, 40381), &[c(80575, 0, 0), c(80576, 0, 0)], 162350), Some(1));
+        // A profile tracked down to a soffit leaves the deck above it (tuning suspension 5).
+        assert_eq!(choose(&c(145282, 1076, 5), &[c(75028, 73503, 71193), c(146599, 1209, 12)], 159164), None);
     }
 
     #[test]
