@@ -59,7 +59,8 @@ pub struct PlaneModel {
     /// (class, planes found), in [`PLANAR`] order, for the report.
     pub counts: Vec<(Label, usize)>,
     /// The deck top: the highest near-horizontal deck plane holding at least `deck_top_share`
-    /// of the deck's sample.
+    /// of the deck's sample, or, where that one leaves a flat surface of the deck above it, a
+    /// higher horizontal deck plane that does not ([`crate::segment3d::refine::road::higher_top`]).
     pub top: Option<Plane>,
     /// The road's profile where the road is not the top plane (`refine.road_profile`,
     /// [`RoadProfile`]).
@@ -131,11 +132,28 @@ impl PlaneModel {
         let deck_cells: FastSet<(i64, i64)> = labels.iter().enumerate().filter(|(_, &l)| l == DECK).map(|(i, _)| grid.key(points[i])).collect();
         let deck_planes = planes.get(&DECK).map(|v| v.as_slice()).unwrap_or(&[]);
         let sample_n = class_size[DECK.index()].min(p.plane_sample_points).max(1);
+        let horizontal = |pl: &&Plane| pl.n.dot(up).abs() >= ctx.cos_h;
         let top = deck_planes
             .iter()
-            .filter(|pl| pl.n.dot(up).abs() >= ctx.cos_h && pl.support as f32 >= p.deck_top_share * sample_n as f32)
-            .max_by(|a, b| a.height.total_cmp(&b.height))
-            .cloned();
+            .filter(horizontal)
+            .filter(|pl| pl.support as f32 >= p.deck_top_share * sample_n as f32)
+            .max_by(|a, b| a.height.total_cmp(&b.height));
+        // The top must be the deck's top: where it leaves a flat surface of deck above it (a
+        // plane through the road and the slab's underside between the girders, 0.3 m below:
+        // tuning beam 42, where the road was seen in patches, each under `deck_top_share`), a
+        // higher horizontal plane that is the road's takes its place ([`road::higher_top`]).
+        let top = top.map(|t| {
+            let sample = crate::segment3d::refine::road::deck_sample(labels);
+            let about = |pl: &Plane| crate::segment3d::refine::road::counts_about(ctx, labels, &sample, |q| height_at(pl, q, up));
+            let at_top = about(t);
+            let higher: Vec<&Plane> = deck_planes.iter().filter(horizontal).filter(|pl| pl.height > t.height).collect();
+            if higher.is_empty() || !crate::segment3d::refine::road::leaves_flat_above(&at_top, sample.len()) {
+                return t;
+            }
+            let counts: Vec<_> = higher.iter().map(|pl| about(pl)).collect();
+            crate::segment3d::refine::road::higher_top(&at_top, &counts, sample.len()).map_or(t, |k| higher[k])
+        });
+        let top = top.cloned();
         let profile = top.as_ref().filter(|_| p.road_profile).and_then(|t| RoadProfile::fit(ctx, labels, t, p.road_bin));
         let road = Road { top: top.as_ref(), profile: profile.as_ref(), grid, up };
         let tol = ctx.tol;

@@ -85,10 +85,63 @@ const FLAT_CHECKED: usize = 4000;
 
 /// The sampled deck points on a candidate road, above it, and of those above, on a flat
 /// surface (counted on a subsample, scaled back).
-struct Counts {
+pub(crate) struct Counts {
     on: usize,
     above: usize,
     flat: usize,
+}
+
+/// The deck points of `labels` the road's evidence is counted on: every n-th, at most
+/// [`SAMPLE_POINTS`].
+pub(crate) fn deck_sample(labels: &[Label]) -> Vec<u32> {
+    let deck: Vec<u32> = (0..labels.len() as u32).filter(|&i| labels[i as usize] == DECK).collect();
+    let stride = deck.len().div_ceil(SAMPLE_POINTS).max(1);
+    deck.into_iter().step_by(stride).collect()
+}
+
+/// [`Counts`] of the deck points `sample` about the road surface of height `road(q)`: on it
+/// (within the inlier distance), above it, and of those above, on a flat surface (the
+/// least-squares plane of a point's `reexamine_k` nearest deck points within the horizontal
+/// tolerance of level).
+pub(crate) fn counts_about(ctx: &Context, labels: &[Label], sample: &[u32], road: impl Fn(Vec3) -> f32) -> Counts {
+    let (up, band) = (ctx.up, ctx.inlier);
+    let (mut on, mut above) = (0usize, Vec::new());
+    for &i in sample {
+        let q = ctx.points[i as usize];
+        let dh = q.dot(up) - road(q);
+        on += (dh.abs() <= band) as usize;
+        if dh > band {
+            above.push(i);
+        }
+    }
+    let step = above.len().div_ceil(FLAT_CHECKED).max(1);
+    let checked: Vec<u32> = above.iter().step_by(step).copied().collect();
+    let flat = ctx.local_normals(&checked, |j| labels[j as usize] == DECK, |n: Vec3| n.dot(up).abs() >= ctx.cos_h).iter().filter(|&&f| f).count() * step;
+    Counts { on, above: above.len(), flat }
+}
+
+/// Whether a road surface with counts `c` over a sample of `n` deck points leaves a flat
+/// surface of [`PLANE_FLAT_SHARE`] of the deck above it: it is not the deck's top everywhere.
+pub(crate) fn leaves_flat_above(c: &Counts, n: usize) -> bool {
+    c.flat >= (PLANE_FLAT_SHARE * n as f32) as usize
+}
+
+/// The deck top below a road (`top`'s counts are `at_top`): where `top` leaves a flat surface
+/// of [`PLANE_FLAT_SHARE`] of the deck above it, the higher horizontal plane of `higher` (their
+/// counts) that leaves at most a quarter of that and no more of the deck above it than `top`
+/// does or [`MAX_ABOVE_SHARE`], holding at least half as much on its height; of those, the one
+/// leaving the least flat deck above. `None`: `top` stays.
+pub(crate) fn higher_top(at_top: &Counts, higher: &[Counts], n: usize) -> Option<usize> {
+    let share = |s: f32| (s * n as f32) as usize;
+    if !leaves_flat_above(at_top, n) {
+        return None;
+    }
+    (0..higher.len())
+        .filter(|&k| {
+            let c = &higher[k];
+            4 * c.flat <= at_top.flat && 2 * c.on >= at_top.on && c.above <= at_top.above.max(share(MAX_ABOVE_SHARE))
+        })
+        .min_by(|&a, &b| higher[a].flat.cmp(&higher[b].flat).then(higher[b].on.cmp(&higher[a].on)))
 }
 
 /// Fitted bins the prediction's line is fitted to (the last ones, within [`PREDICT_REACH`]
@@ -126,8 +179,7 @@ impl RoadProfile {
         if deck.len() < 100 || bin <= 0.0 {
             return None;
         }
-        let stride = deck.len().div_ceil(SAMPLE_POINTS);
-        let sample_idx: Vec<u32> = deck.iter().step_by(stride).map(|&i| i as u32).collect();
+        let sample_idx = deck_sample(labels);
         let sample: Vec<Vec3> = sample_idx.iter().map(|&i| points[i as usize]).collect();
         let (e1, e2) = crate::geometry::basis(up);
         let flat: Vec<(f64, f64)> = sample.iter().map(|q| (q.dot(e1) as f64, q.dot(e2) as f64)).collect();
@@ -217,21 +269,7 @@ impl RoadProfile {
         //   can hold fewer points than the plane: tuning beam 47).
         // Of those that pass, the one leaving the least flat deck above, then the one holding
         // most on the road.
-        let cos_h = ctx.cos_h;
-        let count = |prof: Option<&RoadProfile>| -> Counts {
-            let (mut on, mut above) = (0usize, Vec::new());
-            for (q, &i) in sample.iter().zip(&sample_idx) {
-                let dh = q.dot(up) - height_at(top, *q, up) - prof.map_or(0.0, |p| p.at(*q));
-                on += (dh.abs() <= band) as usize;
-                if dh > band {
-                    above.push(i);
-                }
-            }
-            let step = above.len().div_ceil(FLAT_CHECKED).max(1);
-            let checked: Vec<u32> = above.iter().step_by(step).copied().collect();
-            let flat = ctx.local_normals(&checked, |j| labels[j as usize] == DECK, |n: Vec3| n.dot(up).abs() >= cos_h).iter().filter(|&&f| f).count() * step;
-            Counts { on, above: above.len(), flat }
-        };
+        let count = |prof: Option<&RoadProfile>| counts_about(ctx, labels, &sample_idx, |q| height_at(top, q, up) + prof.map_or(0.0, |p| p.at(q)));
         let plane = count(None);
         let counts: Vec<Counts> = candidates.iter().map(|c| count(Some(c))).collect();
         choose(&plane, &counts, sample.len()).map(|k| candidates.swap_remove(k))
@@ -257,7 +295,7 @@ impl RoadProfile {
 /// the evidence rule of [`RoadProfile::fit`], over a sample of `n` deck points.
 fn choose(plane: &Counts, cands: &[Counts], n: usize) -> Option<usize> {
     let share = |s: f32| (s * n as f32) as usize;
-    let plane_not_top = plane.flat >= share(PLANE_FLAT_SHARE);
+    let plane_not_top = leaves_flat_above(plane, n);
     let flat_allowed = |c: &Counts| (MAX_FLAT_ABOVE_SHARE * c.above as f32) as usize;
     (0..cands.len())
         .filter(|&k| {
@@ -470,6 +508,21 @@ mod tests {
         assert_eq!(choose(&c(40438, 40849, 40381), &[c(80575, 0, 0), c(80576, 0, 0)], 162350), Some(1));
         // A profile tracked down to a soffit leaves the deck above it (tuning suspension 5).
         assert_eq!(choose(&c(145282, 1076, 5), &[c(75028, 73503, 71193), c(146599, 1209, 12)], 159164), None);
+    }
+
+    #[test]
+    fn a_top_plane_below_a_flat_deck_surface_gives_way_to_the_road_above() {
+        let c = |on, above, flat| Counts { on, above, flat };
+        // Tuning beam 42 (georeferenced, span 35 m): the plane with the most support is tilted
+        // through the road and the slab's underside 0.3 m below and leaves the road flat above
+        // it; the road's own pieces are under `deck_top_share` each. The higher piece leaving
+        // nothing flat above and holding most on its height becomes the top.
+        let top = c(73756, 13473, 11716);
+        assert_eq!(higher_top(&top, &[c(52131, 27, 2), c(52130, 27, 2)], 160317), Some(0));
+        // A higher plane holding little on its height (a parapet's top) does not.
+        assert_eq!(higher_top(&top, &[c(3000, 20, 2)], 160317), None);
+        // A top that leaves no flat surface above it stays, whatever lies higher.
+        assert_eq!(higher_top(&c(79185, 0, 0), &[c(80000, 0, 0)], 156926), None);
     }
 
     #[test]
