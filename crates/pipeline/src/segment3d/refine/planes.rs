@@ -10,7 +10,7 @@ use crate::geometry::spatial::cells::{connected_components, neighbours_26};
 use crate::geometry::{Rng, Vec3};
 use crate::segment3d::refine::context::{Context, DECK, PIER_CAP, PLANAR};
 use crate::segment3d::refine::params::RefineParams;
-use crate::segment3d::refine::road::RoadProfile;
+use crate::segment3d::refine::road::{self, RoadProfile};
 
 pub use crate::segment3d::refine::plane::{dilated, height_at, near_cells, Footprint, Plane};
 
@@ -142,19 +142,23 @@ impl PlaneModel {
         // plane through the road and the slab's underside between the girders, 0.3 m below:
         // tuning beam 42, where the road was seen in patches, each under `deck_top_share`), a
         // higher horizontal plane that is the road's takes its place ([`road::higher_top`]).
+        // The deck sample and the top's counts about it serve the profile's fit too.
         let top = top.map(|t| {
-            let sample = crate::segment3d::refine::road::deck_sample(labels);
-            let about = |pl: &Plane| crate::segment3d::refine::road::counts_about(ctx, labels, &sample, |q| height_at(pl, q, up));
+            let sample = road::deck_sample(labels);
+            let about = |pl: &Plane| road::counts_about(ctx, labels, &sample, |q| height_at(pl, q, up));
             let at_top = about(t);
             let higher: Vec<&Plane> = deck_planes.iter().filter(horizontal).filter(|pl| pl.height > t.height).collect();
-            if higher.is_empty() || !crate::segment3d::refine::road::leaves_flat_above(&at_top, sample.len()) {
-                return t;
+            if higher.is_empty() || !road::leaves_flat_above(&at_top, sample.len()) {
+                return (t, sample, at_top);
             }
-            let counts: Vec<_> = higher.iter().map(|pl| about(pl)).collect();
-            crate::segment3d::refine::road::higher_top(&at_top, &counts, sample.len()).map_or(t, |k| higher[k])
+            let mut counts: Vec<_> = higher.iter().map(|pl| about(pl)).collect();
+            match road::higher_top(&at_top, &counts, sample.len()) {
+                Some(k) => (higher[k], sample, counts.swap_remove(k)),
+                None => (t, sample, at_top),
+            }
         });
-        let top = top.cloned();
-        let profile = top.as_ref().filter(|_| p.road_profile).and_then(|t| RoadProfile::fit(ctx, labels, t, p.road_bin));
+        let profile = top.as_ref().filter(|_| p.road_profile).and_then(|(t, sample, at_top)| RoadProfile::fit_with(ctx, labels, t, p.road_bin, sample, at_top));
+        let top = top.map(|(t, _, _)| t.clone());
         let road = Road { top: top.as_ref(), profile: profile.as_ref(), grid, up };
         let tol = ctx.tol;
         let cap_bottoms: Vec<Plane> = planes

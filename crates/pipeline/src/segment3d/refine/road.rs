@@ -174,12 +174,19 @@ impl RoadProfile {
     /// metres; `None` when the plane is the road everywhere (within `ctx.inlier`) or the deck
     /// is too small to say.
     pub fn fit(ctx: &Context, labels: &[Label], top: &Plane, bin: f32) -> Option<RoadProfile> {
+        let sample = deck_sample(labels);
+        let at_top = counts_about(ctx, labels, &sample, |q| height_at(top, q, ctx.up));
+        Self::fit_with(ctx, labels, top, bin, &sample, &at_top)
+    }
+
+    /// [`RoadProfile::fit`] on the deck sample [`deck_sample`] and the plane's [`Counts`] about
+    /// it (`at_top`), as the plane model has them from choosing the top.
+    pub(crate) fn fit_with(ctx: &Context, labels: &[Label], top: &Plane, bin: f32, sample_idx: &[u32], at_top: &Counts) -> Option<RoadProfile> {
         let (points, up) = (ctx.points, ctx.up);
-        let deck: Vec<usize> = labels.iter().enumerate().filter(|(_, &l)| l == DECK).map(|(i, _)| i).collect();
-        if deck.len() < 100 || bin <= 0.0 {
+        // The sample is every deck point up to SAMPLE_POINTS, so this is the deck's size.
+        if sample_idx.len() < 100 || bin <= 0.0 {
             return None;
         }
-        let sample_idx = deck_sample(labels);
         let sample: Vec<Vec3> = sample_idx.iter().map(|&i| points[i as usize]).collect();
         let (e1, e2) = crate::geometry::basis(up);
         let flat: Vec<(f64, f64)> = sample.iter().map(|q| (q.dot(e1) as f64, q.dot(e2) as f64)).collect();
@@ -269,10 +276,8 @@ impl RoadProfile {
         //   can hold fewer points than the plane: tuning beam 47).
         // Of those that pass, the one leaving the least flat deck above, then the one holding
         // most on the road.
-        let count = |prof: Option<&RoadProfile>| counts_about(ctx, labels, &sample_idx, |q| height_at(top, q, up) + prof.map_or(0.0, |p| p.at(q)));
-        let plane = count(None);
-        let counts: Vec<Counts> = candidates.iter().map(|c| count(Some(c))).collect();
-        choose(&plane, &counts, sample.len()).map(|k| candidates.swap_remove(k))
+        let counts: Vec<Counts> = candidates.iter().map(|c| counts_about(ctx, labels, sample_idx, |q| height_at(top, q, up) + c.at(q))).collect();
+        choose(at_top, &counts, sample.len()).map(|k| candidates.swap_remove(k))
     }
 
     /// The correction at `q`: linear between bin centres, the end bins' values beyond.
