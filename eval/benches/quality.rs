@@ -10,6 +10,10 @@
 //!
 //! `cargo bench -p bridgeseg-eval --bench quality -- [points] [--set tuning|report] [--prompt full|clicks|bled] [--passes] [--no-stress] [--no-ablation] [--params FILE] [--only "beam 14,beam 16"]`
 //!
+//! For looking into one scan (with `--only`): `QUALITY_DUMP=DIR` writes each scan's points with
+//! their true, voted and refined labels ([`dump`]) and its views' masks and pixel-to-point maps
+//! ([`dump_views`]); `QUALITY_CUMULATIVE=1` prints what each refinement pass adds ([`cumulative`]).
+//!
 //! The scans are listed in eval/suite.json: a tuning set (change rules while looking at it)
 //! and a report set (run only to report).
 
@@ -103,6 +107,9 @@ impl Case {
     }
 }
 
+/// The scan being run, for `QUALITY_DUMP` ([`dump`]).
+static DUMP_NAME: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+
 const CLASS_NAMES: [&str; 9] = ["other", "deck", "parapet", "pier", "pier_cap", "tower", "cable", "suspender", "light"];
 
 fn main() {
@@ -155,6 +162,7 @@ fn main() {
     let mut pass_secs: Vec<f64> = vec![0.0; pipeline::segment3d::refine::PASSES.len()];
     for case in &suite {
         let t = std::time::Instant::now();
+        *DUMP_NAME.lock().expect("name") = Some(case.name());
         let cloud = generate(&case.synth(points), &Silent);
         let truth = cloud.labels_from("label").expect("labelled");
         let (voted, refined, views, masks, mv, none, voted_labels, refined_labels) = run(&cloud, &truth, &params);
@@ -181,6 +189,12 @@ fn main() {
             println!("|  | classes voted->refined: {} |", per_class.join(", "));
             println!("|  | voted errors: {} |", confusions(&voted_labels, &truth).join("; "));
             println!("|  | refined errors: {} |", confusions(&refined_labels, &truth).join("; "));
+        }
+        if let Some(dir) = std::env::var_os("QUALITY_DUMP") {
+            dump(std::path::Path::new(&dir), &name, &cloud.points, &truth, &voted_labels, &refined_labels);
+        }
+        if std::env::var_os("QUALITY_CUMULATIVE").is_some() {
+            cumulative(&cloud.points, &truth, &voted_labels, &mv, &params);
         }
         if passes_on {
             let t = std::time::Instant::now();
@@ -349,6 +363,9 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], p
     };
     let seg = BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
+    if let (Some(dir), Some(name)) = (std::env::var_os("QUALITY_DUMP"), DUMP_NAME.lock().expect("name").clone()) {
+        dump_views(std::path::Path::new(&dir), &name, &mv, &prompt, &out.masks);
+    }
     (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none, out.voted, out.labels)
 }
 
@@ -378,6 +395,79 @@ fn confusions(pred: &[pipeline::labels::Label], truth: &[pipeline::labels::Label
         out.push(format!("{}: {}; from {}", CLASS_NAMES[c], to.join(", "), from.join(", ")));
     }
     out
+}
+
+/// `QUALITY_DUMP=DIR`: each scan's points and labels in `DIR/<scan name>.bin`, for reading
+/// with numpy: records of x, y, z (f32, local frame) then truth, voted, refined (u8 label ids),
+/// little-endian, no header (`np.fromfile(f, dtype=[("xyz", "<f4", 3), ("t", "u1"), ("v",
+/// "u1"), ("r", "u1")])`).
+fn dump(
+    dir: &std::path::Path,
+    name: &str,
+    points: &[pipeline::geometry::Vec3],
+    truth: &[pipeline::labels::Label],
+    voted: &[pipeline::labels::Label],
+    refined: &[pipeline::labels::Label],
+) {
+    let mut out = Vec::with_capacity(points.len() * 15);
+    for i in 0..points.len() {
+        for c in points[i].to_array() {
+            out.extend_from_slice(&c.to_le_bytes());
+        }
+        out.extend_from_slice(&[truth[i].id(), voted[i].id(), refined[i].id()]);
+    }
+    std::fs::create_dir_all(dir).expect("QUALITY_DUMP directory");
+    std::fs::write(dir.join(format!("{}.bin", name.replace(' ', "_"))), out).expect("QUALITY_DUMP write");
+}
+
+/// `QUALITY_DUMP=DIR`: each scan's views in `DIR/<scan name>.views.bin`: the view count (u32),
+/// then per view its width and height (u32), its mask (u8 label ids, 255 unannotated: view 0's
+/// prompt as given, before `prompt_grow`; the other views' predictions) and the front-most
+/// point of each pixel (i32, -1: none; indexes the `.bin` records), little-endian.
+fn dump_views(dir: &std::path::Path, name: &str, mv: &pipeline::run::Multiview, prompt: &Mask, masks: &[Mask]) {
+    let mut b = (mv.views.len() as u32).to_le_bytes().to_vec();
+    for (k, v) in mv.views.iter().enumerate() {
+        let m = if k == 0 { prompt } else { &masks[k] };
+        b.extend_from_slice(&v.width.to_le_bytes());
+        b.extend_from_slice(&v.height.to_le_bytes());
+        b.extend(m.data.iter().map(|l| l.id()));
+        b.extend(v.index.iter().flat_map(|i| i.to_le_bytes()));
+    }
+    std::fs::create_dir_all(dir).expect("QUALITY_DUMP directory");
+    std::fs::write(dir.join(format!("{}.views.bin", name.replace(' ', "_"))), b).expect("QUALITY_DUMP write");
+}
+
+/// `QUALITY_CUMULATIVE=1`: refinement of the voted labels with the passes switched on one at a
+/// time, in their order (the parameters' `refine.off` still apply): the mean IoU after each and
+/// the three largest moves it adds, "true class: from -> to points". Where toggling one pass
+/// shows nothing because a later one would do the same, this shows which pass moved the points.
+fn cumulative(
+    points: &[pipeline::geometry::Vec3],
+    truth: &[pipeline::labels::Label],
+    voted: &[pipeline::labels::Label],
+    mv: &pipeline::run::Multiview,
+    params: &Params,
+) {
+    use pipeline::segment3d::refine::PASSES;
+    let mut before = voted.to_vec();
+    for k in 1..=PASSES.len() {
+        let mut rp = params.refine.clone();
+        rp.off.extend(PASSES[k..].iter().map(|s| s.to_string()));
+        let mut l = voted.to_vec();
+        pipeline::segment3d::refine::refine(points, &mut l, mv.frame.up, mv.voxel_size, &rp);
+        let mut moves: std::collections::BTreeMap<(u8, u8, u8), u64> = Default::default();
+        for ((&t, &a), &b) in truth.iter().zip(&before).zip(&l) {
+            if a != b {
+                *moves.entry((t.id().min(8), a.id().min(8), b.id().min(8))).or_default() += 1;
+            }
+        }
+        let mut moves: Vec<((u8, u8, u8), u64)> = moves.into_iter().collect();
+        moves.sort_by_key(|m| std::cmp::Reverse(m.1));
+        let name = |c: u8| CLASS_NAMES[c as usize];
+        let top: Vec<String> = moves.iter().take(3).map(|&((t, a, b), n)| format!("{}: {} -> {} {n}", name(t), name(a), name(b))).collect();
+        println!("|  | up to {}: {:.2}; {} |", PASSES[k - 1], evaluate(&l, truth).mean_iou * 100.0, top.join(", "));
+        before = l;
+    }
 }
 
 /// Votes -> labels under `rule`, then propagation and refinement with `params`.

@@ -49,6 +49,17 @@ pub struct BuiltinParams {
     /// 0.1 since 2026-12-17, chosen on the tuning set from 0.05 / 0.1 / 0.15 / 0.25 (the old
     /// default); docs/quality.md, "2026-12-17 (seventh)".
     pub secondary_weight: f32,
+    /// ... and, per class, at most this share of the pixels the annotations give that class
+    /// (`None`: no such cap). `secondary_weight` alone caps every class at the same count, so
+    /// a class the annotation shows in a few hundred pixels (a pier cap, or any class of a
+    /// prompt of clicks) trained on as many predicted pixels as annotated ones, and a
+    /// prediction's error on it compounded around the ring: on tuning beam 43 with clicks the
+    /// abutment's face, predicted pier cap in 54 pixels of view 1, was pier cap in 1 803 of
+    /// view 5 and 3 803 of view 13, and the caps fell to 27 %. Half: the chain still carries a
+    /// small class to the parts of it the annotation did not show, at half the annotation's
+    /// weight. Chosen on the tuning set from 0.25 / 0.5 / 0.75 / 1 (docs/quality.md,
+    /// "2026-12-18 (seventh)").
+    pub secondary_class_share: Option<f32>,
     /// Random features tried per split.
     pub features_per_split: usize,
     /// Edge-aware majority filter: window radius in pixels (0: off).
@@ -73,6 +84,9 @@ impl BuiltinParams {
         check_count("builtin.min_leaf", b.min_leaf, 1, 100_000)?;
         check_count("builtin.samples_per_class", b.samples_per_class, 1, 100_000)?;
         check_range("builtin.secondary_weight", b.secondary_weight, 0.0, 10.0)?;
+        if let Some(share) = b.secondary_class_share {
+            check_range("builtin.secondary_class_share", share, 0.0, 100.0)?;
+        }
         check_count("builtin.oversample_to", b.oversample_to, 0, 100_000)?;
         // More random features than the segmenter has would only repeat the same ones.
         check_count("builtin.features_per_split", b.features_per_split, 1, N_FEATURES + 3)?;
@@ -92,6 +106,7 @@ impl Default for BuiltinParams {
             samples_per_class: 4000,
             oversample_to: 0,
             secondary_weight: 0.1,
+            secondary_class_share: Some(0.5),
             features_per_split: 5,
             smooth_radius: 2,
             smooth_depth_rel: 0.02,
@@ -165,21 +180,12 @@ impl BuiltinSegmenter {
         let mut y = Vec::new();
         let mut f = vec![0f32; nf];
         for (ci, &c) in classes.iter().enumerate() {
-            for (pi, by_class) in lists.iter().enumerate() {
-                let list = &by_class[c.index()];
+            let sizes: Vec<(usize, bool)> = lists.iter().zip(prompts).map(|(l, pr)| (l[c.index()].len(), pr.annotated)).collect();
+            for (pi, (take, n_out)) in class_samples(&sizes, &self.params).into_iter().enumerate() {
+                let list = &lists[pi][c.index()];
                 if list.is_empty() {
                     continue;
                 }
-                // Annotations get the full budget; predictions a smaller share, so their errors
-                // do not compound around the ring.
-                let budget = if prompts[pi].annotated {
-                    self.params.samples_per_class
-                } else {
-                    (self.params.samples_per_class as f32 * self.params.secondary_weight) as usize
-                };
-                let take = list.len().min(budget.max(1));
-                // A sparsely annotated class is repeated (annotations only; see oversample_to).
-                let n_out = if prompts[pi].annotated { take.max(self.params.oversample_to.min(budget)) } else { take };
                 // Deterministic stride subsample with a random phase.
                 let stride = list.len() as f64 / take as f64;
                 let phase = rng.f64() * stride;
@@ -217,6 +223,31 @@ impl BuiltinSegmenter {
             }
         }
     }
+}
+
+/// How many training samples one class takes from each prompt, and how many it emits (with
+/// repetition), given per prompt the class's pixel count and whether the prompt is an
+/// annotation (`sizes`). Annotations get `samples_per_class` each; predicted masks get
+/// `samples_per_class * secondary_weight` and at most `secondary_class_share` of what the
+/// annotations give the class, so their errors do not compound around the ring. A prompt that
+/// has the class gives at least one sample.
+fn class_samples(sizes: &[(usize, bool)], p: &BuiltinParams) -> Vec<(usize, usize)> {
+    let annotated: usize = sizes.iter().filter(|s| s.1).map(|&(n, _)| n.min(p.samples_per_class.max(1))).sum();
+    sizes
+        .iter()
+        .map(|&(n, is_annotation)| {
+            let budget = if is_annotation {
+                p.samples_per_class
+            } else {
+                let b = (p.samples_per_class as f32 * p.secondary_weight) as usize;
+                p.secondary_class_share.map_or(b, |share| b.min((share * annotated as f32) as usize))
+            };
+            let take = n.min(budget.max(1));
+            // A sparsely annotated class is repeated (annotations only; see oversample_to).
+            let n_out = if is_annotation { take.max(p.oversample_to.min(budget)) } else { take };
+            (take, n_out)
+        })
+        .collect()
 }
 
 /// One node of a tree: inner (feature, threshold, children) or leaf (class distribution).
@@ -552,6 +583,26 @@ impl Segmenter for BuiltinSegmenter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_prediction_teaches_a_small_class_at_most_half_as_much_as_the_annotation() {
+        let p = BuiltinParams::default();
+        // (class pixels, is an annotation): the annotation and one predicted mask.
+        // A pier cap the annotation shows in 262 pixels and the prediction in 1 300: the
+        // prediction gives 131, not the 400 of `secondary_weight` alone.
+        assert_eq!(class_samples(&[(262, true), (1300, false)], &p), vec![(262, 262), (131, 131)]);
+        let uncapped = BuiltinParams { secondary_class_share: None, ..p.clone() };
+        assert_eq!(class_samples(&[(262, true), (1300, false)], &uncapped), vec![(262, 262), (400, 400)]);
+        // A large class keeps the tenth of `secondary_weight`.
+        assert_eq!(class_samples(&[(90_000, true), (50_000, false)], &p), vec![(4000, 4000), (400, 400)]);
+        // Several annotated views add up; a prompt without the class gives nothing more than
+        // the one sample every listed prompt gives (the caller skips empty lists).
+        assert_eq!(class_samples(&[(100, true), (60, true), (500, false), (0, false)], &p), vec![(100, 100), (60, 60), (80, 80), (0, 0)]);
+        // Repetition (`oversample_to`) is for annotations only and is not counted as annotated
+        // pixels for the cap.
+        let rep = BuiltinParams { oversample_to: 1000, ..p.clone() };
+        assert_eq!(class_samples(&[(26, true), (300, false)], &rep), vec![(26, 1000), (13, 13)]);
+    }
 
     /// The sums of the trees as grown, walked one sample at a time (the layout before the
     /// forest was flattened).
