@@ -230,7 +230,7 @@ mod unusual_tests {
     use crate::geometry::Vec3;
     use crate::labels::Label;
     use crate::segment3d::refine::context::{DECK, PIER, PIER_CAP};
-    use crate::segment3d::refine::tests::patch;
+    use crate::segment3d::refine::tests::{only, patch};
     use crate::segment3d::refine::{refine, RefineParams};
 
     /// Road at z 2 (40 x 8 m, pier line at x 20) over five girders whose underside is at z 1
@@ -286,6 +286,55 @@ mod unusual_tests {
         }
         add(&mut pts, &mut lab, pier, PIER);
         (pts, lab)
+    }
+
+    #[test]
+    fn on_a_grade_a_soffit_is_as_deep_as_it_is_below_the_road_over_it() {
+        // A slab on a 4 % grade: road z = 6 - 0.04 x (60 x 8 m), its soffit 0.8 m below it,
+        // seen only over x 40..60 (the rest hidden), a cap under the soffit at x 49..51 (0.9 m
+        // deep) on a pier; correctly labelled. The soffit strip's mean height is the road's at
+        // x 50 less 0.8, 1.6 m below the road's mean (at x 30): measured against that mean, a
+        // bottom 1.6 m below the road would cut through the cap, whose upper half would be
+        // re-examined as cap above the deck's bottom.
+        let s = 0.1;
+        let road = |x: f32| 6.0 - 0.04 * x;
+        let (mut pts, mut lab) = (Vec::new(), Vec::new());
+        let add = |pts: &mut Vec<Vec3>, lab: &mut Vec<Label>, new: Vec<Vec3>, c: Label| {
+            lab.extend(std::iter::repeat_n(c, new.len()));
+            pts.extend(new);
+        };
+        let deck: Vec<Vec3> = (0..600)
+            .flat_map(|i| (0..80).map(move |j| (i as f32 * s, -4.0 + j as f32 * s)))
+            .flat_map(|(x, y)| {
+                let under = (40.0..=60.0).contains(&x) && !(49.0..=51.0).contains(&x);
+                let mut v = vec![Vec3::new(x, y, road(x))];
+                if under {
+                    v.push(Vec3::new(x, y, road(x) - 0.8));
+                }
+                v
+            })
+            .collect();
+        add(&mut pts, &mut lab, deck, DECK);
+        let top = road(50.0) - 0.8;
+        let mut cap = Vec::new();
+        for x in [49.0f32, 51.0] {
+            patch(&mut cap, Vec3::new(x, -3.5, top - 0.9), Vec3::Y * s, Vec3::Z * s, 71, 9);
+        }
+        for y in [-3.5f32, 3.5] {
+            patch(&mut cap, Vec3::new(49.0 + s, y, top - 0.9), Vec3::X * s, Vec3::Z * s, 19, 9);
+        }
+        patch(&mut cap, Vec3::new(49.0 + s, -3.5 + s, top - 0.9), Vec3::X * s, Vec3::Y * s, 19, 69);
+        let n_cap = cap.len();
+        add(&mut pts, &mut lab, cap, PIER_CAP);
+        let mut pier = Vec::new();
+        for x in [49.6f32, 50.4] {
+            patch(&mut pier, Vec3::new(x, -2.5, 0.0), Vec3::Y * s, Vec3::Z * s, 51, (10.0 * (top - 0.9)) as usize);
+        }
+        add(&mut pts, &mut lab, pier, PIER);
+        let truth = lab.clone();
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &only("deck_bottom"));
+        let moved = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        assert_eq!(moved, 0, "{n_cap} cap points; {rep:?}");
     }
 
     #[test]

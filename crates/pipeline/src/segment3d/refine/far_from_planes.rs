@@ -29,8 +29,8 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
             continue;
         }
         let q = ctx.points[i];
-        let Some((dist, pl)) = model.nearest(l, q) else { continue };
-        if l == PARAPET && model.is_road_level(ctx, dist, pl) {
+        let Some((dist, k)) = model.nearest_index(l, q) else { continue };
+        if l == PARAPET && model.is_road_level(ctx, dist, k) {
             continue;
         }
         if dist > limit {

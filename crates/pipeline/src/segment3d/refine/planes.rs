@@ -8,7 +8,7 @@ use crate::labels::Label;
 
 use crate::geometry::spatial::cells::{connected_components, neighbours_26};
 use crate::geometry::{Rng, Vec3};
-use crate::segment3d::refine::context::{Context, DECK, PIER_CAP, PLANAR};
+use crate::segment3d::refine::context::{Context, DECK, PARAPET, PIER_CAP, PLANAR};
 use crate::segment3d::refine::params::RefineParams;
 use crate::segment3d::refine::road::{self, RoadProfile};
 
@@ -28,16 +28,17 @@ impl Road<'_> {
         self.top.map(|t| height_at(t, q, self.up) + self.profile.map_or(0.0, |p| p.at(q)))
     }
 
-    /// The road's mean height over the footprint of plane `pl` (the top's mean height when the
-    /// road is one plane).
+    /// The road's mean height over the footprint of plane `pl` (the top's mean height for a
+    /// plane without cells). Over the plane's own cells, not the top's mean: on a grade the
+    /// top is tilted, and its mean height is the road's at mid-bridge only (tuning beam 46, a
+    /// 4 % grade: a soffit 0.83 m below the road near one end was 3.2 m below the top's mean,
+    /// taken for the deck's bottom under the caps, and the caps above it were re-examined).
     fn over(&self, pl: &Plane) -> Option<f32> {
         let t = self.top?;
-        match self.profile {
-            Some(_) if !pl.cells.is_empty() => {
-                Some(pl.cells.iter().map(|&c| self.at(self.grid.centre(c)).unwrap_or(t.height)).sum::<f32>() / pl.cells.len() as f32)
-            }
-            _ => Some(t.height),
+        if pl.cells.is_empty() {
+            return Some(t.height);
         }
+        Some(pl.cells.iter().map(|&c| self.at(self.grid.centre(c)).unwrap_or(t.height)).sum::<f32>() / pl.cells.len() as f32)
     }
 
     /// The height over `q` of the bottom `b` taken as a surface parallel to the road through
@@ -71,6 +72,8 @@ pub struct PlaneModel {
     deck_bottoms: Vec<(Plane, Option<f32>)>,
     /// Footprint cell -> the bottoms whose cells are within one cell of it.
     bottoms_near: FastMap<(i64, i64), Vec<usize>>,
+    /// Per parapet plane (as in `planes`): horizontal at the road's height over it.
+    road_level_parapet: Vec<bool>,
     /// Footprint cells holding a deck point.
     deck_cells: FastSet<(i64, i64)>,
     /// The footprint grid.
@@ -255,7 +258,13 @@ impl PlaneModel {
                 .collect();
             robust_spread(dh).map_or(ctx.tol, |s| s.max(p.road_tol_floor).min(ctx.tol))
         });
-        PlaneModel { planes, counts, top, profile, cap_bottoms, deck_bottoms, bottoms_near, deck_cells, grid, road_tol, up }
+        let road_level_parapet = planes
+            .get(&PARAPET)
+            .map_or(&[][..], |v| v.as_slice())
+            .iter()
+            .map(|pl| road.over(pl).is_some_and(|road_h| pl.n.dot(up).abs() >= ctx.cos_h && (pl.height - road_h).abs() <= road_tol.min(2.0 * ctx.inlier)))
+            .collect();
+        PlaneModel { planes, counts, top, profile, cap_bottoms, deck_bottoms, bottoms_near, road_level_parapet, deck_cells, grid, road_tol, up }
     }
 
     /// Whether the footprint cell of `q` or one of its 8 neighbours holds a deck point.
@@ -285,9 +294,10 @@ impl PlaneModel {
         near.iter().map(|&k| road.parallel_at(&self.deck_bottoms[k].0, self.deck_bottoms[k].1, q)).min_by(|a, b| a.total_cmp(b))
     }
 
-    /// The plane of class `l` nearest to `q` and its distance, when the class has planes.
-    pub fn nearest(&self, l: Label, q: Vec3) -> Option<(f32, &Plane)> {
-        self.planes.get(&l)?.iter().map(|pl| ((pl.n.dot(q) - pl.d).abs(), pl)).min_by(|a, b| a.0.total_cmp(&b.0))
+    /// The distance from `q` to the nearest plane of class `l` and that plane's index `k` in
+    /// `planes[l]`, when the class has planes.
+    pub fn nearest_index(&self, l: Label, q: Vec3) -> Option<(f32, usize)> {
+        self.planes.get(&l)?.iter().enumerate().map(|(k, pl)| ((pl.n.dot(q) - pl.d).abs(), k)).min_by(|a, b| a.0.total_cmp(&b.0))
     }
 
     /// Whether a parapet point `q` lies on a horizontal parapet plane at the road's height
@@ -302,15 +312,15 @@ impl PlaneModel {
     /// 92.5 -> 96.1 %), beam 12 97.91 -> 98.44, beam 16 95.54 -> 96.34, cable-stayed 2 93.12 ->
     /// 93.38; no scan lower.
     pub fn on_road_level_parapet_plane(&self, ctx: &Context, q: Vec3) -> bool {
-        self.nearest(crate::segment3d::refine::context::PARAPET, q).is_some_and(|(dist, pl)| self.is_road_level(ctx, dist, pl))
+        self.nearest_index(PARAPET, q).is_some_and(|(dist, k)| self.is_road_level(ctx, dist, k))
     }
 
-    /// Whether a point at `dist` from its nearest parapet plane `pl` lies on it and `pl` is
-    /// horizontal at the road's height (see [`PlaneModel::on_road_level_parapet_plane`]).
-    pub fn is_road_level(&self, ctx: &Context, dist: f32, pl: &Plane) -> bool {
-        self.road().over(pl).is_some_and(|road_h| {
-            dist <= ctx.inlier && pl.n.dot(self.up).abs() >= ctx.cos_h && (pl.height - road_h).abs() <= self.road_tol.min(2.0 * ctx.inlier)
-        })
+    /// Whether a point at `dist` from its nearest parapet plane, `planes[PARAPET][k]`, lies on
+    /// it and the plane is horizontal at the road's height over it (see
+    /// [`PlaneModel::on_road_level_parapet_plane`]; decided once per plane in
+    /// [`PlaneModel::build`]).
+    pub fn is_road_level(&self, ctx: &Context, dist: f32, k: usize) -> bool {
+        dist <= ctx.inlier && self.road_level_parapet[k]
     }
 }
 
