@@ -270,22 +270,30 @@ mod unusual_tests {
             }
             add(&mut pts, &mut lab, g, DECK);
         }
-        let top = bottom(20.0);
-        let mut cap = Vec::new();
-        for x in [19.0f32, 21.0] {
-            patch(&mut cap, Vec3::new(x, -3.5, top - 0.8), Vec3::Y * s, Vec3::Z * s, 71, 8);
-        }
-        for y in [-3.5f32, 3.5] {
-            patch(&mut cap, Vec3::new(19.0 + s, y, top - 0.8), Vec3::X * s, Vec3::Z * s, 19, 8);
-        }
-        patch(&mut cap, Vec3::new(19.0 + s, -3.5 + s, top - 0.8), Vec3::X * s, Vec3::Y * s, 19, 69);
+        let (cap, pier) = cap_on_piers(20.0, bottom(20.0), 8, -4.0);
         add(&mut pts, &mut lab, cap, PIER_CAP);
-        let mut pier = Vec::new();
-        for x in [19.6f32, 20.4] {
-            patch(&mut pier, Vec3::new(x, -2.5, -4.0), Vec3::Y * s, Vec3::Z * s, 51, (10.0 * (top - 0.8 + 4.0)) as usize);
-        }
         add(&mut pts, &mut lab, pier, PIER);
         (pts, lab)
+    }
+
+    /// A cap under a deck at `x` (x ± 1, y ± 3.5 m, `layers` rows of 0.1 m down from `top`;
+    /// its faces and bottom) on two wall piers (x ± 0.4, y ± 2.5) from `ground` up to it.
+    fn cap_on_piers(x: f32, top: f32, layers: usize, ground: f32) -> (Vec<Vec3>, Vec<Vec3>) {
+        let s = 0.1;
+        let bottom = top - s * layers as f32;
+        let mut cap = Vec::new();
+        for xf in [x - 1.0, x + 1.0] {
+            patch(&mut cap, Vec3::new(xf, -3.5, bottom), Vec3::Y * s, Vec3::Z * s, 71, layers);
+        }
+        for y in [-3.5f32, 3.5] {
+            patch(&mut cap, Vec3::new(x - 1.0 + s, y, bottom), Vec3::X * s, Vec3::Z * s, 19, layers);
+        }
+        patch(&mut cap, Vec3::new(x - 1.0 + s, -3.5 + s, bottom), Vec3::X * s, Vec3::Y * s, 19, 69);
+        let mut pier = Vec::new();
+        for xp in [x - 0.4, x + 0.4] {
+            patch(&mut pier, Vec3::new(xp, -2.5, ground), Vec3::Y * s, Vec3::Z * s, 51, (10.0 * (bottom - ground)) as usize);
+        }
+        (cap, pier)
     }
 
     #[test]
@@ -315,21 +323,9 @@ mod unusual_tests {
             })
             .collect();
         add(&mut pts, &mut lab, deck, DECK);
-        let top = road(50.0) - 0.8;
-        let mut cap = Vec::new();
-        for x in [49.0f32, 51.0] {
-            patch(&mut cap, Vec3::new(x, -3.5, top - 0.9), Vec3::Y * s, Vec3::Z * s, 71, 9);
-        }
-        for y in [-3.5f32, 3.5] {
-            patch(&mut cap, Vec3::new(49.0 + s, y, top - 0.9), Vec3::X * s, Vec3::Z * s, 19, 9);
-        }
-        patch(&mut cap, Vec3::new(49.0 + s, -3.5 + s, top - 0.9), Vec3::X * s, Vec3::Y * s, 19, 69);
+        let (cap, pier) = cap_on_piers(50.0, road(50.0) - 0.8, 9, 0.0);
         let n_cap = cap.len();
         add(&mut pts, &mut lab, cap, PIER_CAP);
-        let mut pier = Vec::new();
-        for x in [49.6f32, 50.4] {
-            patch(&mut pier, Vec3::new(x, -2.5, 0.0), Vec3::Y * s, Vec3::Z * s, 51, (10.0 * (top - 0.9)) as usize);
-        }
         add(&mut pts, &mut lab, pier, PIER);
         let truth = lab.clone();
         let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &only("deck_bottom"));
