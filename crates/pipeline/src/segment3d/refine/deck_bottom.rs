@@ -21,8 +21,13 @@
 //! faces, which do not trigger it, and its top face, which would: a deck's underside has air
 //! below it, a cap's top has the cap, so with `underside_over_air` a facing point with cap
 //! points straight below it (as for `bottom_on_plane`) does not count. A haunch deepest over
-//! its cap still counts in the cells beside the cap, whose 8 neighbours cover the cap's.
+//! its cap still counts in the cells beside the cap, whose 8 neighbours cover the cap's. A
+//! cap's *bottom* face voted deck has air below it too; what tells it from a haunch is where
+//! it starts: a haunch leaves the bottom and descends, so with `haunch_from_bottom` a
+//! connected region of such cells counts only when its shallowest underside point lies within
+//! a voxel of the bottom, and a cap's bottom face lies a cap's depth below.
 
+use crate::geometry::spatial::cells::{connected_components, neighbours_8};
 use crate::geometry::spatial::hash::{FastMap, FastSet};
 use crate::labels::Label;
 
@@ -107,12 +112,32 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     let facing = ctx.local_normals(&below, |j| labels[j as usize] == DECK, |n: Vec3| n.dot(up).abs() >= cos);
     let over_cap: Vec<bool> = below.par_iter().zip(&facing).map(|(&i, &f)| f && ctx.p.underside_over_air && cap_straight_below(i)).collect();
     let mut per_cell: FastMap<(i64, i64), usize> = FastMap::default();
-    for ((&i, f), cap) in below.iter().zip(&facing).zip(over_cap) {
+    for ((&i, f), cap) in below.iter().zip(&facing).zip(&over_cap) {
         if *f && !cap {
             *per_cell.entry(model.grid.key(ctx.points[i as usize])).or_default() += 1;
         }
     }
-    let deeper: FastSet<(i64, i64)> = dilated(&per_cell.into_iter().filter(|&(_, n)| n >= UNDERSIDE_MIN_POINTS).map(|(c, _)| c).collect());
+    // A haunch leaves the bottom: its underside starts at the bottom and descends, so the
+    // shallowest facing point of a region of such cells lies within a voxel (the facing
+    // test's own neighbourhood) of the bottom. A cap's bottom face voted deck, with air below
+    // it, faces down too, but a whole cap's depth below the bottom (0.57-1.05 m on tuning
+    // beams 14 and 42, where the pass had stepped aside for it); it is not the deck going deeper.
+    let mut shallowest: FastMap<(i64, i64), f32> = FastMap::default();
+    for ((&i, f), cap) in below.iter().zip(&facing).zip(&over_cap) {
+        if *f && !cap {
+            let q = ctx.points[i as usize];
+            let depth = model.bottom_at(q).map_or(0.0, |b| b - ctx.height(q));
+            let e = shallowest.entry(model.grid.key(q)).or_insert(f32::INFINITY);
+            *e = e.min(depth);
+        }
+    }
+    let cells: Vec<(i64, i64)> = per_cell.into_iter().filter(|&(_, n)| n >= UNDERSIDE_MIN_POINTS).map(|(c, _)| c).collect();
+    let leaving: FastSet<(i64, i64)> = connected_components(&cells, neighbours_8)
+        .into_iter()
+        .filter(|comp| !ctx.p.haunch_from_bottom || comp.iter().any(|c| shallowest[c] <= ctx.voxel))
+        .flatten()
+        .collect();
+    let deeper: FastSet<(i64, i64)> = dilated(&leaving);
     for i in below {
         if deeper.contains(&model.grid.key(ctx.points[i as usize])) {
             rep.bottom_stepped_aside += 1;
@@ -217,9 +242,11 @@ mod tests {
         // voxels) from any cap point not re-examined, becomes other; none stays deck.
         let still_deck = (0..pts.len()).filter(|&i| truth[i] == PIER_CAP && fixed[i] == DECK).count();
         assert!(wrong > 300 && left * 3 < wrong && still_deck == 0, "wrong {wrong} -> {left} ({still_deck} deck): {rep:?}");
-        // Counting the cap's top as an underside steps aside over the whole cap.
+        // Counting the cap's top as an underside steps aside over the whole cap (with
+        // `haunch_from_bottom` off too: the face, 0.1 m under the soffit, is within a voxel of
+        // it, so that check alone is not sure to catch it).
         let mut old = lab.clone();
-        let r = refine(&pts, &mut old, Vec3::Z, 0.1, &RefineParams { underside_over_air: false, ..only("deck_bottom") });
+        let r = refine(&pts, &mut old, Vec3::Z, 0.1, &RefineParams { underside_over_air: false, haunch_from_bottom: false, ..only("deck_bottom") });
         let left_old = old.iter().zip(&truth).filter(|(a, b)| a != b).count();
         assert!(left_old * 2 > wrong && r.bottom_stepped_aside > 0, "wrong {wrong} -> {left_old} without: {r:?}");
     }
@@ -396,5 +423,33 @@ mod unusual_tests {
         let haunch = (0..pts.len()).filter(|&i| truth[i] == DECK && pts[i].z < 0.99).count();
         let lost = (0..pts.len()).filter(|&i| truth[i] == DECK && pts[i].z < 0.99 && lab[i] != DECK).count();
         assert!(haunch > 500 && lost * 50 <= haunch, "{lost} of {haunch} haunch points lost: {r:?}");
+    }
+
+    #[test]
+    fn a_cap_bottom_voted_deck_a_caps_depth_below_the_girders_goes_back_to_the_cap() {
+        // The cap's lower half (its bottom face, with air below it, and the faces above it up
+        // to 0.4 m) voted deck, 0.4-0.8 m under the girders' bottom: it faces down like a
+        // haunch, but starts nowhere near the bottom. With `haunch_from_bottom` off the pass
+        // takes it for the deck going deeper and steps aside.
+        let (pts, truth) = bridge(false);
+        let mut lab = truth.clone();
+        for (i, q) in pts.iter().enumerate() {
+            if truth[i] == PIER_CAP && q.z < 0.6 {
+                lab[i] = DECK;
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let run = |p: &RefineParams| {
+            let mut l = lab.clone();
+            let r = refine(&pts, &mut l, Vec3::Z, 0.1, p);
+            let still_deck = (0..pts.len()).filter(|&i| truth[i] == PIER_CAP && l[i] == DECK).count();
+            (still_deck, r)
+        };
+        // Every one is re-examined, none left deck (those beside the pier's top go to the pier,
+        // the re-examination's nearest labels).
+        let (still_deck, r) = run(&only("deck_bottom"));
+        assert!(wrong > 500 && r.deck_bottom == wrong && r.bottom_stepped_aside == 0 && still_deck == 0, "{wrong} wrong: {r:?}");
+        let (still_deck, r) = run(&RefineParams { haunch_from_bottom: false, ..only("deck_bottom") });
+        assert!(r.bottom_stepped_aside * 2 > wrong && still_deck * 2 > wrong, "without the check, {still_deck} of {wrong} stay deck: {r:?}");
     }
 }

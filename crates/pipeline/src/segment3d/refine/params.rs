@@ -80,6 +80,10 @@ pub struct RefineParams {
     /// undersides with no cap straight below them (a cap's top voted deck is not a deeper
     /// deck); see [`crate::segment3d::refine::deck_bottom`].
     pub underside_over_air: bool,
+    /// ... and only regions of such undersides that leave the bottom: whose shallowest point
+    /// lies within a voxel of it (a haunch starts at the soffit; a cap's bottom face voted
+    /// deck lies a cap's depth below); see [`crate::segment3d::refine::deck_bottom`].
+    pub haunch_from_bottom: bool,
     /// Each RANSAC plane is refitted by least trimmed squares where its piece is one surface
     /// with a few outliers ([`crate::geometry::pca::fit_plane_trimmed`]); off: the plain
     /// least-squares fit of the piece. A kerb's top inside the half-metre band of a 500 m road
@@ -213,6 +217,7 @@ impl Default for RefineParams {
             bottom_by_depth: true,
             bottom_on_plane: true,
             underside_over_air: true,
+            haunch_from_bottom: true,
             plane_trim: true,
             road_profile: true,
             road_bin: 2.0,
