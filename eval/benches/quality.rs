@@ -107,9 +107,6 @@ impl Case {
     }
 }
 
-/// The scan being run, for `QUALITY_DUMP` ([`dump`]).
-static DUMP_NAME: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
-
 const CLASS_NAMES: [&str; 9] = ["other", "deck", "parapet", "pier", "pier_cap", "tower", "cable", "suspender", "light"];
 
 fn main() {
@@ -162,10 +159,9 @@ fn main() {
     let mut pass_secs: Vec<f64> = vec![0.0; pipeline::segment3d::refine::PASSES.len()];
     for case in &suite {
         let t = std::time::Instant::now();
-        *DUMP_NAME.lock().expect("name") = Some(case.name());
         let cloud = generate(&case.synth(points), &Silent);
         let truth = cloud.labels_from("label").expect("labelled");
-        let (voted, refined, views, masks, mv, none, voted_labels, refined_labels) = run(&cloud, &truth, &params);
+        let (voted, refined, views, masks, mv, none, voted_labels, refined_labels) = run(&cloud, &truth, &params, Some(&case.name()));
         let secs = t.elapsed().as_secs_f64();
         let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
         let name = case.name();
@@ -326,7 +322,7 @@ fn main() {
             let idx: Vec<usize> = (0..full.len()).step_by(n).collect();
             let cloud = full.select(&idx);
             let truth = cloud.labels_from("label").expect("labelled");
-            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&cloud, &truth, &params))) {
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&cloud, &truth, &params, None))) {
                 Ok((voted, refined, views, _, _, _, _, _)) => {
                     let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
                     println!(
@@ -347,12 +343,13 @@ fn main() {
 /// The prompt kind of this run (`--prompt`).
 static PROMPT_KIND: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
-/// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement.
+/// Multi-view projection, oracle prompt, builtin 2D inference, voting, refinement; with
+/// `QUALITY_DUMP`, the views of the scan `name` are written ([`dump_views`]).
 /// What one scan's run gives: reports after voting and after refinement, the number of views,
 /// the masks, the views, the share of points no view saw, the voted and the refined labels.
 type RunOutput = (Report, Report, usize, Vec<Mask>, pipeline::run::Multiview, f64, Vec<pipeline::labels::Label>, Vec<pipeline::labels::Label>);
 
-fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], params: &Params) -> RunOutput {
+fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], params: &Params, name: Option<&str>) -> RunOutput {
     let mv = multiview(cloud, params, &Silent).expect("views");
     let full = oracle_mask(&mv.views[0], truth);
     // Full mask; sparse clicks (about 5 % of the annotated pixels); boundaries bled by 3 px.
@@ -363,8 +360,8 @@ fn run(cloud: &pipeline::cloud::PointCloud, truth: &[pipeline::labels::Label], p
     };
     let seg = BuiltinSegmenter::prepare(cloud, &mv.grid, &mv.frame, params.builtin.clone());
     let out = segment(cloud, &mv, &seg, &prompt, params, &|| false, &Silent).expect("segment");
-    if let (Some(dir), Some(name)) = (std::env::var_os("QUALITY_DUMP"), DUMP_NAME.lock().expect("name").clone()) {
-        dump_views(std::path::Path::new(&dir), &name, &mv, &prompt, &out.masks);
+    if let (Some(dir), Some(name)) = (std::env::var_os("QUALITY_DUMP"), name) {
+        dump_views(std::path::Path::new(&dir), name, &mv, &prompt, &out.masks);
     }
     (evaluate(&out.voted, truth), evaluate(&out.labels, truth), mv.views.len(), out.masks, mv, out.coverage.none, out.voted, out.labels)
 }

@@ -56,6 +56,8 @@ pub const CAP_TOP_MAX_DEPTH: f32 = 3.0;
 pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
     let tol = ctx.p.deck_bottom_tol;
     let mut below = Vec::new();
+    // Per point of `below`: how far below the bottom it lies.
+    let mut below_depth = Vec::new();
     let mut on_plane = Vec::new();
     for (i, &l) in labels.iter().enumerate() {
         if (l != DECK && l != PIER_CAP) || props.is_claimed(i as u32) {
@@ -72,6 +74,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
             on_plane.push(i as u32);
         } else if l == DECK && dh < -tol {
             below.push(i as u32);
+            below_depth.push(-dh);
         }
     }
     // Cap points on a bottom: the cap's top face has the cap under it (its bottom face, within
@@ -111,30 +114,23 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     let up = ctx.up;
     let facing = ctx.local_normals(&below, |j| labels[j as usize] == DECK, |n: Vec3| n.dot(up).abs() >= cos);
     let over_cap: Vec<bool> = below.par_iter().zip(&facing).map(|(&i, &f)| f && ctx.p.underside_over_air && cap_straight_below(i)).collect();
-    let mut per_cell: FastMap<(i64, i64), usize> = FastMap::default();
-    for ((&i, f), cap) in below.iter().zip(&facing).zip(&over_cap) {
-        if *f && !cap {
-            *per_cell.entry(model.grid.key(ctx.points[i as usize])).or_default() += 1;
-        }
-    }
+    // Per footprint cell: its facing points, and the shallowest one's depth below the bottom.
     // A haunch leaves the bottom: its underside starts at the bottom and descends, so the
     // shallowest facing point of a region of such cells lies within a voxel (the facing
     // test's own neighbourhood) of the bottom. A cap's bottom face voted deck, with air below
     // it, faces down too, but a whole cap's depth below the bottom (0.57-1.05 m on tuning
     // beams 14 and 42, where the pass had stepped aside for it); it is not the deck going deeper.
-    let mut shallowest: FastMap<(i64, i64), f32> = FastMap::default();
-    for ((&i, f), cap) in below.iter().zip(&facing).zip(&over_cap) {
+    let mut per_cell: FastMap<(i64, i64), (usize, f32)> = FastMap::default();
+    for (((&i, &depth), f), cap) in below.iter().zip(&below_depth).zip(&facing).zip(&over_cap) {
         if *f && !cap {
-            let q = ctx.points[i as usize];
-            let depth = model.bottom_at(q).map_or(0.0, |b| b - ctx.height(q));
-            let e = shallowest.entry(model.grid.key(q)).or_insert(f32::INFINITY);
-            *e = e.min(depth);
+            let e = per_cell.entry(model.grid.key(ctx.points[i as usize])).or_insert((0, f32::INFINITY));
+            *e = (e.0 + 1, e.1.min(depth));
         }
     }
-    let cells: Vec<(i64, i64)> = per_cell.into_iter().filter(|&(_, n)| n >= UNDERSIDE_MIN_POINTS).map(|(c, _)| c).collect();
+    let cells: Vec<(i64, i64)> = per_cell.iter().filter(|(_, &(n, _))| n >= UNDERSIDE_MIN_POINTS).map(|(&c, _)| c).collect();
     let leaving: FastSet<(i64, i64)> = connected_components(&cells, neighbours_8)
         .into_iter()
-        .filter(|comp| !ctx.p.haunch_from_bottom || comp.iter().any(|c| shallowest[c] <= ctx.voxel))
+        .filter(|comp| !ctx.p.haunch_from_bottom || comp.iter().any(|c| per_cell[c].1 <= ctx.voxel))
         .flatten()
         .collect();
     let deeper: FastSet<(i64, i64)> = dilated(&leaving);

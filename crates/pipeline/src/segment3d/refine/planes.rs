@@ -200,7 +200,7 @@ impl PlaneModel {
                 }
                 let near = dilated(&pl.cells);
                 let (mut above, mut below) = (0usize, 0usize);
-                let d = depth(pl);
+                let d = Some(road_h - pl.height);
                 for (i, &l) in labels.iter().enumerate().step_by(7) {
                     if l == DECK && near.contains(&grid.key(points[i])) {
                         let dh = points[i].dot(up) - road.parallel_at(pl, d, points[i]);
