@@ -136,7 +136,7 @@ pub fn multiview(cloud: &PointCloud, params: &Params, progress: &dyn Progress) -
                     .collect();
                 c.camera = frame_tightly(&c.camera, &pts);
             }
-            seen.push(in_view(&grid, &c.camera, &vis));
+            seen.push(in_view(&grid, &c.camera, &vis, vp.coverage_max_m_per_px.unwrap_or(f32::INFINITY)));
         }
         visible.push(vis);
         progress.advance(1);

@@ -156,37 +156,53 @@ impl Coverage {
 }
 
 /// Per voxel of `visible`: seen by the candidate and inside its image.
-pub fn in_view(grid: &VoxelGrid, camera: &Camera, visible: &[bool]) -> Vec<bool> {
+pub fn in_view(grid: &VoxelGrid, camera: &Camera, visible: &[bool], max_m_per_px: f32) -> Vec<u8> {
     let proj = camera.projector();
-    (0..grid.len()).into_par_iter().with_min_len(4096).map(|v| visible[v] && proj.pixel_of(grid.center(v)).is_some()).collect()
-}
-
-/// Coverage gain of a view seeing the voxels `seen`, given how many chosen views already see
-/// each voxel (`count`) and each voxel's weight (its points if a structure voxel, else 0):
-/// a first view counts 1, a second 0.5.
-pub fn gain(seen: &[bool], count: &[u8], weight: &[u32]) -> f64 {
-    seen.par_iter()
+    // A pixel spans depth / focal metres at a point's depth.
+    let limit = max_m_per_px * camera.focal();
+    (0..grid.len())
+        .into_par_iter()
         .with_min_len(4096)
-        .zip(count)
-        .zip(weight)
-        .map(|((&s, &c), &w)| {
-            if !s || w == 0 {
-                0.0
-            } else {
-                match c {
-                    0 => w as f64,
-                    1 => 0.5 * w as f64,
-                    _ => 0.0,
-                }
+        .map(|v| {
+            if !visible[v] {
+                return 0;
+            }
+            match proj.project(grid.center(v)) {
+                Some((u, w, z)) if proj.pixel(u, w).is_some() => sighting(limit / z),
+                _ => 0,
             }
         })
+        .collect()
+}
+
+/// A sighting's worth quantised to a byte (1..=255 for (0, 1]; 0 is "not seen").
+fn sighting(worth: f32) -> u8 {
+    (worth.min(1.0) * 255.0).round().clamp(1.0, 255.0) as u8
+}
+
+/// The coverage a voxel's accumulated sightings are worth (`c`, in units of a full
+/// sighting): the first full sighting counts 1, the second 0.5, later ones nothing.
+fn covered(c: f32) -> f32 {
+    c.min(1.0) + 0.5 * (c - 1.0).clamp(0.0, 1.0)
+}
+
+/// Coverage gain of a view whose sightings are `seen` (per voxel, 0: not seen, 255: seen at
+/// full resolution; [`in_view`]), given the sightings chosen views already add up to per
+/// voxel (`cover`, in full sightings) and each voxel's weight (its points if a structure
+/// voxel, else 0). With full-resolution sightings a first view counts 1, a second 0.5.
+pub fn gain(seen: &[u8], cover: &[f32], weight: &[u32]) -> f64 {
+    seen.par_iter()
+        .with_min_len(4096)
+        .zip(cover)
+        .zip(weight)
+        .map(|((&s, &c), &w)| if s == 0 || w == 0 { 0.0 } else { w as f64 * (covered(c + s as f32 / 255.0) - covered(c)) as f64 })
         .sum()
 }
 
 /// Choose views from `cands` (rates set) by coverage; `seen[i]` is candidate i's in-image
 /// visible voxels, `weight` the structure weight per voxel. Marks `selected`, `consensus` and
 /// `reason`.
-pub fn select_coverage(cands: &mut [Candidate], seen: &[Vec<bool>], weight: &[u32], p: &ViewParams) -> Selection {
+pub fn select_coverage(cands: &mut [Candidate], seen: &[Vec<u8>], weight: &[u32], p: &ViewParams) -> Selection {
     let n = p.candidates;
     let rates: Vec<f64> = cands.iter().map(|c| c.rate).collect();
     // Over the ring candidates (tiles have no rate).
@@ -227,13 +243,11 @@ pub fn select_coverage(cands: &mut [Candidate], seen: &[Vec<bool>], weight: &[u3
     let pool: Vec<usize> = if first_ring.iter().any(|&i| eligible[i]) { first_ring.into_iter().filter(|&i| eligible[i]).collect() } else { first_ring };
     let first = pool.iter().copied().max_by(|&a, &b| score(a).total_cmp(&score(b)).then(b.cmp(&a))).expect("at least one ring candidate");
     let total: f64 = weight.iter().map(|&w| w as f64).sum::<f64>().max(1.0);
-    let mut count = vec![0u8; weight.len()];
+    let mut count = vec![0f32; weight.len()];
     let mut chosen = Vec::new();
-    let add = |i: usize, count: &mut Vec<u8>, chosen: &mut Vec<usize>| {
+    let add = |i: usize, count: &mut Vec<f32>, chosen: &mut Vec<usize>| {
         for (c, &s) in count.iter_mut().zip(&seen[i]) {
-            if s {
-                *c = c.saturating_add(1);
-            }
+            *c += s as f32 / 255.0;
         }
         chosen.push(i);
     };
@@ -335,7 +349,7 @@ mod tests {
         let mut cands: Vec<Candidate> = (0..4).map(|k| cand(k, 0, k, 0.3 + 0.01 * k as f64, 90.0 * k as f32)).collect();
         cands[0].structure_voxels = 3;
         let seen =
-            [[1, 1, 1, 0, 0, 0], [1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 0], [0, 0, 0, 0, 0, 1]].map(|r| r.iter().map(|&x| x == 1).collect::<Vec<bool>>()).to_vec();
+            [[1, 1, 1, 0, 0, 0], [1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 0], [0, 0, 0, 0, 0, 1]].map(|r| r.iter().map(|&x| x * 255).collect::<Vec<u8>>()).to_vec();
         let weight = [10, 10, 10, 10, 10, 0];
         let s = select_coverage(&mut cands, &seen, &weight, &p);
         assert_eq!(s.rule, SelectionRule::Coverage);
@@ -352,6 +366,57 @@ mod tests {
         let mut c2: Vec<Candidate> = (0..4).map(|k| cand(k, 0, k, 0.3 + 0.01 * k as f64, 90.0 * k as f32)).collect();
         c2[0].structure_voxels = 3;
         assert_eq!(select_coverage(&mut c2, &seen, &weight, &ViewParams { max_views: 2, ..p.clone() }).order.len(), 2);
+    }
+
+    #[test]
+    fn a_sighting_is_worth_less_the_coarser_the_view_resolves_it() {
+        // Points along x at depth 10, 20 and 40 m in front of a camera looking down +x: the
+        // camera's focal is 200 px (400 px wide, 90°), so a pixel spans z / 200 m.
+        let pts = [Vec3::new(10.0, 0.0, 0.0), Vec3::new(20.0, 0.0, 0.0), Vec3::new(40.0, 0.0, 0.0), Vec3::new(10.0, 0.0, 100.0)];
+        let grid = VoxelGrid::build(&pts, 0.5);
+        let cam = Camera { position: Vec3::ZERO, target: Vec3::X, up: Vec3::Z, fov_deg: 90.0, width: 400, height: 300 };
+        let worth = |q: Vec3| {
+            let seen = in_view(&grid, &cam, &vec![true; grid.len()], 0.1);
+            seen[(0..grid.len()).find(|&v| grid.center(v).distance(q) < 0.5).expect("voxel")]
+        };
+        // 0.1 m per pixel resolves up to 20 m (20 / 200) in full, 40 m at half (the voxels'
+        // centres lie up to a quarter metre behind the points), and the point above the image
+        // not at all.
+        assert_eq!((worth(pts[0]), worth(pts[3])), (255, 0));
+        assert!(worth(pts[1]) >= 250 && (125..=129).contains(&worth(pts[2])), "{} {}", worth(pts[1]), worth(pts[2]));
+        // Without a limit every sighting counts in full.
+        let all = in_view(&grid, &cam, &vec![true; grid.len()], f32::INFINITY);
+        assert_eq!(all.iter().filter(|&&w| w == 255).count(), 3);
+    }
+
+    #[test]
+    fn close_views_that_resolve_the_bridge_win_over_whole_bridge_views_that_do_not() {
+        // Six voxels of 10 points along a bridge. Ring views 0 and 1 each see all six at a
+        // quarter of the resolution asked for; tiles 2 and 3 each see one half in full.
+        let p = ViewParams { candidates: 2, coverage_min_gain: 0.01, max_views: 3, ..ViewParams::default() };
+        let make = || {
+            let mut c: Vec<Candidate> = (0..2).map(|k| cand(k, 0, k, 0.3, 180.0 * k as f32)).collect();
+            c.extend((0..2).map(|k| Candidate { rate: f64::NAN, ..Candidate::new(2 + k, usize::MAX, k, 0.0, 15.0, camera(), Some([0.0, 1.0])) }));
+            c[0].structure_voxels = 6;
+            c
+        };
+        let weight = [10; 6];
+        let quarter = [64u8; 6].to_vec();
+        let resolved = vec![quarter.clone(), quarter, vec![255, 255, 255, 0, 0, 0], vec![0, 0, 0, 255, 255, 255]];
+        let mut cands = make();
+        let s = select_coverage(&mut cands, &resolved, &weight, &p);
+        // After view 0 the other ring adds a quarter sighting (15 of 60); a tile adds 0.87 of
+        // one on its half (26).
+        assert_eq!(s.order[0], 0);
+        let mut chosen = s.order.clone();
+        chosen.sort();
+        assert_eq!(chosen, vec![0, 2, 3], "{:?}", cands.iter().map(|c| &c.reason).collect::<Vec<_>>());
+        // Counting every sighting in full (the planner without a resolution limit), the
+        // second ring is a second sighting of everything (30) and beats a tile (15).
+        let full: Vec<Vec<u8>> = resolved.iter().map(|r| r.iter().map(|&w| if w > 0 { 255 } else { 0 }).collect()).collect();
+        let mut cands = make();
+        let s = select_coverage(&mut cands, &full, &weight, &p);
+        assert_eq!(s.order[..2], [0, 1]);
     }
 
     #[test]

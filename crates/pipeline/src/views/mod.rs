@@ -117,6 +117,12 @@ pub struct ViewParams {
     /// Coverage planning: stop adding views when the best one adds less than this share of
     /// the structure's points (first sighting 1, second 0.5).
     pub coverage_min_gain: f32,
+    /// Coverage planning: a sighting counts in full when the view resolves the voxel at most
+    /// this many metres per pixel, and in proportion beyond (a view at twice this counts a
+    /// half), so that a long bridge is not "covered" by whole-bridge views on which its
+    /// railings and lights span a pixel or two. `None`: every sighting counts in full (the
+    /// planner before 2026-12-24).
+    pub coverage_max_m_per_px: Option<f32>,
     /// Coverage planning: frame each candidate tightly on the structure it sees.
     pub tight_framing: bool,
     /// `selection = "auto"`: plan by coverage when a view framing the whole structure would
@@ -199,6 +205,7 @@ impl Default for ViewParams {
             tile_elevations_deg: vec![15.0, 45.0],
             max_views: 12,
             coverage_min_gain: 0.005,
+            coverage_max_m_per_px: Some(0.2),
             tight_framing: true,
             auto_max_m_per_px: 0.2,
             underside: true,
@@ -277,6 +284,9 @@ impl ViewParams {
         check_elevations("views.tile_elevations_deg", &v.tile_elevations_deg, 0, 8)?;
         check_count("views.max_views", v.max_views, 1, 64)?;
         check_range("views.coverage_min_gain", v.coverage_min_gain, 0.0, 1.0)?;
+        if let Some(r) = v.coverage_max_m_per_px {
+            check_range("views.coverage_max_m_per_px (when set)", r, 1e-4, 100.0)?;
+        }
         Ok(())
     }
 }
