@@ -7,11 +7,18 @@
 //! - deck points more than the road tolerance above the road (`PlaneModel::road_tol`: a voxel,
 //!   or less where the road model is more accurate, at least `road_tol_floor`), and parapet
 //!   and light points more than that below it, are re-examined, own class excluded;
-//! - parapet points at the road's height (within `deck_bottom_tol`, a noise bound) or on a
-//!   horizontal parapet plane at the road's height (a parapet's horizontal face is its top,
-//!   never at road level) are re-examined, own class excluded, where their local surface (the
-//!   least-squares plane of their `reexamine_k` nearest deck or parapet points) is flat: that
-//!   is road voted parapet; an upright one is the foot of a kerb or parapet face and stays.
+//! - parapet points at the road's height (from the road tolerance below it, where the
+//!   rejection above begins, to `deck_bottom_tol`, a noise bound, above it) where their local
+//!   surface (the least-squares plane of their `reexamine_k` nearest deck or parapet points)
+//!   is flat are road voted parapet and become deck; an upright one is the foot of a kerb or
+//!   parapet face and stays. (Until 2026-12-24 the band reached `deck_bottom_tol` below the
+//!   road too, so a point 4-5 cm below it was neither rejected nor road level: on the
+//!   cable-stayed decks the strip outside the railing, 5 cm below the surfacing, kept the
+//!   railing's label; and the points were re-examined, which left a strip voted parapet
+//!   wholesale `other`, its nearest points all parapet.)
+//! - parapet points off the deck's footprint on a horizontal parapet plane at the road's
+//!   height (a parapet's horizontal face is its top, never at road level) are re-examined,
+//!   own class excluded, where their local surface is flat.
 
 use crate::geometry::Vec3;
 use crate::labels::Label;
@@ -25,7 +32,8 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         return;
     }
     let (points, tol) = (ctx.points, model.road_tol);
-    let mut road_level = Vec::new();
+    // Parapet points at road level, and whether each is on the deck's footprint.
+    let (mut road_level, mut on_deck) = (Vec::new(), Vec::new());
     for (i, &l) in labels.iter().enumerate() {
         if l != DECK && l != PARAPET && l != LIGHT {
             continue;
@@ -34,6 +42,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         let Some(ht) = model.road_at(q).filter(|_| model.on_deck(q)) else {
             if l == PARAPET && model.on_road_level_parapet_plane(ctx, q) {
                 road_level.push(i as u32);
+                on_deck.push(false);
             }
             continue;
         };
@@ -45,14 +54,17 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
             }
             continue;
         }
-        if l == PARAPET && ((h - ht).abs() <= ctx.p.deck_bottom_tol || model.on_road_level_parapet_plane(ctx, q)) {
+        // Not rejected, so at most `tol` below the road.
+        if l == PARAPET && (h - ht <= ctx.p.deck_bottom_tol || model.on_road_level_parapet_plane(ctx, q)) {
             road_level.push(i as u32);
+            on_deck.push(true);
         }
     }
     let up = ctx.up;
     let flat = ctx.local_normals(&road_level, |j| labels[j as usize] == DECK || labels[j as usize] == PARAPET, |n: Vec3| n.dot(up).abs() >= ctx.cos_h);
-    for (&i, f) in road_level.iter().zip(flat) {
-        if f && props.claim(i, Proposal::Reexamine { own: false }) {
+    for ((&i, f), &on) in road_level.iter().zip(flat).zip(&on_deck) {
+        let what = if on { Proposal::Set(DECK) } else { Proposal::Reexamine { own: false } };
+        if f && props.claim(i, what) {
             rep.deck_top += 1;
         }
     }
@@ -86,6 +98,31 @@ mod tests {
         let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
         let left = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
         assert!(wrong > 200 && left * 5 < wrong, "wrong {wrong} -> {left}: {rep:?}");
+    }
+
+    #[test]
+    fn a_strip_outside_the_railing_just_below_the_road_voted_parapet_becomes_deck() {
+        // A cable-stayed deck's edge: the road (deck) at z 0, 20 x 4 m, a parapet wall rising
+        // from y = 4 and, outside it, a strip of deck 0.9 m wide 4.5 cm below the road (no
+        // surfacing there), voted parapet wholesale, at 0.1 m spacing. 4.5 cm is between the
+        // noise bound (`deck_bottom_tol`, 4 cm) and the road's tolerance (5 cm), a band that
+        // until 2026-12-24 was neither road level nor rejected; here the strip is also a
+        // horizontal parapet plane at road level, so it was re-examined, and 1 588 of its
+        // 2 000 points became `other`.
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::ZERO, Vec3::X * 0.1, Vec3::Y * 0.1, 200, 40);
+        let n_road = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 4.0, 0.1), Vec3::X * 0.1, Vec3::Z * 0.1, 200, 10);
+        let n_wall = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 4.3, -0.045), Vec3::X * 0.1, Vec3::Y * 0.1, 200, 10);
+        let truth: Vec<_> = (0..pts.len()).map(|i| if i < n_road || i >= n_wall { DECK } else { PARAPET }).collect();
+        let mut lab = truth.clone();
+        lab[n_wall..].fill(PARAPET);
+        let r = refine(&pts, &mut lab, Vec3::Z, 0.3, &only("deck_top"));
+        // Deck, not `other`: its nearest points that are not re-examined are all parapet.
+        let deck = lab[n_wall..].iter().filter(|&&l| l == DECK).count();
+        assert!(deck * 10 >= (pts.len() - n_wall) * 9, "{deck} of {} strip points deck: {r:?}", pts.len() - n_wall);
+        assert_eq!(lab[..n_wall], truth[..n_wall], "road and wall stay: {r:?}");
     }
 
     #[test]
