@@ -22,7 +22,9 @@
 //! 4. View 0 is the ring view chosen by `views.first_view` (it must show the whole bridge, as
 //!    the user annotates it). Then views are added greedily by new coverage of structure
 //!    points in their image ([`gain`]): a point's first view counts 1, its second 0.5, later
-//!    ones 0. The planner stops when the best gain is below `views.coverage_min_gain` of the
+//!    ones 0, each in proportion to how finely the view resolves it (in full at
+//!    `views.coverage_max_m_per_px` or finer, [`in_view`]), so that whole-bridge views of a
+//!    long bridge do not stand in for the close tiles. The planner stops when the best gain is below `views.coverage_min_gain` of the
 //!    structure's points, or at `views.max_views`.
 //! 5. The views are ordered as a tour (each next view the one looking from the direction
 //!    closest to the previous one's), because view i is prompted with view i-1's mask
@@ -155,7 +157,9 @@ impl Coverage {
     }
 }
 
-/// Per voxel of `visible`: seen by the candidate and inside its image.
+/// Per voxel: what the candidate's sighting of it is worth ([`sighting`]; 0 where it is not in
+/// `visible` or falls outside the image): 255 where a pixel spans at most `max_m_per_px` at the
+/// voxel, in proportion beyond (`f32::INFINITY`: every sighting in full).
 pub fn in_view(grid: &VoxelGrid, camera: &Camera, visible: &[bool], max_m_per_px: f32) -> Vec<u8> {
     let proj = camera.projector();
     // A pixel spans depth / focal metres at a point's depth.
@@ -180,6 +184,11 @@ fn sighting(worth: f32) -> u8 {
     (worth.min(1.0) * 255.0).round().clamp(1.0, 255.0) as u8
 }
 
+/// The worth of a quantised sighting, in full sightings.
+fn full_sightings(s: u8) -> f32 {
+    s as f32 / 255.0
+}
+
 /// The coverage a voxel's accumulated sightings are worth (`c`, in units of a full
 /// sighting): the first full sighting counts 1, the second 0.5, later ones nothing.
 fn covered(c: f32) -> f32 {
@@ -195,12 +204,12 @@ pub fn gain(seen: &[u8], cover: &[f32], weight: &[u32]) -> f64 {
         .with_min_len(4096)
         .zip(cover)
         .zip(weight)
-        .map(|((&s, &c), &w)| if s == 0 || w == 0 { 0.0 } else { w as f64 * (covered(c + s as f32 / 255.0) - covered(c)) as f64 })
+        .map(|((&s, &c), &w)| if s == 0 || w == 0 { 0.0 } else { w as f64 * (covered(c + full_sightings(s)) - covered(c)) as f64 })
         .sum()
 }
 
-/// Choose views from `cands` (rates set) by coverage; `seen[i]` is candidate i's in-image
-/// visible voxels, `weight` the structure weight per voxel. Marks `selected`, `consensus` and
+/// Choose views from `cands` (rates set) by coverage; `seen[i]` is candidate i's sightings per
+/// voxel ([`in_view`]), `weight` the structure weight per voxel. Marks `selected`, `consensus` and
 /// `reason`.
 pub fn select_coverage(cands: &mut [Candidate], seen: &[Vec<u8>], weight: &[u32], p: &ViewParams) -> Selection {
     let n = p.candidates;
@@ -243,24 +252,25 @@ pub fn select_coverage(cands: &mut [Candidate], seen: &[Vec<u8>], weight: &[u32]
     let pool: Vec<usize> = if first_ring.iter().any(|&i| eligible[i]) { first_ring.into_iter().filter(|&i| eligible[i]).collect() } else { first_ring };
     let first = pool.iter().copied().max_by(|&a, &b| score(a).total_cmp(&score(b)).then(b.cmp(&a))).expect("at least one ring candidate");
     let total: f64 = weight.iter().map(|&w| w as f64).sum::<f64>().max(1.0);
-    let mut count = vec![0f32; weight.len()];
+    // Per voxel, the chosen views' sightings added up, in full sightings.
+    let mut cover = vec![0f32; weight.len()];
     let mut chosen = Vec::new();
-    let add = |i: usize, count: &mut Vec<f32>, chosen: &mut Vec<usize>| {
-        for (c, &s) in count.iter_mut().zip(&seen[i]) {
-            *c += s as f32 / 255.0;
+    let add = |i: usize, cover: &mut Vec<f32>, chosen: &mut Vec<usize>| {
+        for (c, &s) in cover.iter_mut().zip(&seen[i]) {
+            *c += full_sightings(s);
         }
         chosen.push(i);
     };
-    add(first, &mut count, &mut chosen);
+    add(first, &mut cover, &mut chosen);
     cands[first].reason = format!("view 0 ({:?} rule among the ring views); {}", p.first_view, cands[first].reason).to_lowercase();
     while chosen.len() < p.max_views {
-        let gains: Vec<f64> = (0..cands.len()).map(|i| if eligible[i] && !chosen.contains(&i) { gain(&seen[i], &count, weight) } else { -1.0 }).collect();
+        let gains: Vec<f64> = (0..cands.len()).map(|i| if eligible[i] && !chosen.contains(&i) { gain(&seen[i], &cover, weight) } else { -1.0 }).collect();
         let best = (0..cands.len()).max_by(|&a, &b| gains[a].total_cmp(&gains[b]).then(b.cmp(&a))).expect("candidates");
         if gains[best] < p.coverage_min_gain as f64 * total {
             break;
         }
         cands[best].reason = format!("coverage gain {:.4} of the structure's points; {}", gains[best] / total, cands[best].reason);
-        add(best, &mut count, &mut chosen);
+        add(best, &mut cover, &mut chosen);
     }
     for &i in &chosen {
         cands[i].selected = true;
