@@ -10,15 +10,18 @@
 //! - parapet points at the road's height (from the road tolerance below it, where the
 //!   rejection above begins, to `deck_bottom_tol`, a noise bound, above it) where their local
 //!   surface (the least-squares plane of their `reexamine_k` nearest deck or parapet points)
-//!   is flat are road voted parapet and become deck; an upright one is the foot of a kerb or
-//!   parapet face and stays. (Until 2026-12-24 the band reached `deck_bottom_tol` below the
+//!   is flat, or that lie off the face of the parapet beside them with the road going on
+//!   beyond them ([`off_its_face`]), are road voted parapet and become deck; the foot of a
+//!   kerb or parapet face stays. (Until 2026-12-24 the band reached `deck_bottom_tol` below the
 //!   road too, so a point 4-5 cm below it was neither rejected nor road level: on the
 //!   cable-stayed decks the strip outside the railing, 5 cm below the surfacing, kept the
 //!   railing's label; and the points were re-examined, which left a strip voted parapet
 //!   wholesale `other`, its nearest points all parapet.)
 //! - parapet points off the deck's footprint on a horizontal parapet plane at the road's
 //!   height (a parapet's horizontal face is its top, never at road level) are re-examined,
-//!   own class excluded, where their local surface is flat.
+//!   own class excluded, where their local surface is flat or they lie off a face as above.
+
+use rayon::prelude::*;
 
 use crate::geometry::Vec3;
 use crate::labels::Label;
@@ -62,12 +65,61 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     }
     let up = ctx.up;
     let flat = ctx.local_normals(&road_level, |j| labels[j as usize] == DECK || labels[j as usize] == PARAPET, |n: Vec3| n.dot(up).abs() >= ctx.cos_h);
-    for ((&i, f), &on) in road_level.iter().zip(flat).zip(&on_deck) {
+    let road: Vec<bool> = road_level.par_iter().zip(&flat).map(|(&i, &f)| f || off_its_face(ctx, labels, i)).collect();
+    for ((&i, r), &on) in road_level.iter().zip(road).zip(&on_deck) {
         let what = if on { Proposal::Set(DECK) } else { Proposal::Reexamine { own: false } };
-        if f && props.claim(i, what) {
+        if r && props.claim(i, what) {
             rep.deck_top += 1;
         }
     }
+}
+
+/// The height above a road-level point within which the parapet points nearest to it belong
+/// to the face it stands at: a kerb's upstand (100-150 mm). Higher up a kerb or a plinth has
+/// its top, whose points would turn the fit horizontal.
+const FACE_SLAB: f32 = 0.15;
+
+/// Whether road-level parapet point `i` lies on the road in front of a parapet face rather
+/// than at the face's foot. A road point beside a kerb or plinth has the face among its
+/// nearest points, so its local plane is not flat, and the views' pixels (a fifth of a metre)
+/// put it in the parapet. The face is the least-squares plane of the `reexamine_k` parapet
+/// points nearest to it within a voxel that stand `deck_bottom_tol` to [`FACE_SLAB`] above
+/// it. Assumption checked: the face is upright (its normal within `horizontal_deg` of
+/// horizontal) and not a line (a lone post). The point is off the face by more than
+/// `deck_bottom_tol` (the noise bound), and the road goes on beyond it: at least a quarter of
+/// its `reexamine_k` nearest deck or parapet points are at its height (within
+/// `deck_bottom_tol`) and farther from the face. The second test tells a road point from the
+/// foot of the same parapet's back face, which is off the front face by the parapet's
+/// thickness and beyond which the deck ends.
+fn off_its_face(ctx: &Context, labels: &[Label], i: u32) -> bool {
+    let (p, up, tol, k) = (ctx.points[i as usize], ctx.up, ctx.p.deck_bottom_tol, ctx.p.reexamine_k);
+    let h = ctx.height(p);
+    let mut buf = Vec::new();
+    let in_slab = |j: u32| {
+        let above = ctx.height(ctx.points[j as usize]) - h;
+        labels[j as usize] == PARAPET && above > tol && above <= FACE_SLAB
+    };
+    ctx.tree.knn_filtered(p, k, ctx.tol * ctx.tol, in_slab, &mut buf);
+    let face: Vec<Vec3> = buf.iter().map(|e| ctx.points[e.1 as usize]).collect();
+    let Some((n, d)) = crate::geometry::pca::fit_plane_nondegenerate(&face) else {
+        return false;
+    };
+    if n.dot(up).abs() > ctx.p.horizontal_deg.to_radians().sin() {
+        return false;
+    }
+    // The face's horizontal normal, pointing from the face to the point.
+    let off = n.dot(p) - d;
+    let across = (n - up * n.dot(up)).normalize() * off.signum();
+    if off.abs() <= tol {
+        return false;
+    }
+    let keep = |j: u32| labels[j as usize] == DECK || labels[j as usize] == PARAPET;
+    ctx.tree.knn_filtered(p, k + 1, f32::INFINITY, keep, &mut buf);
+    let beyond = buf.iter().filter(|e| e.1 != i).filter(|e| {
+        let q = ctx.points[e.1 as usize];
+        (ctx.height(q) - h).abs() <= tol && (q - p).dot(across) > 0.0
+    });
+    beyond.count() * 4 >= k
 }
 
 #[cfg(test)]
@@ -123,6 +175,36 @@ mod tests {
         let deck = lab[n_wall..].iter().filter(|&&l| l == DECK).count();
         assert!(deck * 10 >= (pts.len() - n_wall) * 9, "{deck} of {} strip points deck: {r:?}", pts.len() - n_wall);
         assert_eq!(lab[..n_wall], truth[..n_wall], "road and wall stay: {r:?}");
+    }
+
+    #[test]
+    fn road_beside_a_plinth_voted_parapet_becomes_deck_and_the_plinths_back_foot_stays() {
+        // A railing's plinth on a long deck (voxel 0.3 m): the road (deck) at z 0 up to y = 4
+        // at 0.05 m spacing; the plinth's front face at y 4 from the road to 0.25 m, its top,
+        // and its back face at y 4.25 seen only in its lowest row (the deck ends beyond it),
+        // all parapet. The road's last 0.3 m before the face is voted parapet: the road points
+        // nearest the face have it among their 12 nearest points, so their plane is not flat.
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::ZERO, Vec3::X * 0.05, Vec3::Y * 0.05, 200, 80);
+        let n_road = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 4.0, 0.01), Vec3::X * 0.05, Vec3::Z * 0.03, 200, 9);
+        patch(&mut pts, Vec3::new(0.0, 4.05, 0.25), Vec3::X * 0.05, Vec3::Y * 0.05, 200, 4);
+        let n_back = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 4.25, 0.01), Vec3::X * 0.05, Vec3::Z, 200, 1);
+        let truth: Vec<_> = (0..pts.len()).map(|i| if i < n_road { DECK } else { PARAPET }).collect();
+        let mut lab = truth.clone();
+        let strip: Vec<usize> = (0..n_road).filter(|&i| pts[i].y > 3.7).collect();
+        for &i in &strip {
+            lab[i] = PARAPET;
+        }
+        let mut fixed = lab.clone();
+        let r = refine(&pts, &mut fixed, Vec3::Z, 0.3, &only("deck_top"));
+        // Without the face test (the flat test alone) 200 of the 1 000 stay parapet; without
+        // the road beyond, the back face's foot, 0.25 m off the front face, goes to the road.
+        let deck = strip.iter().filter(|&&i| fixed[i] == DECK).count();
+        assert!(deck * 20 >= strip.len() * 19, "{deck} of {} strip points deck: {r:?}", strip.len());
+        let lost = (n_road..pts.len()).filter(|&i| fixed[i] != truth[i]).count();
+        assert_eq!(lost, 0, "{lost} plinth points lost (its back face's foot from {n_back}): {r:?}");
     }
 
     #[test]
