@@ -17,6 +17,7 @@
 //! | 3 | [`short_lines`] | short linear fragments of cables, suspenders, lights (off by default) |
 //! | 4 | [`pole_extended`] | light poles grown down to the road |
 //! | 4 | [`suspender_top`] | hangers grown up to the cable |
+//! | 4 | [`stay_ends`] | a stay's end voted parapet is cable |
 //! | 5 | [`low_piers`] | piers rise from the ground to their cap |
 //! | 6 | [`columns`] | pier columns as prisms: the pier/cap boundary from the cap's overhang |
 //! | 7 | [`compact_parapets`] | parapets are long and thin; a compact one is a vehicle |
@@ -64,6 +65,7 @@ pub mod road;
 pub mod seam;
 pub mod short_lines;
 pub mod small_components;
+pub mod stay_ends;
 pub mod suspender_top;
 pub mod unsupported;
 
@@ -144,6 +146,7 @@ pub fn refine_timed_with(points: &[Vec3], tree: Option<KdTree>, labels: &mut [La
         &[
             ("pole_extended", &|l, props, r| pole_extended::propose(ctx, model, l, props, r)),
             ("suspender_top", &|l, props, r| suspender_top::propose(ctx, l, props, r)),
+            ("stay_ends", &|l, props, r| stay_ends::propose(ctx, l, props, r)),
         ],
     );
     stage(ctx, labels, &mut rep, &mut t, &[("low_piers", &|l, props, r| low_piers::propose(ctx, l, props, r))]);

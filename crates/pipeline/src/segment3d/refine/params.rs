@@ -2,7 +2,7 @@
 
 /// The refinement's passes, by the name of their counter in [`super::RefineReport`], in the order
 /// they run; each can be switched off with `refine.off`.
-pub const PASSES: [&str; 16] = [
+pub const PASSES: [&str; 17] = [
     "outliers",
     "deck_top",
     "deck_bottom",
@@ -14,6 +14,7 @@ pub const PASSES: [&str; 16] = [
     "short_lines",
     "pole_extended",
     "suspender_top",
+    "stay_ends",
     "low_piers",
     "columns",
     "compact_parapets",

@@ -48,6 +48,8 @@ pub struct RefineReport {
     pub pole_extended: usize,
     /// Cable points set to suspender by growing hangers up to the cable.
     pub suspender_top: usize,
+    /// Parapet points set to cable on an inclined cable's line (a stay's end).
+    pub stay_ends: usize,
     /// Points set to pier by the column rule (inside a column's footprint, below its cap).
     pub column_to_pier: usize,
     /// Pier points set to pier cap by the column rule (at or above the cap's bottom).
