@@ -436,6 +436,7 @@ pub fn segment_with_prompts(
     let coverage = crate::views::Coverage::from_counts(&votes.visible);
     // The vote counts (18 bytes a point) are needed later only to protect votes; freed
     // before propagation otherwise, which is where a run's memory peaks.
+    let ranked = (params.refine.enabled && params.refine.reexamine_votes).then(|| crate::segment3d::refine::context::ranked_votes(&votes));
     let votes = params.refine.protect_share.is_some().then_some(votes);
     let cap = params.vote.cap(mv.voxel_size);
     // One k-d tree over every point, for propagation and then refinement.
@@ -453,7 +454,8 @@ pub fn segment_with_prompts(
     let t2 = Instant::now();
     progress.start("refining", 1);
     let voted = labels.clone();
-    let (mut refine, refine_steps) = crate::segment3d::refine::refine_timed_with(&cloud.points, tree, &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    let (mut refine, refine_steps) =
+        crate::segment3d::refine::refine_timed_with(&cloud.points, tree, ranked.as_deref(), &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
     if let (Some(share), Some(votes)) = (params.refine.protect_share, &votes) {
         refine.protected = crate::segment3d::refine::protect(&mut labels, &voted, votes, share, params.refine.protect_min_views);
         refine.changed = refine.changed.saturating_sub(refine.protected);

@@ -39,6 +39,43 @@ pub struct Context<'a> {
     pub reach: f32,
     /// cos of `horizontal_deg`: a unit normal `n` is horizontal-facing when |n·up| ≥ this.
     pub cos_h: f32,
+    /// Per point, the two classes the views voted most, most first (`other` where fewer
+    /// classes were voted, or the second had less than half the first's votes; see
+    /// [`ranked_votes`]); `None` when not given.
+    pub ranked: Option<&'a [[Label; 2]]>,
+}
+
+/// A class voted second counts as the views' second choice only with at least this share of
+/// the first's votes: the views were split over the point, not one view of ten astray (with
+/// any second class, a bled prompt's boundary errors, the same in every view, taught the
+/// tuning beams and suspension bridges their neighbour class: suspension 4 -1.1 points).
+const CLOSE_SECOND: u32 = 2;
+
+/// Per point, the two classes most voted, most first (ties to the lower id), `other` standing
+/// in for none and for a second with less than half the first's votes ([`CLOSE_SECOND`]).
+/// For [`Context::ranked`].
+pub fn ranked_votes(votes: &crate::segment3d::vote::Votes) -> Vec<[Label; 2]> {
+    votes
+        .counts
+        .par_iter()
+        .map(|c| {
+            let (mut a, mut b) = (None::<usize>, None::<usize>);
+            for k in 0..NUM_CLASSES {
+                if c[k] == 0 {
+                    continue;
+                }
+                if a.is_none_or(|a| c[k] > c[a]) {
+                    b = a;
+                    a = Some(k);
+                } else if b.is_none_or(|b| c[k] > c[b]) {
+                    b = Some(k);
+                }
+            }
+            let b = b.filter(|&b| a.is_some_and(|a| CLOSE_SECOND * c[b] as u32 >= c[a] as u32));
+            let l = |x: Option<usize>| x.map_or(OTHER, |k| Label::from_id(k as u8));
+            [l(a), l(b)]
+        })
+        .collect()
 }
 
 impl<'a> Context<'a> {
@@ -61,6 +98,7 @@ impl<'a> Context<'a> {
             adjacency: p.adjacency.unwrap_or(2.0 * voxel),
             reach: p.reexamine_max_dist.unwrap_or(5.0 * voxel),
             cos_h: p.horizontal_deg.to_radians().cos(),
+            ranked: None,
         }
     }
 
@@ -148,8 +186,9 @@ impl Proposals {
 
     /// Apply the proposals to `labels`: first every `Set`, then every re-examination, each
     /// re-examined point taking the majority label of its `reexamine_k` nearest points that
-    /// are not re-examined within `reach` (its own class excluded unless allowed), `other`
-    /// when there are none. Returns how many labels changed.
+    /// are not re-examined within `reach` (its own class excluded unless allowed); when there
+    /// are none, a point whose own class is excluded takes the views' choice among the other
+    /// classes ([`Context::ranked`], `reexamine_votes`), and otherwise becomes `other`. Returns how many labels changed.
     pub fn apply(&self, ctx: &Context, labels: &mut [Label]) -> usize {
         let mut changed = 0;
         for (l, &c) in labels.iter_mut().zip(&self.code) {
@@ -179,10 +218,12 @@ impl Proposals {
                     }
                 }
                 let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
-                if hist[best] == 0 {
-                    OTHER
-                } else {
+                if hist[best] > 0 {
                     Label::from_id(best as u8)
+                } else if let Some(r) = ctx.ranked.filter(|_| ctx.p.reexamine_votes && !own_allowed) {
+                    r[i as usize].into_iter().find(|&l| l != own).unwrap_or(OTHER)
+                } else {
+                    OTHER
                 }
             })
             .collect();
@@ -217,5 +258,40 @@ mod tests {
         assert!(props.claim(9, Proposal::Reexamine { own: true }));
         assert_eq!(props.apply(&ctx, &mut labels), 2);
         assert_eq!(labels, vec![DECK, DECK, DECK, PIER, PIER, PIER, PIER, PIER, PIER, PIER]);
+    }
+
+    #[test]
+    fn a_rejected_point_with_only_its_own_class_near_takes_the_views_close_second() {
+        // A railing post voted deck above the road: its nearest points are all road (deck).
+        // Point 0 saw deck 6, parapet 4 (a close second); point 1 deck 9, parapet 1 (one view
+        // astray); point 2 only deck. All three rejected as deck, deck excluded.
+        let row = |d: u16, p: u16| {
+            let mut r = [0u16; NUM_CLASSES];
+            r[DECK.index()] = d;
+            r[PARAPET.index()] = p;
+            r
+        };
+        let votes = crate::segment3d::vote::Votes { counts: vec![row(6, 4), row(9, 1), row(3, 0)], visible: vec![10, 10, 3] };
+        let ranked = ranked_votes(&votes);
+        assert_eq!(ranked[..3], [[DECK, PARAPET], [DECK, OTHER], [DECK, OTHER]]);
+        let mut points: Vec<Vec3> = (0..3).map(|k| Vec3::new(k as f32 * 3.0, 0.0, 1.0)).collect();
+        points.extend((0..30).map(|k| Vec3::new(k as f32 * 0.3, 0.5, 0.0)));
+        let mut ranked = ranked;
+        ranked.resize(points.len(), [DECK, OTHER]);
+        let p = RefineParams::default();
+        let run = |p: &RefineParams, ranked: Option<&[[Label; 2]]>| {
+            let mut ctx = Context::new(&points, Vec3::Z, 0.3, p);
+            ctx.ranked = ranked;
+            let mut labels = vec![DECK; points.len()];
+            let mut props = Proposals::new(points.len());
+            for i in 0..3 {
+                props.claim(i, Proposal::Reexamine { own: false });
+            }
+            props.apply(&ctx, &mut labels);
+            labels[..3].to_vec()
+        };
+        assert_eq!(run(&p, Some(&ranked)), [PARAPET, OTHER, OTHER]);
+        assert_eq!(run(&RefineParams { reexamine_votes: false, ..p.clone() }, Some(&ranked)), [OTHER; 3]);
+        assert_eq!(run(&p, None), [OTHER; 3]);
     }
 }

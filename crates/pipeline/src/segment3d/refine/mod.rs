@@ -104,18 +104,33 @@ pub fn refine(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &R
 /// k-d tree, unless one is handed in; `planes`: the plane model; `cells`: the component cells). Not part of
 /// [`RefineReport`], which is deterministic.
 pub fn refine_timed(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> (RefineReport, StepTimings) {
-    refine_timed_with(points, None, labels, up, voxel, p)
+    refine_timed_with(points, None, None, labels, up, voxel, p)
+}
+
+/// [`refine`] with the views' ranked votes per point ([`context::ranked_votes`]), which a
+/// re-examined point with no neighbour to follow takes.
+pub fn refine_with_votes(points: &[Vec3], ranked: Option<&[[Label; 2]]>, labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> RefineReport {
+    refine_timed_with(points, None, ranked, labels, up, voxel, p).0
 }
 
 /// [`refine_timed`] with a k-d tree over all of `points` when one was built before (the
 /// run's propagation builds it); `context` then times only the rest of the context.
-pub fn refine_timed_with(points: &[Vec3], tree: Option<KdTree>, labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> (RefineReport, StepTimings) {
+pub fn refine_timed_with(
+    points: &[Vec3],
+    tree: Option<KdTree>,
+    ranked: Option<&[[Label; 2]]>,
+    labels: &mut [Label],
+    up: Vec3,
+    voxel: f32,
+    p: &RefineParams,
+) -> (RefineReport, StepTimings) {
     let mut rep = RefineReport::default();
     let mut t = StepTimings::new();
     if !p.enabled || points.is_empty() {
         return (rep, t);
     }
-    let ctx = timed(&mut t, "context", || Context::with_tree(points, tree.unwrap_or_else(|| KdTree::build(points)), up, voxel, p));
+    let mut ctx = timed(&mut t, "context", || Context::with_tree(points, tree.unwrap_or_else(|| KdTree::build(points)), up, voxel, p));
+    ctx.ranked = ranked;
     let ctx = &ctx;
     stage(ctx, labels, &mut rep, &mut t, &[("outliers", &|l, props, r| outliers::propose(ctx, l, props, r))]);
     let model = timed(&mut t, "planes", || planes::PlaneModel::build(ctx, labels));

@@ -192,6 +192,15 @@ pub struct RefineParams {
     pub reexamine_k: usize,
     /// Farthest such neighbour, metres (`None`: 5 voxel lengths).
     pub reexamine_max_dist: Option<f32>,
+    /// A re-examined point whose own class the pass excluded and that has no such neighbour
+    /// of another class takes the views' choice among the other classes: the class voted most
+    /// if that is not its own, else the second if it had at least half the first's votes,
+    /// else `other` ([`super::context::ranked_votes`]). `false`: always `other`, the rule
+    /// before 2026-12-24. A railing post voted deck above the road has only road among its
+    /// nearest points, all deck; the views that saw it as railing are the evidence left. A
+    /// point whose own class is allowed still becomes `other` (keeping its label instead lost
+    /// haunch soffits to the pier cap on the tuning beams).
+    pub reexamine_votes: bool,
     /// Seed of the RANSAC sampling.
     pub seed: u64,
 }
@@ -253,6 +262,7 @@ impl Default for RefineParams {
             parapet_cell: 0.4,
             reexamine_k: 12,
             reexamine_max_dist: None,
+            reexamine_votes: true,
             seed: 7,
         }
     }
