@@ -225,7 +225,7 @@ fn main() {
             }
         }
         for (r, (_, rule)) in rules.iter().enumerate().filter(|_| ablation_on) {
-            let labels = relabel(&cloud, &mv, &votes, *rule, &params);
+            let labels = relabel(&cloud, &mv, &votes, &ranked, *rule, &params);
             ablation[r].push(evaluate(&labels, &truth).mean_iou);
         }
         reports.push((case.kind, voted, refined));
@@ -475,13 +475,13 @@ fn relabel(
     cloud: &pipeline::cloud::PointCloud,
     mv: &pipeline::run::Multiview,
     votes: &vote::Votes,
+    ranked: &[[pipeline::labels::Label; 2]],
     rule: VoteRule,
     params: &Params,
 ) -> Vec<pipeline::labels::Label> {
     let decided = vote::decide(votes, rule);
     let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, _) = vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
-    let ranked = pipeline::segment3d::refine::context::ranked_votes(votes);
-    pipeline::segment3d::refine::refine_with_votes(&cloud.points, Some(&ranked), &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    pipeline::segment3d::refine::refine_with_votes(&cloud.points, Some(ranked), &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
     labels
 }

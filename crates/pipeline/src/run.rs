@@ -434,9 +434,10 @@ pub fn segment_with_prompts(
     }
     let n_decided = decided.iter().filter(|d| d.is_some()).count() - classified;
     let coverage = crate::views::Coverage::from_counts(&votes.visible);
+    // Refinement needs of the votes only each point's two classes voted most (2 bytes a point).
+    let ranked = (params.refine.enabled && params.refine.reexamine_votes).then(|| crate::segment3d::refine::context::ranked_votes(&votes));
     // The vote counts (18 bytes a point) are needed later only to protect votes; freed
     // before propagation otherwise, which is where a run's memory peaks.
-    let ranked = (params.refine.enabled && params.refine.reexamine_votes).then(|| crate::segment3d::refine::context::ranked_votes(&votes));
     let votes = params.refine.protect_share.is_some().then_some(votes);
     let cap = params.vote.cap(mv.voxel_size);
     // One k-d tree over every point, for propagation and then refinement.

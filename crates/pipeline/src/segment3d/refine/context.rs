@@ -188,7 +188,8 @@ impl Proposals {
     /// re-examined point taking the majority label of its `reexamine_k` nearest points that
     /// are not re-examined within `reach` (its own class excluded unless allowed); when there
     /// are none, a point whose own class is excluded takes the views' choice among the other
-    /// classes ([`Context::ranked`], `reexamine_votes`), and otherwise becomes `other`. Returns how many labels changed.
+    /// classes ([`Context::ranked`], `reexamine_votes`), and otherwise becomes `other`.
+    /// Returns how many labels changed.
     pub fn apply(&self, ctx: &Context, labels: &mut [Label]) -> usize {
         let mut changed = 0;
         for (l, &c) in labels.iter_mut().zip(&self.code) {

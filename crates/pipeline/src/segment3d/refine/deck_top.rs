@@ -65,7 +65,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     }
     let up = ctx.up;
     let flat = ctx.local_normals(&road_level, |j| labels[j as usize] == DECK || labels[j as usize] == PARAPET, |n: Vec3| n.dot(up).abs() >= ctx.cos_h);
-    let road: Vec<bool> = road_level.par_iter().zip(&flat).map(|(&i, &f)| f || off_its_face(ctx, labels, i)).collect();
+    let road: Vec<bool> = road_level.par_iter().zip(&flat).map_init(Vec::new, |buf, (&i, &f)| f || off_its_face(ctx, labels, i, buf)).collect();
     for ((&i, r), &on) in road_level.iter().zip(road).zip(&on_deck) {
         let what = if on { Proposal::Set(DECK) } else { Proposal::Reexamine { own: false } };
         if r && props.claim(i, what) {
@@ -91,15 +91,14 @@ const FACE_SLAB: f32 = 0.15;
 /// `deck_bottom_tol`) and farther from the face. The second test tells a road point from the
 /// foot of the same parapet's back face, which is off the front face by the parapet's
 /// thickness and beyond which the deck ends.
-fn off_its_face(ctx: &Context, labels: &[Label], i: u32) -> bool {
+fn off_its_face(ctx: &Context, labels: &[Label], i: u32, buf: &mut Vec<(f32, u32)>) -> bool {
     let (p, up, tol, k) = (ctx.points[i as usize], ctx.up, ctx.p.deck_bottom_tol, ctx.p.reexamine_k);
     let h = ctx.height(p);
-    let mut buf = Vec::new();
     let in_slab = |j: u32| {
         let above = ctx.height(ctx.points[j as usize]) - h;
         labels[j as usize] == PARAPET && above > tol && above <= FACE_SLAB
     };
-    ctx.tree.knn_filtered(p, k, ctx.tol * ctx.tol, in_slab, &mut buf);
+    ctx.tree.knn_filtered(p, k, ctx.tol * ctx.tol, in_slab, buf);
     let face: Vec<Vec3> = buf.iter().map(|e| ctx.points[e.1 as usize]).collect();
     let Some((n, d)) = crate::geometry::pca::fit_plane_nondegenerate(&face) else {
         return false;
@@ -114,7 +113,7 @@ fn off_its_face(ctx: &Context, labels: &[Label], i: u32) -> bool {
         return false;
     }
     let keep = |j: u32| labels[j as usize] == DECK || labels[j as usize] == PARAPET;
-    ctx.tree.knn_filtered(p, k + 1, f32::INFINITY, keep, &mut buf);
+    ctx.tree.knn_filtered(p, k + 1, f32::INFINITY, keep, buf);
     let beyond = buf.iter().filter(|e| e.1 != i).filter(|e| {
         let q = ctx.points[e.1 as usize];
         (ctx.height(q) - h).abs() <= tol && (q - p).dot(across) > 0.0

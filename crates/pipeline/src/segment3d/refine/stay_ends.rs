@@ -16,8 +16,7 @@
 
 use rayon::prelude::*;
 
-use crate::geometry::eigen::symmetric_eigen;
-use crate::geometry::pca::covariance;
+use crate::geometry::pca::{covariance, linearity};
 use crate::geometry::spatial::kdtree::KdTree;
 use crate::labels::Label;
 use crate::segment3d::refine::context::{class_points, Context, Proposal, Proposals, CABLE, PARAPET};
@@ -46,9 +45,8 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
                 return false;
             }
             let (c, cov) = covariance(buf.iter().map(|&k| points[cables[k as usize] as usize]));
-            let (vals, vecs) = symmetric_eigen(cov);
-            let d = vecs[0];
-            if vals[0] <= 0.0 || (vals[0] - vals[1]) / vals[0] < p.min_linearity {
+            let (lin, d) = linearity(cov);
+            if lin < p.min_linearity {
                 return false;
             }
             let rise = d.dot(up).abs();
