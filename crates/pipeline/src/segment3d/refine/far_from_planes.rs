@@ -9,8 +9,14 @@
 //! Assumption: the class is made of planes, so that a point far from all of them is an
 //! error. Checked per class: where more than `far_max_share` of the class is far from every
 //! plane (a curved or haunched soffit, an arch) the pass steps aside for that class
-//! (`far_stepped_aside` counts those points).
+//! (`far_stepped_aside` counts those points). Where a far point is joined to its class's
+//! on-plane points by a smooth surface (`far_smooth_deg`: a haunch curving down to a pier, a
+//! curved face), the class is locally not a plane but the point is no error: it is left
+//! alone (`far_smooth` counts those).
 
+use rayon::prelude::*;
+
+use crate::geometry::Vec3;
 use crate::labels::{Label, NUM_CLASSES};
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, PARAPET, PIER, PLANAR};
 use crate::segment3d::refine::planes::PlaneModel;
@@ -42,19 +48,106 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
             rep.far_stepped_aside += pts.len();
             continue;
         }
-        for &i in pts {
-            props.claim(i, Proposal::Reexamine { own: true });
+        let joined = match ctx.p.far_smooth_deg {
+            Some(deg) => smoothly_joined(ctx, model, labels, props, Label::from_id(c as u8), pts, deg),
+            None => vec![false; pts.len()],
+        };
+        for (&i, &j) in pts.iter().zip(&joined) {
+            if j {
+                rep.far_smooth += 1;
+            } else {
+                props.claim(i, Proposal::Reexamine { own: true });
+                rep.far_from_planes += 1;
+            }
         }
-        rep.far_from_planes += pts.len();
     }
+}
+
+/// A walk starts at a point on a plane of its class whose local normal is within this of the
+/// plane's: a face *along* the plane, not across it (a cap's face voted deck near a deck
+/// plane's extension is about 90° off it). Not `far_smooth_deg`: where a curve leaves its
+/// plane the points still within the far limit are already tilted (on the tuning set the
+/// test at 10° lost suspension 6's soffit, 0.5 points; 30° and 45° kept it, 45° by 0.03 more
+/// on the suspension bridges).
+const START_MAX_DEG: f32 = 45.0;
+
+/// Which of `far` (points of class `c`, ascending) a smooth surface of class-`c` points joins
+/// to the class's planes: a breadth-first walk from the class's points on a plane (not far,
+/// not claimed by another pass, and with their local normal within [`START_MAX_DEG`] of the
+/// plane's: a cap's face voted deck can lie on a deck plane's extension, but across it),
+/// each step to a far point within `adjacency` whose local normal is within `deg` of the last
+/// point's and which lies within an inlier distance of the last point's tangent plane. Only the far points and the class's points within `adjacency`
+/// of them are visited, so the work grows with the far points, not the scan.
+fn smoothly_joined(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &Proposals, c: Label, far: &[u32], deg: f32) -> Vec<bool> {
+    // A far point has a nearest plane of its class, so the class has planes.
+    let Some(planes) = model.planes.get(&c).filter(|_| !far.is_empty()) else { return vec![false; far.len()] };
+    let is_far = |j: u32| far.binary_search(&j).is_ok();
+    let r = ctx.adjacency;
+    let cos = deg.to_radians().cos();
+    let cos_start = START_MAX_DEG.to_radians().cos();
+    // The class's points beside the far ones, from which the walk starts.
+    let mut starts: Vec<u32> = far
+        .par_iter()
+        .map_init(Vec::new, |buf, &i| {
+            ctx.tree.radius(ctx.points[i as usize], r, buf);
+            buf.iter().copied().filter(|&j| labels[j as usize] == c && !is_far(j) && !props.is_claimed(j)).collect::<Vec<_>>()
+        })
+        .flatten()
+        .collect();
+    starts.par_sort_unstable();
+    starts.dedup();
+    let k = ctx.p.reexamine_k;
+    let normal = |buf: &mut Vec<(f32, u32)>, i: u32| -> Option<Vec3> {
+        ctx.tree.knn_filtered(ctx.points[i as usize], k, f32::INFINITY, |j| labels[j as usize] == c, buf);
+        crate::geometry::pca::fit_plane(&buf.iter().map(|e| ctx.points[e.1 as usize]).collect::<Vec<_>>()).map(|(n, _)| n)
+    };
+    let far_normals: Vec<Option<Vec3>> = far.par_iter().map_init(Vec::new, |buf, &i| normal(buf, i)).collect();
+    let limit = ctx.p.far_factor * ctx.inlier;
+    let on_its_plane = |i: u32, n: Vec3| {
+        let q = ctx.points[i as usize];
+        planes.iter().any(|pl| (pl.n.dot(q) - pl.d).abs() <= limit && pl.n.dot(n).abs() >= cos_start)
+    };
+    let mut joined = vec![false; far.len()];
+    // Each front: (point, its normal); the next front is gathered in parallel and merged in
+    // order, so the walk is deterministic.
+    let mut front: Vec<(u32, Vec3)> =
+        starts.par_iter().map_init(Vec::new, |buf, &i| normal(buf, i).filter(|&n| on_its_plane(i, n)).map(|n| (i, n))).flatten().collect();
+    while !front.is_empty() {
+        let reached: Vec<usize> = front
+            .par_iter()
+            .map_init(Vec::new, |buf: &mut Vec<u32>, &(g, ng)| {
+                let pg = ctx.points[g as usize];
+                ctx.tree.radius(pg, r, buf);
+                buf.iter()
+                    .filter_map(|&j| far.binary_search(&j).ok())
+                    .filter(|&f| !joined[f])
+                    .filter(|&f| far_normals[f].is_some_and(|nf| nf.dot(ng).abs() >= cos && ng.dot(ctx.points[far[f] as usize] - pg).abs() <= ctx.inlier))
+                    .collect::<Vec<_>>()
+            })
+            .flatten()
+            .collect();
+        let mut next = Vec::new();
+        for f in reached {
+            if !joined[f] {
+                joined[f] = true;
+                next.push((far[f], far_normals[f].expect("tested")));
+            }
+        }
+        front = next;
+    }
+    joined
 }
 
 #[cfg(test)]
 mod tests {
+    use super::propose;
     use crate::geometry::Vec3;
     use crate::labels::{Label, OTHER};
-    use crate::segment3d::refine::context::DECK;
-    use crate::segment3d::refine::{refine, RefineParams};
+    use crate::segment3d::refine::context::{Context, Proposals, DECK, PIER_CAP};
+    use crate::segment3d::refine::planes::PlaneModel;
+    use crate::segment3d::refine::report::RefineReport;
+    use crate::segment3d::refine::tests::patch;
+    use crate::segment3d::refine::{refine, RefineParams, PASSES};
 
     /// A deck (road at 8 m over a soffit at `soffit(x)`) over ground, 30 x 10 m at 0.1 m,
     /// correctly labelled.
@@ -87,6 +180,68 @@ mod tests {
         let r = refine(&points, &mut labels, Vec3::Z, 0.3, &RefineParams::default());
         assert!(r.far_stepped_aside > 10_000 && r.far_from_planes == 0, "{r:?}");
         assert_eq!(labels, before, "{r:?}");
+    }
+
+    #[test]
+    fn a_haunch_curving_down_to_a_cap_stays_deck_and_the_caps_faces_voted_deck_do_not() {
+        // A flat soffit at 6.5 m that curves down smoothly (a cosine, 0.9 m deep, 17° at its
+        // steepest) over x 10.5..19.5 to a cap at x 14.5..15.5 (y 3..7, 1.2 m deep, its faces
+        // at 0.1 m), whose upper 0.6 m is labelled deck (a planted error that meets the haunch
+        // at the cap's edge). Only far_from_planes and the outlier pass run, with the plane
+        // model held to the road and the flat soffit (`max_planes` 2: a haunch more curved
+        // than planes follow) and the step-aside share raised to 0.3 (the haunch is 12 % of
+        // this small deck; on a bridge it is a few per cent).
+        let (mut points, mut labels) = deck(|x| if (x - 15.0).abs() < 4.5 { 6.05 - 0.45 * (std::f32::consts::PI * (x - 15.0) / 4.5).cos() } else { 6.5 });
+        let n_deck = labels.len();
+        let (top, bottom) = (5.6, 4.4);
+        let mut cap = Vec::new();
+        for x in [14.5f32, 15.5] {
+            patch(&mut cap, Vec3::new(x, 3.0, bottom), Vec3::Y * 0.1, Vec3::Z * 0.1, 41, 12);
+        }
+        for y in [3.0f32, 7.0] {
+            patch(&mut cap, Vec3::new(14.6, y, bottom), Vec3::X * 0.1, Vec3::Z * 0.1, 9, 12);
+        }
+        patch(&mut cap, Vec3::new(14.6, 3.1, bottom), Vec3::X * 0.1, Vec3::Y * 0.1, 9, 39);
+        let wrong = |q: &Vec3| q.z > top - 0.65;
+        let planted: Vec<usize> = (0..cap.len()).filter(|&k| wrong(&cap[k])).map(|k| points.len() + k).collect();
+        labels.extend(cap.iter().map(|q| if wrong(q) { DECK } else { PIER_CAP }));
+        points.extend(cap);
+        let haunch: Vec<usize> = (0..n_deck).filter(|&i| labels[i] == DECK && points[i].z < 6.3 && points[i].z > 5.0).collect();
+        let only = RefineParams {
+            off: PASSES.iter().filter(|&&p| p != "far_from_planes" && p != "outliers").map(|s| s.to_string()).collect(),
+            max_planes: 2,
+            far_max_share: 0.3,
+            ..RefineParams::default()
+        };
+        // What the pass proposes: the haunch left alone, the cap's faces re-examined.
+        let proposed = |p: &RefineParams| {
+            let ctx = Context::new(&points, Vec3::Z, 0.1, p);
+            let model = PlaneModel::build(&ctx, &labels);
+            let mut props = Proposals::new(points.len());
+            let mut rep = RefineReport::default();
+            propose(&ctx, &model, &labels, &mut props, &mut rep);
+            let left = haunch.iter().filter(|&&i| !props.is_claimed(i as u32)).count();
+            let examined = planted.iter().filter(|&&i| props.is_claimed(i as u32)).count();
+            (left, examined, rep)
+        };
+        let (left, examined, rep) = proposed(&only);
+        assert!(haunch.len() > 4000 && left * 20 >= haunch.len() * 17, "{left} of {} haunch points left alone: {rep:?}", haunch.len());
+        assert!(rep.far_smooth > 4000 && examined * 10 >= planted.len() * 9, "{examined} of {} planted cap points re-examined: {rep:?}", planted.len());
+        // Without the smooth-surface test the haunch is re-examined, and refinement turns the
+        // part whose nearest points outside the haunch are the cap's into cap.
+        let (left, _, rep) = proposed(&RefineParams { far_smooth_deg: None, ..only.clone() });
+        assert!(left * 10 <= haunch.len() && rep.far_smooth == 0, "{left} of {} haunch points left alone: {rep:?}", haunch.len());
+        let kept = |p: &RefineParams| {
+            let mut l = labels.clone();
+            refine(&points, &mut l, Vec3::Z, 0.1, p);
+            haunch.iter().filter(|&&i| l[i] == DECK).count()
+        };
+        let (with, without) = (kept(&only), kept(&RefineParams { far_smooth_deg: None, ..only.clone() }));
+        assert!(
+            with * 20 >= haunch.len() * 19 && without * 10 <= haunch.len() * 9,
+            "haunch points kept: {with} with the test, {without} without, of {}",
+            haunch.len()
+        );
     }
 
     #[test]

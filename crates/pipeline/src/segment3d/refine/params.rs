@@ -112,6 +112,15 @@ pub struct RefineParams {
     /// `far_from_planes` steps aside for a class when more than this share of its points is
     /// far from every plane of the class (the class is not made of planes there).
     pub far_max_share: f32,
+    /// A far point joined to its class's on-plane points by a smooth surface is not
+    /// re-examined: a haunch's soffit curving down from the flat soffit to a pier, a curved
+    /// parapet face. Joined means a chain of points of the class, each within `adjacency` of
+    /// the last, with local normals (least-squares plane of the `reexamine_k` nearest points
+    /// of the class) at most this many degrees apart and each point within an inlier distance
+    /// of the last one's tangent plane. A pier cap's face voted deck meets the soffit at an
+    /// edge (about 90°) and is still re-examined. `None`: every far point is re-examined, the
+    /// rule before 2026-12-24 (tuning beam 46's haunches became pier cap).
+    pub far_smooth_deg: Option<f32>,
     /// Line stage: cell size, metres (`None`: 2 voxel lengths).
     pub line_cell: Option<f32>,
     /// Line stage: PCA neighbourhood radius, metres.
@@ -235,6 +244,7 @@ impl Default for RefineParams {
             footprint_cell: 1.0,
             far_factor: 4.0,
             far_max_share: 0.1,
+            far_smooth_deg: Some(10.0),
             line_cell: None,
             line_radius: 1.5,
             min_linearity: 0.6,
@@ -292,6 +302,9 @@ impl RefineParams {
         len("parapet_cell", self.parapet_cell, 0.01, 100.0)?;
         len("far_factor", self.far_factor, 1e-3, 1000.0)?;
         len("far_max_share", self.far_max_share, 0.0, 1.0)?;
+        if let Some(a) = self.far_smooth_deg {
+            len("far_smooth_deg", a, 1e-3, 90.0)?;
+        }
         // Neighbourhood radii: work grows with the square of the radius.
         len("line_radius", self.line_radius, 0.01, 10.0)?;
         len("column_reach", self.column_reach, 0.01, 20.0)?;

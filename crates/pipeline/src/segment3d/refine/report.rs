@@ -8,6 +8,10 @@ pub struct RefineReport {
     /// Points `far_from_planes` left alone because their class is not made of planes.
     #[serde(default)]
     pub far_stepped_aside: usize,
+    /// Far points `far_from_planes` left alone because a smooth surface joins them to their
+    /// class's planes (a haunch).
+    #[serde(default)]
+    pub far_smooth: usize,
     /// Deck points below a bottom that `deck_bottom` left alone because the deck goes deeper
     /// there (a haunch).
     #[serde(default)]
