@@ -66,71 +66,73 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
 /// A walk starts at a point on a plane of its class whose local normal is within this of the
 /// plane's: a face *along* the plane, not across it (a cap's face voted deck near a deck
 /// plane's extension is about 90° off it). Not `far_smooth_deg`: where a curve leaves its
-/// plane the points still within the far limit are already tilted (on the tuning set the
-/// test at 10° lost suspension 6's soffit, 0.5 points; 30° and 45° kept it, 45° by 0.03 more
-/// on the suspension bridges).
+/// plane the points still within the far limit are already tilted (on the tuning set, with a
+/// first walk over every point within `adjacency`, the test at 10° lost suspension 6's
+/// soffit, 0.5 points; 30° and 45° kept it, 45° by 0.03 more on the suspension bridges).
 const START_MAX_DEG: f32 = 45.0;
 
 /// Which of `far` (points of class `c`, ascending) a smooth surface of class-`c` points joins
 /// to the class's planes: a breadth-first walk from the class's points on a plane (not far,
 /// not claimed by another pass, and with their local normal within [`START_MAX_DEG`] of the
 /// plane's: a cap's face voted deck can lie on a deck plane's extension, but across it),
-/// each step to a far point within `adjacency` whose local normal is within `deg` of the last
-/// point's and which lies within an inlier distance of the last point's tangent plane. Only the far points and the class's points within `adjacency`
-/// of them are visited, so the work grows with the far points, not the scan.
+/// each step from a point to one of its `reexamine_k` nearest points of the class within
+/// `adjacency` that is far, whose local normal is within `deg` of the point's and which lies
+/// within an inlier distance of the point's tangent plane. One k-nearest query per far point
+/// and per start gives both its normal and its steps, so the work grows with the far points,
+/// not the scan.
 fn smoothly_joined(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &Proposals, c: Label, far: &[u32], deg: f32) -> Vec<bool> {
     // A far point has a nearest plane of its class, so the class has planes.
     let Some(planes) = model.planes.get(&c).filter(|_| !far.is_empty()) else { return vec![false; far.len()] };
+    let (k, r2) = (ctx.p.reexamine_k, ctx.adjacency * ctx.adjacency);
+    let (cos, cos_start) = (deg.to_radians().cos(), START_MAX_DEG.to_radians().cos());
+    // A point's local normal (least-squares plane of its k nearest points of the class) and
+    // those of them within `adjacency`, its steps.
+    let local = |buf: &mut Vec<(f32, u32)>, i: u32| -> (Option<Vec3>, Vec<u32>) {
+        ctx.tree.knn_filtered(ctx.points[i as usize], k, f32::INFINITY, |j| labels[j as usize] == c, buf);
+        let n = crate::geometry::pca::fit_plane(&buf.iter().map(|e| ctx.points[e.1 as usize]).collect::<Vec<_>>()).map(|(n, _)| n);
+        (n, buf.iter().filter(|e| e.0 <= r2 && e.1 != i).map(|e| e.1).collect())
+    };
+    let far_local: Vec<(Option<Vec3>, Vec<u32>)> = far.par_iter().map_init(Vec::new, |buf, &i| local(buf, i)).collect();
     let is_far = |j: u32| far.binary_search(&j).is_ok();
-    let r = ctx.adjacency;
-    let cos = deg.to_radians().cos();
-    let cos_start = START_MAX_DEG.to_radians().cos();
-    // The class's points beside the far ones, from which the walk starts.
-    let mut starts: Vec<u32> = far
-        .par_iter()
-        .map_init(Vec::new, |buf, &i| {
-            ctx.tree.radius(ctx.points[i as usize], r, buf);
-            buf.iter().copied().filter(|&j| labels[j as usize] == c && !is_far(j) && !props.is_claimed(j)).collect::<Vec<_>>()
-        })
-        .flatten()
-        .collect();
+    let mut starts: Vec<u32> = far_local.iter().flat_map(|l| l.1.iter().copied()).filter(|&j| !is_far(j) && !props.is_claimed(j)).collect();
     starts.par_sort_unstable();
     starts.dedup();
-    let k = ctx.p.reexamine_k;
-    let normal = |buf: &mut Vec<(f32, u32)>, i: u32| -> Option<Vec3> {
-        ctx.tree.knn_filtered(ctx.points[i as usize], k, f32::INFINITY, |j| labels[j as usize] == c, buf);
-        crate::geometry::pca::fit_plane(&buf.iter().map(|e| ctx.points[e.1 as usize]).collect::<Vec<_>>()).map(|(n, _)| n)
-    };
-    let far_normals: Vec<Option<Vec3>> = far.par_iter().map_init(Vec::new, |buf, &i| normal(buf, i)).collect();
     let limit = ctx.p.far_factor * ctx.inlier;
     let on_its_plane = |i: u32, n: Vec3| {
         let q = ctx.points[i as usize];
         planes.iter().any(|pl| (pl.n.dot(q) - pl.d).abs() <= limit && pl.n.dot(n).abs() >= cos_start)
     };
+    let start_local: Vec<(u32, Vec3, Vec<u32>)> = starts
+        .par_iter()
+        .map_init(Vec::new, |buf, &i| {
+            let (n, steps) = local(buf, i);
+            n.filter(|&n| on_its_plane(i, n)).map(|n| (i, n, steps))
+        })
+        .flatten()
+        .collect();
     let mut joined = vec![false; far.len()];
-    // Each front: (point, its normal); the next front is gathered in parallel and merged in
-    // order, so the walk is deterministic.
-    let mut front: Vec<(u32, Vec3)> =
-        starts.par_iter().map_init(Vec::new, |buf, &i| normal(buf, i).filter(|&n| on_its_plane(i, n)).map(|n| (i, n))).flatten().collect();
+    // Each front: (point, its normal, its steps); the next front is gathered in parallel and
+    // merged in order, so the walk is deterministic.
+    let mut front: Vec<(u32, Vec3, &[u32])> = start_local.iter().map(|(i, n, s)| (*i, *n, s.as_slice())).collect();
     while !front.is_empty() {
         let reached: Vec<usize> = front
             .par_iter()
-            .map_init(Vec::new, |buf: &mut Vec<u32>, &(g, ng)| {
+            .flat_map_iter(|&(g, ng, steps)| {
                 let pg = ctx.points[g as usize];
-                ctx.tree.radius(pg, r, buf);
-                buf.iter()
-                    .filter_map(|&j| far.binary_search(&j).ok())
-                    .filter(|&f| !joined[f])
-                    .filter(|&f| far_normals[f].is_some_and(|nf| nf.dot(ng).abs() >= cos && ng.dot(ctx.points[far[f] as usize] - pg).abs() <= ctx.inlier))
-                    .collect::<Vec<_>>()
+                let joined = &joined;
+                let far_local = &far_local;
+                steps.iter().filter_map(move |&j| {
+                    let f = far.binary_search(&j).ok().filter(|&f| !joined[f])?;
+                    let nf = far_local[f].0?;
+                    (nf.dot(ng).abs() >= cos && ng.dot(ctx.points[j as usize] - pg).abs() <= ctx.inlier).then_some(f)
+                })
             })
-            .flatten()
             .collect();
         let mut next = Vec::new();
         for f in reached {
             if !joined[f] {
                 joined[f] = true;
-                next.push((far[f], far_normals[f].expect("tested")));
+                next.push((far[f], far_local[f].0.expect("tested"), far_local[f].1.as_slice()));
             }
         }
         front = next;
