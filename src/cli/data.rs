@@ -46,7 +46,8 @@ pub(super) struct SynthArgs {
     /// Scanner layout: standard, one_bank, few, mobile (along the deck) or uav (top-down).
     #[arg(long, default_value = "standard")]
     pub(super) layout: synth::Layout,
-    /// Beam bridges: deck section, girders (slab on girders) or box (box girder).
+    /// Beam bridges: deck section, girders (slab on girders), box (box girder), voided (a deep
+    /// voided slab) or haunched (a slab deepening over the supports).
     #[arg(long, default_value = "girders")]
     pub(super) deck: synth::DeckSection,
     /// Beam bridges: pier style, columns (1-4 under a cap, drawn by the seed), hammerhead or
