@@ -21,7 +21,7 @@ use crate::segment3d::refine::report::RefineReport;
 /// points, linearity ≥ `min_linearity`, the axis within `acos(cos_a)` of `up`. The end of a
 /// pole here, the top of a hanger in [`super::suspender_top`].
 pub(super) fn vertical_line(pts: &[Vec3], up: Vec3, min_linearity: f32, cos_a: f32) -> Option<(Vec3, Vec3)> {
-    if pts.len() < 10 {
+    if pts.len() < POLE_MIN_POINTS {
         return None;
     }
     let (c, cov) = covariance(pts.iter().copied());
@@ -31,6 +31,33 @@ pub(super) fn vertical_line(pts: &[Vec3], up: Vec3, min_linearity: f32, cos_a: f
         return None;
     }
     Some((c, if d.dot(up) < 0.0 { -d } else { d }))
+}
+
+/// Fewest points a pole's line is fitted to ([`vertical_line`]'s minimum).
+const POLE_MIN_POINTS: usize = 10;
+
+/// The points of a light component (`members`, lowest at height `lo`) a pole's line is fitted
+/// to: those within `fit_height` of its lowest; where those are fewer than [`POLE_MIN_POINTS`]
+/// (a pole on a long bridge, seen from afar: a point every 0.3-0.5 m), its lowest
+/// [`POLE_MIN_POINTS`] points when they lie within twice `fit_height`, so the fit stays on the
+/// pole's shaft, below a lantern's arm. On the tuning set, sparse poles had been left voted
+/// parapet at their feet: suspension 96.18 → 96.31, cable-stayed 96.10 → 96.16 (docs/quality.md,
+/// "2026-12-24 (ninth)").
+fn pole_base(members: &[u32], points: &[Vec3], up: Vec3, lo: f32, fit_height: f32) -> Vec<Vec3> {
+    let mut pts: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).collect();
+    let within = pts.iter().filter(|q| q.dot(up) <= lo + fit_height).count();
+    if within >= POLE_MIN_POINTS || pts.len() < POLE_MIN_POINTS {
+        pts.retain(|q| q.dot(up) <= lo + fit_height);
+        return pts;
+    }
+    pts.sort_by(|a, b| a.dot(up).total_cmp(&b.dot(up)));
+    let top = pts[POLE_MIN_POINTS - 1].dot(up);
+    if top > lo + 2.0 * fit_height {
+        pts.retain(|q| q.dot(up) <= lo + fit_height);
+        return pts;
+    }
+    pts.retain(|q| q.dot(up) <= top);
+    pts
 }
 
 /// Propose setting to light the points around each pole's axis below its lowest light point.
@@ -46,7 +73,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     for comp in cells.components(LIGHT) {
         let members: Vec<u32> = cells.points_of(&comp).collect();
         let lo = members.iter().map(|&i| points[i as usize].dot(up)).fold(f32::INFINITY, f32::min);
-        let base: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).filter(|q| q.dot(up) <= lo + p.pole_fit_height).collect();
+        let base = pole_base(&members, points, up, lo, p.pole_fit_height);
         let Some((c, d)) = vertical_line(&base, up, p.min_linearity, cos_a) else { continue };
         let Some(road) = model.road_at(c) else { continue };
         let bottom = road + p.deck_bottom_tol;
@@ -111,5 +138,31 @@ mod tests {
         assert!(wrong > 200 && left * 10 < wrong && rep.pole_extended > 0, "wrong {wrong} -> {left}: {rep:?}");
         let wall_kept = (0..n0).filter(|&i| truth[i] == PARAPET).all(|i| lab[i] == PARAPET);
         assert!(wall_kept, "{rep:?}");
+    }
+
+    #[test]
+    fn a_sparse_pole_is_fitted_to_its_lowest_points_and_grown_down() {
+        // The same pole seen from afar: one point every 0.35 m up its shaft (alternating sides),
+        // its lowest 1.5 m voted parapet. Its lowest 2 m of light hold 6 points, too few for a
+        // line; its lowest 10 span 3.2 m, within twice that.
+        let (mut pts, mut truth) = road_and_wall();
+        let n0 = pts.len();
+        for k in 1..23 {
+            let side = if k % 2 == 0 { 0.1 } else { -0.1 };
+            pts.push(Vec3::new(10.0 + side, 3.4, k as f32 * 0.35));
+        }
+        truth.resize(pts.len(), LIGHT);
+        let mut lab = truth.clone();
+        for i in n0..pts.len() {
+            if pts[i].z < 1.5 {
+                lab[i] = PARAPET;
+            }
+        }
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        let p = RefineParams { adjacency: Some(0.8), ..RefineParams::default() };
+        let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &p);
+        let left = (n0..pts.len()).filter(|&i| lab[i] != truth[i]).count();
+        assert!(wrong == 4 && left == 0 && rep.pole_extended == 4, "wrong {wrong} -> {left}: {rep:?}");
+        assert!((0..n0).filter(|&i| truth[i] == PARAPET).all(|i| lab[i] == PARAPET), "{rep:?}");
     }
 }
