@@ -109,30 +109,33 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
 #[cfg(test)]
 mod tests {
     use crate::geometry::Vec3;
+    use crate::labels::Label;
     use crate::segment3d::refine::context::{LIGHT, PARAPET};
     use crate::segment3d::refine::tests::road_and_wall;
     use crate::segment3d::refine::{refine, RefineParams};
 
+    /// The road and wall with a light pole of `pole` points added, its lowest 1.5 m voted
+    /// parapet: (points, truth, voted labels, the pole's first index, points voted wrong).
+    fn pole_with_its_foot_voted_parapet(pole: impl IntoIterator<Item = Vec3>) -> (Vec<Vec3>, Vec<Label>, Vec<Label>, usize, usize) {
+        let (mut pts, mut truth) = road_and_wall();
+        let n0 = pts.len();
+        pts.extend(pole);
+        truth.resize(pts.len(), LIGHT);
+        let lab: Vec<Label> = (0..pts.len()).map(|i| if i >= n0 && pts[i].z < 1.5 { PARAPET } else { truth[i] }).collect();
+        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        (pts, truth, lab, n0, wrong)
+    }
+
     #[test]
     fn a_light_pole_foot_voted_parapet_grows_back_to_the_light() {
-        let (mut pts, mut truth) = road_and_wall();
-        // A pole of radius 0.1 at (10, 3.4), 0.6 m in front of the wall, 8 m tall; its lowest
-        // 1.5 m voted parapet.
-        let n0 = pts.len();
-        for k in 1..160 {
-            for a in 0..8 {
+        // A pole of radius 0.1 at (10, 3.4), 0.6 m in front of the wall, 8 m tall.
+        let pole = (1..160).flat_map(|k| {
+            (0..8).map(move |a| {
                 let t = a as f32 / 8.0 * std::f32::consts::TAU;
-                pts.push(Vec3::new(10.0 + 0.1 * t.cos(), 3.4 + 0.1 * t.sin(), k as f32 * 0.05));
-            }
-        }
-        truth.resize(pts.len(), LIGHT);
-        let mut lab = truth.clone();
-        for i in n0..pts.len() {
-            if pts[i].z < 1.5 {
-                lab[i] = PARAPET;
-            }
-        }
-        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+                Vec3::new(10.0 + 0.1 * t.cos(), 3.4 + 0.1 * t.sin(), k as f32 * 0.05)
+            })
+        });
+        let (pts, truth, mut lab, n0, wrong) = pole_with_its_foot_voted_parapet(pole);
         let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &RefineParams::default());
         let left = (n0..pts.len()).filter(|&i| lab[i] != truth[i]).count();
         assert!(wrong > 200 && left * 10 < wrong && rep.pole_extended > 0, "wrong {wrong} -> {left}: {rep:?}");
@@ -142,23 +145,11 @@ mod tests {
 
     #[test]
     fn a_sparse_pole_is_fitted_to_its_lowest_points_and_grown_down() {
-        // The same pole seen from afar: one point every 0.35 m up its shaft (alternating sides),
-        // its lowest 1.5 m voted parapet. Its lowest 2 m of light hold 6 points, too few for a
-        // line; its lowest 10 span 3.2 m, within twice that.
-        let (mut pts, mut truth) = road_and_wall();
-        let n0 = pts.len();
-        for k in 1..23 {
-            let side = if k % 2 == 0 { 0.1 } else { -0.1 };
-            pts.push(Vec3::new(10.0 + side, 3.4, k as f32 * 0.35));
-        }
-        truth.resize(pts.len(), LIGHT);
-        let mut lab = truth.clone();
-        for i in n0..pts.len() {
-            if pts[i].z < 1.5 {
-                lab[i] = PARAPET;
-            }
-        }
-        let wrong = lab.iter().zip(&truth).filter(|(a, b)| a != b).count();
+        // The same pole seen from afar: one point every 0.35 m up its shaft (alternating sides).
+        // Its lowest 2 m of light hold 6 points, too few for a line; its lowest 10 span 3.2 m,
+        // within twice that.
+        let pole = (1..23).map(|k| Vec3::new(10.0 + if k % 2 == 0 { 0.1 } else { -0.1 }, 3.4, k as f32 * 0.35));
+        let (pts, truth, mut lab, n0, wrong) = pole_with_its_foot_voted_parapet(pole);
         let p = RefineParams { adjacency: Some(0.8), ..RefineParams::default() };
         let rep = refine(&pts, &mut lab, Vec3::Z, 0.1, &p);
         let left = (n0..pts.len()).filter(|&i| lab[i] != truth[i]).count();
