@@ -148,8 +148,8 @@ mod tests {
     use crate::segment3d::refine::context::{Context, Proposals, DECK, PIER_CAP};
     use crate::segment3d::refine::planes::PlaneModel;
     use crate::segment3d::refine::report::RefineReport;
-    use crate::segment3d::refine::tests::patch;
-    use crate::segment3d::refine::{refine, RefineParams, PASSES};
+    use crate::segment3d::refine::tests::{only, patch};
+    use crate::segment3d::refine::{refine, RefineParams};
 
     /// A deck (road at 8 m over a soffit at `soffit(x)`) over ground, 30 x 10 m at 0.1 m,
     /// correctly labelled.
@@ -189,7 +189,7 @@ mod tests {
         // A flat soffit at 6.5 m that curves down smoothly (a cosine, 0.9 m deep, 17° at its
         // steepest) over x 10.5..19.5 to a cap at x 14.5..15.5 (y 3..7, 1.2 m deep, its faces
         // at 0.1 m), whose upper 0.6 m is labelled deck (a planted error that meets the haunch
-        // at the cap's edge). Only far_from_planes and the outlier pass run, with the plane
+        // at the cap's edge). Only far_from_planes runs, with the plane
         // model held to the road and the flat soffit (`max_planes` 2: a haunch more curved
         // than planes follow) and the step-aside share raised to 0.3 (the haunch is 12 % of
         // this small deck; on a bridge it is a few per cent).
@@ -209,12 +209,7 @@ mod tests {
         labels.extend(cap.iter().map(|q| if wrong(q) { DECK } else { PIER_CAP }));
         points.extend(cap);
         let haunch: Vec<usize> = (0..n_deck).filter(|&i| labels[i] == DECK && points[i].z < 6.3 && points[i].z > 5.0).collect();
-        let only = RefineParams {
-            off: PASSES.iter().filter(|&&p| p != "far_from_planes" && p != "outliers").map(|s| s.to_string()).collect(),
-            max_planes: 2,
-            far_max_share: 0.3,
-            ..RefineParams::default()
-        };
+        let only = RefineParams { max_planes: 2, far_max_share: 0.3, ..only("far_from_planes") };
         // What the pass proposes: the haunch left alone, the cap's faces re-examined.
         let proposed = |p: &RefineParams| {
             let ctx = Context::new(&points, Vec3::Z, 0.1, p);

@@ -44,20 +44,16 @@ const POLE_MIN_POINTS: usize = 10;
 /// parapet at their feet: suspension 96.18 → 96.31, cable-stayed 96.10 → 96.16 (docs/quality.md,
 /// "2026-12-24 (ninth)").
 fn pole_base(members: &[u32], points: &[Vec3], up: Vec3, lo: f32, fit_height: f32) -> Vec<Vec3> {
-    let mut pts: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).collect();
-    let within = pts.iter().filter(|q| q.dot(up) <= lo + fit_height).count();
-    if within >= POLE_MIN_POINTS || pts.len() < POLE_MIN_POINTS {
-        pts.retain(|q| q.dot(up) <= lo + fit_height);
-        return pts;
+    let pts: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).collect();
+    let mut cut = lo + fit_height;
+    if pts.len() >= POLE_MIN_POINTS && pts.iter().filter(|q| q.dot(up) <= cut).count() < POLE_MIN_POINTS {
+        let mut h: Vec<f32> = pts.iter().map(|q| q.dot(up)).collect();
+        let lowest = *h.select_nth_unstable_by(POLE_MIN_POINTS - 1, f32::total_cmp).1;
+        if lowest <= lo + 2.0 * fit_height {
+            cut = lowest;
+        }
     }
-    pts.sort_by(|a, b| a.dot(up).total_cmp(&b.dot(up)));
-    let top = pts[POLE_MIN_POINTS - 1].dot(up);
-    if top > lo + 2.0 * fit_height {
-        pts.retain(|q| q.dot(up) <= lo + fit_height);
-        return pts;
-    }
-    pts.retain(|q| q.dot(up) <= top);
-    pts
+    pts.into_iter().filter(|q| q.dot(up) <= cut).collect()
 }
 
 /// Propose setting to light the points around each pole's axis below its lowest light point.
