@@ -26,6 +26,7 @@ use rayon::prelude::*;
 use crate::geometry::Vec3;
 use crate::labels::Label;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, LIGHT, PARAPET};
+use crate::segment3d::refine::face_foot::{face_above, Face};
 use crate::segment3d::refine::planes::PlaneModel;
 use crate::segment3d::refine::report::RefineReport;
 
@@ -74,17 +75,12 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     }
 }
 
-/// The height above a road-level point within which the parapet points nearest to it belong
-/// to the face it stands at: a kerb's upstand (100-150 mm). Higher up a kerb or a plinth has
-/// its top, whose points would turn the fit horizontal.
-const FACE_SLAB: f32 = 0.15;
-
 /// Whether road-level parapet point `i` lies on the road in front of a parapet face rather
 /// than at the face's foot. A road point beside a kerb or plinth has the face among its
 /// nearest points, so its local plane is not flat, and the views' pixels (a fifth of a metre)
 /// put it in the parapet. The face is the least-squares plane of the `reexamine_k` parapet
-/// points nearest to it within a voxel that stand `deck_bottom_tol` to [`FACE_SLAB`] above
-/// it. Assumption checked: the face is upright (its normal within `horizontal_deg` of
+/// points nearest to it within a voxel that stand `deck_bottom_tol` to
+/// [`crate::segment3d::refine::face_foot::FACE_SLAB`] above it ([`face_above`]). Assumption checked: the face is upright (its normal within `horizontal_deg` of
 /// horizontal) and not a line (a lone post). The point is off the face by more than
 /// `deck_bottom_tol` (the noise bound), and the road goes on beyond it: at least a quarter of
 /// its `reexamine_k` nearest deck or parapet points are at its height (within
@@ -94,18 +90,9 @@ const FACE_SLAB: f32 = 0.15;
 fn off_its_face(ctx: &Context, labels: &[Label], i: u32, buf: &mut Vec<(f32, u32)>) -> bool {
     let (p, up, tol, k) = (ctx.points[i as usize], ctx.up, ctx.p.deck_bottom_tol, ctx.p.reexamine_k);
     let h = ctx.height(p);
-    let in_slab = |j: u32| {
-        let above = ctx.height(ctx.points[j as usize]) - h;
-        labels[j as usize] == PARAPET && above > tol && above <= FACE_SLAB
-    };
-    ctx.tree.knn_filtered(p, k, ctx.tol * ctx.tol, in_slab, buf);
-    let face: Vec<Vec3> = buf.iter().map(|e| ctx.points[e.1 as usize]).collect();
-    let Some((n, d)) = crate::geometry::pca::fit_plane_nondegenerate(&face) else {
+    let Some(Face { n, d, .. }) = face_above(ctx, labels, p, 3, buf) else {
         return false;
     };
-    if n.dot(up).abs() > ctx.p.horizontal_deg.to_radians().sin() {
-        return false;
-    }
     // The face's horizontal normal, pointing from the face to the point.
     let off = n.dot(p) - d;
     let across = (n - up * n.dot(up)).normalize() * off.signum();

@@ -14,6 +14,7 @@
 //! | 2 | [`far_from_planes`] | a planar class's point lies on one of its planes |
 //! | 2 | [`pier_horizontal`] | pier faces are upright |
 //! | 2 | [`seam`] | a parapet's foot voted deck just above the road |
+//! | 2b | [`face_foot`] | a parapet face's foot at the road's height |
 //! | 3 | [`short_lines`] | short linear fragments of cables, suspenders, lights (off by default) |
 //! | 4 | [`pole_extended`] | light poles grown down to the road |
 //! | 4 | [`suspender_top`] | hangers grown up to the cable |
@@ -50,6 +51,7 @@ pub mod compact_parapets;
 pub mod context;
 pub mod deck_bottom;
 pub mod deck_top;
+pub mod face_foot;
 pub mod far_from_planes;
 pub mod low_piers;
 pub mod off_deck;
@@ -151,6 +153,9 @@ pub fn refine_timed_with(
             ("seam", &|l, props, r| seam::propose(ctx, model, l, props, r)),
         ],
     );
+    // Its own stage: the face over a road-level point is read from the labels the seam and
+    // deck-top passes left.
+    stage(ctx, labels, &mut rep, &mut t, &[("face_foot", &|l, props, r| face_foot::propose(ctx, model, l, props, r))]);
     stage(ctx, labels, &mut rep, &mut t, &[("short_lines", &|l, props, r| short_lines::propose(ctx, l, props, r))]);
     // The road is the deck top found before the plane passes relabelled.
     stage(

@@ -2,7 +2,7 @@
 
 /// The refinement's passes, by the name of their counter in [`super::RefineReport`], in the order
 /// they run; each can be switched off with `refine.off`.
-pub const PASSES: [&str; 17] = [
+pub const PASSES: [&str; 18] = [
     "outliers",
     "deck_top",
     "deck_bottom",
@@ -11,6 +11,7 @@ pub const PASSES: [&str; 17] = [
     "far_from_planes",
     "pier_horizontal",
     "seam",
+    "face_foot",
     "short_lines",
     "pole_extended",
     "suspender_top",

@@ -32,6 +32,9 @@ pub struct RefineReport {
     pub deck_bottom: usize,
     /// Deck points on upright surfaces just above the road (a parapet's foot).
     pub seam: usize,
+    /// Road-level deck points on the upright face of the parapet above them (a face's foot).
+    #[serde(default)]
+    pub face_foot: usize,
     /// Parapet points off the deck's footprint.
     pub off_deck: usize,
     /// Pier points on horizontal surfaces.
