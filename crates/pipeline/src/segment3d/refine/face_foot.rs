@@ -86,27 +86,36 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         return;
     }
     let (points, tol) = (ctx.points, model.road_tol);
-    // Voxel cells holding parapet: a point with no parapet in its own or a neighbouring cell
-    // has none within a voxel, and most of the road is answered without a query.
+    // Cells of [`FACE_SLAB`] within one cell of a parapet point: a face's foot has the face's
+    // next rows straight above it, within the slab, so a point outside them is no foot, and
+    // most of the road is answered by one lookup, without a query. (Cells of a voxel let in
+    // the road a metre or two either side of a long bridge's railing, whose queries over a
+    // voxel found no face: 21 s on a 5M-point cable-stayed scan, against 0.05 s now.)
     let cell = |q: Vec3| {
-        let g = q / ctx.tol;
+        let g = q / FACE_SLAB;
         (g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)
     };
-    let parapet_cells: FastSet<(i64, i64, i64)> = (0..labels.len()).filter(|&i| labels[i] == PARAPET).map(|i| cell(points[i])).collect();
-    let near_parapet = |q: Vec3| {
-        let (x, y, z) = cell(q);
-        (-1..=1).any(|a| (-1..=1).any(|b| (-1..=1).any(|c| parapet_cells.contains(&(x + a, y + b, z + c)))))
-    };
+    let mut near_parapet: FastSet<(i64, i64, i64)> = FastSet::default();
+    for (x, y, z) in (0..labels.len()).filter(|&i| labels[i] == PARAPET).map(|i| cell(points[i])).collect::<FastSet<_>>() {
+        for a in -1..=1 {
+            for b in -1..=1 {
+                for c in -1..=1 {
+                    near_parapet.insert((x + a, y + b, z + c));
+                }
+            }
+        }
+    }
     let road_level: Vec<u32> = (0..labels.len() as u32)
+        .into_par_iter()
         .filter(|&i| {
             let q = points[i as usize];
             labels[i as usize] == DECK
+                && near_parapet.contains(&cell(q))
                 && model.on_deck(q)
                 && model.road_at(q).is_some_and(|ht| {
                     let h = ctx.height(q);
                     h >= ht - tol && h <= ht + ctx.p.deck_bottom_tol
                 })
-                && near_parapet(q)
         })
         .collect();
     let on_face: Vec<bool> = road_level
