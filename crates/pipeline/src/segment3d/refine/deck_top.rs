@@ -281,6 +281,37 @@ mod tests {
     }
 
     #[test]
+    fn a_plinth_top_beside_road_voted_parapet_on_a_long_bridge_keeps_its_label() {
+        // Valid but unusual: the metre voxel of a 300 m bridge (inlier distance 0.5 m). Road
+        // (deck) at z 0, 60 x 10 m at 0.1 m; its last 1.5 m before a railing voted parapet;
+        // the railing's plinth top (parapet) 0.25 m up and 0.2 m wide, too small a share of
+        // the parapet for a plane of its own (an eighth of it; the share asked here is 0.3).
+        // RANSAC's band of half a metre holds both in one piece, whose mean height (3 cm up)
+        // is at the road's, so the plane is road level, and every plinth-top point lies
+        // within an inlier distance of it: half of them were taken for road and became deck
+        // (tuning suspension 4: 270 points). They are 0.25 m above the road, far outside the
+        // road model's accuracy, so not at road level; the strip is, and goes back to the
+        // road.
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::ZERO, Vec3::X * 0.1, Vec3::Y * 0.1, 600, 100);
+        let n_road = pts.len();
+        patch(&mut pts, Vec3::new(0.0, 10.0, 0.25), Vec3::X * 0.1, Vec3::Y * 0.1, 600, 2);
+        let truth: Vec<_> = (0..pts.len()).map(|i| if i < n_road { DECK } else { PARAPET }).collect();
+        let mut lab = truth.clone();
+        let strip: Vec<usize> = (0..n_road).filter(|&i| pts[i].y > 8.45).collect();
+        for &i in &strip {
+            lab[i] = PARAPET;
+        }
+        let p = RefineParams { plane_min_share: 0.3, ..only("deck_top") };
+        let r = refine(&pts, &mut lab, Vec3::Z, 1.0, &p);
+        assert_eq!(r.planes.iter().find(|c| c.0 == PARAPET).map(|c| c.1), Some(1), "the strip's plane only: {r:?}");
+        let lost = (n_road..pts.len()).filter(|&i| lab[i] != PARAPET).count();
+        assert_eq!(lost, 0, "{lost} of {} plinth-top points lost: {r:?}", pts.len() - n_road);
+        let road = strip.iter().filter(|&&i| lab[i] == DECK).count();
+        assert!(road * 10 >= strip.len() * 9, "{road} of {} strip points back to the road: {r:?}", strip.len());
+    }
+
+    #[test]
     fn a_kerb_top_voted_deck_goes_back_to_the_parapet() {
         // Road (deck) at z 0, 20 x 20 m; at its edge a kerb 0.2 m high and 0.2 m wide with a
         // wall on it (parapet), at 0.1 m spacing. The kerb's top is voted deck along the whole

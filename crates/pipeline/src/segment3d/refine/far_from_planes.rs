@@ -36,7 +36,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         }
         let q = ctx.points[i];
         let Some((dist, k)) = model.nearest_index(l, q) else { continue };
-        if l == PARAPET && model.is_road_level(ctx, dist, k) {
+        if l == PARAPET && model.is_road_level(ctx, q, dist, k) {
             continue;
         }
         if dist > limit {

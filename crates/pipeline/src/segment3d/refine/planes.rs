@@ -312,15 +312,19 @@ impl PlaneModel {
     /// 92.5 -> 96.1 %), beam 12 97.91 -> 98.44, beam 16 95.54 -> 96.34, cable-stayed 2 93.12 ->
     /// 93.38; no scan lower.
     pub fn on_road_level_parapet_plane(&self, ctx: &Context, q: Vec3) -> bool {
-        self.nearest_index(PARAPET, q).is_some_and(|(dist, k)| self.is_road_level(ctx, dist, k))
+        self.nearest_index(PARAPET, q).is_some_and(|(dist, k)| self.is_road_level(ctx, q, dist, k))
     }
 
-    /// Whether a point at `dist` from its nearest parapet plane, `planes[PARAPET][k]`, lies on
-    /// it and the plane is horizontal at the road's height over it (see
-    /// [`PlaneModel::on_road_level_parapet_plane`]; decided once per plane in
-    /// [`PlaneModel::build`]).
-    pub fn is_road_level(&self, ctx: &Context, dist: f32, k: usize) -> bool {
-        dist <= ctx.inlier && self.road_level_parapet[k]
+    /// Whether parapet point `q`, at `dist` from its nearest parapet plane,
+    /// `planes[PARAPET][k]`, lies on it, the plane is horizontal at the road's height over it
+    /// (see [`PlaneModel::on_road_level_parapet_plane`]; decided once per plane in
+    /// [`PlaneModel::build`]), and `q` itself is at the road's height, within
+    /// [`PlaneModel::road_tol`]. The last test because a plane is unbounded and "on it" is
+    /// within an inlier distance, half a voxel: on a long bridge that is half a metre, a
+    /// railing plinth's top 0.2 m above the road lay within it of a road-level plane of road
+    /// voted parapet, was taken for road and became deck (tuning suspension 4: 270 points).
+    pub fn is_road_level(&self, ctx: &Context, q: Vec3, dist: f32, k: usize) -> bool {
+        dist <= ctx.inlier && self.road_level_parapet[k] && self.road_at(q).is_some_and(|ht| (ctx.height(q) - ht).abs() <= self.road_tol)
     }
 }
 
