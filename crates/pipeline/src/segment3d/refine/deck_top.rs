@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use crate::geometry::Vec3;
 use crate::labels::Label;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, DECK, LIGHT, PARAPET};
-use crate::segment3d::refine::face_foot::{face_above, Face};
+use crate::segment3d::refine::face_foot::{face_above, Face, FACE_SIGMAS};
 use crate::segment3d::refine::planes::PlaneModel;
 use crate::segment3d::refine::report::RefineReport;
 
@@ -75,14 +75,23 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     }
 }
 
+/// The least distance off a face at which a road-level point is in front of it rather than
+/// its foot, metres: a centimetre. The face is fitted 4-15 cm above the point and extrapolated
+/// down to it; on the tuning set the foot's points lay up to 5 mm (90th percentile) off that
+/// extrapolation where the fit's own scatter was a millimetre, and the road voted parapet
+/// beside a plinth 1.3-3.8 cm off it (10th-90th percentile; cable-stayed 1 and 2).
+const OFF_FACE_FLOOR: f32 = 0.01;
+
 /// Whether road-level parapet point `i` lies on the road in front of a parapet face rather
 /// than at the face's foot. A road point beside a kerb or plinth has the face among its
 /// nearest points, so its local plane is not flat, and the views' pixels (a fifth of a metre)
 /// put it in the parapet. The face is the least-squares plane of the `reexamine_k` parapet
 /// points nearest to it within a voxel that stand `deck_bottom_tol` to
 /// [`crate::segment3d::refine::face_foot::FACE_SLAB`] above it ([`face_above`]). Assumption checked: the face is upright (its normal within `horizontal_deg` of
-/// horizontal) and not a line (a lone post). The point is off the face by more than
-/// `deck_bottom_tol` (the noise bound), and the road goes on beyond it: at least a quarter of
+/// horizontal) and not a line (a lone post). The point is off the face by more than the
+/// face's noise ([`FACE_SIGMAS`] times its RMS scatter about its plane, at least
+/// [`OFF_FACE_FLOOR`]; until 2026-12-24 `deck_bottom_tol`, 4 cm, which left the road within 4 cm
+/// of a railing's plinth voted parapet), and the road goes on beyond it: at least a quarter of
 /// its `reexamine_k` nearest deck or parapet points are at its height (within
 /// `deck_bottom_tol`) and farther from the face. The second test tells a road point from the
 /// foot of the same parapet's back face, which is off the front face by the parapet's
@@ -90,13 +99,13 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
 fn off_its_face(ctx: &Context, labels: &[Label], i: u32, buf: &mut Vec<(f32, u32)>) -> bool {
     let (p, up, tol, k) = (ctx.points[i as usize], ctx.up, ctx.p.deck_bottom_tol, ctx.p.reexamine_k);
     let h = ctx.height(p);
-    let Some(Face { n, d, .. }) = face_above(ctx, labels, p, 3, buf) else {
+    let Some(Face { n, d, rms }) = face_above(ctx, labels, p, 3, buf) else {
         return false;
     };
     // The face's horizontal normal, pointing from the face to the point.
     let off = n.dot(p) - d;
     let across = (n - up * n.dot(up)).normalize() * off.signum();
-    if off.abs() <= tol {
+    if off.abs() <= (FACE_SIGMAS * rms).max(OFF_FACE_FLOOR) {
         return false;
     }
     let keep = |j: u32| labels[j as usize] == DECK || labels[j as usize] == PARAPET;
@@ -309,6 +318,28 @@ mod tests {
         assert_eq!(lost, 0, "{lost} of {} plinth-top points lost: {r:?}", pts.len() - n_road);
         let road = strip.iter().filter(|&&i| lab[i] == DECK).count();
         assert!(road * 10 >= strip.len() * 9, "{road} of {} strip points back to the road: {r:?}", strip.len());
+    }
+
+    #[test]
+    fn road_two_centimetres_before_a_kerb_voted_parapet_becomes_deck_and_the_kerbs_foot_stays() {
+        // A road (deck) whose last row is 2 cm in front of a kerb's upright face (parapet, ±2 mm
+        // of scatter, from 1 cm up); the road's last 0.3 m voted parapet. Off the face by more
+        // than its noise, with the road going on beyond: road. (With the noise bound at 4 cm,
+        // the rule until 2026-12-24, the last row stayed parapet.) The face's lowest row, 1 cm
+        // up and on the face, stays parapet.
+        let (pts, face) = crate::segment3d::refine::face_foot::tests::road_and_kerb(0.0);
+        let truth: Vec<_> = face.iter().map(|&f| if f { PARAPET } else { DECK }).collect();
+        let mut lab = truth.clone();
+        let strip: Vec<usize> = (0..pts.len()).filter(|&i| !face[i] && pts[i].y > 3.7).collect();
+        for &i in &strip {
+            lab[i] = PARAPET;
+        }
+        let r = refine(&pts, &mut lab, Vec3::Z, 0.3, &only("deck_top"));
+        let last_row: Vec<usize> = strip.iter().copied().filter(|&i| pts[i].y > 3.97).collect();
+        let road = last_row.iter().filter(|&&i| lab[i] == DECK).count();
+        assert!(road * 10 >= last_row.len() * 9, "{road} of {} points 2 cm before the face back to the road: {r:?}", last_row.len());
+        let foot_kept = (0..pts.len()).filter(|&i| face[i] && pts[i].z < 0.02).all(|i| lab[i] == PARAPET);
+        assert!(foot_kept, "the kerb's foot stays parapet: {r:?}");
     }
 
     #[test]

@@ -42,7 +42,7 @@ pub const MIN_FACE_POINTS: usize = 5;
 
 /// Standard deviations of the face's scatter within which a point lies on it: 3, the usual
 /// bound that keeps 99.7 % of a Gaussian surface's points.
-const FACE_SIGMAS: f32 = 3.0;
+pub const FACE_SIGMAS: f32 = 3.0;
 
 /// The least band about a face, metres: a millimetre, below any scanner's range noise, so that
 /// an exact face (synthetic, or a scan quantised to millimetres) still has a band.
@@ -133,7 +133,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use crate::geometry::Vec3;
     use crate::segment3d::refine::context::{DECK, PARAPET};
     use crate::segment3d::refine::refine;
@@ -142,7 +142,7 @@ mod tests {
     /// A road (deck) at z 0, 20 x 4 m at 0.05 m, whose last row before the kerb is 2 cm from
     /// it; a kerb's upright face (parapet) at y 4 from 1 cm to 0.25 m at 3 cm, with a scanner's
     /// scatter of ±2 mm across it; and `slope` of the face (0: upright).
-    fn road_and_kerb(slope: f32) -> (Vec<Vec3>, Vec<bool>) {
+    pub(crate) fn road_and_kerb(slope: f32) -> (Vec<Vec3>, Vec<bool>) {
         let mut pts = Vec::new();
         patch(&mut pts, Vec3::ZERO, Vec3::X * 0.05, Vec3::Y * 0.05, 400, 80);
         patch(&mut pts, Vec3::new(0.0, 3.98, 0.0), Vec3::X * 0.05, Vec3::Y, 400, 1);
