@@ -17,7 +17,8 @@
 //! over the deck's footprint within [`FACE_SIGMAS`] of the face's RMS residual of the plane (at
 //! least [`NOISE_FLOOR`]) is the face's foot and becomes parapet. Where nothing upright of
 //! parapet stands over a point (open road, a railing of posts far apart, a sloping or curved
-//! kerb face) the pass steps aside for it.
+//! kerb face), or no parapet point lies within two [`FACE_SLAB`] cells of it (a face sampled
+//! more sparsely than that), the pass steps aside for it.
 //!
 //! It runs in its own stage after the plane passes: the face above a point is read from the
 //! labels the seam and deck-top passes left, which put the parapet's foot above the road back.
@@ -90,7 +91,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
     // next rows straight above it, within the slab, so a point outside them is no foot, and
     // most of the road is answered by one lookup, without a query. (Cells of a voxel let in
     // the road a metre or two either side of a long bridge's railing, whose queries over a
-    // voxel found no face: 21 s on a 5M-point cable-stayed scan, against 0.05 s now.)
+    // voxel found no face: 21 s on a 5M-point cable-stayed scan, against 0.21 s now.)
     let cell = |q: Vec3| {
         let g = q / FACE_SLAB;
         (g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)
