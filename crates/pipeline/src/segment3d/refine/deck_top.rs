@@ -87,8 +87,9 @@ const OFF_FACE_FLOOR: f32 = 0.01;
 /// nearest points, so its local plane is not flat, and the views' pixels (a fifth of a metre)
 /// put it in the parapet. The face is the least-squares plane of the `reexamine_k` parapet
 /// points nearest to it within a voxel that stand `deck_bottom_tol` to
-/// [`crate::segment3d::refine::face_foot::FACE_SLAB`] above it ([`face_above`]). Assumption checked: the face is upright (its normal within `horizontal_deg` of
-/// horizontal) and not a line (a lone post). The point is off the face by more than the
+/// [`crate::segment3d::refine::face_foot::FACE_SLAB`] above it ([`face_above`]). Assumption
+/// checked: the face is upright (its normal within `horizontal_deg` of horizontal) and not a
+/// line (a lone post). The point is off the face by more than the
 /// face's noise ([`FACE_SIGMAS`] times its RMS scatter about its plane, at least
 /// [`OFF_FACE_FLOOR`]; until 2026-12-24 `deck_bottom_tol`, 4 cm, which left the road within 4 cm
 /// of a railing's plinth voted parapet), and the road goes on beyond it: at least a quarter of

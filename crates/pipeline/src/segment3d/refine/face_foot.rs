@@ -25,6 +25,7 @@
 
 use rayon::prelude::*;
 
+use crate::geometry::spatial::cells::neighbours_26;
 use crate::geometry::spatial::hash::FastSet;
 use crate::geometry::Vec3;
 use crate::labels::Label;
@@ -96,16 +97,8 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         let g = q / FACE_SLAB;
         (g.x.floor() as i64, g.y.floor() as i64, g.z.floor() as i64)
     };
-    let mut near_parapet: FastSet<(i64, i64, i64)> = FastSet::default();
-    for (x, y, z) in (0..labels.len()).filter(|&i| labels[i] == PARAPET).map(|i| cell(points[i])).collect::<FastSet<_>>() {
-        for a in -1..=1 {
-            for b in -1..=1 {
-                for c in -1..=1 {
-                    near_parapet.insert((x + a, y + b, z + c));
-                }
-            }
-        }
-    }
+    let parapet_cells: FastSet<(i64, i64, i64)> = (0..labels.len()).filter(|&i| labels[i] == PARAPET).map(|i| cell(points[i])).collect();
+    let near_parapet: FastSet<(i64, i64, i64)> = parapet_cells.iter().flat_map(|&c| std::iter::once(c).chain(neighbours_26(c))).collect();
     let road_level: Vec<u32> = (0..labels.len() as u32)
         .into_par_iter()
         .filter(|&i| {

@@ -189,10 +189,10 @@ mod tests {
         // A flat soffit at 6.5 m that curves down smoothly (a cosine, 0.9 m deep, 17° at its
         // steepest) over x 10.5..19.5 to a cap at x 14.5..15.5 (y 3..7, 1.2 m deep, its faces
         // at 0.1 m), whose upper 0.6 m is labelled deck (a planted error that meets the haunch
-        // at the cap's edge). Only far_from_planes runs, with the plane
-        // model held to the road and the flat soffit (`max_planes` 2: a haunch more curved
-        // than planes follow) and the step-aside share raised to 0.3 (the haunch is 12 % of
-        // this small deck; on a bridge it is a few per cent).
+        // at the cap's edge). Only far_from_planes runs, with the plane model held to the
+        // road and the flat soffit (`max_planes` 2: a haunch more curved than planes follow)
+        // and the step-aside share raised to 0.3 (the haunch is 12 % of this small deck; on a
+        // bridge it is a few per cent).
         let (mut points, mut labels) = deck(|x| if (x - 15.0).abs() < 4.5 { 6.05 - 0.45 * (std::f32::consts::PI * (x - 15.0) / 4.5).cos() } else { 6.5 });
         let n_deck = labels.len();
         let (top, bottom) = (5.6, 4.4);
