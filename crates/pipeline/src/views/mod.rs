@@ -38,13 +38,24 @@ pub struct ViewParams {
     /// Up direction of the scan (default +z).
     pub up: [f32; 3],
     /// Voxel edge length l in metres; `None` derives it from the point spacing:
-    /// `max(voxel_spacing_factor * spacing, diagonal / voxel_max_divisions)`.
+    /// `max(voxel_spacing_factor * spacing, min(diagonal / voxel_max_divisions, voxel_max_m))`.
     pub voxel_size: Option<f32>,
     /// Voxel size in units of the median point spacing (so that sampled surfaces are
     /// watertight at voxel level and rays cannot slip between points).
     pub voxel_spacing_factor: f32,
     /// Upper bound on voxels along the bounding-box diagonal (keeps DDA cost bounded).
     pub voxel_max_divisions: f32,
+    /// Largest voxel the divisions bound may make, metres (`None`, the default: no such
+    /// limit; the spacing's voxel and [`MAX_CELLS`] still apply). The bound makes the voxel
+    /// grow with the scan's length, and on a bridge of a kilometre it is larger than a
+    /// railing: 1.66 m on tuning cable-stayed 4 (a 550 m span, 1 000 m of structure), where a
+    /// railing's and the road edge's points share voxels and the views show the railing a
+    /// pixel high. Measured on the tuning set (docs/quality.md, "2026-12-24 (sixteenth)"):
+    /// 1.0 raises cable-stayed 4 86.62 -> 92.95 and lowers suspension 10 (600 m) 95.37 ->
+    /// 92.35 (lights and suspenders), and 0.8 and 0.6 do the same with more scans lower; the
+    /// refinement's voxel-scale rules were tuned at the coarse voxels these scans had. Hence
+    /// an option, not the default: on a long cable-stayed bridge whose railing is lost, try 1.
+    pub voxel_max_m: Option<f32>,
     /// Number of candidate viewpoints per elevation ring (paper: 20).
     pub candidates: usize,
     /// Elevation angles of the candidate rings, degrees above the horizon.
@@ -181,6 +192,7 @@ impl Default for ViewParams {
             voxel_size: None,
             voxel_spacing_factor: 3.0,
             voxel_max_divisions: 700.0,
+            voxel_max_m: None,
             candidates: 20,
             elevations_deg: vec![20.0],
             distance_factor: 1.05,
@@ -280,6 +292,9 @@ impl ViewParams {
         if let Some(t) = v.tile_length {
             check_range("views.tile_length", t, 1.0, MAX_LENGTH_M)?;
         }
+        if let Some(m) = v.voxel_max_m {
+            check_range("views.voxel_max_m (when set)", m, 1e-3, MAX_LENGTH_M)?;
+        }
         check_count("views.max_tiles", v.max_tiles, 0, 64)?;
         check_elevations("views.tile_elevations_deg", &v.tile_elevations_deg, 0, 8)?;
         check_count("views.max_views", v.max_views, 1, 64)?;
@@ -308,11 +323,12 @@ fn check_elevations(name: &str, list: &[f32], lo: usize, hi: usize) -> Result<()
     Ok(())
 }
 
-/// Default voxel size: `max(factor * spacing, diagonal / max_divisions)`, then enlarged until
-/// the grid has at most [`MAX_CELLS`] cells.
+/// Default voxel size: `max(factor * spacing, min(diagonal / max_divisions, voxel_max_m))`,
+/// then enlarged until the grid has at most [`MAX_CELLS`] cells.
 pub fn auto_voxel_size(bounds: &Aabb, spacing: f32, p: &ViewParams) -> f32 {
     let diag = bounds.size().length().max(1e-3);
-    let mut l = p.voxel_size.unwrap_or_else(|| (p.voxel_spacing_factor * spacing).max(diag / p.voxel_max_divisions));
+    let by_length = (diag / p.voxel_max_divisions).min(p.voxel_max_m.unwrap_or(f32::INFINITY));
+    let mut l = p.voxel_size.unwrap_or_else(|| (p.voxel_spacing_factor * spacing).max(by_length));
     // A non-finite extent would never fit (the readers refuse one; see io::ReadOptions).
     assert!(bounds.size().is_finite() && l.is_finite() && l > 0.0, "auto_voxel_size needs a finite extent and a positive size");
     loop {

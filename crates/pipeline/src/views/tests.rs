@@ -187,6 +187,14 @@ fn auto_size_respects_spacing_and_cell_cap() {
     assert!((l - 0.3).abs() < 1e-6, "{l}");
     let l = auto_voxel_size(&b, 0.001, &p);
     assert!((l - b.size().length() / 700.0).abs() < 1e-4, "{l}");
+    // A kilometre-long bridge: the divisions bound alone makes a voxel larger than a railing;
+    // `voxel_max_m` limits it, but never below the spacing's voxel.
+    let long = Aabb { min: Vec3::ZERO, max: Vec3::new(1000.0, 30.0, 150.0) };
+    assert!(auto_voxel_size(&long, 0.05, &p) > 1.4);
+    let capped = ViewParams { voxel_max_m: Some(0.8), ..p.clone() };
+    assert!((auto_voxel_size(&long, 0.05, &capped) - 0.8).abs() < 1e-6);
+    assert!((auto_voxel_size(&long, 0.5, &capped) - 1.5).abs() < 1e-6, "3 spacings of 0.5 m");
+    assert_eq!(auto_voxel_size(&b, 0.001, &capped), auto_voxel_size(&b, 0.001, &p), "a short bridge is below the cap");
     let huge = Aabb { min: Vec3::ZERO, max: Vec3::splat(10_000.0) };
     let l = auto_voxel_size(&huge, 0.001, &ViewParams { voxel_size: Some(0.01), ..p });
     let d = (huge.size() / l).floor() + Vec3::ONE;
