@@ -26,6 +26,11 @@ impl CellIndex {
         Self::build(points, labels, size, |l| l == c)
     }
 
+    /// The index of the points of `classes` only.
+    pub fn of_classes(points: &[Vec3], labels: &[Label], size: f32, classes: &[Label]) -> CellIndex {
+        Self::build(points, labels, size, |l| classes.contains(&l))
+    }
+
     fn build(points: &[Vec3], labels: &[Label], size: f32, keep: impl Fn(Label) -> bool) -> CellIndex {
         let mut members: FastMap<Cell, Vec<u32>> = FastMap::default();
         for (i, (&q, &l)) in points.iter().zip(labels).enumerate() {

@@ -20,6 +20,7 @@
 //! | 4 | [`suspender_top`] | hangers grown up to the cable |
 //! | 4 | [`stay_ends`] | a stay's end voted parapet is cable |
 //! | 5 | [`low_piers`] | piers rise from the ground to their cap |
+//! | 5 | [`off_deck_piers`] | a pier stands under the deck |
 //! | 6 | [`columns`] | pier columns as prisms: the pier/cap boundary from the cap's overhang |
 //! | 7 | [`compact_parapets`] | parapets are long and thin; a compact one is a vehicle |
 //! | 8 | [`small_components`] | tiny components |
@@ -55,6 +56,7 @@ pub mod face_foot;
 pub mod far_from_planes;
 pub mod low_piers;
 pub mod off_deck;
+pub mod off_deck_piers;
 pub mod outliers;
 mod params;
 pub mod pier_horizontal;
@@ -169,7 +171,16 @@ pub fn refine_timed_with(
             ("stay_ends", &|l, props, r| stay_ends::propose(ctx, l, props, r)),
         ],
     );
-    stage(ctx, labels, &mut rep, &mut t, &[("low_piers", &|l, props, r| low_piers::propose(ctx, l, props, r))]);
+    stage(
+        ctx,
+        labels,
+        &mut rep,
+        &mut t,
+        &[
+            ("low_piers", &|l, props, r| low_piers::propose(ctx, l, props, r)),
+            ("off_deck_piers", &|l, props, r| off_deck_piers::propose(ctx, model, l, props, r)),
+        ],
+    );
     if p.columns {
         stage(ctx, labels, &mut rep, &mut t, &[("columns", &|l, props, r| columns::propose(ctx, l, props, r))]);
     }

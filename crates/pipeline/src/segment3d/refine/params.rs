@@ -2,7 +2,7 @@
 
 /// The refinement's passes, by the name of their counter in [`super::RefineReport`], in the order
 /// they run; each can be switched off with `refine.off`.
-pub const PASSES: [&str; 18] = [
+pub const PASSES: [&str; 19] = [
     "outliers",
     "deck_top",
     "deck_bottom",
@@ -17,6 +17,7 @@ pub const PASSES: [&str; 18] = [
     "suspender_top",
     "stay_ends",
     "low_piers",
+    "off_deck_piers",
     "columns",
     "compact_parapets",
     "small_components",

@@ -47,6 +47,9 @@ pub struct RefineReport {
     pub small_components: usize,
     /// Points of pier components lower than `pier_min_height`.
     pub low_piers: usize,
+    /// Points of pier components standing mostly off the deck's footprint (set to other).
+    #[serde(default)]
+    pub off_deck_piers: usize,
     /// Points of components that touch no carrying class (set to other).
     pub unsupported: usize,
     /// Points of compact parapet components (a vehicle on the deck, a kiosk), set to other.
