@@ -21,6 +21,7 @@
 //! | 4 | [`stay_ends`] | a stay's end voted parapet is cable |
 //! | 5 | [`low_piers`] | piers rise from the ground to their cap |
 //! | 5 | [`off_deck_piers`] | a pier stands under the deck |
+//! | 5 | [`thick_hangers`] | a hanger is a thin line; a thick one beside a tower is tower |
 //! | 6 | [`columns`] | pier columns as prisms: the pier/cap boundary from the cap's overhang |
 //! | 7 | [`compact_parapets`] | parapets are long and thin; a compact one is a vehicle |
 //! | 8 | [`small_components`] | tiny components |
@@ -71,6 +72,7 @@ pub mod short_lines;
 pub mod small_components;
 pub mod stay_ends;
 pub mod suspender_top;
+pub mod thick_hangers;
 pub mod unsupported;
 
 pub use params::{RefineParams, PASSES};
@@ -179,6 +181,7 @@ pub fn refine_timed_with(
         &[
             ("low_piers", &|l, props, r| low_piers::propose(ctx, l, props, r)),
             ("off_deck_piers", &|l, props, r| off_deck_piers::propose(ctx, model, l, props, r)),
+            ("thick_hangers", &|l, props, r| thick_hangers::propose(ctx, l, props, r)),
         ],
     );
     if p.columns {

@@ -2,7 +2,7 @@
 
 /// The refinement's passes, by the name of their counter in [`super::RefineReport`], in the order
 /// they run; each can be switched off with `refine.off`.
-pub const PASSES: [&str; 19] = [
+pub const PASSES: [&str; 20] = [
     "outliers",
     "deck_top",
     "deck_bottom",
@@ -18,6 +18,7 @@ pub const PASSES: [&str; 19] = [
     "stay_ends",
     "low_piers",
     "off_deck_piers",
+    "thick_hangers",
     "columns",
     "compact_parapets",
     "small_components",

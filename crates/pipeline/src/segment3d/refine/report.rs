@@ -50,6 +50,9 @@ pub struct RefineReport {
     /// Points of pier components standing mostly off the deck's footprint (set to other).
     #[serde(default)]
     pub off_deck_piers: usize,
+    /// Points of suspender components too thick for a hanger, touching a tower (set to tower).
+    #[serde(default)]
+    pub thick_hangers: usize,
     /// Points of components that touch no carrying class (set to other).
     pub unsupported: usize,
     /// Points of compact parapet components (a vehicle on the deck, a kiosk), set to other.
