@@ -42,6 +42,11 @@ pub fn neighbours_26((x, y, z): (i64, i64, i64)) -> impl Iterator<Item = (i64, i
     (-1..=1).flat_map(move |dx| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dz| (x + dx, y + dy, z + dz)))).filter(move |&k| k != (x, y, z))
 }
 
+/// The cells within `reach` of a 3D cell (Chebyshev distance), itself included.
+pub fn within((x, y, z): (i64, i64, i64), reach: i64) -> impl Iterator<Item = (i64, i64, i64)> {
+    (-reach..=reach).flat_map(move |dx| (-reach..=reach).flat_map(move |dy| (-reach..=reach).map(move |dz| (x + dx, y + dy, z + dz))))
+}
+
 /// The 8 neighbours of a 2D cell.
 pub fn neighbours_8((x, y): (i64, i64)) -> impl Iterator<Item = (i64, i64)> {
     (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| (x + dx, y + dy))).filter(move |&k| k != (x, y))
@@ -59,5 +64,17 @@ mod tests {
         let cubes = [(0, 0, 0), (1, 1, 1), (3, 3, 3)];
         assert_eq!(connected_components(&cubes, neighbours_26).len(), 2);
         assert!(connected_components::<(i64, i64), _>(&[], neighbours_8).is_empty());
+    }
+
+    #[test]
+    fn the_cells_within_a_reach_are_the_cube_about_a_cell_with_it() {
+        let c = (4, -2, 7);
+        assert_eq!(within(c, 0).collect::<Vec<_>>(), vec![c]);
+        let one: Vec<_> = within(c, 1).collect();
+        assert_eq!(one.len(), 27);
+        assert!(one.contains(&c) && neighbours_26(c).all(|n| one.contains(&n)));
+        let two: Vec<_> = within(c, 2).collect();
+        assert_eq!(two.len(), 125);
+        assert!(two.iter().all(|&(x, y, z)| (x - 4).abs() <= 2 && (y + 2).abs() <= 2 && (z - 7).abs() <= 2));
     }
 }

@@ -3,7 +3,7 @@
 use crate::geometry::spatial::hash::FastMap;
 use crate::labels::Label;
 
-use crate::geometry::spatial::cells::{connected_components, neighbours_26};
+use crate::geometry::spatial::cells::{connected_components, neighbours_26, within};
 use crate::geometry::Vec3;
 
 /// A cell: (class, x, y, z).
@@ -57,7 +57,6 @@ impl CellIndex {
     /// Whether a cell of one of `classes` is within `reach` cells of `cell` (Chebyshev).
     pub fn touches(&self, cell: Cell, classes: &[Label], reach: i64) -> bool {
         let (_, x, y, z) = cell;
-        let r = -reach..=reach;
-        classes.iter().any(|&s| r.clone().any(|dx| r.clone().any(|dy| r.clone().any(|dz| self.members.contains_key(&(s, x + dx, y + dy, z + dz))))))
+        classes.iter().any(|&s| within((x, y, z), reach).any(|(a, b, d)| self.members.contains_key(&(s, a, b, d))))
     }
 }

@@ -20,6 +20,7 @@
 //! steps aside. Not handled: a straddle bent, whose columns stand beside the deck and carry it
 //! through a cap beam; its columns would become `other` (the generator builds none).
 
+use crate::geometry::spatial::cells::within;
 use crate::geometry::spatial::hash::FastSet;
 use crate::labels::{Label, OTHER};
 use crate::segment3d::refine::cells::{Cell, CellIndex};
@@ -52,10 +53,7 @@ pub fn propose(ctx: &Context, model: &PlaneModel, labels: &[Label], props: &mut 
         .collect();
     // The cells of the pier components under the deck.
     let under: FastSet<Cell> = comps.iter().zip(&off).filter(|(_, &o)| !o).flat_map(|(c, _)| c.iter().copied()).collect();
-    let near_under = |(c, x, y, z): Cell| {
-        let r = -reach..=reach;
-        r.clone().any(|dx| r.clone().any(|dy| r.clone().any(|dz| under.contains(&(c, x + dx, y + dy, z + dz)))))
-    };
+    let near_under = |(c, x, y, z): Cell| within((x, y, z), reach).any(|(a, b, d)| under.contains(&(c, a, b, d)));
     for (comp, _) in comps.iter().zip(&off).filter(|(_, &o)| o) {
         if comp.iter().any(|&cell| cells.touches(cell, &[TOWER], reach) || near_under(cell)) {
             continue;

@@ -15,6 +15,7 @@
 //! other (measured on tuning beam 17, integral abutments: an abutment's face voted pier cap,
 //! 1 612 points, stood on 25 of its own points voted pier, which stood on the "cap").
 
+use crate::geometry::spatial::cells::within;
 use crate::labels::{Class, Label, NUM_CLASSES, OTHER};
 use crate::segment3d::refine::cells::{Cell, CellIndex};
 use crate::segment3d::refine::context::{Proposal, Proposals};
@@ -77,14 +78,10 @@ pub fn propose(cells: &CellIndex, components: &[Vec<Vec<Cell>>], labels: &[Label
                     let need = (min_share * cells.points_of(comp).count() as f32).ceil() as usize;
                     comp.iter().any(|&(_, x, y, z)| {
                         carriers.iter().any(|&s| {
-                            (-r..=r).any(|dx| {
-                                (-r..=r).any(|dy| {
-                                    (-r..=r).any(|dz| {
-                                        let cell = (s, x + dx, y + dy, z + dz);
-                                        // A class without components (cables) carries by any cell.
-                                        cells.members.contains_key(&cell) && !removed.contains(&cell) && size_of.get(&cell).is_none_or(|&n| n >= need)
-                                    })
-                                })
+                            within((x, y, z), r).any(|(a, b, d)| {
+                                let cell = (s, a, b, d);
+                                // A class without components (cables) carries by any cell.
+                                cells.members.contains_key(&cell) && !removed.contains(&cell) && size_of.get(&cell).is_none_or(|&n| n >= need)
                             })
                         })
                     })
