@@ -163,7 +163,7 @@ fn main() {
         let truth = cloud.labels_from("label").expect("labelled");
         let (voted, refined, views, masks, mv, none, voted_labels, refined_labels) = run(&cloud, &truth, &params, Some(&case.name()));
         let votes = vote::count(&cloud.points, &mv.views, &masks);
-        let ranked = pipeline::segment3d::refine::context::ranked_votes(&votes);
+        let ranked = pipeline::segment3d::refine::context::VoteSummary::of(&votes);
         let secs = t.elapsed().as_secs_f64();
         let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
         let name = case.name();
@@ -442,7 +442,7 @@ fn dump_views(dir: &std::path::Path, name: &str, mv: &pipeline::run::Multiview, 
 /// shows nothing because a later one would do the same, this shows which pass moved the points.
 fn cumulative(
     points: &[pipeline::geometry::Vec3],
-    ranked: &[[pipeline::labels::Label; 2]],
+    ranked: &pipeline::segment3d::refine::context::VoteSummary,
     truth: &[pipeline::labels::Label],
     voted: &[pipeline::labels::Label],
     mv: &pipeline::run::Multiview,
@@ -475,7 +475,7 @@ fn relabel(
     cloud: &pipeline::cloud::PointCloud,
     mv: &pipeline::run::Multiview,
     votes: &vote::Votes,
-    ranked: &[[pipeline::labels::Label; 2]],
+    ranked: &pipeline::segment3d::refine::context::VoteSummary,
     rule: VoteRule,
     params: &Params,
 ) -> Vec<pipeline::labels::Label> {

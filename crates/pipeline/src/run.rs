@@ -434,8 +434,8 @@ pub fn segment_with_prompts(
     }
     let n_decided = decided.iter().filter(|d| d.is_some()).count() - classified;
     let coverage = crate::views::Coverage::from_counts(&votes.visible);
-    // Refinement needs of the votes only each point's two classes voted most (2 bytes a point).
-    let ranked = (params.refine.enabled && params.refine.reexamine_votes).then(|| crate::segment3d::refine::context::ranked_votes(&votes));
+    // Refinement needs of the votes only their summary (3 bytes a point).
+    let summary = params.refine.enabled.then(|| crate::segment3d::refine::context::VoteSummary::of(&votes));
     // The vote counts (18 bytes a point) are needed later only to protect votes; freed
     // before propagation otherwise, which is where a run's memory peaks.
     let votes = params.refine.protect_share.is_some().then_some(votes);
@@ -456,7 +456,7 @@ pub fn segment_with_prompts(
     progress.start("refining", 1);
     let voted = labels.clone();
     let (mut refine, refine_steps) =
-        crate::segment3d::refine::refine_timed_with(&cloud.points, tree, ranked.as_deref(), &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+        crate::segment3d::refine::refine_timed_with(&cloud.points, tree, summary.as_ref(), &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
     if let (Some(share), Some(votes)) = (params.refine.protect_share, &votes) {
         refine.protected = crate::segment3d::refine::protect(&mut labels, &voted, votes, share, params.refine.protect_min_views);
         refine.changed = refine.changed.saturating_sub(refine.protected);

@@ -39,10 +39,8 @@ pub struct Context<'a> {
     pub reach: f32,
     /// cos of `horizontal_deg`: a unit normal `n` is horizontal-facing when |n·up| ≥ this.
     pub cos_h: f32,
-    /// Per point, the two classes the views voted most, most first (`other` where fewer
-    /// classes were voted, or the second had less than half the first's votes; see
-    /// [`ranked_votes`]); `None` when not given.
-    pub ranked: Option<&'a [[Label; 2]]>,
+    /// What refinement keeps of the views' votes ([`VoteSummary`]); `None` when not given.
+    pub votes: Option<&'a VoteSummary>,
 }
 
 /// A class voted second counts as the views' second choice only with at least this share of
@@ -51,31 +49,54 @@ pub struct Context<'a> {
 /// tuning beams and suspension bridges their neighbour class: suspension 4 -1.1 points).
 const CLOSE_SECOND: u32 = 2;
 
-/// Per point, the two classes most voted, most first (ties to the lower id), `other` standing
-/// in for none and for a second with less than half the first's votes ([`CLOSE_SECOND`]).
-/// For [`Context::ranked`].
-pub fn ranked_votes(votes: &crate::segment3d::vote::Votes) -> Vec<[Label; 2]> {
-    votes
-        .counts
-        .par_iter()
-        .map(|c| {
-            let (mut a, mut b) = (None::<usize>, None::<usize>);
-            for k in 0..NUM_CLASSES {
-                if c[k] == 0 {
-                    continue;
+/// What refinement keeps of the views' votes, 3 bytes a point (the counts, 18, are freed
+/// before propagation, where a run's memory peaks).
+pub struct VoteSummary {
+    /// Per point, the two classes most voted, most first (ties to the lower id), `other`
+    /// standing in for none and for a second with less than half the first's votes
+    /// ([`CLOSE_SECOND`]).
+    pub ranked: Vec<[Label; 2]>,
+    /// Per point, how many views voted its first class (at most 255; 0 for a point no view
+    /// saw).
+    pub support: Vec<u8>,
+}
+
+impl VoteSummary {
+    /// The summary of `votes`.
+    pub fn of(votes: &crate::segment3d::vote::Votes) -> Self {
+        let (ranked, support) = votes
+            .counts
+            .par_iter()
+            .map(|c| {
+                let (mut a, mut b) = (None::<usize>, None::<usize>);
+                for k in 0..NUM_CLASSES {
+                    if c[k] == 0 {
+                        continue;
+                    }
+                    if a.is_none_or(|a| c[k] > c[a]) {
+                        b = a;
+                        a = Some(k);
+                    } else if b.is_none_or(|b| c[k] > c[b]) {
+                        b = Some(k);
+                    }
                 }
-                if a.is_none_or(|a| c[k] > c[a]) {
-                    b = a;
-                    a = Some(k);
-                } else if b.is_none_or(|b| c[k] > c[b]) {
-                    b = Some(k);
-                }
-            }
-            let b = b.filter(|&b| a.is_some_and(|a| CLOSE_SECOND * c[b] as u32 >= c[a] as u32));
-            let l = |x: Option<usize>| x.map_or(OTHER, |k| Label::from_id(k as u8));
-            [l(a), l(b)]
-        })
-        .collect()
+                let b = b.filter(|&b| a.is_some_and(|a| CLOSE_SECOND * c[b] as u32 >= c[a] as u32));
+                let l = |x: Option<usize>| x.map_or(OTHER, |k| Label::from_id(k as u8));
+                ([l(a), l(b)], a.map_or(0, |a| c[a].min(255) as u8))
+            })
+            .unzip();
+        VoteSummary { ranked, support }
+    }
+
+    /// How many views voted `l` for point `i`: its support when `l` is the class voted most,
+    /// else 0 (the summary keeps no other count).
+    pub fn views_voting(&self, i: usize, l: Label) -> u8 {
+        if self.ranked[i][0] == l {
+            self.support[i]
+        } else {
+            0
+        }
+    }
 }
 
 impl<'a> Context<'a> {
@@ -98,7 +119,7 @@ impl<'a> Context<'a> {
             adjacency: p.adjacency.unwrap_or(2.0 * voxel),
             reach: p.reexamine_max_dist.unwrap_or(5.0 * voxel),
             cos_h: p.horizontal_deg.to_radians().cos(),
-            ranked: None,
+            votes: None,
         }
     }
 
@@ -188,7 +209,7 @@ impl Proposals {
     /// re-examined point taking the majority label of its `reexamine_k` nearest points that
     /// are not re-examined within `reach` (its own class excluded unless allowed); when there
     /// are none, a point whose own class is excluded takes the views' choice among the other
-    /// classes ([`Context::ranked`], `reexamine_votes`), and otherwise becomes `other`.
+    /// classes ([`VoteSummary::ranked`], `reexamine_votes`), and otherwise becomes `other`.
     /// Returns how many labels changed.
     pub fn apply(&self, ctx: &Context, labels: &mut [Label]) -> usize {
         let mut changed = 0;
@@ -221,8 +242,8 @@ impl Proposals {
                 let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
                 if hist[best] > 0 {
                     Label::from_id(best as u8)
-                } else if let Some(r) = ctx.ranked.filter(|_| ctx.p.reexamine_votes && !own_allowed) {
-                    r[i as usize].into_iter().find(|&l| l != own).unwrap_or(OTHER)
+                } else if let Some(r) = ctx.votes.filter(|_| ctx.p.reexamine_votes && !own_allowed) {
+                    r.ranked[i as usize].into_iter().find(|&l| l != own).unwrap_or(OTHER)
                 } else {
                     OTHER
                 }
@@ -273,16 +294,17 @@ mod tests {
             r
         };
         let votes = crate::segment3d::vote::Votes { counts: vec![row(6, 4), row(9, 1), row(3, 0)], visible: vec![10, 10, 3] };
-        let ranked = ranked_votes(&votes);
-        assert_eq!(ranked[..3], [[DECK, PARAPET], [DECK, OTHER], [DECK, OTHER]]);
+        let mut summary = VoteSummary::of(&votes);
+        assert_eq!(summary.ranked[..3], [[DECK, PARAPET], [DECK, OTHER], [DECK, OTHER]]);
+        assert_eq!(summary.support, [6, 9, 3]);
         let mut points: Vec<Vec3> = (0..3).map(|k| Vec3::new(k as f32 * 3.0, 0.0, 1.0)).collect();
         points.extend((0..30).map(|k| Vec3::new(k as f32 * 0.3, 0.5, 0.0)));
-        let mut ranked = ranked;
-        ranked.resize(points.len(), [DECK, OTHER]);
+        summary.ranked.resize(points.len(), [DECK, OTHER]);
+        summary.support.resize(points.len(), 1);
         let p = RefineParams::default();
-        let run = |p: &RefineParams, ranked: Option<&[[Label; 2]]>| {
+        let run = |p: &RefineParams, votes: Option<&VoteSummary>| {
             let mut ctx = Context::new(&points, Vec3::Z, 0.3, p);
-            ctx.ranked = ranked;
+            ctx.votes = votes;
             let mut labels = vec![DECK; points.len()];
             let mut props = Proposals::new(points.len());
             for i in 0..3 {
@@ -291,8 +313,8 @@ mod tests {
             props.apply(&ctx, &mut labels);
             labels[..3].to_vec()
         };
-        assert_eq!(run(&p, Some(&ranked)), [PARAPET, OTHER, OTHER]);
-        assert_eq!(run(&RefineParams { reexamine_votes: false, ..p.clone() }, Some(&ranked)), [OTHER; 3]);
+        assert_eq!(run(&p, Some(&summary)), [PARAPET, OTHER, OTHER]);
+        assert_eq!(run(&RefineParams { reexamine_votes: false, ..p.clone() }, Some(&summary)), [OTHER; 3]);
         assert_eq!(run(&p, None), [OTHER; 3]);
     }
 }

@@ -113,10 +113,11 @@ pub fn refine_timed(points: &[Vec3], labels: &mut [Label], up: Vec3, voxel: f32,
     refine_timed_with(points, None, None, labels, up, voxel, p)
 }
 
-/// [`refine`] with the views' ranked votes per point ([`context::ranked_votes`]), which a
-/// re-examined point with no neighbour to follow takes.
-pub fn refine_with_votes(points: &[Vec3], ranked: Option<&[[Label; 2]]>, labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> RefineReport {
-    refine_timed_with(points, None, ranked, labels, up, voxel, p).0
+/// [`refine`] with the summary of the views' votes ([`context::VoteSummary`]): the classes a
+/// re-examined point with no neighbour to follow takes, and the support that keeps a point
+/// from the outlier filter.
+pub fn refine_with_votes(points: &[Vec3], votes: Option<&context::VoteSummary>, labels: &mut [Label], up: Vec3, voxel: f32, p: &RefineParams) -> RefineReport {
+    refine_timed_with(points, None, votes, labels, up, voxel, p).0
 }
 
 /// [`refine_timed`] with a k-d tree over all of `points` when one was built before (the
@@ -124,7 +125,7 @@ pub fn refine_with_votes(points: &[Vec3], ranked: Option<&[[Label; 2]]>, labels:
 pub fn refine_timed_with(
     points: &[Vec3],
     tree: Option<KdTree>,
-    ranked: Option<&[[Label; 2]]>,
+    votes: Option<&context::VoteSummary>,
     labels: &mut [Label],
     up: Vec3,
     voxel: f32,
@@ -136,7 +137,7 @@ pub fn refine_timed_with(
         return (rep, t);
     }
     let mut ctx = timed(&mut t, "context", || Context::with_tree(points, tree.unwrap_or_else(|| KdTree::build(points)), up, voxel, p));
-    ctx.ranked = ranked;
+    ctx.votes = votes;
     let ctx = &ctx;
     stage(ctx, labels, &mut rep, &mut t, &[("outliers", &|l, props, r| outliers::propose(ctx, l, props, r))]);
     let model = timed(&mut t, "planes", || planes::PlaneModel::build(ctx, labels));

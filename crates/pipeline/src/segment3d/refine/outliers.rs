@@ -6,6 +6,17 @@
 //! sampled sparsely, has ratio ≈ 1 and is no outlier; only a point isolated from its class but
 //! not from the scan is. Points whose ratio exceeds max(μ + α·σ, `outlier_min_ratio`) of their
 //! class are re-examined, their own class allowed (a point its neighbours agree with keeps it).
+//!
+//! The ratio cannot tell a stray label from a thin member sampled sparsely beside a dense
+//! surface: a railing or hanger on a long span, a few points across, lies as far from its own
+//! class next to the road. The views can: a stray label is one view's (a silhouette pixel's
+//! class on the point behind it; on the tuning beams the points this pass fixes were seen by
+//! a median of one view), a sparse railing was voted railing from several sides (on the
+//! tuning suspension bridges, the correct points it flagged by a median of five to six). But
+//! several views also agree on some errors (an approach road beside a beam bridge voted deck
+//! by 12 of 16 views), so the votes alone are not enough: a point is not judged when it lies on
+//! the line of its own class's nearest points ([`on_own_line`]: the thin member the ratio's
+//! assumption fails for) and at least `outlier_keep_views` views voted its class.
 
 use rayon::prelude::*;
 
@@ -46,13 +57,66 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
         let mu = ratio.iter().map(|&m| m as f64).sum::<f64>() / ratio.len() as f64;
         let var = ratio.iter().map(|&m| (m as f64 - mu).powi(2)).sum::<f64>() / ratio.len() as f64;
         let limit = (mu + p.outlier_alpha as f64 * var.sqrt()).max(p.outlier_min_ratio as f64) as f32;
+        // A thin member its views agree on (see the module documentation) is not judged; the
+        // line test only for the few points over the limit.
+        let kept = |k: usize, buf: &mut Vec<(f32, u32)>| match (p.outlier_keep_views, ctx.votes) {
+            (Some(n), Some(v)) if u16::from(v.views_voting(idx[k] as usize, c)) >= n => {
+                let q = points[idx[k] as usize];
+                ctx.tree.knn_filtered(q, p.outlier_k + 1, f32::INFINITY, |j| labels[j as usize] == c, buf);
+                on_own_line(points, q, &buf[1..], mean_dist(buf))
+            }
+            _ => false,
+        };
+        let mut buf = Vec::new();
         for (k, &m) in ratio.iter().enumerate() {
-            if m > limit && props.claim(idx[k], Proposal::Reexamine { own: true }) {
+            if m > limit && !kept(k, &mut buf) && props.claim(idx[k], Proposal::Reexamine { own: true }) {
                 rep.outliers += 1;
             }
         }
     }
 }
+
+/// Whether `q` lies on the line of its own-class neighbours `own` (their mean distance from it
+/// `d_own`): they are collinear (linearity at least [`LINE_MIN_LINEARITY`]), `q` is within
+/// [`LINE_MAX_OFF`] × `d_own` of their line, and they and `q` run along it without a gap of
+/// more than [`LINE_MAX_GAP`] of the run (two clusters, a few points of a stray patch and a
+/// part of the class far away, are collinear too). A sparsely sampled railing, hanger or pole
+/// passes; a stray label does not, its own class's nearest points lying off to one side of it
+/// (on the tuning beams' strays the nearest points were often an edge of the class, collinear,
+/// with the stray beside the line, not on it).
+fn on_own_line(points: &[Vec3], q: Vec3, own: &[(f32, u32)], d_own: f32) -> bool {
+    if own.len() < 2 {
+        return false;
+    }
+    let (c, cov) = crate::geometry::pca::covariance(own.iter().map(|e| points[e.1 as usize]));
+    let (lin, dir) = crate::geometry::pca::linearity(cov);
+    let d = q - c;
+    if lin < LINE_MIN_LINEARITY || (d - dir * d.dot(dir)).length() > LINE_MAX_OFF * d_own {
+        return false;
+    }
+    let mut along: Vec<f32> = own.iter().map(|e| (points[e.1 as usize] - c).dot(dir)).collect();
+    along.push(d.dot(dir));
+    along.sort_unstable_by(f32::total_cmp);
+    let run = along[along.len() - 1] - along[0];
+    along.windows(2).all(|w| w[1] - w[0] <= LINE_MAX_GAP * run)
+}
+
+/// Largest gap between consecutive points along a line, as a share of the run: a half. Evenly
+/// sampled, 9 points have gaps of an eighth; a missing point or two leave a quarter or so; a
+/// stray patch and a far part of its class, a gap of nearly the whole run.
+const LINE_MAX_GAP: f32 = 0.5;
+
+/// Linearity `(λ1 − λ2) / λ1` of the own-class neighbours for a line: 0.84 is a spread across
+/// the line of 0.4 of that along it (square roots of the eigenvalues), a row of points a few
+/// across, not a patch.
+const LINE_MIN_LINEARITY: f32 = 0.84;
+
+/// Farthest `q` lies off its neighbours' line, in their mean distance from it: 0.3. On the
+/// tuning suspension bridges 4 and 5, with [`LINE_MIN_LINEARITY`] and three views, this kept
+/// 354 of the 522 correct points the ratio flagged there and 23 of the 161 wrong ones; on
+/// beams 14, 49 and 50, 25 of the 837 wrong ones and none of the 32 correct (docs/quality.md,
+/// "2026-12-24 (nineteenth)").
+const LINE_MAX_OFF: f32 = 0.3;
 
 /// Per point, whether its `k` nearest points (itself included) are certainly all of its
 /// class, found without a query for most points: the tree's points in groups of at least `k`
@@ -120,9 +184,9 @@ const GROUP_MAX: usize = 64;
 mod tests {
     use super::pure_points;
     use crate::geometry::Vec3;
-    use crate::segment3d::refine::context::{Context, DECK, PARAPET, PIER};
+    use crate::segment3d::refine::context::{Context, VoteSummary, DECK, PARAPET, PIER};
     use crate::segment3d::refine::tests::{only, patch};
-    use crate::segment3d::refine::{refine, RefineParams};
+    use crate::segment3d::refine::{refine, refine_with_votes, RefineParams};
 
     #[test]
     fn a_point_taken_as_pure_has_only_its_own_class_among_its_nearest() {
@@ -176,5 +240,53 @@ mod tests {
         assert!(labels[..n].iter().all(|&l| l == DECK), "{r:?}");
         assert!(labels[n..].iter().all(|&l| l == PIER), "the sparse wall is no outlier: {r:?}");
         assert_eq!(r.outliers, 4, "{r:?}");
+    }
+
+    #[test]
+    fn a_sparse_rail_several_views_voted_keeps_its_class_and_one_views_does_not() {
+        // A deck slab at 0.1 m spacing; a parapet wall 20 m away (the class's dense part); a
+        // rail of 15 parapet points 0.6 m apart lying 5 cm over the road (its own class far,
+        // the road near: ratio about 12).
+        let mut pts = Vec::new();
+        patch(&mut pts, Vec3::ZERO, Vec3::X * 0.1, Vec3::Y * 0.1, 100, 100);
+        let n_deck = pts.len();
+        patch(&mut pts, Vec3::new(30.0, 0.0, 0.0), Vec3::Y * 0.1, Vec3::Z * 0.1, 50, 10);
+        let rail = pts.len();
+        pts.extend((0..15).map(|k| Vec3::new(5.03, 0.6 * k as f32 + 0.5, 0.05)));
+        let mut voted = vec![DECK; n_deck];
+        voted.resize(pts.len(), PARAPET);
+        let run = |support: u8, p: &RefineParams| {
+            let votes = VoteSummary {
+                ranked: voted.iter().map(|&l| [l, crate::labels::OTHER]).collect(),
+                support: (0..pts.len()).map(|i| if i >= rail { support } else { 5 }).collect(),
+            };
+            let mut labels = voted.clone();
+            let r = refine_with_votes(&pts, Some(&votes), &mut labels, Vec3::Z, 0.1, p);
+            (labels[rail..].to_vec(), r.outliers)
+        };
+        let p = only("outliers");
+        assert_eq!(run(5, &p), (vec![PARAPET; 15], 0), "five views saw the rail as railing");
+        let (rail_labels, flagged) = run(1, &p);
+        assert_eq!(rail_labels, vec![DECK; 15], "one view's railing over the road is the road's");
+        assert_eq!(flagged, 15);
+        let judge_all = RefineParams { outlier_keep_views: None, ..p.clone() };
+        assert_eq!(run(5, &judge_all).0, vec![DECK; 15], "without the rule the votes are not read");
+
+        // A 2 x 2 patch voted parapet in the road by five views: its own class's nearest
+        // points are the patch and the wall 25 m away, collinear but two clusters, not a
+        // line; still re-examined.
+        let mut pts2 = pts[..rail].to_vec();
+        let mut voted2 = voted[..rail].to_vec();
+        for (i, q) in pts2.iter().enumerate() {
+            if (6.95..7.15).contains(&q.x) && (4.95..5.15).contains(&q.y) {
+                voted2[i] = PARAPET;
+            }
+        }
+        pts2.truncate(rail);
+        let votes = VoteSummary { ranked: voted2.iter().map(|&l| [l, crate::labels::OTHER]).collect(), support: vec![5; pts2.len()] };
+        let mut labels = voted2.clone();
+        let r = refine_with_votes(&pts2, Some(&votes), &mut labels, Vec3::Z, 0.1, &p);
+        assert_eq!(r.outliers, 4, "{r:?}");
+        assert!(labels[..n_deck].iter().all(|&l| l == DECK), "the patch is the road's");
     }
 }

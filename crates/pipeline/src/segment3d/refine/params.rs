@@ -52,6 +52,14 @@ pub struct RefineParams {
     /// ... and never below this ratio (on evenly sampled surfaces σ is tiny and μ + α·σ
     /// would flag every edge point).
     pub outlier_min_ratio: f32,
+    /// A point on the line of its own class's nearest points whose class at least this many
+    /// views voted is no outlier (`None`: every point is judged, the rule before
+    /// docs/quality.md's "2026-12-24 (nineteenth)"). The filter's target is a label one view
+    /// put on a point it barely saw (a silhouette pixel's class landing on the point behind);
+    /// a thin member sampled sparsely (a railing, a hanger, a pole on a long span) is as far
+    /// from its own class but lies on its line and was seen as that class from several sides.
+    /// See [`super::outliers`].
+    pub outlier_keep_views: Option<u16>,
     /// RANSAC inlier distance, metres (`None`: half a voxel length, at least 2 cm).
     pub plane_inlier_dist: Option<f32>,
     /// RANSAC iterations per plane.
@@ -207,7 +215,7 @@ pub struct RefineParams {
     /// A re-examined point whose own class the pass excluded and that has no such neighbour
     /// of another class takes the views' choice among the other classes: the class voted most
     /// if that is not its own, else the second if it had at least half the first's votes,
-    /// else `other` ([`super::context::ranked_votes`]). `false`: always `other`, the rule
+    /// else `other` ([`super::context::VoteSummary`]). `false`: always `other`, the rule
     /// before 2026-12-24. A railing post voted deck above the road has only road among its
     /// nearest points, all deck; the views that saw it as railing are the evidence left. A
     /// point whose own class is allowed still becomes `other` (keeping its label instead lost
@@ -227,6 +235,7 @@ impl Default for RefineParams {
             outlier_k: 8,
             outlier_alpha: 3.0,
             outlier_min_ratio: 2.0,
+            outlier_keep_views: Some(3),
             plane_inlier_dist: None,
             plane_iterations: 300,
             max_planes: 16,
@@ -297,6 +306,9 @@ impl RefineParams {
         }
         len("outlier_alpha", self.outlier_alpha, 1e-3, 100.0)?;
         len("outlier_min_ratio", self.outlier_min_ratio, 1e-3, 100.0)?;
+        if let Some(v) = self.outlier_keep_views {
+            count("outlier_keep_views", v as usize, 1, 255)?;
+        }
         // Cells: under 1 cm a cell holds at most one point and the cell tables grow with
         // the cloud's volume; over 100 m one cell holds a whole span.
         len("footprint_cell", self.footprint_cell, 0.01, 100.0)?;
