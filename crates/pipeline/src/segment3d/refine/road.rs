@@ -263,10 +263,7 @@ impl RoadProfile {
         // - A profile may not put more of the deck above the road than the plane does or
         //   [`MAX_ABOVE_SHARE`] of the deck (one that tracked its way down to a soffit holds
         //   many points too, with the whole deck above it), nor leave more flat deck above it
-        //   than the plane does, [`MAX_FLAT_ABOVE_SHARE`] of what it leaves above or
-        //   [`FLAT_NOISE_SHARE`] of the deck (the last since 2026-12-24: a share of what is
-        //   left above is no bound where almost nothing is, and two flat points of 169 000
-        //   vetoed a crest's profile holding twice the plane's road, tuning beam 50) (one that
+        //   than the plane does or [`MAX_FLAT_ABOVE_SHARE`] of what it leaves above (one that
         //   sank to the slab's underside between the girders where the road was seen less
         //   than the underside: tuning beam 48, few stations).
         // - And it must do better than the plane: hold a fifth more of the deck on the road
@@ -308,7 +305,7 @@ fn choose(plane: &Counts, cands: &[Counts], n: usize) -> Option<usize> {
     (0..cands.len())
         .filter(|&k| {
             let c = &cands[k];
-            let sound = c.above <= plane.above.max(share(MAX_ABOVE_SHARE)) && c.flat <= plane.flat.max(flat_allowed(c)).max(share(FLAT_NOISE_SHARE));
+            let sound = c.above <= plane.above.max(share(MAX_ABOVE_SHARE)) && c.flat <= plane.flat.max(flat_allowed(c));
             let gains = c.on as f32 >= MIN_GAIN * plane.on as f32;
             let clears = plane_not_top && 4 * c.flat <= plane.flat && 2 * c.on >= plane.on && c.flat <= share(FLAT_NOISE_SHARE).max(flat_allowed(c));
             sound && (gains || clears)
@@ -516,10 +513,6 @@ mod tests {
         assert_eq!(choose(&c(40438, 40849, 40381), &[c(80575, 0, 0), c(80576, 0, 0)], 162350), Some(1));
         // A profile tracked down to a soffit leaves the deck above it (tuning suspension 5).
         assert_eq!(choose(&c(145282, 1076, 5), &[c(75028, 73503, 71193), c(146599, 1209, 12)], 159164), None);
-        // Tuning beam 50 (a crest), with two points of noise flat above the profiles: they hold
-        // twice the plane's road and are taken (until 2026-12-24, a tenth of the two points
-        // above was the bound, and the plane stayed).
-        assert_eq!(choose(&c(40811, 0, 0), &[c(83104, 2, 2), c(83106, 2, 2)], 169226), Some(1));
     }
 
     #[test]
