@@ -17,6 +17,11 @@
 //! by 12 of 16 views), so the votes alone are not enough: a point is not judged when it lies on
 //! the line of its own class's nearest points ([`on_own_line`]: the thin member the ratio's
 //! assumption fails for) and at least `outlier_keep_views` views voted its class.
+//!
+//! That is an option, off by default: on the tuning set (400 000 points a scan) it raised every
+//! suspension bridge, but it lowered the 5M-point suspension scan of `bench/` (denser: its thin
+//! members are not sparse) and tipped tuning beams into the plane model's marginal decisions
+//! with another RANSAC seed (docs/quality.md, "2026-12-24 (nineteenth)").
 
 use rayon::prelude::*;
 
@@ -264,7 +269,7 @@ mod tests {
             let r = refine_with_votes(&pts, Some(&votes), &mut labels, Vec3::Z, 0.1, p);
             (labels[rail..].to_vec(), r.outliers)
         };
-        let p = only("outliers");
+        let p = RefineParams { outlier_keep_views: Some(3), ..only("outliers") };
         assert_eq!(run(5, &p), (vec![PARAPET; 15], 0), "five views saw the rail as railing");
         let (rail_labels, flagged) = run(1, &p);
         assert_eq!(rail_labels, vec![DECK; 15], "one view's railing over the road is the road's");

@@ -53,12 +53,16 @@ pub struct RefineParams {
     /// would flag every edge point).
     pub outlier_min_ratio: f32,
     /// A point on the line of its own class's nearest points whose class at least this many
-    /// views voted is no outlier (`None`: every point is judged, the rule before
-    /// docs/quality.md's "2026-12-24 (nineteenth)"). The filter's target is a label one view
-    /// put on a point it barely saw (a silhouette pixel's class landing on the point behind);
-    /// a thin member sampled sparsely (a railing, a hanger, a pole on a long span) is as far
-    /// from its own class but lies on its line and was seen as that class from several sides.
-    /// See [`super::outliers`].
+    /// views voted is no outlier (`None`, the default: every point is judged). The filter's
+    /// target is a label one view put on a point it barely saw (a silhouette pixel's class
+    /// landing on the point behind); a thin member sampled sparsely (a railing, a hanger, a
+    /// pole on a long span) is as far from its own class but lies on its line and was seen as
+    /// that class from several sides. `Some(3)` on the tuning set (400 000 points a scan, with
+    /// a road-profile change since reverted):
+    /// suspension 96.16 -> 96.42 (every scan up; bled 89.65 -> 91.15), beams and cable-stayed
+    /// within 0.1; but the 5M-point suspension scan of `bench/` 98.24 -> 97.85 mean IoU and,
+    /// with `seed` 11, tuning beams 98.99 -> 98.17 (docs/quality.md, "2026-12-24
+    /// (nineteenth)"). See [`super::outliers`].
     pub outlier_keep_views: Option<u16>,
     /// RANSAC inlier distance, metres (`None`: half a voxel length, at least 2 cm).
     pub plane_inlier_dist: Option<f32>,
@@ -235,7 +239,7 @@ impl Default for RefineParams {
             outlier_k: 8,
             outlier_alpha: 3.0,
             outlier_min_ratio: 2.0,
-            outlier_keep_views: Some(3),
+            outlier_keep_views: None,
             plane_inlier_dist: None,
             plane_iterations: 300,
             max_planes: 16,
