@@ -57,8 +57,7 @@ pub struct RefineParams {
     /// target is a label one view put on a point it barely saw (a silhouette pixel's class
     /// landing on the point behind); a thin member sampled sparsely (a railing, a hanger, a
     /// pole on a long span) is as far from its own class but lies on its line and was seen as
-    /// that class from several sides. `Some(3)` on the tuning set (400 000 points a scan, with
-    /// a road-profile change since reverted):
+    /// that class from several sides. `Some(3)` on the tuning set (400 000 points a scan):
     /// suspension 96.16 -> 96.42 (every scan up; bled 89.65 -> 91.15), beams and cable-stayed
     /// within 0.1; but the 5M-point suspension scan of `bench/` 98.24 -> 97.85 mean IoU and,
     /// with `seed` 11, tuning beams 98.99 -> 98.17 (docs/quality.md, "2026-12-24
