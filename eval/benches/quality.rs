@@ -163,7 +163,7 @@ fn main() {
         let truth = cloud.labels_from("label").expect("labelled");
         let (voted, refined, views, masks, mv, none, voted_labels, refined_labels) = run(&cloud, &truth, &params, Some(&case.name()));
         let votes = vote::count(&cloud.points, &mv.views, &masks);
-        let ranked = pipeline::segment3d::refine::context::VoteSummary::of(&votes);
+        let summary = pipeline::segment3d::refine::context::VoteSummary::of(&votes);
         let secs = t.elapsed().as_secs_f64();
         let lowest = refined.classes.iter().filter(|m| m.id != 0 && m.support > 0).min_by(|a, b| a.iou.total_cmp(&b.iou)).expect("components");
         let name = case.name();
@@ -192,13 +192,13 @@ fn main() {
             dump(std::path::Path::new(&dir), &name, &cloud.points, &truth, &voted_labels, &refined_labels);
         }
         if std::env::var_os("QUALITY_CUMULATIVE").is_some() {
-            cumulative(&cloud.points, &ranked, &truth, &voted_labels, &mv, &params);
+            cumulative(&cloud.points, &summary, &truth, &voted_labels, &mv, &params);
         }
         if passes_on {
             let t = std::time::Instant::now();
             let mut base = voted_labels.clone();
             let (_, steps) =
-                pipeline::segment3d::refine::refine_timed_with(&cloud.points, None, Some(&ranked), &mut base, mv.frame.up, mv.voxel_size, &params.refine);
+                pipeline::segment3d::refine::refine_timed_with(&cloud.points, None, Some(&summary), &mut base, mv.frame.up, mv.voxel_size, &params.refine);
             refine_secs.push(t.elapsed().as_secs_f64());
             for (k, pass) in pipeline::segment3d::refine::PASSES.iter().enumerate() {
                 pass_secs[k] += steps.iter().filter(|(name, _)| name == pass).map(|(_, s)| s).sum::<f64>();
@@ -213,7 +213,7 @@ fn main() {
                     rp.off.push(pass.to_string());
                 }
                 let mut l = voted_labels.clone();
-                pipeline::segment3d::refine::refine_with_votes(&cloud.points, Some(&ranked), &mut l, mv.frame.up, mv.voxel_size, &rp);
+                pipeline::segment3d::refine::refine_with_votes(&cloud.points, Some(&summary), &mut l, mv.frame.up, mv.voxel_size, &rp);
                 let delta = (evaluate(&l, &truth).mean_iou - base_iou) * 100.0;
                 if only.is_some() && delta.abs() >= 0.05 {
                     println!("|  | {pass} toggled: {delta:+.2} |");
@@ -225,7 +225,7 @@ fn main() {
             }
         }
         for (r, (_, rule)) in rules.iter().enumerate().filter(|_| ablation_on) {
-            let labels = relabel(&cloud, &mv, &votes, &ranked, *rule, &params);
+            let labels = relabel(&cloud, &mv, &votes, &summary, *rule, &params);
             ablation[r].push(evaluate(&labels, &truth).mean_iou);
         }
         reports.push((case.kind, voted, refined));
@@ -442,7 +442,7 @@ fn dump_views(dir: &std::path::Path, name: &str, mv: &pipeline::run::Multiview, 
 /// shows nothing because a later one would do the same, this shows which pass moved the points.
 fn cumulative(
     points: &[pipeline::geometry::Vec3],
-    ranked: &pipeline::segment3d::refine::context::VoteSummary,
+    summary: &pipeline::segment3d::refine::context::VoteSummary,
     truth: &[pipeline::labels::Label],
     voted: &[pipeline::labels::Label],
     mv: &pipeline::run::Multiview,
@@ -454,7 +454,7 @@ fn cumulative(
         let mut rp = params.refine.clone();
         rp.off.extend(PASSES[k..].iter().map(|s| s.to_string()));
         let mut l = voted.to_vec();
-        pipeline::segment3d::refine::refine_with_votes(points, Some(ranked), &mut l, mv.frame.up, mv.voxel_size, &rp);
+        pipeline::segment3d::refine::refine_with_votes(points, Some(summary), &mut l, mv.frame.up, mv.voxel_size, &rp);
         let mut moves: std::collections::BTreeMap<(u8, u8, u8), u64> = Default::default();
         for ((&t, &a), &b) in truth.iter().zip(&before).zip(&l) {
             if a != b {
@@ -475,13 +475,13 @@ fn relabel(
     cloud: &pipeline::cloud::PointCloud,
     mv: &pipeline::run::Multiview,
     votes: &vote::Votes,
-    ranked: &pipeline::segment3d::refine::context::VoteSummary,
+    summary: &pipeline::segment3d::refine::context::VoteSummary,
     rule: VoteRule,
     params: &Params,
 ) -> Vec<pipeline::labels::Label> {
     let decided = vote::decide(votes, rule);
     let cap = params.vote.cap(mv.voxel_size);
     let (mut labels, _) = vote::propagate(&cloud.points, &decided, params.vote.propagate_k, cap);
-    pipeline::segment3d::refine::refine_with_votes(&cloud.points, Some(ranked), &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
+    pipeline::segment3d::refine::refine_with_votes(&cloud.points, Some(summary), &mut labels, mv.frame.up, mv.voxel_size, &params.refine);
     labels
 }

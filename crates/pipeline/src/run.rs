@@ -434,8 +434,10 @@ pub fn segment_with_prompts(
     }
     let n_decided = decided.iter().filter(|d| d.is_some()).count() - classified;
     let coverage = crate::views::Coverage::from_counts(&votes.visible);
-    // Refinement needs of the votes only their summary (3 bytes a point).
-    let summary = params.refine.enabled.then(|| crate::segment3d::refine::context::VoteSummary::of(&votes));
+    // Refinement needs of the votes only their summary (3 bytes a point), and only for the
+    // rules that read it.
+    let reads_votes = params.refine.reexamine_votes || params.refine.outlier_keep_views.is_some();
+    let summary = (params.refine.enabled && reads_votes).then(|| crate::segment3d::refine::context::VoteSummary::of(&votes));
     // The vote counts (18 bytes a point) are needed later only to protect votes; freed
     // before propagation otherwise, which is where a run's memory peaks.
     let votes = params.refine.protect_share.is_some().then_some(votes);
