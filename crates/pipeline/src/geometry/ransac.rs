@@ -4,7 +4,7 @@
 //! Entry points: [`segment_plane`] (the operation Open3D calls `segment_plane`: sample
 //! `ransac_n` points per iteration, fit a plane, count the points within `distance`, keep the
 //! hypothesis with most inliers, refit it by least squares on its inliers) and
-//! [`count_inliers`].
+//! [`count_inliers`] (and [`msac_scores`], the same pass weighing each inlier by how close it lies).
 //!
 //! Speed: the textbook loop scores each hypothesis with its own pass over the cloud, so
 //! 1000 iterations on 5M points stream 60 GB through memory. Here every hypothesis is drawn
@@ -153,6 +153,54 @@ pub fn count_inliers(points: &[Vec3], planes: &[(Vec3, f32)], distance: f32) -> 
         })
 }
 
+/// For every plane `(n, d)`, its inlier count (as [`count_inliers`]) and its MSAC score over
+/// `points`: the sum over the points within `distance` of `1 - (e / distance)²` (`e` a point's
+/// distance to the plane), the truncated quadratic loss of Torr and Zisserman's MSAC turned
+/// into a gain. A plane whose inliers lie on it scores about its inlier count; one cutting at
+/// a slant through parallel surfaces (a road and a slab's underside a few decimetres below)
+/// gathers as many points spread evenly across its band and scores two thirds of them. Same
+/// blocked pass as [`count_inliers`]; a non-finite `d` counts and scores nothing.
+pub fn msac_scores(points: &[Vec3], planes: &[(Vec3, f32)], distance: f32) -> Vec<(u32, f32)> {
+    let inv2 = 1.0 / (distance * distance);
+    // Each chunk's sums, added in chunk order: a float sum must not depend on how the work
+    // was split between threads (the same scan gives the same planes on every run).
+    let per_chunk: Vec<Vec<(u32, f32)>> = points
+        .par_chunks(BLOCK * 8)
+        .map(|chunk| {
+            let mut acc = vec![(0u32, 0f32); planes.len()];
+            let (mut xs, mut ys, mut zs) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
+            for block in chunk.chunks(BLOCK) {
+                let m = block.len();
+                for (k, q) in block.iter().enumerate() {
+                    xs[k] = q.x;
+                    ys[k] = q.y;
+                    zs[k] = q.z;
+                }
+                let (xs, ys, zs) = (&xs[..m], &ys[..m], &zs[..m]);
+                for (c, &(n, d)) in acc.iter_mut().zip(planes) {
+                    let (mut k, mut w) = (0u32, 0f32);
+                    for j in 0..m {
+                        let e = n.x * xs[j] + n.y * ys[j] + n.z * zs[j] - d;
+                        k += (e.abs() <= distance) as u32;
+                        w += (1.0 - e * e * inv2).max(0.0);
+                    }
+                    c.0 += k;
+                    c.1 += w;
+                }
+            }
+            acc
+        })
+        .collect();
+    let mut out = vec![(0u32, 0f32); planes.len()];
+    for acc in per_chunk {
+        for (x, y) in out.iter_mut().zip(acc) {
+            x.0 += y.0;
+            x.1 += y.1;
+        }
+    }
+    out
+}
+
 /// Indices of the points within `distance` of `n . p = d`, ascending.
 pub fn inliers_of(points: &[Vec3], n: Vec3, d: f32, distance: f32) -> Vec<u32> {
     points.par_iter().enumerate().filter_map(|(i, q)| ((n.dot(*q) - d).abs() <= distance).then_some(i as u32)).collect()
@@ -211,6 +259,35 @@ mod tests {
         assert_eq!(plane_hits, on_plane);
         assert!(fit.inliers.len() < on_plane + 60, "{} inliers", fit.inliers.len());
         assert!(fit.rmse < 0.012);
+    }
+
+    #[test]
+    fn msac_prefers_a_surface_to_a_slant_through_two_layers_that_counting_prefers() {
+        // A road at z 0 and a slab's underside 0.3 m below, 10 x 10 m each; a plane sloping
+        // 6 % cuts a strip out of each, together more than the road.
+        let mut pts = Vec::new();
+        for i in 0..200 {
+            for j in 0..100 {
+                let (x, y) = (i as f32 * 0.05, j as f32 * 0.1);
+                pts.push(Vec3::new(x, y, 0.0));
+                pts.push(Vec3::new(x, y, -0.3));
+            }
+        }
+        let level = (Vec3::Z, 0.0);
+        let n = Vec3::new(0.06, 0.0, 1.0).normalize();
+        let slant = (n, n.dot(Vec3::new(0.0, 0.0, 0.15)));
+        let t = 0.176;
+        let counts = count_inliers(&pts, &[level, slant], t);
+        assert!(counts[1] > counts[0], "counting prefers the slant: {counts:?}");
+        let both = msac_scores(&pts, &[level, slant, (Vec3::Z, f32::INFINITY)], t);
+        assert_eq!(both.iter().map(|b| b.0).collect::<Vec<_>>(), [counts[0], counts[1], 0], "the same counts");
+        let scores: Vec<f32> = both.iter().map(|b| b.1).collect();
+        assert!((scores[0] - counts[0] as f32).abs() < 1.0, "points on the plane weigh 1: {scores:?}");
+        assert!(scores[1] < 0.8 * scores[0], "MSAC prefers the road: {scores:?}");
+        assert_eq!(scores[2], 0.0, "a degenerate hypothesis scores nothing");
+        // A point half the band off weighs 3/4.
+        let half = msac_scores(&[Vec3::new(0.0, 0.0, 0.5 * t)], &[level], t)[0].1;
+        assert!((half - 0.75).abs() < 1e-6, "{half}");
     }
 
     #[test]

@@ -104,6 +104,18 @@ pub struct RefineParams {
     /// least-squares fit of the piece. A kerb's top inside the half-metre band of a 500 m road
     /// tilted its plain fit by 0.002, decimetres at the ends.
     pub plane_trim: bool,
+    /// Score plane hypotheses and their connected pieces by MSAC (each inlier weighted by
+    /// `1 - (e / inlier)²`, [`crate::geometry::ransac::msac_scores`]) instead of by their inlier
+    /// count. Off by default. Counting prefers a plane tilted a few degrees through a road and
+    /// the slab's underside 0.3 m below it (it gathers strips of both) to the road itself, and
+    /// which of the two wins then turns on the random draw: tuning beam 42 with the bled prompt
+    /// scored 91.34 with `seed` 7 and 70.92 with 11; with MSAC 91.34 with all three seeds tried,
+    /// and the tuning beams' bled mean over the seeds spreads 0.03 instead of 0.96 (95.92 on
+    /// average against 95.73). But at the default seed it is 95.90 against 96.27 (tuning beam 7
+    /// loses a deck bottom that counting found by chance) and the report set, run once, lost
+    /// two scans (a skewed beam 99.21 -> 94.67, a 400 m crest 96.04 -> 85.33). docs/quality.md,
+    /// "2026-12-24 (twentieth)".
+    pub plane_msac: bool,
     /// The road is the deck-top plane plus a profile along the bridge where the deck's heights
     /// depart from that plane (a crest, a sag, a grade the plane does not follow), see
     /// [`crate::segment3d::refine::road`]; off: the plane alone.
@@ -224,7 +236,7 @@ pub struct RefineParams {
     /// point whose own class is allowed still becomes `other` (keeping its label instead lost
     /// haunch soffits to the pier cap on the tuning beams).
     pub reexamine_votes: bool,
-    /// Seed of the RANSAC sampling.
+    /// Seed of the RANSAC sampling (the planes, and the parabola of `road_profile`).
     pub seed: u64,
 }
 
@@ -253,6 +265,7 @@ impl Default for RefineParams {
             underside_over_air: true,
             haunch_from_bottom: true,
             plane_trim: true,
+            plane_msac: false,
             road_profile: true,
             road_bin: 2.0,
             road_tol_floor: 0.05,

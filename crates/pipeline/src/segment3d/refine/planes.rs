@@ -357,20 +357,38 @@ pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &R
             .collect();
         let planes: Vec<(Vec3, f32)> =
             samples.iter().map(|&(a, b, c)| crate::geometry::ransac::plane_through(a, b, c).unwrap_or((Vec3::ZERO, f32::INFINITY))).collect();
-        let counts = crate::geometry::ransac::count_inliers(&rest, &planes, inlier);
-        let mut hyp: Vec<(usize, usize, Vec3, f32)> =
-            planes.iter().zip(&counts).enumerate().filter(|(_, (p, _))| p.1.is_finite()).map(|(k, (&(n, d), &c))| (c as usize, k, n, d)).collect();
-        hyp.sort_unstable_by(|x, y| y.0.cmp(&x.0).then(x.1.cmp(&y.1)));
+        // A hypothesis's and a piece's worth: its inlier count, or with `plane_msac` its MSAC
+        // score (inliers weighted by how close they lie to it).
+        let both: Vec<(u32, f32)> = if p.plane_msac {
+            crate::geometry::ransac::msac_scores(&rest, &planes, inlier)
+        } else {
+            crate::geometry::ransac::count_inliers(&rest, &planes, inlier).into_iter().map(|c| (c, c as f32)).collect()
+        };
+        let worth = |piece: &[usize], (n, d): (Vec3, f32)| -> f32 {
+            if !p.plane_msac {
+                return piece.len() as f32;
+            }
+            piece.iter().map(|&i| (1.0 - ((n.dot(rest[i]) - d) / inlier).powi(2)).max(0.0)).sum()
+        };
+        let mut hyp: Vec<(f32, usize, usize, Vec3, f32)> = planes
+            .iter()
+            .zip(&both)
+            .enumerate()
+            .filter(|(_, (p, _))| p.1.is_finite())
+            .map(|(k, (&(n, d), &(c, s)))| (s, c as usize, k, n, d))
+            .collect();
+        hyp.sort_unstable_by(|x, y| y.0.total_cmp(&x.0).then(x.2.cmp(&y.2)));
         let best = hyp
             .iter()
             .take(FINALISTS)
-            .filter(|h| h.0 >= min_support)
-            .map(|&(_, _, n, d)| {
+            .filter(|h| h.1 >= min_support)
+            .map(|&(_, _, _, n, d)| {
                 let inl: Vec<usize> = (0..rest.len()).filter(|&i| (n.dot(rest[i]) - d).abs() <= inlier).collect();
-                (largest_piece(&rest, &inl, cell), (n, d))
+                let piece = largest_piece(&rest, &inl, cell);
+                (worth(&piece, (n, d)), piece, (n, d))
             })
-            .max_by(|a, b| a.0.len().cmp(&b.0.len()).then(std::cmp::Ordering::Greater));
-        let Some((piece, hyp_plane)) = best else { break };
+            .max_by(|a, b| a.0.total_cmp(&b.0).then(std::cmp::Ordering::Greater));
+        let Some((_, piece, hyp_plane)) = best else { break };
         if piece.len() < min_support {
             break;
         }

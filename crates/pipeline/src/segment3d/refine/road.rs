@@ -18,7 +18,11 @@
 //! A second candidate is one parabola along the whole deck (a vertical curve is one), grown
 //! from the plane by least squares on the deck points within the band, round after round: the
 //! tracking needs road points in most bins, and a long deck scanned from the ground has a few
-//! per bin among its soffit's. Of the candidates that depart from the plane, the one holding
+//! per bin among its soffit's. A third is the same growth from the parabola most of the deck
+//! lies on (RANSAC over parabolas through a point of each third of the deck, none leaving more
+//! of the deck above it than a candidate may): from the plane the growth follows the plane's
+//! tilt, and where the road is seen densely in a few stretches far apart it fits the first
+//! stretch's noise and may never reach the next. Of the candidates that depart from the plane, the one holding
 //! most of the deck on the road is used, and only with evidence: a fifth more of the deck
 //! within the inlier distance of the road than the plane holds, and no more of it above the
 //! road than the plane leaves or 2 % of the deck (a candidate that tracked its way down to a
@@ -249,7 +253,15 @@ impl RoadProfile {
         // scanned from the ground): one parabola along the whole deck (a vertical curve is
         // one), grown from the plane.
         let all: Vec<(f32, f32)> = bins.iter().enumerate().flat_map(|(k, b)| b.iter().map(move |&(ds, dh)| ((k as f32 + 0.5) * bin + ds, dh))).collect();
-        if let Some(c) = grow_parabola(&all, (hi - lo) * 0.5, band) {
+        let half = (hi - lo) * 0.5;
+        let flat_start = Parabola { coef: [0.0; 3], mid: half, half: half.max(1e-3) };
+        // And grown from the parabola most of the deck lies on without leaving more of it above
+        // than a candidate may: growing from the plane follows the plane's tilt, and on a crest
+        // seen densely in a few places (tuning suspension 7: four stretches of road 120 m
+        // apart) whether it reaches the next stretch turned on millimetres of that tilt.
+        let max_above = at_top.above.max((MAX_ABOVE_SHARE * sample.len() as f32) as usize);
+        let starts = [Some(flat_start), consensus_parabola(&all, half, band, max_above, ctx.p.seed)];
+        for c in starts.into_iter().flatten().filter_map(|start| grow_parabola(&all, start, band)) {
             let r: Vec<f32> = (0..n_bins).map(|k| c.at((k as f32 + 0.5) * bin)).collect();
             if departs(&r, &vec![true; n_bins]) {
                 candidates.push(RoadProfile { axis, s0: lo, bin, r });
@@ -332,11 +344,11 @@ impl Parabola {
 /// Rounds of [`grow_parabola`]: each takes the points within the band of the last fit.
 const GROW_ROUNDS: usize = 12;
 
-/// The parabola through heights `(station, dh)` grown from `dh = 0`: least squares on the points
+/// The parabola through heights `(station, dh)` grown from `start`: least squares on the points
 /// within `band` of the current curve, round after round while that set grows. `None` with fewer
 /// than 30 points.
-fn grow_parabola(pts: &[(f32, f32)], half: f32, band: f32) -> Option<Parabola> {
-    let mut c = Parabola { coef: [0.0; 3], mid: half, half: half.max(1e-3) };
+fn grow_parabola(pts: &[(f32, f32)], start: Parabola, band: f32) -> Option<Parabola> {
+    let mut c = start;
     let mut last = 0usize;
     for _ in 0..GROW_ROUNDS {
         let (mut m, mut v, mut n) = ([[0f64; 3]; 3], [0f64; 3], 0usize);
@@ -361,6 +373,55 @@ fn grow_parabola(pts: &[(f32, f32)], half: f32, band: f32) -> Option<Parabola> {
         c.coef = solve3(m, v)?;
     }
     (last >= 30).then_some(c)
+}
+
+/// Parabolas drawn by [`consensus_parabola`]: with a road holding a quarter of the deck's
+/// points, a draw of three road points is 1 in 64, so 256 draws miss it once in 60 000.
+const CONSENSUS_DRAWS: usize = 256;
+
+/// Points [`consensus_parabola`] scores a draw on (a stride subsample).
+const CONSENSUS_POINTS: usize = 20_000;
+
+/// The parabola through heights `(station, dh)` (stations from 0 to `2 half`) holding most points
+/// within `band` with at most `max_above` of `pts` more than `band` above it (a soffit holds many
+/// points too, with the road above it): RANSAC over parabolas through one point of each third of
+/// the deck's length, scored on a subsample. `None` when a third is empty or no draw qualifies.
+fn consensus_parabola(pts: &[(f32, f32)], half: f32, band: f32, max_above: usize, seed: u64) -> Option<Parabola> {
+    let third = |s: f32| ((s / (2.0 * half).max(1e-3) * 3.0) as usize).min(2);
+    let mut thirds: [Vec<(f32, f32)>; 3] = Default::default();
+    for &q in pts {
+        thirds[third(q.0)].push(q);
+    }
+    if thirds.iter().any(|t| t.is_empty()) {
+        return None;
+    }
+    let stride = pts.len().div_ceil(CONSENSUS_POINTS).max(1);
+    let scored: Vec<(f32, f32)> = pts.iter().step_by(stride).copied().collect();
+    let max_above = max_above * scored.len() / pts.len().max(1);
+    let base = Parabola { coef: [0.0; 3], mid: half, half: half.max(1e-3) };
+    let mut rng = crate::geometry::Rng::derive(seed, 0x524f_4144);
+    let mut best: Option<(usize, Parabola)> = None;
+    for _ in 0..CONSENSUS_DRAWS {
+        let (mut m, mut v) = ([[0f64; 3]; 3], [0f64; 3]);
+        for (row, t) in thirds.iter().enumerate() {
+            let (s, dh) = t[rng.int(0, t.len() as i64 - 1) as usize];
+            let x = ((s - base.mid) / base.half) as f64;
+            m[row] = [1.0, x, x * x];
+            v[row] = dh as f64;
+        }
+        let Some(coef) = solve3(m, v) else { continue };
+        let c = Parabola { coef, ..base };
+        let (mut on, mut above) = (0usize, 0usize);
+        for &(s, dh) in &scored {
+            let e = dh - c.at(s);
+            on += (e.abs() <= band) as usize;
+            above += (e > band) as usize;
+        }
+        if above <= max_above && best.as_ref().is_none_or(|b| on > b.0) {
+            best = Some((on, c));
+        }
+    }
+    best.map(|b| b.1)
 }
 
 /// Solve the 3x3 system `m x = v` (Cramer's rule; `None` when singular).
@@ -484,6 +545,45 @@ mod tests {
         let pts = deck(|_| 0.0);
         let ctx = Context::new(&pts, Vec3::Z, 0.2, &p);
         assert!(RoadProfile::fit(&ctx, &vec![DECK; pts.len()], &flat_plane(), 2.0).is_none());
+    }
+
+    #[test]
+    fn a_crest_seen_in_a_few_stretches_is_found_whatever_the_plane() {
+        // A 500 m deck on a 3 m crest, the road seen in four 8 m stretches 120-140 m apart with
+        // ±8 cm of noise, a soffit 2 m below it seen all along with twice the points; heights
+        // about a plane tangent to the road at station 100 (`dh`), as `fit_with` measures them.
+        let h = |s: f32| 3.0 * (1.0 - ((s - 250.0) / 250.0).powi(2));
+        let tangent = |s: f32| h(100.0) + 3.0 * -2.0 * (100.0 - 250.0) / (250.0 * 250.0) * (s - 100.0);
+        let mut rng = crate::geometry::Rng::new(5);
+        let mut pts = Vec::new();
+        for start in [60.0f32, 180.0, 320.0, 440.0] {
+            for i in 0..2000 {
+                let s = start + i as f32 * 0.004;
+                pts.push((s, h(s) - tangent(s) + rng.range(-0.08, 0.08) as f32));
+            }
+        }
+        let road = pts.len();
+        for i in 0..16_000 {
+            let s = i as f32 * 500.0 / 16_000.0;
+            pts.push((s, h(s) - 2.0 - tangent(s) + rng.range(-0.02, 0.02) as f32));
+        }
+        let (half, band) = (250.0, 0.2);
+        let on_road = |c: &Parabola| pts[..road].iter().filter(|&&(s, dh)| (dh - c.at(s)).abs() <= band).count();
+        let max_above = road / 50;
+        // Grown from the plane, the parabola fits the first stretch's noise and misses the rest.
+        let flat = grow_parabola(&pts, Parabola { coef: [0.0; 3], mid: half, half }, band);
+        assert!(flat.is_none_or(|c| on_road(&c) < road / 2), "grown from the plane: {:?} of {road}", flat.map(|c| on_road(&c)));
+        for seed in [1, 7, 11] {
+            let start = consensus_parabola(&pts, half, band, max_above, seed).expect("a parabola with the deck below it");
+            let c = grow_parabola(&pts, start, band).expect("grown");
+            assert!(on_road(&c) >= road * 95 / 100, "seed {seed}: {} of {road} road points", on_road(&c));
+            for s in [0.0f32, 125.0, 250.0, 400.0, 500.0] {
+                assert!((c.at(s) - (h(s) - tangent(s))).abs() < 0.1, "seed {seed}, station {s}: {} vs {}", c.at(s), h(s) - tangent(s));
+            }
+        }
+        // The soffit holds more points but leaves the road above it: with no room above, only
+        // the road's parabola qualifies (or none).
+        assert!(consensus_parabola(&pts, half, band, 0, 1).is_none_or(|c| on_road(&c) >= road * 9 / 10));
     }
 
     #[test]
