@@ -125,24 +125,16 @@ pub fn count_inliers(points: &[Vec3], planes: &[(Vec3, f32)], distance: f32) -> 
     points
         .par_chunks(BLOCK * 8)
         .fold(zero, |mut acc, chunk| {
-            let (mut xs, mut ys, mut zs) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
-            for block in chunk.chunks(BLOCK) {
-                let m = block.len();
-                for (k, q) in block.iter().enumerate() {
-                    xs[k] = q.x;
-                    ys[k] = q.y;
-                    zs[k] = q.z;
-                }
-                let (xs, ys, zs) = (&xs[..m], &ys[..m], &zs[..m]);
+            in_blocks(chunk, |xs, ys, zs| {
                 for (c, &(n, d)) in acc.iter_mut().zip(planes) {
                     let mut k = 0u32;
-                    for j in 0..m {
+                    for j in 0..xs.len() {
                         let e = n.x * xs[j] + n.y * ys[j] + n.z * zs[j] - d;
                         k += (e.abs() <= distance) as u32;
                     }
                     *c += k;
                 }
-            }
+            });
             acc
         })
         .reduce(zero, |mut a, b| {
@@ -151,6 +143,21 @@ pub fn count_inliers(points: &[Vec3], planes: &[(Vec3, f32)], distance: f32) -> 
             }
             a
         })
+}
+
+/// Call `f` with the coordinates of each block of [`BLOCK`] points of `chunk` in
+/// structure-of-arrays form (x, y and z slices of one length).
+fn in_blocks(chunk: &[Vec3], mut f: impl FnMut(&[f32], &[f32], &[f32])) {
+    let (mut xs, mut ys, mut zs) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
+    for block in chunk.chunks(BLOCK) {
+        let m = block.len();
+        for (k, q) in block.iter().enumerate() {
+            xs[k] = q.x;
+            ys[k] = q.y;
+            zs[k] = q.z;
+        }
+        f(&xs[..m], &ys[..m], &zs[..m]);
+    }
 }
 
 /// For every plane `(n, d)`, its inlier count (as [`count_inliers`]) and its MSAC score over
@@ -168,18 +175,10 @@ pub fn msac_scores(points: &[Vec3], planes: &[(Vec3, f32)], distance: f32) -> Ve
         .par_chunks(BLOCK * 8)
         .map(|chunk| {
             let mut acc = vec![(0u32, 0f32); planes.len()];
-            let (mut xs, mut ys, mut zs) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
-            for block in chunk.chunks(BLOCK) {
-                let m = block.len();
-                for (k, q) in block.iter().enumerate() {
-                    xs[k] = q.x;
-                    ys[k] = q.y;
-                    zs[k] = q.z;
-                }
-                let (xs, ys, zs) = (&xs[..m], &ys[..m], &zs[..m]);
+            in_blocks(chunk, |xs, ys, zs| {
                 for (c, &(n, d)) in acc.iter_mut().zip(planes) {
                     let (mut k, mut w) = (0u32, 0f32);
-                    for j in 0..m {
+                    for j in 0..xs.len() {
                         let e = n.x * xs[j] + n.y * ys[j] + n.z * zs[j] - d;
                         k += (e.abs() <= distance) as u32;
                         w += (1.0 - e * e * inv2).max(0.0);
@@ -187,7 +186,7 @@ pub fn msac_scores(points: &[Vec3], planes: &[(Vec3, f32)], distance: f32) -> Ve
                     c.0 += k;
                     c.1 += w;
                 }
-            }
+            });
             acc
         })
         .collect();
