@@ -370,13 +370,8 @@ pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &R
             }
             piece.iter().map(|&i| (1.0 - ((n.dot(rest[i]) - d) / inlier).powi(2)).max(0.0)).sum()
         };
-        let mut hyp: Vec<(f32, usize, usize, Vec3, f32)> = planes
-            .iter()
-            .zip(&both)
-            .enumerate()
-            .filter(|(_, (p, _))| p.1.is_finite())
-            .map(|(k, (&(n, d), &(c, s)))| (s, c as usize, k, n, d))
-            .collect();
+        let mut hyp: Vec<(f32, usize, usize, Vec3, f32)> =
+            planes.iter().zip(&both).enumerate().filter(|(_, (p, _))| p.1.is_finite()).map(|(k, (&(n, d), &(c, s)))| (s, c as usize, k, n, d)).collect();
         hyp.sort_unstable_by(|x, y| y.0.total_cmp(&x.0).then(x.2.cmp(&y.2)));
         let best = hyp
             .iter()
