@@ -181,7 +181,7 @@ pub fn msac_scores(points: &[Vec3], planes: &[(Vec3, f32)], distance: f32) -> Ve
                     for j in 0..xs.len() {
                         let e = n.x * xs[j] + n.y * ys[j] + n.z * zs[j] - d;
                         k += (e.abs() <= distance) as u32;
-                        w += (1.0 - e * e * inv2).max(0.0);
+                        w += msac_weight(e, inv2);
                     }
                     c.0 += k;
                     c.1 += w;
@@ -198,6 +198,13 @@ pub fn msac_scores(points: &[Vec3], planes: &[(Vec3, f32)], distance: f32) -> Ve
         }
     }
     out
+}
+
+/// MSAC weight of a point at signed distance `e` from a plane, with `inv2` = 1 / distance²:
+/// `1 - (e / distance)²` within the distance, 0 beyond ([`msac_scores`]).
+#[inline]
+pub fn msac_weight(e: f32, inv2: f32) -> f32 {
+    (1.0 - e * e * inv2).max(0.0)
 }
 
 /// Indices of the points within `distance` of `n . p = d`, ascending.

@@ -280,14 +280,13 @@ mod tests {
         // A 2 x 2 patch voted parapet in the road by five views: its own class's nearest
         // points are the patch and the wall 25 m away, collinear but two clusters, not a
         // line; still re-examined.
-        let mut pts2 = pts[..rail].to_vec();
+        let pts2 = pts[..rail].to_vec();
         let mut voted2 = voted[..rail].to_vec();
         for (i, q) in pts2.iter().enumerate() {
             if (6.95..7.15).contains(&q.x) && (4.95..5.15).contains(&q.y) {
                 voted2[i] = PARAPET;
             }
         }
-        pts2.truncate(rail);
         let votes = VoteSummary { ranked: voted2.iter().map(|&l| [l, crate::labels::OTHER]).collect(), support: vec![5; pts2.len()] };
         let mut labels = voted2.clone();
         let r = refine_with_votes(&pts2, Some(&votes), &mut labels, Vec3::Z, 0.1, &p);

@@ -335,6 +335,8 @@ impl PlaneModel {
 /// plane cuts through the road, the slab underside and the soffit and collects many
 /// inliers in disjoint strips, while the road itself is one piece (the connectivity test of
 /// Schnabel et al.'s efficient RANSAC). Only that piece is taken out before the next plane.
+/// With `plane_msac`, hypotheses and pieces are compared by their MSAC scores instead of by
+/// their counts (the minimum support is still a count).
 pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &RefineParams, key: u64) -> Vec<Plane> {
     let grid = Footprint::new(up, p.footprint_cell);
     /// Hypotheses whose connected pieces are compared.
@@ -368,7 +370,8 @@ pub fn extract_planes(points: &[Vec3], idx: &[u32], up: Vec3, inlier: f32, p: &R
             if !p.plane_msac {
                 return piece.len() as f32;
             }
-            piece.iter().map(|&i| (1.0 - ((n.dot(rest[i]) - d) / inlier).powi(2)).max(0.0)).sum()
+            let inv2 = 1.0 / (inlier * inlier);
+            piece.iter().map(|&i| crate::geometry::ransac::msac_weight(n.dot(rest[i]) - d, inv2)).sum()
         };
         let mut hyp: Vec<(f32, usize, usize, Vec3, f32)> =
             planes.iter().zip(&both).enumerate().filter(|(_, (p, _))| p.1.is_finite()).map(|(k, (&(n, d), &(c, s)))| (s, c as usize, k, n, d)).collect();

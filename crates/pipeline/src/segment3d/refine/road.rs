@@ -22,8 +22,8 @@
 //! lies on (RANSAC over parabolas through a point of each third of the deck, none leaving more
 //! of the deck above it than a candidate may): from the plane the growth follows the plane's
 //! tilt, and where the road is seen densely in a few stretches far apart it fits the first
-//! stretch's noise and may never reach the next. Of the candidates that depart from the plane, the one holding
-//! most of the deck on the road is used, and only with evidence: a fifth more of the deck
+//! stretch's noise and may never reach the next. Of the candidates that depart from the plane,
+//! the one holding most of the deck on the road is used, and only with evidence: a fifth more of the deck
 //! within the inlier distance of the road than the plane holds, and no more of it above the
 //! road than the plane leaves or 2 % of the deck (a candidate that tracked its way down to a
 //! soffit holds many points too, with the whole deck above it).
@@ -254,13 +254,12 @@ impl RoadProfile {
         // one), grown from the plane.
         let all: Vec<(f32, f32)> = bins.iter().enumerate().flat_map(|(k, b)| b.iter().map(move |&(ds, dh)| ((k as f32 + 0.5) * bin + ds, dh))).collect();
         let half = (hi - lo) * 0.5;
-        let flat_start = Parabola { coef: [0.0; 3], mid: half, half: half.max(1e-3) };
         // And grown from the parabola most of the deck lies on without leaving more of it above
         // than a candidate may: growing from the plane follows the plane's tilt, and on a crest
         // seen densely in a few places (tuning suspension 7: four stretches of road 120 m
         // apart) whether it reaches the next stretch turned on millimetres of that tilt.
         let max_above = at_top.above.max((MAX_ABOVE_SHARE * sample.len() as f32) as usize);
-        let starts = [Some(flat_start), consensus_parabola(&all, half, band, max_above, ctx.p.seed)];
+        let starts = [Some(Parabola::flat(half)), consensus_parabola(&all, half, band, max_above, ctx.p.seed)];
         for c in starts.into_iter().flatten().filter_map(|start| grow_parabola(&all, start, band)) {
             let r: Vec<f32> = (0..n_bins).map(|k| c.at((k as f32 + 0.5) * bin)).collect();
             if departs(&r, &vec![true; n_bins]) {
@@ -335,6 +334,11 @@ struct Parabola {
 }
 
 impl Parabola {
+    /// `dh = 0` along a deck of half-length `half` (the plane itself).
+    fn flat(half: f32) -> Parabola {
+        Parabola { coef: [0.0; 3], mid: half, half: half.max(1e-3) }
+    }
+
     fn at(&self, s: f32) -> f32 {
         let t = ((s - self.mid) / self.half) as f64;
         (self.coef[0] + self.coef[1] * t + self.coef[2] * t * t) as f32
@@ -398,7 +402,7 @@ fn consensus_parabola(pts: &[(f32, f32)], half: f32, band: f32, max_above: usize
     let stride = pts.len().div_ceil(CONSENSUS_POINTS).max(1);
     let scored: Vec<(f32, f32)> = pts.iter().step_by(stride).copied().collect();
     let max_above = max_above * scored.len() / pts.len().max(1);
-    let base = Parabola { coef: [0.0; 3], mid: half, half: half.max(1e-3) };
+    let base = Parabola::flat(half);
     let mut rng = crate::geometry::Rng::derive(seed, 0x524f_4144);
     let mut best: Option<(usize, Parabola)> = None;
     for _ in 0..CONSENSUS_DRAWS {
@@ -571,7 +575,7 @@ mod tests {
         let on_road = |c: &Parabola| pts[..road].iter().filter(|&&(s, dh)| (dh - c.at(s)).abs() <= band).count();
         let max_above = road / 50;
         // Grown from the plane, the parabola fits the first stretch's noise and misses the rest.
-        let flat = grow_parabola(&pts, Parabola { coef: [0.0; 3], mid: half, half }, band);
+        let flat = grow_parabola(&pts, Parabola::flat(half), band);
         assert!(flat.is_none_or(|c| on_road(&c) < road / 2), "grown from the plane: {:?} of {road}", flat.map(|c| on_road(&c)));
         for seed in [1, 7, 11] {
             let start = consensus_parabola(&pts, half, band, max_above, seed).expect("a parabola with the deck below it");
