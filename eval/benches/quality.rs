@@ -12,7 +12,8 @@
 //!
 //! For looking into one scan (with `--only`): `QUALITY_DUMP=DIR` writes each scan's points with
 //! their true, voted and refined labels ([`dump`]) and its views' masks and pixel-to-point maps
-//! ([`dump_views`]); `QUALITY_CUMULATIVE=1` prints what each refinement pass adds ([`cumulative`]).
+//! ([`dump_views`]); `QUALITY_CUMULATIVE=1` prints what each refinement pass adds ([`cumulative`]),
+//! its 3 largest moves of at least 5 points (`QUALITY_TOP=N`: its N largest).
 //!
 //! The scans are listed in eval/suite.json: a tuning set (change rules while looking at it)
 //! and a report set (run only to report).
@@ -438,8 +439,9 @@ fn dump_views(dir: &std::path::Path, name: &str, mv: &pipeline::run::Multiview, 
 
 /// `QUALITY_CUMULATIVE=1`: refinement of the voted labels with the passes switched on one at a
 /// time, in their order (the parameters' `refine.off` still apply): the mean IoU after each and
-/// the three largest moves it adds, "true class: from -> to points". Where toggling one pass
-/// shows nothing because a later one would do the same, this shows which pass moved the points.
+/// the three largest moves of at least 5 points it adds (`QUALITY_TOP=N`: N), "true class: from
+/// -> to points". Where toggling one pass shows nothing because a later one would do the same,
+/// this shows which pass moved the points.
 fn cumulative(
     points: &[pipeline::geometry::Vec3],
     summary: &pipeline::segment3d::refine::context::VoteSummary,
@@ -464,7 +466,9 @@ fn cumulative(
         let mut moves: Vec<((u8, u8, u8), u64)> = moves.into_iter().collect();
         moves.sort_by_key(|m| std::cmp::Reverse(m.1));
         let name = |c: u8| CLASS_NAMES[c as usize];
-        let top: Vec<String> = moves.iter().take(3).map(|&((t, a, b), n)| format!("{}: {} -> {} {n}", name(t), name(a), name(b))).collect();
+        let shown = std::env::var("QUALITY_TOP").ok().and_then(|v| v.parse().ok()).unwrap_or(3);
+        let top: Vec<String> =
+            moves.iter().filter(|m| m.1 >= 5).take(shown).map(|&((t, a, b), n)| format!("{}: {} -> {} {n}", name(t), name(a), name(b))).collect();
         println!("|  | up to {}: {:.2}; {} |", PASSES[k - 1], evaluate(&l, truth).mean_iou * 100.0, top.join(", "));
         before = l;
     }

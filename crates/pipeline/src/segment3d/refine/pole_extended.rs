@@ -34,7 +34,7 @@ pub(super) fn vertical_line(pts: &[Vec3], up: Vec3, min_linearity: f32, cos_a: f
 }
 
 /// Fewest points a pole's line is fitted to ([`vertical_line`]'s minimum).
-const POLE_MIN_POINTS: usize = 10;
+pub(super) const POLE_MIN_POINTS: usize = 10;
 
 /// The points of a light component (`members`, lowest at height `lo`) a pole's line is fitted
 /// to: those within `fit_height` of its lowest; where those are fewer than [`POLE_MIN_POINTS`]

@@ -3,9 +3,10 @@
 //! Seen from a few hundred metres, the last metre or two of a suspender below the main cable
 //! falls in the cable's pixels and is voted cable (tuning suspension seed 3: 193 of 1 473
 //! suspender points, 0.2-2.3 m from the cable, median 0.9 m). Assumption, checked per
-//! suspender component (cells of `adjacency`): its highest `pole_fit_height` metres are a
-//! near-vertical line (linearity ≥ `min_linearity`, within `line_angle_deg` of up), a hanger.
-//! Components that are not (an inclined stay, a fragment too short to fit) are left alone.
+//! suspender component (cells of `adjacency`): its top is a near-vertical line (linearity ≥
+//! `min_linearity`, within `line_angle_deg` of up), a hanger ([`hanger_top`] says which points
+//! are its top). Components that are not (an inclined stay, a fragment too short to fit) are
+//! left alone.
 //! From the component's highest point the pass walks up the line's axis in steps of
 //! `pole_radius`, at most `suspender_reach` metres: in each step, cable points within
 //! `pole_radius` of the axis become suspender, and the walk stops at the first step with any
@@ -16,13 +17,31 @@ use crate::geometry::Vec3;
 use crate::labels::Label;
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, CABLE, SUSPENDER};
-use crate::segment3d::refine::pole_extended::vertical_line;
+use crate::segment3d::refine::pole_extended::{vertical_line, POLE_MIN_POINTS};
 use crate::segment3d::refine::report::RefineReport;
 
 /// Outer radius of the ring that tells the cable has begun, in `pole_radius`: 3, the
 /// hanger's own radius is 1, and the main cable (tens of centimetres thick and inclined)
 /// fills the ring where the axis meets it.
 const RING_OUTER: f32 = 3.0;
+
+/// The points of a suspender component (`members`, highest at height `hi`) its hanger's line
+/// is fitted to: those within `fit_height` of its highest; where those are fewer than
+/// [`POLE_MIN_POINTS`], its highest [`POLE_MIN_POINTS`], however far down they reach. A hanger
+/// seen from a few hundred metres has a point every 0.3-1.6 m, and is straight from the deck to
+/// the cable: on tuning suspensions 9 and 10 (450 and 600 m spans) 45 of 47 and 49 of 49
+/// hanger components had fewer than 10 points in their top 2 m (their highest 10 spanned 5-6 m
+/// at the median, up to 12 m), and the hanger points voted cable above them (100 of 125 and 112
+/// of 161) were left cable. Whether those points are a line is still [`vertical_line`]'s check.
+fn hanger_top(members: &[u32], points: &[Vec3], up: Vec3, hi: f32, fit_height: f32) -> Vec<Vec3> {
+    let pts: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).collect();
+    let mut cut = hi - fit_height;
+    if pts.len() >= POLE_MIN_POINTS && pts.iter().filter(|q| q.dot(up) >= cut).count() < POLE_MIN_POINTS {
+        let mut h: Vec<f32> = pts.iter().map(|q| -q.dot(up)).collect();
+        cut = -*h.select_nth_unstable_by(POLE_MIN_POINTS - 1, f32::total_cmp).1;
+    }
+    pts.into_iter().filter(|q| q.dot(up) >= cut).collect()
+}
 
 /// Propose setting to suspender the cable points on each hanger's axis below the cable.
 pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut RefineReport) {
@@ -38,7 +57,7 @@ pub fn propose(ctx: &Context, labels: &[Label], props: &mut Proposals, rep: &mut
     for comp in cells.components(SUSPENDER) {
         let members: Vec<u32> = cells.points_of(&comp).collect();
         let hi = members.iter().map(|&i| points[i as usize].dot(up)).fold(f32::NEG_INFINITY, f32::max);
-        let top: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).filter(|q| q.dot(up) >= hi - p.pole_fit_height).collect();
+        let top = hanger_top(&members, points, up, hi, p.pole_fit_height);
         let Some((c, d)) = vertical_line(&top, up, p.min_linearity, cos_a) else { continue };
         let mut found = Vec::new();
         let mut h = hi;
@@ -121,6 +140,21 @@ mod tests {
         assert!(back * 10 >= wrong.len() * 9, "{back} of {} back: {r:?}", wrong.len());
         let cable_lost = (0..pts.len()).filter(|&i| truth[i] == CABLE && lab[i] != CABLE).count();
         assert!(cable_lost <= 4, "{cable_lost} cable points taken: {r:?}");
+    }
+
+    #[test]
+    fn a_sparse_hangers_top_is_fitted_to_its_highest_points() {
+        // A hanger seen from afar: a point every 0.6 m, so its top 2 m hold 4 points, too few
+        // for a line; its highest 10 (5.4 m of it) are one. The top 1.5 m voted cable.
+        let (mut pts, mut lab) = cable_and_hangers();
+        let n = pts.len();
+        for k in 0..25 {
+            pts.push(Vec3::new(25.0, 0.0, 5.0 + k as f32 * 0.6));
+            lab.push(if k < 23 { SUSPENDER } else { CABLE });
+        }
+        assert!(lab[n..].contains(&CABLE));
+        refine(&pts, &mut lab, Vec3::Z, 0.3, &only("suspender_top"));
+        assert!(lab[n..].iter().all(|&l| l == SUSPENDER), "{:?}", &lab[n..]);
     }
 
     #[test]
