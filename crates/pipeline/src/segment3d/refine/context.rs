@@ -5,6 +5,8 @@
 
 use rayon::prelude::*;
 
+use crate::geometry::eigen::symmetric_eigen;
+use crate::geometry::pca::covariance;
 use crate::geometry::spatial::kdtree::KdTree;
 use crate::geometry::Vec3;
 use crate::labels::{Label, NUM_CLASSES, OTHER};
@@ -48,6 +50,44 @@ pub struct Context<'a> {
 /// any second class, a bled prompt's boundary errors, the same in every view, taught the
 /// tuning beams and suspension bridges their neighbour class: suspension 4 -1.1 points).
 const CLOSE_SECOND: u32 = 2;
+
+/// Fewest neighbours of a line class [`off_line`] fits their line to: with two, any point
+/// lies on some line through them and one.
+const LINE_MIN: usize = 3;
+
+/// How far off the line of its neighbours of a line class a point may be and still take that
+/// class, in `pole_radius` (0.25 m by default, a pole's radius plus noise) beyond twice the
+/// root mean square distance of those neighbours from their line (a main cable tens of
+/// centimetres thick, its points on its surface): 2.
+const LINE_REACH: f32 = 2.0;
+
+/// Whether re-examined point `i` lies off the line its neighbours (`near`, squared distances
+/// within `cap2`) of class `c` make, when `c` is a line class ([`LINEAR`]): then their count is
+/// no evidence for it. A hanger's or a stay's points fill a re-examined point's nearest
+/// neighbours from metres away, a whole column of them, where the point's own neighbours of
+/// its true class were re-examined too: on tuning suspensions 9 and 10 (450 and 600 m) 65 and
+/// 44 railing points voted deck at the foot of a hanger, 1.5-2.6 m across from it, had 5-12
+/// hanger points among their 12 neighbours and became suspender; on tuning cable-stayed 4,
+/// 692 railing points became cable. Assumption, checked: those neighbours are a line
+/// (linearity ≥ `min_linearity`, at least [`LINE_MIN`]); where they are not (a lantern's arm
+/// and pole, a few stray labels) the count stands.
+fn off_line(ctx: &Context, i: u32, c: usize, near: &[(f32, u32)], labels: &[Label], cap2: f32) -> bool {
+    if !LINEAR.iter().any(|t| t.index() == c) {
+        return false;
+    }
+    let pts: Vec<Vec3> = near.iter().filter(|&&(d2, j)| d2 <= cap2 && labels[j as usize].index() == c).map(|&(_, j)| ctx.points[j as usize]).collect();
+    if pts.len() < LINE_MIN {
+        return false;
+    }
+    let (m, cov) = covariance(pts.iter().copied());
+    let (vals, vecs) = symmetric_eigen(cov);
+    if vals[0] <= 0.0 || (vals[0] - vals[1]) / vals[0] < ctx.p.min_linearity {
+        return false;
+    }
+    let off = ctx.points[i as usize] - m;
+    let spread = (vals[1] + vals[2]).max(0.0).sqrt();
+    (off - vecs[0] * off.dot(vecs[0])).length() > LINE_REACH * ctx.p.pole_radius + 2.0 * spread
+}
 
 /// What refinement keeps of the views' votes, 3 bytes a point (the counts, 18, are freed
 /// before propagation, where a run's memory peaks).
@@ -239,7 +279,11 @@ impl Proposals {
                         hist[l.index()] += 1;
                     }
                 }
-                let best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+                let mut best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+                while ctx.p.reexamine_line_check && hist[best] > 0 && off_line(ctx, i, best, buf, labels_now, cap2) {
+                    hist[best] = 0;
+                    best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+                }
                 if hist[best] > 0 {
                     Label::from_id(best as u8)
                 } else if let Some(r) = ctx.votes.filter(|_| ctx.p.reexamine_votes && !own_allowed) {
@@ -316,5 +360,55 @@ mod tests {
         assert_eq!(run(&p, Some(&summary)), [PARAPET, OTHER, OTHER]);
         assert_eq!(run(&RefineParams { reexamine_votes: false, ..p.clone() }, Some(&summary)), [OTHER; 3]);
         assert_eq!(run(&p, None), [OTHER; 3]);
+    }
+
+    #[test]
+    fn a_point_beside_a_hanger_does_not_take_the_hanger_from_its_column() {
+        // A hanger, a point every 0.5 m up to 10 m; a railing point 1.8 m across from it at
+        // 1 m, voted deck, with railing 2 m either side; and a point 0.3 m off the hanger's
+        // line, voted deck. Both re-examined, deck excluded: the railing point's 12 nearest are
+        // 10 hanger points and the 2 railing points.
+        let mut points: Vec<Vec3> = (0..21).map(|k| Vec3::new(0.0, 0.0, k as f32 * 0.5)).collect();
+        let mut labels = vec![SUSPENDER; points.len()];
+        let n = points.len() as u32;
+        points.extend([Vec3::new(1.8, 0.0, 1.0), Vec3::new(1.8, 2.0, 1.0), Vec3::new(1.8, -2.0, 1.0), Vec3::new(0.3, 0.0, 1.0)]);
+        labels.extend([DECK, PARAPET, PARAPET, DECK]);
+        let run = |p: &RefineParams| {
+            let ctx = Context::new(&points, Vec3::Z, 0.3, p);
+            let mut l = labels.clone();
+            let mut props = Proposals::new(points.len());
+            props.claim(n, Proposal::Reexamine { own: false });
+            props.claim(n + 3, Proposal::Reexamine { own: false });
+            props.apply(&ctx, &mut l);
+            [l[n as usize], l[n as usize + 3]]
+        };
+        let p = RefineParams { reexamine_max_dist: Some(10.0), ..RefineParams::default() };
+        // Off the hanger's line: the railing; on it (within 2 pole radii): the hanger.
+        assert_eq!(run(&p), [PARAPET, SUSPENDER]);
+        assert_eq!(run(&RefineParams { reexamine_line_check: false, ..p.clone() }), [SUSPENDER, SUSPENDER]);
+    }
+
+    #[test]
+    fn a_point_on_a_thick_main_cable_takes_the_cable() {
+        // Valid but unusual: a main cable 1.2 m thick, its points on its surface (6 around
+        // every 0.25 m), 0.6 m from its axis, and one of them voted deck and re-examined, deck
+        // excluded. Its 64 neighbours, all round the cable and 2.75 m along it, are a line,
+        // and spread as far about it: the point is on it.
+        let mut points = Vec::new();
+        for i in 0..40 {
+            for k in 0..6 {
+                let t = k as f32 / 6.0 * std::f32::consts::TAU;
+                points.push(Vec3::new(i as f32 * 0.25, 0.6 * t.cos(), 30.0 + 0.6 * t.sin()));
+            }
+        }
+        let at = 20 * 6 + 3;
+        let mut labels = vec![CABLE; points.len()];
+        labels[at] = DECK;
+        let p = RefineParams { reexamine_k: 64, reexamine_max_dist: Some(5.0), ..RefineParams::default() };
+        let ctx = Context::new(&points, Vec3::Z, 0.3, &p);
+        let mut props = Proposals::new(points.len());
+        props.claim(at as u32, Proposal::Reexamine { own: false });
+        props.apply(&ctx, &mut labels);
+        assert_eq!(labels[at], CABLE);
     }
 }

@@ -236,6 +236,11 @@ pub struct RefineParams {
     /// point whose own class is allowed still becomes `other` (keeping its label instead lost
     /// haunch soffits to the pier cap on the tuning beams).
     pub reexamine_votes: bool,
+    /// A re-examined point takes a line class (cable, suspender, light) from its neighbours
+    /// only when it lies on their line, where they make one: within twice `pole_radius` of it
+    /// beyond twice their own spread about it (`context::off_line`). `false`: the neighbours'
+    /// count alone, the rule before 2026-12-25.
+    pub reexamine_line_check: bool,
     /// Seed of the RANSAC sampling (the planes, and the parabola of `road_profile`).
     pub seed: u64,
 }
@@ -299,6 +304,7 @@ impl Default for RefineParams {
             parapet_min_elongation: 4.0,
             parapet_cell: 0.4,
             reexamine_k: 12,
+            reexamine_line_check: true,
             reexamine_max_dist: None,
             reexamine_votes: true,
             seed: 7,
