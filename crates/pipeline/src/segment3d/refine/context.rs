@@ -279,10 +279,11 @@ impl Proposals {
                         hist[l.index()] += 1;
                     }
                 }
-                let mut best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+                let most = |hist: &[u32; NUM_CLASSES]| (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+                let mut best = most(&hist);
                 while ctx.p.reexamine_line_check && hist[best] > 0 && off_line(ctx, i, best, buf, labels_now, cap2) {
                     hist[best] = 0;
-                    best = (0..NUM_CLASSES).max_by_key(|&c| (hist[c], std::cmp::Reverse(c))).expect("classes");
+                    best = most(&hist);
                 }
                 if hist[best] > 0 {
                     Label::from_id(best as u8)

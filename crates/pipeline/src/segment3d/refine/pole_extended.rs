@@ -34,26 +34,33 @@ pub(super) fn vertical_line(pts: &[Vec3], up: Vec3, min_linearity: f32, cos_a: f
 }
 
 /// Fewest points a pole's line is fitted to ([`vertical_line`]'s minimum).
-pub(super) const POLE_MIN_POINTS: usize = 10;
+const POLE_MIN_POINTS: usize = 10;
 
-/// The points of a light component (`members`, lowest at height `lo`) a pole's line is fitted
-/// to: those within `fit_height` of its lowest; where those are fewer than [`POLE_MIN_POINTS`]
-/// (a pole on a long bridge, seen from afar: a point every 0.3-0.5 m), its lowest
-/// [`POLE_MIN_POINTS`] points when they lie within twice `fit_height`, so the fit stays on the
-/// pole's shaft, below a lantern's arm. On the tuning set, sparse poles had been left voted
-/// parapet at their feet: suspension 96.18 → 96.31, cable-stayed 96.10 → 96.16 (docs/quality.md,
-/// "2026-12-24 (ninth)").
-fn pole_base(members: &[u32], points: &[Vec3], up: Vec3, lo: f32, fit_height: f32) -> Vec<Vec3> {
+/// The points at one end of a line-like component (`members`) that its line is fitted to:
+/// heights measured along `along` (up for a pole's foot, down for a hanger's top), the end at
+/// height `start` (the members' lowest along `along`), those within `fit_height` of it; where
+/// those are fewer than [`POLE_MIN_POINTS`] (a thin member on a long bridge, seen from afar:
+/// a point every 0.3-1.6 m), its [`POLE_MIN_POINTS`] nearest the end, when they lie within
+/// `reach` of it (`None`: however far). [`vertical_line`] still decides whether they are one.
+pub(super) fn line_end(members: &[u32], points: &[Vec3], along: Vec3, start: f32, fit_height: f32, reach: Option<f32>) -> Vec<Vec3> {
     let pts: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).collect();
-    let mut cut = lo + fit_height;
-    if pts.len() >= POLE_MIN_POINTS && pts.iter().filter(|q| q.dot(up) <= cut).count() < POLE_MIN_POINTS {
-        let mut h: Vec<f32> = pts.iter().map(|q| q.dot(up)).collect();
-        let lowest = *h.select_nth_unstable_by(POLE_MIN_POINTS - 1, f32::total_cmp).1;
-        if lowest <= lo + 2.0 * fit_height {
-            cut = lowest;
+    let mut cut = start + fit_height;
+    if pts.len() >= POLE_MIN_POINTS && pts.iter().filter(|q| q.dot(along) <= cut).count() < POLE_MIN_POINTS {
+        let mut h: Vec<f32> = pts.iter().map(|q| q.dot(along)).collect();
+        let nearest = *h.select_nth_unstable_by(POLE_MIN_POINTS - 1, f32::total_cmp).1;
+        if reach.is_none_or(|r| nearest <= start + r) {
+            cut = nearest;
         }
     }
-    pts.into_iter().filter(|q| q.dot(up) <= cut).collect()
+    pts.into_iter().filter(|q| q.dot(along) <= cut).collect()
+}
+
+/// A pole's foot: [`line_end`] at a light component's lowest (`lo`), its lowest 10 points taken
+/// only within twice `fit_height`, so the fit stays on the pole's shaft, below a lantern's arm.
+/// On the tuning set, sparse poles had been left voted parapet at their feet: suspension 96.18
+/// → 96.31, cable-stayed 96.10 → 96.16 (docs/quality.md, "2026-12-24 (ninth)").
+fn pole_base(members: &[u32], points: &[Vec3], up: Vec3, lo: f32, fit_height: f32) -> Vec<Vec3> {
+    line_end(members, points, up, lo, fit_height, Some(2.0 * fit_height))
 }
 
 /// Propose setting to light the points around each pole's axis below its lowest light point.

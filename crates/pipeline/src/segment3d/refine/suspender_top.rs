@@ -17,7 +17,7 @@ use crate::geometry::Vec3;
 use crate::labels::Label;
 use crate::segment3d::refine::cells::CellIndex;
 use crate::segment3d::refine::context::{Context, Proposal, Proposals, CABLE, SUSPENDER};
-use crate::segment3d::refine::pole_extended::{vertical_line, POLE_MIN_POINTS};
+use crate::segment3d::refine::pole_extended::{line_end, vertical_line};
 use crate::segment3d::refine::report::RefineReport;
 
 /// Outer radius of the ring that tells the cable has begun, in `pole_radius`: 3, the
@@ -26,21 +26,14 @@ use crate::segment3d::refine::report::RefineReport;
 const RING_OUTER: f32 = 3.0;
 
 /// The points of a suspender component (`members`, highest at height `hi`) its hanger's line
-/// is fitted to: those within `fit_height` of its highest; where those are fewer than
-/// [`POLE_MIN_POINTS`], its highest [`POLE_MIN_POINTS`], however far down they reach. A hanger
-/// seen from a few hundred metres has a point every 0.3-1.6 m, and is straight from the deck to
-/// the cable: on tuning suspensions 9 and 10 (450 and 600 m spans) 45 of 47 and 49 of 49
-/// hanger components had fewer than 10 points in their top 2 m (their highest 10 spanned 5-6 m
-/// at the median, up to 12 m), and the hanger points voted cable above them (100 of 125 and 112
-/// of 161) were left cable. Whether those points are a line is still [`vertical_line`]'s check.
+/// is fitted to: [`line_end`] downwards from its highest, its highest 10 however far down they
+/// reach. A hanger is straight from the deck to the cable, and seen from a few hundred metres
+/// has a point every 0.3-1.6 m: on tuning suspensions 9 and 10 (450 and 600 m spans) 45 of 47
+/// and 49 of 49 hanger components had fewer than 10 points in their top 2 m (their highest 10
+/// spanned 5-6 m at the median, up to 12 m), and the hanger points voted cable above them (100
+/// of 125 and 112 of 161) were left cable.
 fn hanger_top(members: &[u32], points: &[Vec3], up: Vec3, hi: f32, fit_height: f32) -> Vec<Vec3> {
-    let pts: Vec<Vec3> = members.iter().map(|&i| points[i as usize]).collect();
-    let mut cut = hi - fit_height;
-    if pts.len() >= POLE_MIN_POINTS && pts.iter().filter(|q| q.dot(up) >= cut).count() < POLE_MIN_POINTS {
-        let mut h: Vec<f32> = pts.iter().map(|q| -q.dot(up)).collect();
-        cut = -*h.select_nth_unstable_by(POLE_MIN_POINTS - 1, f32::total_cmp).1;
-    }
-    pts.into_iter().filter(|q| q.dot(up) >= cut).collect()
+    line_end(members, points, -up, -hi, fit_height, None)
 }
 
 /// Propose setting to suspender the cable points on each hanger's axis below the cable.
